@@ -1,0 +1,21 @@
+"""ROS-free tissue mechanics core (numpy, scipy, numba; never rclpy).
+
+Typical use::
+
+    from tissue_sim_ros.core import preset, parameter_set_named, simulate
+    res = simulate(preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear"), t, depth)
+"""
+
+from .elements import Damper, Parallel, Series, Spring
+from .models import CompiledModel, Model, compile_model
+from .params import Parameter, ParameterError, ParameterSet
+from .presets import PARAMETER_SET_NAMES, PRESET_NAMES, default_parameters, parameter_set_named, preset
+from .simulate import DEFAULT_STEP_S, InputError, SimulationResult, Stepper, simulate
+
+__all__ = [
+    "Damper", "Parallel", "Series", "Spring",
+    "CompiledModel", "Model", "compile_model",
+    "Parameter", "ParameterError", "ParameterSet",
+    "PARAMETER_SET_NAMES", "PRESET_NAMES", "default_parameters", "parameter_set_named", "preset",
+    "DEFAULT_STEP_S", "InputError", "SimulationResult", "Stepper", "simulate",
+]

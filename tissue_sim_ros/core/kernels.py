@@ -1,0 +1,258 @@
+"""Compiled time-stepping kernels: the one physics behind simulate(), the Stepper and
+the distributed model.
+
+Model (parallel form, see models.py): tissue surface deformation ``x0`` (m), equilibrium
+springs ``g_e(x0)``, an equilibrium damper ``c``, and Maxwell branches whose spring
+deformation ``d_i`` obeys ``dd_i/dt = dx0/dt - g_i(d_i)/b_i`` (seed Eq. 10.17 written
+in spring deformations ``d_i = x0 - x_i``). Force (Eq. 10.18 generalised)::
+
+    F = sum_e g_e(x0) + c dx0/dt + sum_i g_i(d_i),   g(x) = k x exp(kappa |x|).
+
+Time discretisation (fixed step h, depth linear within a step):
+
+* A branch step is an exponential Rosenbrock-Euler step: with ``lam = g'(d)/b`` and
+  ``r = v - g(d)/b``, ``d+ = d + h phi1(-h lam) r``, ``phi1(z) = (e^z - 1)/z``. For a
+  linear spring this is the exact solution (so linear models are exact for
+  piecewise-linear input), and it is unconditionally stable: as ``b/k -> 0`` it tends
+  to the quasi-static branch instead of blowing up. For exponential springs the step
+  is split so that ``kappa |dd| <= DELTA_MAX`` per sub-step (accuracy, not stability).
+* Unilateral contact: the force is monotone in the end-of-step surface position X.
+  If the tool position gives F >= 0 the tissue follows the tool; otherwise the surface
+  is free and X solves F(X) = 0 (a scalar, bracketed root), i.e. the surface moves on
+  the tissue's own dynamics and the force is exactly 0.
+
+Parameter vector ``p``: ``[ne, nb, c, k_e(ne), kappa_e(ne), k_i(nb), kappa_i(nb), b_i(nb)]``.
+State vector ``s``: ``[x0, in_contact, d_i(nb), scratch(nb)]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Beyond kappa*|x| = EXP_ARG_MAX an exponential spring continues along its tangent, so
+# forces stay finite for any input (e^40 ~ 2e17: far beyond any physical force).
+EXP_ARG_MAX = 40.0
+# Largest kappa*|dd| per sub-step of an exponential branch, and the cap on sub-steps.
+DELTA_MAX = 0.02
+SUBSTEPS_MAX = 4096
+ROOT_ITER_MAX = 200
+
+STATE_X0 = 0
+STATE_CONTACT = 1
+STATE_D = 2
+
+
+@njit(cache=True, inline="always")
+def spring_force(k, kappa, x):
+    """Force (N) of a spring with stiffness k (N/m), exponent kappa (1/m) at deformation x (m)."""
+    ax = abs(x)
+    z = kappa * ax
+    if z <= EXP_ARG_MAX:
+        return k * x * math.exp(z)
+    xc = EXP_ARG_MAX / kappa
+    fc = k * xc * math.exp(EXP_ARG_MAX)
+    slope = k * math.exp(EXP_ARG_MAX) * (1.0 + EXP_ARG_MAX)
+    f = fc + slope * (ax - xc)
+    return f if x >= 0.0 else -f
+
+
+@njit(cache=True, inline="always")
+def spring_slope(k, kappa, x):
+    """Tangent stiffness dF/dx (N/m) of the same spring."""
+    z = min(kappa * abs(x), EXP_ARG_MAX)
+    return k * math.exp(z) * (1.0 + z)
+
+
+@njit(cache=True, inline="always")
+def _phi1_neg(z):
+    """(1 - exp(-z))/z for z >= 0, accurate near 0."""
+    if z < 1e-8:
+        return 1.0 - 0.5 * z
+    return -math.expm1(-z) / z
+
+
+@njit(cache=True)
+def branch_advance(d, v, h, k, kappa, b):
+    """Spring deformation (m) of one Maxwell branch after a step h (s) at surface rate v (m/s)."""
+    if k == 0.0:
+        return d + v * h
+    lam = spring_slope(k, kappa, d) / b
+    dd = h * _phi1_neg(h * lam) * (v - spring_force(k, kappa, d) / b)
+    if kappa == 0.0:
+        return d + dd
+    n = int(kappa * abs(dd) / DELTA_MAX) + 1
+    if n == 1:
+        return d + dd
+    if n > SUBSTEPS_MAX:
+        n = SUBSTEPS_MAX
+    hs = h / n
+    for _ in range(n):
+        lam = spring_slope(k, kappa, d) / b
+        d = d + hs * _phi1_neg(hs * lam) * (v - spring_force(k, kappa, d) / b)
+    return d
+
+
+@njit(cache=True)
+def _trial_force(p, s, x_end, h):
+    """Force (N) if the surface moves linearly from s[x0] to x_end over h; branch
+    deformations at the end go to the scratch part of s."""
+    ne = int(p[0])
+    nb = int(p[1])
+    c = p[2]
+    v = (x_end - s[STATE_X0]) / h
+    f = c * v
+    for e in range(ne):
+        f += spring_force(p[3 + e], p[3 + ne + e], x_end)
+    base = 3 + 2 * ne
+    for i in range(nb):
+        k = p[base + i]
+        kappa = p[base + nb + i]
+        b = p[base + 2 * nb + i]
+        di = branch_advance(s[STATE_D + i], v, h, k, kappa, b)
+        s[STATE_D + nb + i] = di
+        f += spring_force(k, kappa, di)
+    return f
+
+
+@njit(cache=True)
+def _commit(s, nb, x_end, contact):
+    s[STATE_X0] = x_end
+    s[STATE_CONTACT] = contact
+    for i in range(nb):
+        s[STATE_D + i] = s[STATE_D + nb + i]
+
+
+@njit(cache=True)
+def step(p, s, depth_m, h):
+    """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
+    nb = int(p[1])
+    f = _trial_force(p, s, depth_m, h)
+    if f >= 0.0:
+        _commit(s, nb, depth_m, 1.0)
+        return f
+    # Free surface: find X > depth_m with F(X) = 0 (F increases with X).
+    lo, f_lo = depth_m, f
+    hi = max(s[STATE_X0], depth_m)
+    f_hi = _trial_force(p, s, hi, h)
+    span = max(abs(hi - depth_m), 1e-9)
+    it = 0
+    while f_hi < 0.0 and it < ROOT_ITER_MAX:
+        lo, f_lo = hi, f_hi
+        hi = hi + span
+        span *= 2.0
+        f_hi = _trial_force(p, s, hi, h)
+        it += 1
+    side = 0
+    for _ in range(ROOT_ITER_MAX):
+        if hi - lo <= 1e-15 + 1e-13 * abs(hi):
+            break
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not (lo < x < hi):
+            x = 0.5 * (lo + hi)
+        fx = _trial_force(p, s, x, h)
+        if fx < 0.0:
+            lo, f_lo = x, fx
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = x, fx
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+            if fx == 0.0:
+                break
+    _trial_force(p, s, hi, h)
+    _commit(s, nb, hi, 0.0)
+    return 0.0
+
+
+@njit(cache=True)
+def rest(p, s, depth_m):
+    """Put s at rest (every element undeformed) and apply depth_m instantly; return force (N).
+
+    An instantaneous indentation deforms the springs only (dampers cannot move in zero
+    time), so every branch spring takes the whole depth.
+    """
+    ne = int(p[0])
+    nb = int(p[1])
+    x0 = max(depth_m, 0.0)
+    s[STATE_X0] = x0
+    s[STATE_CONTACT] = 1.0 if depth_m > 0.0 else 0.0
+    f = 0.0
+    for e in range(ne):
+        f += spring_force(p[3 + e], p[3 + ne + e], x0)
+    base = 3 + 2 * ne
+    for i in range(nb):
+        s[STATE_D + i] = x0
+        s[STATE_D + nb + i] = x0
+        f += spring_force(p[base + i], p[base + nb + i], x0)
+    return f
+
+
+@njit(cache=True)
+def simulate_history(p, t, depth, max_step_s, force, surface, contact):
+    """Force (N) for a depth history; fills force, surface (m) and contact (0/1) arrays.
+
+    Each sample interval is split into equal steps of at most max_step_s, with depth
+    interpolated linearly.
+    """
+    nb = int(p[1])
+    s = np.zeros(2 + 2 * nb)
+    force[0] = rest(p, s, depth[0])
+    surface[0] = s[STATE_X0]
+    contact[0] = s[STATE_CONTACT]
+    for j in range(1, t.size):
+        dt = t[j] - t[j - 1]
+        m = int(math.ceil(dt / max_step_s - 1e-9))
+        if m < 1:
+            m = 1
+        h = dt / m
+        u0 = depth[j - 1]
+        du = depth[j] - u0
+        f = 0.0
+        for i in range(1, m + 1):
+            f = step(p, s, u0 + du * (i / m), h)
+        force[j] = f
+        surface[j] = s[STATE_X0]
+        contact[j] = s[STATE_CONTACT]
+
+
+@njit(cache=True)
+def distributed_step(p, states, weights, areas, depth_m, h):
+    """One step of independent surface cells; return total force (N).
+
+    states: (ncell, 2 + 2 nb) per-cell states; weights: cell depth / tool depth (-);
+    areas: cell area times multiplicity (m^2); p is per m^2 of surface.
+    """
+    total = 0.0
+    for c in range(weights.size):
+        total += areas[c] * step(p, states[c], depth_m * weights[c], h)
+    return total
+
+
+@njit(cache=True)
+def distributed_history(p, t, depth, weights, areas, max_step_s, force):
+    """Total force (N) of independent cells for a tool depth history."""
+    nb = int(p[1])
+    ncell = weights.size
+    states = np.zeros((ncell, 2 + 2 * nb))
+    f0 = 0.0
+    for c in range(ncell):
+        f0 += areas[c] * rest(p, states[c], depth[0] * weights[c])
+    force[0] = f0
+    for j in range(1, t.size):
+        dt = t[j] - t[j - 1]
+        m = int(math.ceil(dt / max_step_s - 1e-9))
+        if m < 1:
+            m = 1
+        h = dt / m
+        u0 = depth[j - 1]
+        du = depth[j] - u0
+        f = 0.0
+        for i in range(1, m + 1):
+            f = distributed_step(p, states, weights, areas, u0 + du * (i / m), h)
+        force[j] = f

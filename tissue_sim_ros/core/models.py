@@ -1,0 +1,227 @@
+"""Models: an element tree with a name, and its compilation to the kernel's parallel form.
+
+Compilation rules (why: one kernel serves every model):
+
+* A parallel arrangement of springs (equilibrium springs), dampers (equilibrium damper)
+  and spring-damper series pairs (Maxwell branches) maps directly; springs may be
+  exponential. This covers Kelvin-Voigt, Maxwell, SLS, Wiechert and generalized Maxwell.
+* Any other *linear* topology (e.g. Maxwell-Kelvin) is converted exactly to the same form
+  through its impedance and Foster decomposition (transfer.py).
+* A nonlinear spring inside another topology has no such exact conversion and is refused
+  with a clear error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .elements import Damper, Element, Parallel, Series, Spring, describe, is_linear, parameter_names
+from .params import Parameter, ParameterError, ParameterSet, damping, exponent, parameter_set, stiffness
+from .transfer import FosterForm, foster_form, impedance
+
+__all__ = ["Model", "CompiledModel", "compile_model", "parameter_template"]
+
+
+@dataclass(frozen=True)
+class Model:
+    """A named element tree.
+
+    Parameters
+    ----------
+    name : str
+        Preset or user name (``wiechert-nonlinear``).
+    element : Element
+        The mechanical network between the tissue surface and ground.
+    description : str
+        One line for reports.
+    """
+
+    name: str
+    element: Element
+    description: str = ""
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return parameter_names(self.element)
+
+    @property
+    def is_linear(self) -> bool:
+        return is_linear(self.element)
+
+    def __str__(self) -> str:
+        return f"{self.name}: {describe(self.element)}"
+
+
+@dataclass(frozen=True)
+class CompiledModel:
+    """A model with values, in the kernel's parallel form (SI units, force in N).
+
+    Attributes
+    ----------
+    model : Model
+    params : ParameterSet
+    vector : ndarray, shape (3 + 2 ne + 3 nb,)
+        Kernel parameter vector (layout in kernels.py).
+    n_equilibrium, n_branches : int
+    """
+
+    model: Model
+    params: ParameterSet
+    vector: np.ndarray = field(repr=False)
+    n_equilibrium: int
+    n_branches: int
+
+    @property
+    def state_size(self) -> int:
+        return 2 + 2 * self.n_branches
+
+    def equilibrium_damper_ns_per_m(self) -> float:
+        return float(self.vector[2])
+
+    def branches(self) -> list[tuple[float, float, float]]:
+        """(k N/m, kappa 1/m, b N*s/m) per Maxwell branch."""
+        ne, nb = self.n_equilibrium, self.n_branches
+        base = 3 + 2 * ne
+        v = self.vector
+        return [(float(v[base + i]), float(v[base + nb + i]), float(v[base + 2 * nb + i])) for i in range(nb)]
+
+    def equilibrium_springs(self) -> list[tuple[float, float]]:
+        """(k N/m, kappa 1/m) per equilibrium spring."""
+        ne = self.n_equilibrium
+        return [(float(self.vector[3 + e]), float(self.vector[3 + ne + e])) for e in range(ne)]
+
+
+def parameter_template(model: Model, per_area: bool = False) -> ParameterSet:
+    """A parameter set with the model's names, units and bounds (values 1, unset semantics).
+
+    Names follow the convention ``k*`` stiffness, ``kappa*`` exponent, ``b*`` damping.
+    """
+    params = []
+    for name in model.parameter_names:
+        params.append(template_parameter(name, 1.0, per_area))
+    return parameter_set(f"{model.name}-template", params, per_area=per_area)
+
+
+def template_parameter(name: str, value: float, per_area: bool) -> Parameter:
+    if name.startswith("kappa"):
+        return exponent(name, value, f"spring {name[5:] or ''}".strip())
+    if name.startswith("k"):
+        return stiffness(name, value, f"spring {name[1:]}", per_area)
+    if name.startswith("b"):
+        return damping(name, value, f"damper {name[1:]}", per_area)
+    raise ParameterError(f"parameter name '{name}' must start with k (stiffness), kappa (exponent) or b (damping)")
+
+
+def _check_names(model: Model, params: ParameterSet) -> None:
+    needed = model.parameter_names
+    missing = [n for n in needed if n not in params]
+    extra = [n for n in params.names if n not in needed]
+    if missing:
+        raise ParameterError(
+            f"model '{model.name}' needs parameter(s) {missing}; set '{params.name}' has {list(params.names)}"
+        )
+    if extra:
+        raise ParameterError(
+            f"parameter(s) {extra} of set '{params.name}' are not used by model '{model.name}' "
+            f"(it uses {list(needed)}); a misspelt or mismatched set is refused rather than ignored"
+        )
+
+
+def _flatten_parallel(element: Element) -> list[Element]:
+    if isinstance(element, Parallel):
+        out: list[Element] = []
+        for c in element.children:
+            out.extend(_flatten_parallel(c))
+        return out
+    return [element]
+
+
+def _as_branch(element: Element) -> tuple[Spring, Damper] | None:
+    if isinstance(element, Series) and len(element.children) == 2:
+        a, b = element.children
+        if isinstance(a, Spring) and isinstance(b, Damper):
+            return a, b
+        if isinstance(b, Spring) and isinstance(a, Damper):
+            return b, a
+    return None
+
+
+def _direct_form(element: Element, params: ParameterSet):
+    eq_k, eq_kappa, c = [], [], 0.0
+    br_k, br_kappa, br_b = [], [], []
+    for part in _flatten_parallel(element):
+        if isinstance(part, Spring):
+            eq_k.append(params.value(part.k))
+            eq_kappa.append(params.value(part.kappa) if part.kappa else 0.0)
+        elif isinstance(part, Damper):
+            c += params.value(part.b)
+        else:
+            pair = _as_branch(part)
+            if pair is None:
+                return None
+            spring, damper = pair
+            br_k.append(params.value(spring.k))
+            br_kappa.append(params.value(spring.kappa) if spring.kappa else 0.0)
+            br_b.append(params.value(damper.b))
+    return eq_k, eq_kappa, c, br_k, br_kappa, br_b
+
+
+def _pack(eq_k, eq_kappa, c, br_k, br_kappa, br_b) -> np.ndarray:
+    return np.array([len(eq_k), len(br_k), c, *eq_k, *eq_kappa, *br_k, *br_kappa, *br_b], dtype=float)
+
+
+def compile_model(model: Model, params: ParameterSet) -> CompiledModel:
+    """Validate ``params`` against ``model`` and build the kernel form.
+
+    Raises
+    ------
+    ParameterError
+        Missing, unknown or out-of-range parameters, or a per-area set used as a point model.
+    ValueError
+        A topology with nonlinear springs that has no parallel form.
+    """
+    if params.per_area:
+        raise ParameterError(
+            f"parameter set '{params.name}' is per m^2 of surface (N/m^3); use it with the distributed "
+            "model or scale it first: params.scaled_to_area(area_m2)"
+        )
+    _check_names(model, params)
+    direct = _direct_form(model.element, params)
+    if direct is None:
+        if not model.is_linear:
+            raise ValueError(
+                f"model '{model.name}' ({describe(model.element)}): exponential springs are supported in "
+                "parallel arrangements of springs, dampers and spring-damper branches only"
+            )
+        form = foster_form(*impedance(model.element, params))
+        direct = _from_foster(form)
+    eq_k, eq_kappa, c, br_k, br_kappa, br_b = direct
+    if not eq_k and not br_k and c == 0.0:
+        raise ValueError(f"model '{model.name}' has no element that carries force")
+    vector = _pack(eq_k, eq_kappa, c, br_k, br_kappa, br_b)
+    return CompiledModel(model, params, vector, len(eq_k), len(br_k))
+
+
+def _from_foster(form: FosterForm):
+    eq_k = [form.spring_n_per_m] if form.spring_n_per_m > 0.0 else []
+    eq_kappa = [0.0] * len(eq_k)
+    nb = form.branch_k_n_per_m.size
+    return (eq_k, eq_kappa, form.damper_ns_per_m, list(form.branch_k_n_per_m), [0.0] * nb,
+            list(form.branch_b_ns_per_m))
+
+
+def linear_foster(compiled: CompiledModel) -> FosterForm:
+    """Foster form of a compiled linear model (for closed-form responses)."""
+    if any(kappa != 0.0 for _, kappa in compiled.equilibrium_springs()) or any(
+        kappa != 0.0 for _, kappa, _ in compiled.branches()
+    ):
+        raise ValueError(f"model '{compiled.model.name}' is nonlinear: no closed-form response")
+    br = compiled.branches()
+    return FosterForm(
+        compiled.equilibrium_damper_ns_per_m(),
+        float(sum(k for k, _ in compiled.equilibrium_springs())),
+        np.array([k for k, _, _ in br]),
+        np.array([b for _, _, b in br]),
+    )
