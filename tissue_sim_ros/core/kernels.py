@@ -22,7 +22,8 @@ Time discretisation (fixed step h, depth linear within a step):
   the tissue's own dynamics and the force is exactly 0.
 
 Parameter vector ``p``: ``[ne, nb, c, k_e(ne), kappa_e(ne), k_i(nb), kappa_i(nb), b_i(nb)]``.
-State vector ``s``: ``[x0, in_contact, d_i(nb), scratch(nb)]``.
+State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
+with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
 """
 
 from __future__ import annotations
@@ -43,9 +44,10 @@ ROOT_ITER_MAX = 200
 STATE_X0 = 0
 STATE_CONTACT = 1
 STATE_D = 2
+STATE_SIZE_BASE = 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def spring_force(k, kappa, x):
     """Force (N) of a spring with stiffness k (N/m), exponent kappa (1/m) at deformation x (m)."""
     ax = abs(x)
@@ -59,46 +61,75 @@ def spring_force(k, kappa, x):
     return f if x >= 0.0 else -f
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def spring_slope(k, kappa, x):
     """Tangent stiffness dF/dx (N/m) of the same spring."""
     z = min(kappa * abs(x), EXP_ARG_MAX)
     return k * math.exp(z) * (1.0 + z)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _phi1_neg(z):
-    """(1 - exp(-z))/z for z >= 0, accurate near 0."""
-    if z < 1e-8:
-        return 1.0 - 0.5 * z
+    """(1 - exp(-z))/z for z >= 0; a series below 1e-4 (relative error < 1e-14), where
+    slow branches (tau >> h) spend nearly all their steps."""
+    if z < 1e-4:
+        return 1.0 - z * (0.5 - z / 6.0)
     return -math.expm1(-z) / z
 
 
-@njit(cache=True)
-def branch_advance(d, v, h, k, kappa, b):
-    """Spring deformation (m) of one Maxwell branch after a step h (s) at surface rate v (m/s)."""
+@njit(cache=True, inline="always", error_model="numpy")
+def _exp_of(kappa, d):
+    return math.exp(min(kappa * abs(d), EXP_ARG_MAX))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _force_e(k, kappa, d, e):
+    """Spring force from a precomputed e = exp(min(kappa |d|, EXP_ARG_MAX))."""
+    if kappa * abs(d) <= EXP_ARG_MAX:
+        return k * d * e
+    return spring_force(k, kappa, d)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rosenbrock(d, e, v, h, k, kappa, b):
+    """Increment of d over h: one exponential Rosenbrock-Euler step, e = exp(kappa |d|)."""
+    z = min(kappa * abs(d), EXP_ARG_MAX)
+    g = _force_e(k, kappa, d, e)
+    lam = k * e * (1.0 + z) / b
+    return h * _phi1_neg(h * lam) * (v - g / b)
+
+
+@njit(cache=True, error_model="numpy")
+def branch_advance(d, e, v, h, k, kappa, b):
+    """One Maxwell branch over a step h (s) at surface rate v (m/s).
+
+    Returns the new spring deformation (m) and its exp(kappa |d|), which the caller
+    keeps so the next step needs no second exponential.
+    """
     if k == 0.0:
-        return d + v * h
-    lam = spring_slope(k, kappa, d) / b
-    dd = h * _phi1_neg(h * lam) * (v - spring_force(k, kappa, d) / b)
+        return d + v * h, 1.0
     if kappa == 0.0:
-        return d + dd
+        # exact solution for a linear branch, time constant b/k
+        tau = b / k
+        return d + (v * tau - d) * -math.expm1(-h / tau), 1.0
+    dd = _rosenbrock(d, e, v, h, k, kappa, b)
     n = int(kappa * abs(dd) / DELTA_MAX) + 1
     if n == 1:
-        return d + dd
+        d = d + dd
+        return d, _exp_of(kappa, d)
     if n > SUBSTEPS_MAX:
         n = SUBSTEPS_MAX
     hs = h / n
     for _ in range(n):
-        lam = spring_slope(k, kappa, d) / b
-        d = d + hs * _phi1_neg(hs * lam) * (v - spring_force(k, kappa, d) / b)
-    return d
+        d = d + _rosenbrock(d, e, v, hs, k, kappa, b)
+        e = _exp_of(kappa, d)
+    return d, e
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _trial_force(p, s, x_end, h):
-    """Force (N) if the surface moves linearly from s[x0] to x_end over h; branch
-    deformations at the end go to the scratch part of s."""
+    """Force (N) if the surface moves linearly from s[x0] to x_end over h; the branch
+    deformations (and their exponentials) at the end go to the scratch part of s."""
     ne = int(p[0])
     nb = int(p[1])
     c = p[2]
@@ -111,21 +142,23 @@ def _trial_force(p, s, x_end, h):
         k = p[base + i]
         kappa = p[base + nb + i]
         b = p[base + 2 * nb + i]
-        di = branch_advance(s[STATE_D + i], v, h, k, kappa, b)
+        di, ei = branch_advance(s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b)
         s[STATE_D + nb + i] = di
-        f += spring_force(k, kappa, di)
+        s[STATE_D + 3 * nb + i] = ei
+        f += _force_e(k, kappa, di, ei)
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _commit(s, nb, x_end, contact):
     s[STATE_X0] = x_end
     s[STATE_CONTACT] = contact
     for i in range(nb):
         s[STATE_D + i] = s[STATE_D + nb + i]
+        s[STATE_D + 2 * nb + i] = s[STATE_D + 3 * nb + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step(p, s, depth_m, h):
     """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
     nb = int(p[1])
@@ -133,7 +166,7 @@ def step(p, s, depth_m, h):
     if f >= 0.0:
         _commit(s, nb, depth_m, 1.0)
         return f
-    # Free surface: find X > depth_m with F(X) = 0 (F increases with X).
+    # Free surface: find X > depth_m with F(X) = 0 (F increases with X): Illinois method.
     lo, f_lo = depth_m, f
     hi = max(s[STATE_X0], depth_m)
     f_hi = _trial_force(p, s, hi, h)
@@ -170,7 +203,7 @@ def step(p, s, depth_m, h):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rest(p, s, depth_m):
     """Put s at rest (every element undeformed) and apply depth_m instantly; return force (N).
 
@@ -187,13 +220,16 @@ def rest(p, s, depth_m):
         f += spring_force(p[3 + e], p[3 + ne + e], x0)
     base = 3 + 2 * ne
     for i in range(nb):
+        e = _exp_of(p[base + nb + i], x0)
         s[STATE_D + i] = x0
         s[STATE_D + nb + i] = x0
+        s[STATE_D + 2 * nb + i] = e
+        s[STATE_D + 3 * nb + i] = e
         f += spring_force(p[base + i], p[base + nb + i], x0)
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def simulate_history(p, t, depth, max_step_s, force, surface, contact):
     """Force (N) for a depth history; fills force, surface (m) and contact (0/1) arrays.
 
@@ -201,7 +237,7 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
     interpolated linearly.
     """
     nb = int(p[1])
-    s = np.zeros(2 + 2 * nb)
+    s = np.zeros(STATE_SIZE_BASE + 4 * nb)
     force[0] = rest(p, s, depth[0])
     surface[0] = s[STATE_X0]
     contact[0] = s[STATE_CONTACT]
@@ -221,7 +257,7 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
         contact[j] = s[STATE_CONTACT]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def distributed_step(p, states, weights, areas, depth_m, h):
     """One step of independent surface cells; return total force (N).
 
@@ -234,16 +270,22 @@ def distributed_step(p, states, weights, areas, depth_m, h):
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def rest_cells(p, states, weights, areas, depth_m):
+    """Put every cell at rest and apply depth_m instantly; return total force (N)."""
+    f = 0.0
+    for c in range(weights.size):
+        f += areas[c] * rest(p, states[c], depth_m * weights[c])
+    return f
+
+
+@njit(cache=True, error_model="numpy")
 def distributed_history(p, t, depth, weights, areas, max_step_s, force):
     """Total force (N) of independent cells for a tool depth history."""
     nb = int(p[1])
     ncell = weights.size
-    states = np.zeros((ncell, 2 + 2 * nb))
-    f0 = 0.0
-    for c in range(ncell):
-        f0 += areas[c] * rest(p, states[c], depth[0] * weights[c])
-    force[0] = f0
+    states = np.zeros((ncell, STATE_SIZE_BASE + 4 * nb))
+    force[0] = rest_cells(p, states, weights, areas, depth[0])
     for j in range(1, t.size):
         dt = t[j] - t[j - 1]
         m = int(math.ceil(dt / max_step_s - 1e-9))

@@ -75,7 +75,7 @@ class CompiledModel:
 
     @property
     def state_size(self) -> int:
-        return 2 + 2 * self.n_branches
+        return 2 + 4 * self.n_branches
 
     def equilibrium_damper_ns_per_m(self) -> float:
         return float(self.vector[2])
@@ -172,8 +172,11 @@ def _pack(eq_k, eq_kappa, c, br_k, br_kappa, br_b) -> np.ndarray:
     return np.array([len(eq_k), len(br_k), c, *eq_k, *eq_kappa, *br_k, *br_kappa, *br_b], dtype=float)
 
 
-def compile_model(model: Model, params: ParameterSet) -> CompiledModel:
+def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = False) -> CompiledModel:
     """Validate ``params`` against ``model`` and build the kernel form.
+
+    ``allow_per_area`` lets a per-m^2 set through (its forces are then N per m^2 of
+    surface); the distributed model uses that, a point model must not.
 
     Raises
     ------
@@ -182,7 +185,7 @@ def compile_model(model: Model, params: ParameterSet) -> CompiledModel:
     ValueError
         A topology with nonlinear springs that has no parallel form.
     """
-    if params.per_area:
+    if params.per_area and not allow_per_area:
         raise ParameterError(
             f"parameter set '{params.name}' is per m^2 of surface (N/m^3); use it with the distributed "
             "model or scale it first: params.scaled_to_area(area_m2)"

@@ -157,6 +157,7 @@ class Stepper:
         self._state = np.zeros(self._compiled.state_size)
         self.steps = 0
         self.force_N = 0.0
+        self.reset()
 
     @property
     def compiled(self) -> CompiledModel:
