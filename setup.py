@@ -1,0 +1,46 @@
+"""ament_python package setup; also a plain pip package (console scripts in the venv)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "tissue_sim_ros"
+
+# ROS 2 Python wheels for machines without a ROS install (Jazzy, Python 3.11). In a ROS
+# workspace rclpy and the messages come from the distro: do not install this extra there.
+ROS_WHEELS = [
+    "ros-jazzy-rclpy[fastrtps]",
+    "ros-jazzy-geometry-msgs",
+    "ros-jazzy-std-msgs",
+    "ros-jazzy-std-srvs",
+    "ros-jazzy-diagnostic-msgs",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    package_data={PACKAGE: ["data/*.csv", "data/*.md"]},
+    python_requires=">=3.10",
+    install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml", "matplotlib"],
+    extras_require={
+        "ros": ROS_WHEELS,
+        "test": ["pytest", "hypothesis"],
+    },
+    zip_safe=True,
+    maintainer="tissue_sim_ros developers",
+    maintainer_email="maintainers@tissue-sim-ros.invalid",
+    description="Soft-tissue reaction force for ROS 2 teleoperation: nonlinear Wiechert model, contact, diagnosis.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "tissue-sim = tissue_sim_ros.cli:main",
+        ],
+    },
+)
