@@ -139,7 +139,8 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, Table
     if bad.size:
         i = bad[0] + 1
         raise DataError(
-            f"{table.path}:{table.lines[i]}: time {t[i]!r} s does not increase (previous row {t[i - 1]!r} s)"
+            f"{table.path}:{table.lines[i]}: time {float(t[i])!r} s does not increase "
+            f"(previous row {float(t[i - 1])!r} s)"
         )
     return t, table.columns["depth"], table
 

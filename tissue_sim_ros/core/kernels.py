@@ -21,7 +21,8 @@ Time discretisation (fixed step h, depth linear within a step):
   is free and X solves F(X) = 0 (a scalar, bracketed root), i.e. the surface moves on
   the tissue's own dynamics and the force is exactly 0.
 
-Parameter vector ``p``: ``[ne, nb, c, k_e(ne), kappa_e(ne), k_i(nb), kappa_i(nb), b_i(nb)]``.
+Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), k_i(nb), kappa_i(nb), b_i(nb)]``;
+``bonded = 1`` glues the tool to the surface (bilateral: the tissue may pull).
 State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
 with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
 """
@@ -41,6 +42,7 @@ DELTA_MAX = 0.02
 SUBSTEPS_MAX = 4096
 ROOT_ITER_MAX = 200
 
+P_HEAD = 4  # ne, nb, c, bonded
 STATE_X0 = 0
 STATE_CONTACT = 1
 STATE_D = 2
@@ -136,8 +138,8 @@ def _trial_force(p, s, x_end, h):
     v = (x_end - s[STATE_X0]) / h
     f = c * v
     for e in range(ne):
-        f += spring_force(p[3 + e], p[3 + ne + e], x_end)
-    base = 3 + 2 * ne
+        f += spring_force(p[P_HEAD + e], p[P_HEAD + ne + e], x_end)
+    base = P_HEAD + 2 * ne
     for i in range(nb):
         k = p[base + i]
         kappa = p[base + nb + i]
@@ -163,7 +165,7 @@ def step(p, s, depth_m, h):
     """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
     nb = int(p[1])
     f = _trial_force(p, s, depth_m, h)
-    if f >= 0.0:
+    if f >= 0.0 or p[3] != 0.0:
         _commit(s, nb, depth_m, 1.0)
         return f
     # Free surface: find X > depth_m with F(X) = 0 (F increases with X): Illinois method.
@@ -212,13 +214,13 @@ def rest(p, s, depth_m):
     """
     ne = int(p[0])
     nb = int(p[1])
-    x0 = max(depth_m, 0.0)
+    x0 = depth_m if p[3] != 0.0 else max(depth_m, 0.0)
     s[STATE_X0] = x0
-    s[STATE_CONTACT] = 1.0 if depth_m > 0.0 else 0.0
+    s[STATE_CONTACT] = 1.0 if (depth_m > 0.0 or p[3] != 0.0) else 0.0
     f = 0.0
     for e in range(ne):
-        f += spring_force(p[3 + e], p[3 + ne + e], x0)
-    base = 3 + 2 * ne
+        f += spring_force(p[P_HEAD + e], p[P_HEAD + ne + e], x0)
+    base = P_HEAD + 2 * ne
     for i in range(nb):
         e = _exp_of(p[base + nb + i], x0)
         s[STATE_D + i] = x0
@@ -250,8 +252,9 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
         u0 = depth[j - 1]
         du = depth[j] - u0
         f = 0.0
-        for i in range(1, m + 1):
-            f = step(p, s, u0 + du * (i / m), h)
+        for i in range(1, m):
+            step(p, s, u0 + du * (i / m), h)
+        f = step(p, s, depth[j], h)  # exactly the sample, not u0 + du rounded
         force[j] = f
         surface[j] = s[STATE_X0]
         contact[j] = s[STATE_CONTACT]
@@ -294,7 +297,7 @@ def distributed_history(p, t, depth, weights, areas, max_step_s, force):
         h = dt / m
         u0 = depth[j - 1]
         du = depth[j] - u0
-        f = 0.0
-        for i in range(1, m + 1):
-            f = distributed_step(p, states, weights, areas, u0 + du * (i / m), h)
+        for i in range(1, m):
+            distributed_step(p, states, weights, areas, u0 + du * (i / m), h)
+        f = distributed_step(p, states, weights, areas, depth[j], h)
         force[j] = f

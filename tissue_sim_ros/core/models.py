@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kernels import P_HEAD
 from .elements import Damper, Element, Parallel, Series, Spring, describe, is_linear, parameter_names
 from .params import Parameter, ParameterError, ParameterSet, damping, exponent, parameter_set, stiffness
 from .transfer import FosterForm, foster_form, impedance
@@ -62,7 +63,7 @@ class CompiledModel:
     ----------
     model : Model
     params : ParameterSet
-    vector : ndarray, shape (3 + 2 ne + 3 nb,)
+    vector : ndarray, shape (4 + 2 ne + 3 nb,)
         Kernel parameter vector (layout in kernels.py).
     n_equilibrium, n_branches : int
     """
@@ -74,6 +75,16 @@ class CompiledModel:
     n_branches: int
 
     @property
+    def bonded(self) -> bool:
+        """True when the tool is glued to the surface (bilateral contact)."""
+        return bool(self.vector[3] != 0.0)
+
+    @property
+    def contact(self) -> str:
+        """``"bonded"`` or ``"unilateral"``, as given to compile_model."""
+        return "bonded" if self.bonded else "unilateral"
+
+    @property
     def state_size(self) -> int:
         return 2 + 4 * self.n_branches
 
@@ -83,14 +94,14 @@ class CompiledModel:
     def branches(self) -> list[tuple[float, float, float]]:
         """(k N/m, kappa 1/m, b N*s/m) per Maxwell branch."""
         ne, nb = self.n_equilibrium, self.n_branches
-        base = 3 + 2 * ne
+        base = P_HEAD + 2 * ne
         v = self.vector
         return [(float(v[base + i]), float(v[base + nb + i]), float(v[base + 2 * nb + i])) for i in range(nb)]
 
     def equilibrium_springs(self) -> list[tuple[float, float]]:
         """(k N/m, kappa 1/m) per equilibrium spring."""
         ne = self.n_equilibrium
-        return [(float(self.vector[3 + e]), float(self.vector[3 + ne + e])) for e in range(ne)]
+        return [(float(self.vector[P_HEAD + e]), float(self.vector[P_HEAD + ne + e])) for e in range(ne)]
 
 
 def parameter_template(model: Model, per_area: bool = False) -> ParameterSet:
@@ -168,12 +179,17 @@ def _direct_form(element: Element, params: ParameterSet):
     return eq_k, eq_kappa, c, br_k, br_kappa, br_b
 
 
-def _pack(eq_k, eq_kappa, c, br_k, br_kappa, br_b) -> np.ndarray:
-    return np.array([len(eq_k), len(br_k), c, *eq_k, *eq_kappa, *br_k, *br_kappa, *br_b], dtype=float)
+def _pack(eq_k, eq_kappa, c, bonded, br_k, br_kappa, br_b) -> np.ndarray:
+    return np.array([len(eq_k), len(br_k), c, 1.0 if bonded else 0.0, *eq_k, *eq_kappa, *br_k, *br_kappa, *br_b],
+                    dtype=float)
 
 
-def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = False) -> CompiledModel:
+def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = False,
+                  contact: str = "unilateral") -> CompiledModel:
     """Validate ``params`` against ``model`` and build the kernel form.
+
+    ``contact="unilateral"`` (default): the tissue pushes, never pulls; ``"bonded"``: the
+    tool is glued to the surface and the force may be negative (grasping, tests).
 
     ``allow_per_area`` lets a per-m^2 set through (its forces are then N per m^2 of
     surface); the distributed model uses that, a point model must not.
@@ -203,7 +219,9 @@ def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = Fal
     eq_k, eq_kappa, c, br_k, br_kappa, br_b = direct
     if not eq_k and not br_k and c == 0.0:
         raise ValueError(f"model '{model.name}' has no element that carries force")
-    vector = _pack(eq_k, eq_kappa, c, br_k, br_kappa, br_b)
+    if contact not in ("unilateral", "bonded"):
+        raise ValueError(f"contact = {contact!r}; expected 'unilateral' or 'bonded'")
+    vector = _pack(eq_k, eq_kappa, c, contact == "bonded", br_k, br_kappa, br_b)
     return CompiledModel(model, params, vector, len(eq_k), len(br_k))
 
 

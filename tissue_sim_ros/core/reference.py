@@ -27,8 +27,9 @@ def _g(k: float, kappa: float, x):
 
 def _segments(protocol: Protocol, t_eval: np.ndarray):
     """Integrate between rate discontinuities so the solver never steps across one."""
-    bps = np.unique(np.concatenate([[t_eval[0]], protocol.breakpoints, [t_eval[-1]]]))
-    bps = bps[(bps >= t_eval[0]) & (bps <= t_eval[-1])]
+    start = min(0.0, float(t_eval[0]))  # the tissue is at rest at the protocol's start
+    bps = np.unique(np.concatenate([[start], protocol.breakpoints, [t_eval[-1]]]))
+    bps = bps[(bps >= start) & (bps <= t_eval[-1])]
     return list(zip(bps[:-1], bps[1:]))
 
 
@@ -45,7 +46,7 @@ def _solve_segment(rhs, a: float, b: float, y0: np.ndarray, t_eval: np.ndarray, 
 
 def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray,
                        rtol: float = RTOL) -> np.ndarray:
-    """Force (N) at t_eval for a parallel-form model with unilateral contact.
+    """Force (N) at t_eval for a parallel-form model with unilateral (or bonded) contact.
 
     ``b_i dx_i/dt = g_i(x0 - x_i)`` with ``x0 = max(u, x_free)``, x_free the root of the
     force balance. An equilibrium damper is supported only while the tool stays in contact.
@@ -60,7 +61,7 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
 
     def surface(t, xs):
         u = float(protocol.depth(t))
-        if static_force(u, xs) >= 0.0 or c > 0.0:
+        if compiled.bonded or static_force(u, xs) >= 0.0 or c > 0.0:
             return u, True
         lo, hi = u, max(u, float(np.max(xs)) if len(xs) else u) + 1e-3
         while static_force(hi, xs) < 0.0:
@@ -86,7 +87,7 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
             f = static_force(x0, xs)
             if c > 0.0:
                 f += c * float(protocol.rate(tj))
-            out[j] = max(f, 0.0) if contact else 0.0
+            out[j] = f if compiled.bonded else (max(f, 0.0) if contact else 0.0)
     return out
 
 
@@ -108,7 +109,7 @@ def reference_maxwell_kelvin(params: ParameterSet, protocol: Protocol, t_eval: n
         sdot = (float(protocol.rate(t)) - k1 * zdot / (k0 + k1) - f / b2) / (1.0 + k2 / (k0 + k1))
         return [sdot, zdot]
 
-    if float(protocol.depth(t_eval[0])) != 0.0:
+    if float(protocol.depth(min(0.0, float(t_eval[0])))) != 0.0:
         raise ValueError("reference_maxwell_kelvin starts from rest at zero depth")
     y = np.zeros(2)
     out = np.zeros(t_eval.size)

@@ -48,7 +48,7 @@ class SimulationResult:
 def _as_compiled(model: Model | CompiledModel, params: ParameterSet | None) -> CompiledModel:
     if isinstance(model, CompiledModel):
         if params is not None:
-            return compile_model(model.model, params)
+            return compile_model(model.model, params, contact=model.contact)
         return model
     if params is None:
         from .presets import default_parameters
@@ -76,14 +76,15 @@ def check_trajectory(time_s, depth_m, what: str = "input") -> tuple[np.ndarray, 
     for name, a in (("time_s", t), ("depth_m", u)):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise InputError(f"{what}: {name}[{bad[0]}] = {a[bad[0]]!r} is not finite")
+            raise InputError(f"{what}: {name}[{bad[0]}] = {float(a[bad[0]])!r} is not finite")
     if t.size > 1:
         dt = np.diff(t)
         bad = np.flatnonzero(dt <= 0.0)
         if bad.size:
             i = bad[0] + 1
             raise InputError(
-                f"{what}: time_s must increase strictly; time_s[{i}] = {t[i]!r} s follows time_s[{i - 1}] = {t[i - 1]!r} s"
+                f"{what}: time_s must increase strictly; time_s[{i}] = {float(t[i])!r} s follows "
+                f"time_s[{i - 1}] = {float(t[i - 1])!r} s"
             )
     return t, u
 
@@ -198,7 +199,7 @@ class Stepper:
 
     def set_parameters(self, params: ParameterSet) -> None:
         """Validate and apply new values for the same model; the state is kept."""
-        compiled = compile_model(self._compiled.model, params)
+        compiled = compile_model(self._compiled.model, params, contact=self._compiled.contact)
         if compiled.state_size != self._compiled.state_size:
             raise InputError("new parameters change the number of branches; reset is required")
         self._compiled, self._p = compiled, compiled.vector
