@@ -1,0 +1,78 @@
+"""tissue-sim simulate and demo, run as a user would (the console script in a subprocess)."""
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tissue_sim_ros.core import parameter_set_named, preset, simulate
+from tissue_sim_ros.core.data import read_csv_columns
+
+
+def _tissue_sim():
+    exe = shutil.which("tissue-sim")
+    return [exe] if exe else [sys.executable, "-m", "tissue_sim_ros.cli"]
+
+
+def run(args, cwd=None):
+    return subprocess.run(_tissue_sim() + args, capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def test_simulate_cli_roundtrip(tmp_path):
+    t = np.linspace(0.0, 2.0, 126)
+    depth = np.minimum(t * 2e-3, 3e-3)
+    inp = tmp_path / "in.csv"
+    inp.write_text("time_s,depth_m\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(t, depth)))
+    out = tmp_path / "out.csv"
+    r = run(["simulate", "--model", "wiechert-nonlinear", "--params", "takacs-nonlinear",
+             "--input", str(inp), "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    tab = read_csv_columns(out, ("time", "depth", "force"))
+    np.testing.assert_array_equal(tab.columns["time"], t)
+    np.testing.assert_array_equal(tab.columns["depth"], depth)
+    expect = simulate(preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear"), t, depth).force_N
+    np.testing.assert_allclose(tab.columns["force"], expect, rtol=1e-15)
+
+
+def test_simulate_cli_yaml_params_and_mm_units(tmp_path):
+    inp = tmp_path / "in.csv"
+    inp.write_text("time_ms,depth_mm\n0,0\n1000,2\n2000,2\n")
+    p = tmp_path / "sls.yaml"
+    p.write_text("model: sls\nparameters:\n  k0: 10\n  k1: 40\n  b1: 20\n")
+    out = tmp_path / "o.csv"
+    r = run(["simulate", "--model", "sls", "--params", str(p), "--input", str(inp), "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    f = read_csv_columns(out, ("force",)).columns["force"]
+    assert f[-1] == pytest.approx(10 * 2e-3 + 40 * 20 / 40 * 2e-3 * (1 - np.exp(-2.0)) * np.exp(-2.0), rel=1e-9)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--params", "takacs-linear"], "not used by model 'wiechert-nonlinear'"),
+    (["--model", "wiechert"], "unknown model preset 'wiechert'"),
+    (["--params", "nope"], "neither a parameter set"),
+])
+def test_simulate_cli_errors(tmp_path, args, needle):
+    inp = tmp_path / "in.csv"
+    inp.write_text("time_s,depth_m\n0,0\n1,0.001\n")
+    r = run(["simulate", "--input", str(inp), "--out", str(tmp_path / "o.csv")] + args)
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+
+
+def test_simulate_cli_bad_csv_names_line(tmp_path):
+    inp = tmp_path / "in.csv"
+    inp.write_text("time_s,depth_m\n0,0\n1,x\n")
+    r = run(["simulate", "--input", str(inp), "--out", str(tmp_path / "o.csv")])
+    assert r.returncode == 2 and "in.csv:3: column 'depth_m' = 'x' is not a number" in r.stderr
+
+
+def test_demo_runs_and_writes_plots(tmp_path):
+    r = run(["demo", "--out-dir", str(tmp_path / "demo")])
+    assert r.returncode == 0, r.stdout + r.stderr
+    for name in ("step_hold.png", "ramps.png", "distributed.png"):
+        png = tmp_path / "demo" / name
+        assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    assert "worst deviation from the independent integration" in r.stdout
+    assert "takacs-nonlinear   step-hold 4 mm, 60 s" in r.stdout
