@@ -24,7 +24,7 @@ def test_simulate_cli_roundtrip(tmp_path):
     t = np.linspace(0.0, 2.0, 126)
     depth = np.minimum(t * 2e-3, 3e-3)
     inp = tmp_path / "in.csv"
-    inp.write_text("time_s,depth_m\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(t, depth)))
+    inp.write_text("time_s,depth_m\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, depth)))
     out = tmp_path / "out.csv"
     r = run(["simulate", "--model", "wiechert-nonlinear", "--params", "takacs-nonlinear",
              "--input", str(inp), "--out", str(out)])
@@ -49,7 +49,7 @@ def test_simulate_cli_yaml_params_and_mm_units(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--params", "takacs-linear"], "not used by model 'wiechert-nonlinear'"),
+    (["--params", "takacs-linear"], "model 'wiechert-nonlinear' needs parameter(s) ['kappa0'"),
     (["--model", "wiechert"], "unknown model preset 'wiechert'"),
     (["--params", "nope"], "neither a parameter set"),
 ])
