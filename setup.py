@@ -41,6 +41,8 @@ setup(
     entry_points={
         "console_scripts": [
             "tissue-sim = tissue_sim_ros.cli:main",
+            "tissue_force_node = tissue_sim_ros.nodes.tissue_force_node:main",
+            "delay_node = tissue_sim_ros.nodes.delay_node:main",
         ],
     },
 )

@@ -73,7 +73,7 @@ def test_stepping_equals_history():
     t = np.arange(0, 301) * 1e-3
     depth = np.minimum(t * 20e-3, 5e-3)
     f = dm.simulate(t, depth)
-    dm.reset(1e-3)
+    dm.reset()
     steps = [dm.step(d) for d in depth[1:]]
     np.testing.assert_allclose(steps, f[1:], rtol=1e-12, atol=1e-15)
 

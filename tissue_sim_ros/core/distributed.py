@@ -76,9 +76,12 @@ class DistributedModel:
     params : ParameterSet
         Per-m^2 set (``per_area=True``), e.g. ``takacs-specific``.
     indenter : LineIndenter
+    step_s : float
+        Model step of the real-time :meth:`step` (s).
     """
 
-    def __init__(self, model: Model, params: ParameterSet, indenter: LineIndenter | None = None) -> None:
+    def __init__(self, model: Model, params: ParameterSet, indenter: LineIndenter | None = None,
+                 step_s: float = DEFAULT_STEP_S) -> None:
         if not params.per_area:
             raise ParameterError(
                 f"distributed contact needs a per-m^2 parameter set (N/m^3, N*s/m^3); '{params.name}' is per specimen"
@@ -87,7 +90,7 @@ class DistributedModel:
         self.indenter = indenter or LineIndenter()
         self.weights, self.areas = self.indenter.cells()
         self._states = np.zeros((self.weights.size, self.compiled.state_size))
-        self._h = DEFAULT_STEP_S
+        self._h = _check_step(step_s, "step_s")
         self.reset()
 
     @property
@@ -104,10 +107,23 @@ class DistributedModel:
         return force
 
     # Real-time stepping (node): same kernel, state kept here.
-    def reset(self, step_s: float = DEFAULT_STEP_S) -> None:
-        """Return every cell to rest; set the model step (s)."""
-        self._h = _check_step(step_s, "step_s")
-        kernels.rest_cells(self.compiled.vector, self._states, self.weights, self.areas, 0.0)
+    @property
+    def step_s(self) -> float:
+        """Model step of :meth:`step` (s)."""
+        return self._h
+
+    def reset(self) -> float:
+        """Return every cell to rest; return the force (0 N)."""
+        return kernels.rest_cells(self.compiled.vector, self._states, self.weights, self.areas, 0.0)
+
+    def set_parameters(self, params: ParameterSet) -> None:
+        """Validate and apply new per-m^2 values (same model); cell states are kept."""
+        if not params.per_area:
+            raise ParameterError(f"distributed contact needs a per-m^2 parameter set; '{params.name}' is not")
+        compiled = compile_model(self.compiled.model, params, allow_per_area=True)
+        if compiled.state_size != self.compiled.state_size:
+            raise ParameterError("new parameters change the number of branches; reset is required")
+        self.compiled = compiled
 
     def step(self, depth_m: float) -> float:
         """Advance all cells one step to tool depth ``depth_m`` (m); return the force (N)."""

@@ -1,0 +1,13 @@
+# Link preset: intercontinental telesurgery, ~150 ms +- 20 ms one way with bursts of loss
+# (Gilbert-Elliott: ~0.5 % of messages start a burst, bursts last ~5 messages on average).
+/**:
+  ros__parameters:
+    delay_s: 0.150
+    jitter_s: 0.020
+    jitter_distribution: paretonormal
+    jitter_correlation: 0.5
+    ge_p: 0.005
+    ge_r: 0.2
+    ge_loss_good: 0.0
+    ge_loss_bad: 0.8
+    preserve_order: true

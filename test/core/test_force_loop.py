@@ -1,0 +1,96 @@
+"""The node's ROS-free loop: geometry, input extrapolation, catch-up, output limits."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tissue_sim_ros.core import Stepper, parameter_set_named, preset, simulate
+from tissue_sim_ros.core.force_loop import ForceLoop, SurfacePlane
+
+NONLIN = parameter_set_named("takacs-nonlinear")
+
+
+def make_loop(**kw):
+    return ForceLoop(Stepper(preset("wiechert-nonlinear"), NONLIN, 1e-3), 1e-3, **kw)
+
+
+def test_surface_plane_depth():
+    s = SurfacePlane((0.0, 0.0, 0.01), (0.0, 0.0, 2.0))
+    assert s.normal == (0.0, 0.0, 1.0)
+    assert s.depth_m((5.0, -3.0, 0.007)) == pytest.approx(0.003)
+    tilted = SurfacePlane((0, 0, 0), (1, 0, 1))
+    assert tilted.depth_m((-1e-3, 0, -1e-3)) == pytest.approx(math.sqrt(2) * 1e-3)
+    assert tilted.depth_rate((0.0, 0.0, -1.0)) == pytest.approx(1 / math.sqrt(2))
+    with pytest.raises(ValueError, match="normal"):
+        SurfacePlane((0, 0, 0), (0, 0, 0))
+    with pytest.raises(ValueError, match="point_m"):
+        SurfacePlane((0, float("nan"), 0))
+
+
+def test_loop_with_pose_every_step_equals_simulate():
+    loop = make_loop()
+    loop.start(0.0)
+    t = np.arange(0, 3001) * 1e-3
+    depth = np.clip(np.sin(np.pi * t / 3.0) * 4e-3 - 5e-4, -1e-3, None)
+    forces = []
+    for k in range(1, t.size):
+        loop.on_pose(t[k], (0.0, 0.0, -depth[k]))
+        forces.append(loop.tick(t[k]).force_N)
+    ref = simulate(preset("wiechert-nonlinear"), NONLIN, t, depth).force_N[1:]
+    np.testing.assert_allclose(forces, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_late_tick_catches_up_without_drift():
+    loop = make_loop()
+    loop.start(0.0)
+    r = loop.tick(0.0105)
+    assert r.steps == 10 and loop.late_ticks == 1 and loop.caught_up_steps == 9
+    assert loop.model_time_s == pytest.approx(0.010)
+    assert loop.tick(0.0106).steps == 0  # early: nothing due
+    r = loop.tick(0.0111)
+    assert r.steps == 1 and loop.model_time_s == pytest.approx(0.011)
+
+
+def test_stall_resynchronises_instead_of_bursting():
+    loop = make_loop(max_catchup_steps=50)
+    loop.start(0.0)
+    r = loop.tick(2.0)
+    assert r.steps == 50 and r.resynced_steps == 1950
+    assert loop.model_time_s == pytest.approx(2.0)
+
+
+def test_extrapolation_uses_twist_then_pose_difference_and_is_bounded():
+    loop = make_loop(extrapolate_max_s=0.02, twist_fresh_s=0.05)
+    loop.on_pose(0.0, (0, 0, -1e-3))
+    assert loop.depth_at(0.01) == pytest.approx(1e-3)  # no velocity known: hold
+    loop.on_pose(0.01, (0, 0, -2e-3))  # 0.1 m/s into the tissue
+    assert loop.depth_at(0.015) == pytest.approx(2.5e-3)
+    assert loop.depth_at(1.0) == pytest.approx(2e-3 + 0.1 * 0.02)  # horizon
+    loop.on_twist(0.012, (0, 0, 0.05))  # fresh twist wins: moving out at 5 cm/s
+    assert loop.depth_at(0.02) == pytest.approx(2e-3 - 0.05 * 0.01)
+
+
+def test_output_limits():
+    loop = make_loop(max_force_n=0.3)
+    loop.start(0.0)
+    forces = []
+    for k in range(1, 2000):
+        loop.on_pose(k * 1e-3, (0, 0, -min(k * 1e-5, 6e-3)))
+        forces.append(loop.tick(k * 1e-3).force_N)
+    assert max(forces) == 0.3 and min(forces) >= 0.0
+    assert loop.limit(float("nan")) == 0.0 and loop.limit(-1.0) == 0.0
+    assert loop.limit(float("inf")) == 0.3
+
+
+def test_reset():
+    loop = make_loop()
+    loop.start(0.0)
+    for k in range(1, 500):
+        loop.on_pose(k * 1e-3, (0, 0, -3e-3))
+        loop.tick(k * 1e-3)
+    assert loop.force_N > 0
+    loop.reset()
+    assert loop.force_N == 0.0
+    fresh = Stepper(preset("wiechert-nonlinear"), NONLIN, 1e-3)
+    np.testing.assert_array_equal(loop.engine.state(), fresh.state())

@@ -1,0 +1,284 @@
+"""delay_node: emulate a master-slave link on one topic (any message type).
+
+Serialized pass-through: messages are never deserialized. The link decisions (delay,
+jitter, loss, duplication, order) come from tissue_sim_ros.core.latency; this module
+receives bytes, asks the core what to do and publishes the bytes at the release time.
+
+Per-message record on ``~/events`` (std_msgs/Float64MultiArray, labels in its layout):
+``[seq, arrival_s, delay_s (NaN if dropped), dropped, duplicated, overflow]``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import importlib
+import math
+import sys
+import threading
+import time
+
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from ..core.config_files import config_dir, load_ros_parameters
+from ..core.latency import JITTER_DISTRIBUTIONS, LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
+from .ros_params import declare
+
+NODE_NAME = "delay_node"
+EVENT_FIELDS = ("seq", "arrival_s", "delay_s", "dropped", "duplicated", "overflow")
+LINK_PRESETS = ("lan", "intercontinental", "space")
+
+_FLOAT_PARAMS = {  # name: (default, description, lo, hi)
+    "delay_s": (0.0, "constant one-way delay (s)", 0.0, 3600.0),
+    "jitter_s": (0.0, "jitter: half-width (uniform) or standard deviation (s)", 0.0, 3600.0),
+    "jitter_correlation": (0.0, "AR(1) correlation of successive jitter values", 0.0, 0.999),
+    "loss_probability": (0.0, "Bernoulli loss probability", 0.0, 1.0),
+    "loss_correlation": (0.0, "lag-1 correlation of Bernoulli losses", 0.0, 0.999),
+    "ge_p": (0.0, "Gilbert-Elliott: P(good -> bad) per message (0 = off)", 0.0, 1.0),
+    "ge_r": (1.0, "Gilbert-Elliott: P(bad -> good) per message", 0.0, 1.0),
+    "ge_loss_good": (0.0, "Gilbert-Elliott: loss probability in the good state", 0.0, 1.0),
+    "ge_loss_bad": (1.0, "Gilbert-Elliott: loss probability in the bad state", 0.0, 1.0),
+    "duplicate_probability": (0.0, "probability that a message is delivered twice", 0.0, 1.0),
+}
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Name`` (or ``pkg/Name``) -> the Python message class."""
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f"message_type = {type_name!r}; expected 'package/msg/Name'")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError):
+        raise ValueError(f"message type {type_name!r} is not installed (no module {parts[0]}.{parts[1]})") from None
+
+
+def preset_values(name: str) -> dict:
+    """Parameter values of a link preset from config/delay_<name>.yaml."""
+    if name not in LINK_PRESETS:
+        raise ValueError(f"link preset {name!r}; expected one of {', '.join(LINK_PRESETS)}")
+    return load_ros_parameters(config_dir() / f"delay_{name}.yaml")
+
+
+class DelayNode(Node):
+    """One direction of a link: input_topic -> output_topic with emulated latency."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._in = declare(self, "input_topic", "/master/pose", "topic to delay", read_only=True)
+        self._out = declare(self, "output_topic", "/tool/pose", "topic to republish on", read_only=True)
+        self._type_name = declare(self, "message_type", "", "e.g. geometry_msgs/msg/PoseStamped; '' = from graph",
+                                  read_only=True)
+        link_preset = declare(self, "preset", "", f"link preset ({', '.join(LINK_PRESETS)}) for unset values",
+                              read_only=True)
+        defaults = preset_values(link_preset) if link_preset else {}
+        values = {}
+        for name, (default, desc, lo, hi) in _FLOAT_PARAMS.items():
+            values[name] = float(declare(self, name, float(defaults.get(name, default)), desc, lo=lo, hi=hi))
+        values["jitter_distribution"] = declare(
+            self, "jitter_distribution", str(defaults.get("jitter_distribution", "uniform")),
+            f"one of {', '.join(JITTER_DISTRIBUTIONS)}")
+        values["preserve_order"] = bool(declare(self, "preserve_order", bool(defaults.get("preserve_order", True)),
+                                                "no message overtakes an earlier one"))
+        values["seed"] = int(declare(self, "seed", 0, "random seed (same seed, same sequence)", lo=0, hi=2**31 - 1))
+        trace = declare(self, "delay_trace_csv", "", "CSV time_s,delay_s of a measured link, added to delay_s",
+                        read_only=True)
+        if trace:
+            values["trace_times_s"], values["trace_delays_s"] = load_delay_trace(trace)
+        self._use_wall = bool(declare(self, "use_wall_clock", False,
+                                      "release on the wall clock even when use_sim_time is set", read_only=True))
+        self._queue_limit = int(declare(self, "queue_limit", 100000,
+                                        "most messages in flight; beyond it new ones are dropped (tail drop)",
+                                        read_only=True, lo=1, hi=10_000_000))
+        self._values = values
+        self._process = LatencyProcess(LatencyConfig.from_mapping(values))
+        self._lock = threading.Condition()
+        self._heap: list = []
+        self._order = 0
+        self.overflow = 0
+        self.published = 0
+        self._pub = None
+        self._closing = False
+        self._events = self.create_publisher(Float64MultiArray, "~/events", 1000)
+        self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._event_msg = Float64MultiArray()
+        self._event_msg.layout.dim = [MultiArrayDimension(label=",".join(EVENT_FIELDS), size=len(EVENT_FIELDS),
+                                                          stride=len(EVENT_FIELDS))]
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._sim_clock = (not self._use_wall) and self.get_parameter("use_sim_time").value
+        if self._type_name:
+            self._connect(self._type_name)
+        else:
+            self._discover_timer = self.create_timer(0.05, self._discover)
+        self.get_logger().info(
+            f"{self._in} -> {self._out}: delay {values['delay_s'] * 1e3:g} ms, jitter {values['jitter_s'] * 1e3:g} ms "
+            f"({values['jitter_distribution']}), loss {values['loss_probability']:g}, seed {values['seed']}")
+
+    # ----------------------------------------------------------- plumbing
+    def _now_s(self) -> float:
+        if self._use_wall:
+            return time.time()
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _discover(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name == self._in and types:
+                self._discover_timer.cancel()
+                self._connect(types[0])
+                return
+
+    def _connect(self, type_name: str) -> None:
+        msg_type = message_class(type_name)
+        self._type_name = type_name
+        qos = self._publisher_qos()
+        self._pub = self.create_publisher(msg_type, self._out, qos)
+        self.create_subscription(msg_type, self._in, self._on_message, qos, raw=True)
+        if self._sim_clock:
+            self.create_timer(0.0005, self._release_due)
+        else:
+            threading.Thread(target=self._release_loop, name="delay_node-release", daemon=True).start()
+        self.get_logger().info(f"relaying {type_name} {self._in} -> {self._out}")
+
+    def _publisher_qos(self) -> QoSProfile:
+        """The input publisher's QoS (like topic_tools), else sensor data."""
+        infos = self.get_publishers_info_by_topic(self._in)
+        if infos:
+            src = infos[0].qos_profile
+            q = QoSProfile(depth=max(10, src.depth or 10))
+            q.reliability, q.durability = src.reliability, src.durability
+            return q
+        return qos_profile_sensor_data
+
+    # ----------------------------------------------------------- messages
+    def _on_message(self, data: bytes) -> None:
+        arrival = self._now_s()
+        with self._lock:
+            d = self._process.on_message(arrival)
+            overflow = False
+            if not d.dropped:
+                if len(self._heap) + len(d.release_s) > self._queue_limit:
+                    overflow = True
+                    self.overflow += 1
+                else:
+                    for r in d.release_s:
+                        heapq.heappush(self._heap, (r, self._order, data))
+                        self._order += 1
+                    self._lock.notify()
+        ev = self._event_msg
+        ev.data = [float(d.seq), arrival, d.delay_s if not overflow else math.nan,
+                   float(d.dropped or overflow), float(d.duplicated), float(overflow)]
+        self._events.publish(ev)
+
+    def _pop_due(self, now: float) -> list:
+        out = []
+        while self._heap and self._heap[0][0] <= now:
+            out.append(heapq.heappop(self._heap)[2])
+        return out
+
+    def _release_due(self) -> None:
+        with self._lock:
+            due = self._pop_due(self._now_s())
+        for data in due:
+            self._pub.publish(data)
+            self.published += 1
+
+    def _release_loop(self) -> None:
+        """Wall/system clock: sleep until the next release, publish, repeat."""
+        while rclpy.ok(context=self.context) and not self._closing:
+            with self._lock:
+                if not self._heap:
+                    self._lock.wait(timeout=0.1)
+                    continue
+                wait = self._heap[0][0] - self._now_s()
+                if wait > 0:
+                    self._lock.wait(timeout=min(wait, 0.1))
+                    continue
+                due = self._pop_due(self._now_s())
+            for data in due:
+                try:
+                    self._pub.publish(data)
+                except Exception:  # noqa: BLE001 - context shut down under us
+                    return
+                self.published += 1
+
+    def in_flight(self) -> int:
+        with self._lock:
+            return len(self._heap)
+
+    # --------------------------------------------------------- parameters
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {}
+        for p in params:
+            if p.name in _FLOAT_PARAMS:
+                changes[p.name] = float(p.value)
+            elif p.name == "jitter_distribution":
+                changes[p.name] = str(p.value)
+            elif p.name == "preserve_order":
+                changes[p.name] = bool(p.value)
+            elif p.name == "seed":
+                changes[p.name] = int(p.value)
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            cfg = LatencyConfig.from_mapping(dict(self._values, **changes))
+        except LatencyError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            self._values.update(changes)
+            # keep counters and sequence; the new link applies from the next message on
+            process = LatencyProcess(cfg)
+            old = self._process
+            process.seq, process.received, process.dropped = old.seq, old.received, old.dropped
+            process.duplicated, process.released = old.duplicated, old.released
+            process._last_release = old._last_release
+            self._process = process
+        return SetParametersResult(successful=True)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            p = self._process
+            values = {"type": self._type_name or "(waiting for publisher)", "received": p.received,
+                      "dropped": p.dropped, "duplicated": p.duplicated, "overflow": self.overflow,
+                      "in_flight": len(self._heap), "published": self.published}
+        st = DiagnosticStatus(name=f"{self.get_name()}: {self._in} -> {self._out}", hardware_id="tissue_sim_ros",
+                              level=DiagnosticStatus.OK, message="relaying" if self._pub else "waiting")
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag.publish(arr)
+
+    def destroy_node(self) -> None:
+        self._closing = True
+        with self._lock:
+            self._lock.notify_all()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = DelayNode()
+    except (LatencyError, ValueError) as exc:
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

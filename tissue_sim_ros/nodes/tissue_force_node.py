@@ -1,0 +1,275 @@
+"""tissue_force_node: tool pose/twist in, tissue reaction wrench out at rate_hz.
+
+Topics: /tool/pose (PoseStamped), /tool/twist (TwistStamped, optional) ->
+/tissue/wrench (WrenchStamped); /diagnostics (DiagnosticArray); service ~/reset (Trigger).
+All physics is in tissue_sim_ros.core (Stepper / DistributedModel behind a ForceLoop);
+this module converts messages and parameters.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_srvs.srv import Trigger
+
+from ..core import ParameterError, Stepper, compile_model, default_parameters, preset
+from ..core.distributed import DistributedModel, LineIndenter
+from ..core.force_loop import ForceLoop, SurfacePlane
+from ..core.paramfile import load_parameters
+from .ros_params import declare, ns_to_stamp, stamp_to_ns
+
+NODE_NAME = "tissue_force_node"
+LIVE_GEOMETRY = ("surface_point_m", "surface_normal")
+
+
+def _qos(reliability: str) -> QoSProfile:
+    if reliability == "reliable":
+        q = QoSProfile(depth=qos_profile_sensor_data.depth)
+        q.reliability = ReliabilityPolicy.RELIABLE
+        return q
+    if reliability == "best_effort":
+        return qos_profile_sensor_data
+    raise ValueError(f"qos_reliability = {reliability!r}; expected 'best_effort' or 'reliable'")
+
+
+class TissueForceNode(Node):
+    """The 1 kHz tissue: see module docstring and README for topics and parameters."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        rate = declare(self, "rate_hz", 1000.0, "loop and model step rate (Hz)", read_only=True, lo=1.0, hi=20000.0)
+        model_name = declare(self, "model", "wiechert-nonlinear", "model preset", read_only=True)
+        params_spec = declare(self, "params", "takacs-nonlinear",
+                              "parameter set name or YAML file; '' = the preset's defaults", read_only=True)
+        contact = declare(self, "contact", "point", "point | distributed (line indenter, Eq. 10.19-10.20)",
+                          read_only=True)
+        dist_spec = declare(self, "distributed_params", "takacs-specific",
+                            "per-m^2 parameter set or YAML file for contact = distributed", read_only=True)
+        radius = declare(self, "indenter_radius_m", 0.01, "reach rho of the surface deformation (m)",
+                         read_only=True, lo=1e-5, hi=1.0)
+        width = declare(self, "indenter_width_m", 0.025, "contact length along the indenter (m)",
+                        read_only=True, lo=1e-5, hi=1.0)
+        cell = declare(self, "indenter_cell_m", 1e-4, "surface cell edge (m)", read_only=True, lo=1e-6, hi=1e-2)
+        point = declare(self, "surface_point_m", [0.0, 0.0, 0.0], "a point of the undeformed surface (m, pose frame)")
+        normal = declare(self, "surface_normal", [0.0, 0.0, 1.0], "outward surface normal, towards the tool")
+        self._frame_id = declare(self, "frame_id", "", "frame of the wrench; '' = the pose's frame")
+        max_force = declare(self, "max_force_n", 50.0, "output force saturation (N)", lo=1e-6, hi=1e5)
+        extrap = declare(self, "extrapolate_max_s", 0.02, "longest depth extrapolation past the last pose (s)",
+                         lo=0.0, hi=1.0)
+        fresh = declare(self, "twist_fresh_s", 0.05, "a twist older than this is not used (s)", lo=0.0, hi=10.0)
+        catchup = declare(self, "max_catchup_steps", 1000, "most model steps one late tick may run",
+                          read_only=True, lo=1, hi=1_000_000)
+        diag_rate = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics publish rate (Hz)", read_only=True,
+                            lo=0.01, hi=100.0)
+        reliability = declare(self, "qos_reliability", "best_effort", "best_effort (sensor data) | reliable",
+                              read_only=True)
+
+        self._model = preset(model_name)
+        step_s = 1.0 / rate
+        if contact == "point":
+            params = load_parameters(params_spec, self._model) if params_spec else default_parameters(self._model)
+            engine = Stepper(self._model, params, step_s=step_s)
+        elif contact == "distributed":
+            params = load_parameters(dist_spec, self._model)
+            engine = DistributedModel(self._model, params, LineIndenter(radius, width, cell), step_s=step_s)
+        else:
+            raise ValueError(f"parameter contact = {contact!r}; expected 'point' or 'distributed'")
+        self._params = params
+        for p in params:
+            declare(self, f"tissue.{p.name}", float(p.value), f"{p.description} [{p.unit}] (live)",
+                    lo=p.lower, hi=p.upper)
+        self._loop = ForceLoop(engine, step_s, SurfacePlane(tuple(point), tuple(normal)), max_force_n=max_force,
+                               max_catchup_steps=catchup, extrapolate_max_s=extrap, twist_fresh_s=fresh)
+        self._lock = threading.Lock()
+        self._pending: dict = {}
+        self._start_ns: int | None = None
+        self._last_now_ns: int | None = None
+        self._pose_frame = ""
+        self._rejected_inputs = 0
+        self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
+        self._wrench = WrenchStamped()
+
+        qos = _qos(reliability)
+        self._pub = self.create_publisher(WrenchStamped, "/tissue/wrench", qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(PoseStamped, "/tool/pose", self._on_pose, qos)
+        self.create_subscription(TwistStamped, "/tool/twist", self._on_twist, qos)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._timer = self.create_timer(step_s, self._on_tick)
+        self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
+        self.get_logger().info(
+            f"{model_name} with '{params.name}' ({contact} contact) at {rate:g} Hz; "
+            f"/tool/pose -> /tissue/wrench, max {max_force:g} N")
+
+    # ----------------------------------------------------------------- time
+    def _rel_s(self, ns: int) -> float:
+        return (ns - (self._start_ns or 0)) * 1e-9
+
+    def _stamp_s(self, header) -> float:
+        ns = stamp_to_ns(header.stamp)
+        if ns == 0:  # unstamped: use arrival time
+            ns = self.get_clock().now().nanoseconds
+        return self._rel_s(ns)
+
+    # --------------------------------------------------------------- inputs
+    def _finite(self, *values) -> bool:
+        if all(math.isfinite(v) for v in values):
+            return True
+        self._rejected_inputs += 1
+        self.get_logger().warning("rejected tool input with a non-finite value", throttle_duration_sec=1.0)
+        return False
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        if not self._finite(p.x, p.y, p.z):
+            return
+        with self._lock:
+            if self._start_ns is None:
+                return  # loop not started yet: the first tick anchors time
+            self._pose_frame = msg.header.frame_id
+            self._loop.on_pose(self._stamp_s(msg.header), (p.x, p.y, p.z))
+
+    def _on_twist(self, msg: TwistStamped) -> None:
+        v = msg.twist.linear
+        if not self._finite(v.x, v.y, v.z):
+            return
+        with self._lock:
+            if self._start_ns is not None:
+                self._loop.on_twist(self._stamp_s(msg.header), (v.x, v.y, v.z))
+
+    # ----------------------------------------------------------------- loop
+    def _apply_pending(self) -> None:
+        pending, self._pending = self._pending, {}
+        if "params" in pending:
+            self._loop.engine.set_parameters(pending["params"])
+            self._params = pending["params"]
+        if "surface" in pending:
+            self._loop.surface = pending["surface"]
+        for name in ("max_force_n", "extrapolate_max_s", "twist_fresh_s"):
+            if name in pending:
+                setattr(self._loop, name, float(pending[name]))
+        if "frame_id" in pending:
+            self._frame_id = pending["frame_id"]
+        if pending.get("reset"):
+            self._loop.reset()
+
+    def _on_tick(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            if self._start_ns is None or (self._last_now_ns is not None and now_ns < self._last_now_ns):
+                if self._start_ns is not None:
+                    self.get_logger().warning("clock jumped backwards: re-anchoring model time")
+                self._start_ns = now_ns
+                self._loop.start(0.0)
+            self._last_now_ns = now_ns
+            if self._pending:
+                self._apply_pending()
+            r = self._loop.tick(self._rel_s(now_ns))
+            n = self._loop.surface.normal
+            w = self._wrench
+            ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), w.header.stamp)
+            w.header.frame_id = self._frame_id or self._pose_frame
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
+                                                                    r.force_N * n[2])
+        self._pub.publish(w)
+        self._tick_wall_ns.append(time.perf_counter_ns())
+
+    # ------------------------------------------------------------ services
+    def _on_reset(self, request, response):
+        with self._lock:
+            self._pending["reset"] = True
+        response.success = True
+        response.message = "tissue returned to rest"
+        return response
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        tissue = {p.name[len("tissue."):]: p.value for p in params if p.name.startswith("tissue.")}
+        staged: dict = {}
+        try:
+            if tissue:
+                candidate = self._params.with_values({k: float(v) for k, v in tissue.items()})
+                # validates values and the model/parameter match; the swap happens between steps
+                compile_model(self._model, candidate, allow_per_area=candidate.per_area)
+                staged["params"] = candidate
+            geometry = {p.name: list(p.value) for p in params if p.name in LIVE_GEOMETRY}
+            if geometry:
+                surface = self._loop.surface
+                point = geometry.get("surface_point_m", list(surface.point_m))
+                normal = geometry.get("surface_normal", list(surface.normal))
+                staged["surface"] = SurfacePlane(tuple(point), tuple(normal))
+            for p in params:
+                if p.name in ("max_force_n", "extrapolate_max_s", "twist_fresh_s", "frame_id"):
+                    staged[p.name] = p.value
+        except (ParameterError, ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            self._pending.update(staged)
+        return SetParametersResult(successful=True)
+
+    # --------------------------------------------------------- diagnostics
+    def loop_stats(self) -> dict:
+        """Measured tick rate (Hz) and period error (us) over the recent ticks, and loop counters."""
+        ticks = np.array(self._tick_wall_ns, dtype=np.int64)
+        out = {"ticks": self._loop.ticks, "steps": self._loop.steps, "late_ticks": self._loop.late_ticks,
+               "caught_up_steps": self._loop.caught_up_steps, "resynced_steps": self._loop.resynced_steps,
+               "rejected_inputs": self._rejected_inputs}
+        if ticks.size > 2:
+            periods = np.diff(ticks) * 1e-9
+            out["rate_hz"] = float(1.0 / periods.mean())
+            err = np.abs(periods - self._loop.step_s) * 1e6
+            out["period_error_p50_us"] = float(np.percentile(err, 50))
+            out["period_error_p99_us"] = float(np.percentile(err, 99))
+        return out
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            stats = self.loop_stats()
+            now_s = self._rel_s(self.get_clock().now().nanoseconds)
+            age = self._loop.input_age_s(now_s)
+            contact = bool(getattr(self._loop.engine, "in_contact", self._loop.force_N > 0.0))
+            force = self._loop.force_N
+        st = DiagnosticStatus(name=f"{self.get_name()}: loop", hardware_id="tissue_sim_ros")
+        stale = not math.isfinite(age) or age > 0.5
+        st.level = DiagnosticStatus.WARN if stale else DiagnosticStatus.OK
+        st.message = "no recent tool pose" if stale else "running"
+        values = dict(stats, input_age_s=age, in_contact=contact, force_N=force, model=self._model.name,
+                      params=self._params.name)
+        st.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = TissueForceNode()
+    except (ParameterError, ValueError, KeyError) as exc:
+        print(f"{NODE_NAME}: error: {exc.args[0] if isinstance(exc, KeyError) else exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
