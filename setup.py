@@ -30,7 +30,7 @@ setup(
     install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml", "matplotlib"],
     extras_require={
         "ros": ROS_WHEELS,
-        "test": ["pytest", "hypothesis"],
+        "test": ["pytest", "hypothesis", "colcon-core", "colcon-ros", "colcon-python-setup-py"],
     },
     zip_safe=True,
     maintainer="tissue_sim_ros developers",

@@ -2,6 +2,10 @@
 
 import os
 
+# ROS tests talk over loopback only, on a domain of their own.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
+
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(

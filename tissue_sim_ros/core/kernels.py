@@ -41,6 +41,8 @@ EXP_ARG_MAX = 40.0
 DELTA_MAX = 0.02
 SUBSTEPS_MAX = 4096
 ROOT_ITER_MAX = 200
+# Free-surface probe below the last surface position (m): more than a surface moves in a step.
+FREE_PROBE_M = 1e-5
 
 P_HEAD = 4  # ne, nb, c, bonded
 STATE_X0 = 0
@@ -164,25 +166,45 @@ def _commit(s, nb, x_end, contact):
 def step(p, s, depth_m, h):
     """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
     nb = int(p[1])
-    f = _trial_force(p, s, depth_m, h)
-    if f >= 0.0 or p[3] != 0.0:
-        _commit(s, nb, depth_m, 1.0)
-        return f
-    # Free surface: find X > depth_m with F(X) = 0 (F increases with X): Illinois method.
-    lo, f_lo = depth_m, f
-    hi = max(s[STATE_X0], depth_m)
-    f_hi = _trial_force(p, s, hi, h)
-    span = max(abs(hi - depth_m), 1e-9)
-    it = 0
-    while f_hi < 0.0 and it < ROOT_ITER_MAX:
-        lo, f_lo = hi, f_hi
-        hi = hi + span
-        span *= 2.0
+    x_prev = s[STATE_X0]
+    have_hi = False
+    hi, f_hi = x_prev, 0.0
+    if p[3] != 0.0 or depth_m >= x_prev - FREE_PROBE_M:
+        f = _trial_force(p, s, depth_m, h)
+        if f >= 0.0 or p[3] != 0.0:
+            _commit(s, nb, depth_m, 1.0)
+            return f
+        lo, f_lo = depth_m, f
+    else:
+        # Tool well above the last surface: probe just below the surface, not at the tool,
+        # so no trial runs at an absurd surface speed. F increases with X, hence
+        # F(probe) < 0 already proves the tool is off the surface.
+        lo = x_prev - FREE_PROBE_M
+        f_lo = _trial_force(p, s, lo, h)
+        span = FREE_PROBE_M
+        while f_lo >= 0.0:  # the surface sank faster than the probe: walk down towards the tool
+            have_hi, hi, f_hi = True, lo, f_lo
+            span *= 2.0
+            lo = max(depth_m, lo - span)
+            f_lo = _trial_force(p, s, lo, h)
+            if lo == depth_m and f_lo >= 0.0:
+                _commit(s, nb, depth_m, 1.0)
+                return f_lo
+    # Free surface: bracket the root of F(X) = 0 above lo, then Illinois false position.
+    if not have_hi:
+        hi = max(x_prev, lo)
         f_hi = _trial_force(p, s, hi, h)
-        it += 1
+        span = max(abs(hi - lo), 1e-9)
+        it = 0
+        while f_hi < 0.0 and it < ROOT_ITER_MAX:
+            lo, f_lo = hi, f_hi
+            hi = hi + span
+            span *= 2.0
+            f_hi = _trial_force(p, s, hi, h)
+            it += 1
     side = 0
     for _ in range(ROOT_ITER_MAX):
-        if hi - lo <= 1e-15 + 1e-13 * abs(hi):
+        if f_hi == 0.0 or hi - lo <= 1e-15 + 1e-13 * abs(hi):
             break
         x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         if not (lo < x < hi):
@@ -198,8 +220,6 @@ def step(p, s, depth_m, h):
             if side == 1:
                 f_lo *= 0.5
             side = 1
-            if fx == 0.0:
-                break
     _trial_force(p, s, hi, h)
     _commit(s, nb, hi, 0.0)
     return 0.0

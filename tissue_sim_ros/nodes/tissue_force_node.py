@@ -178,6 +178,8 @@ class TissueForceNode(Node):
             if self._pending:
                 self._apply_pending()
             r = self._loop.tick(self._rel_s(now_ns))
+            if r.steps == 0:
+                return  # an early tick: no new model time, nothing new to publish
             n = self._loop.surface.normal
             w = self._wrench
             ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), w.header.stamp)

@@ -1,0 +1,49 @@
+"""Launch-free ROS 2 test helpers: in-process contexts and spinning until a condition holds."""
+
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="ROS 2 tests need rclpy (the ros extra, Python 3.11)")
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+
+@pytest.fixture
+def ros():
+    """A fresh rclpy Context with an executor; nodes added with ``ros.add(node)``."""
+
+    class Ros:
+        def __init__(self):
+            self.context = Context()
+            rclpy.init(context=self.context)
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.nodes = []
+
+        def add(self, node):
+            self.nodes.append(node)
+            self.executor.add_node(node)
+            return node
+
+        def node(self, name):
+            return self.add(rclpy.create_node(name, context=self.context))
+
+        def spin_until(self, cond, timeout_s=5.0, step_s=0.001):
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end:
+                if cond():
+                    return True
+                self.executor.spin_once(timeout_sec=step_s)
+            return cond()
+
+        def spin_for(self, seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.0005)
+
+    r = Ros()
+    yield r
+    r.executor.shutdown()
+    for n in r.nodes:
+        n.destroy_node()
+    rclpy.try_shutdown(context=r.context)

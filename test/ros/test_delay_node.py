@@ -1,0 +1,80 @@
+"""delay_node in-process: serialized pass-through, applied delays = the core's seeded sequence,
+order policy, loss 0 % / 100 %, type discovery from the graph."""
+
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Float64MultiArray
+
+from tissue_sim_ros.core.latency import LatencyConfig, LatencyProcess
+from tissue_sim_ros.nodes.delay_node import EVENT_FIELDS, DelayNode
+
+
+def run_link(ros, params, n=200, rate_hz=200.0, settle_s=0.4, type_given=True):
+    overrides = [Parameter("input_topic", value="/master/pose"), Parameter("output_topic", value="/slave/pose")]
+    if type_given:
+        overrides.append(Parameter("message_type", value="geometry_msgs/msg/PoseStamped"))
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    probe = ros.node("probe")
+    reliable = QoSProfile(depth=1000)
+    pub = probe.create_publisher(PoseStamped, "/master/pose", reliable)
+    node = ros.add(DelayNode(context=ros.context, parameter_overrides=overrides))
+    out, events = [], []
+    probe.create_subscription(PoseStamped, "/slave/pose", lambda m: out.append((time.monotonic(), m)), reliable)
+    probe.create_subscription(Float64MultiArray, "/delay_node/events", lambda m: events.append(list(m.data)), 1000)
+    assert ros.spin_until(lambda: node._pub is not None and node._pub.get_subscription_count() > 0
+                          and pub.get_subscription_count() > 0, 5.0)
+    ros.spin_for(0.2)
+    sent = []
+    for i in range(n):
+        m = PoseStamped()
+        m.header.frame_id = f"seq{i}"
+        m.pose.position.x = float(i)
+        m.pose.orientation.w = 1.0
+        pub.publish(m)
+        sent.append((time.monotonic(), m))
+        ros.spin_for(1.0 / rate_hz)
+    ros.spin_for(settle_s)
+    return node, sent, out, events
+
+
+def test_delays_are_the_seeded_core_sequence_and_messages_pass_unchanged(ros):
+    params = dict(delay_s=0.05, jitter_s=0.005, jitter_distribution="normal", preserve_order=False, seed=7)
+    node, sent, out, events = run_link(ros, params)
+    assert len(events) == len(sent) and len(out) == len(sent)
+    ev = np.array(events)
+    assert EVENT_FIELDS[2] == "delay_s"
+    ref = LatencyProcess(LatencyConfig(**params))
+    expected = [ref.on_message(a).delay_s for a in ev[:, 1]]
+    np.testing.assert_allclose(ev[:, 2], expected, rtol=0, atol=1e-12)
+    assert np.std(ev[:, 2]) == pytest.approx(0.005, rel=0.3)
+    # every message arrives once, bit-identical
+    by_seq = {m.header.frame_id: m for _, m in out}
+    assert set(by_seq) == {m.header.frame_id for _, m in sent}
+    assert all(by_seq[m.header.frame_id] == m for _, m in sent)
+    # observed latency tracks the applied one (functional check, generous bound)
+    sent_t = {m.header.frame_id: t for t, m in sent}
+    seen = np.array([t - sent_t[m.header.frame_id] for t, m in out])
+    applied = np.array([ev[int(m.pose.position.x), 2] for _, m in out])
+    assert np.median(np.abs(seen - applied)) < 0.005
+
+
+def test_preserve_order_with_large_jitter(ros):
+    _, sent, out, events = run_link(ros, dict(delay_s=0.03, jitter_s=0.02, jitter_distribution="uniform", seed=3),
+                                    n=150, type_given=False)
+    seqs = [int(m.pose.position.x) for _, m in out]
+    assert seqs == sorted(seqs) and len(seqs) == len(sent)
+
+
+@pytest.mark.parametrize("loss", [0.0, 1.0])
+def test_loss_zero_and_total(ros, loss):
+    node, sent, out, events = run_link(ros, dict(delay_s=0.01, loss_probability=loss), n=100, settle_s=0.2)
+    assert len(events) == 100
+    dropped = sum(e[3] for e in events)
+    assert dropped == (100 if loss == 1.0 else 0)
+    assert len(out) == 100 - dropped
+    assert node._process.dropped == dropped and node.in_flight() == 0
