@@ -10,6 +10,7 @@ Per-message record on ``~/events`` (std_msgs/Float64MultiArray, labels in its la
 
 from __future__ import annotations
 
+import collections
 import heapq
 import importlib
 import math
@@ -17,12 +18,13 @@ import sys
 import threading
 import time
 
+import numpy as np
 import rclpy
 import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.config_files import config_dir, load_ros_parameters
@@ -97,11 +99,14 @@ class DelayNode(Node):
         self._queue_limit = int(declare(self, "queue_limit", 100000,
                                         "most messages in flight; beyond it new ones are dropped (tail drop)",
                                         read_only=True, lo=1, hi=10_000_000))
+        self._qos_mode = declare(self, "qos_reliability", "auto",
+                                 "auto (copy the input publisher) | reliable | best_effort", read_only=True)
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
         self._lock = threading.Condition()
         self._heap: list = []
         self._order = 0
+        self._lateness_s: collections.deque = collections.deque(maxlen=20000)
         self.overflow = 0
         self.published = 0
         self._pub = None
@@ -138,24 +143,36 @@ class DelayNode(Node):
     def _connect(self, type_name: str) -> None:
         msg_type = message_class(type_name)
         self._type_name = type_name
-        qos = self._publisher_qos()
-        self._pub = self.create_publisher(msg_type, self._out, qos)
-        self.create_subscription(msg_type, self._in, self._on_message, qos, raw=True)
+        sub_qos, pub_qos = self._qos_pair()
+        self._pub = self.create_publisher(msg_type, self._out, pub_qos)
+        self.create_subscription(msg_type, self._in, self._on_message, sub_qos, raw=True)
         if self._sim_clock:
             self.create_timer(0.0005, self._release_due)
         else:
             threading.Thread(target=self._release_loop, name="delay_node-release", daemon=True).start()
         self.get_logger().info(f"relaying {type_name} {self._in} -> {self._out}")
 
-    def _publisher_qos(self) -> QoSProfile:
-        """The input publisher's QoS (like topic_tools), else sensor data."""
-        infos = self.get_publishers_info_by_topic(self._in)
+    def _qos_pair(self) -> tuple[QoSProfile, QoSProfile]:
+        """(subscription, publication) QoS.
+
+        ``auto``: copy the input publisher's reliability and durability when one is on the
+        graph (like topic_tools); with none yet, subscribe best-effort (matches any
+        publisher) and publish reliable (matches any subscriber).
+        """
+        depth = max(10, min(self._queue_limit, 1000))
+        sub, pub = QoSProfile(depth=depth), QoSProfile(depth=depth)
+        mode = self._qos_mode
+        infos = self.get_publishers_info_by_topic(self._in) if mode == "auto" else []
         if infos:
             src = infos[0].qos_profile
-            q = QoSProfile(depth=max(10, src.depth or 10))
-            q.reliability, q.durability = src.reliability, src.durability
-            return q
-        return qos_profile_sensor_data
+            for q in (sub, pub):
+                q.reliability, q.durability = src.reliability, src.durability
+        elif mode in ("auto", "best_effort"):
+            sub.reliability = ReliabilityPolicy.BEST_EFFORT
+            pub.reliability = ReliabilityPolicy.BEST_EFFORT if mode == "best_effort" else ReliabilityPolicy.RELIABLE
+        elif mode != "reliable":
+            raise ValueError(f"qos_reliability = {mode!r}; expected auto, reliable or best_effort")
+        return sub, pub
 
     # ----------------------------------------------------------- messages
     def _on_message(self, data: bytes) -> None:
@@ -178,9 +195,12 @@ class DelayNode(Node):
         self._events.publish(ev)
 
     def _pop_due(self, now: float) -> list:
+        """Messages whose release time has come; records how late each is released."""
         out = []
         while self._heap and self._heap[0][0] <= now:
-            out.append(heapq.heappop(self._heap)[2])
+            release, _, data = heapq.heappop(self._heap)
+            self._lateness_s.append(now - release)
+            out.append(data)
         return out
 
     def _release_due(self) -> None:
@@ -248,6 +268,10 @@ class DelayNode(Node):
             values = {"type": self._type_name or "(waiting for publisher)", "received": p.received,
                       "dropped": p.dropped, "duplicated": p.duplicated, "overflow": self.overflow,
                       "in_flight": len(self._heap), "published": self.published}
+            late = np.array(self._lateness_s) * 1e6
+        if late.size:
+            values["release_lateness_p50_us"] = f"{np.percentile(late, 50):.1f}"
+            values["release_lateness_p99_us"] = f"{np.percentile(late, 99):.1f}"
         st = DiagnosticStatus(name=f"{self.get_name()}: {self._in} -> {self._out}", hardware_id="tissue_sim_ros",
                               level=DiagnosticStatus.OK, message="relaying" if self._pub else "waiting")
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
