@@ -78,3 +78,42 @@ def test_loss_zero_and_total(ros, loss):
     assert dropped == (100 if loss == 1.0 else 0)
     assert len(out) == 100 - dropped
     assert node._process.dropped == dropped and node.in_flight() == 0
+
+
+def test_sim_time_release_and_trace(ros, tmp_path):
+    """With use_sim_time the release follows /clock; a trace CSV adds to delay_s."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    trace = tmp_path / "link.csv"
+    trace.write_text("time_s,delay_s\n0,0.2\n100,0.2\n")
+    node = ros.add(DelayNode(context=ros.context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("input_topic", value="/a"), Parameter("output_topic", value="/b"),
+        Parameter("message_type", value="geometry_msgs/msg/PoseStamped"), Parameter("delay_s", value=0.1),
+        Parameter("delay_trace_csv", value=str(trace))]))
+    probe = ros.node("probe")
+    q = QoSProfile(depth=10)
+    clock = probe.create_publisher(Clock, "/clock", 10)
+    pub = probe.create_publisher(PoseStamped, "/a", q)
+    out = []
+    probe.create_subscription(PoseStamped, "/b", out.append, q)
+    assert ros.spin_until(lambda: node._pub.get_subscription_count() > 0 and pub.get_subscription_count() > 0, 5.0)
+    clock.publish(Clock(clock=Time(sec=10)))
+    ros.spin_for(0.2)
+    pub.publish(PoseStamped())
+    ros.spin_until(lambda: node._process.received == 1, 2.0)
+    clock.publish(Clock(clock=Time(sec=10, nanosec=290_000_000)))  # 0.29 s: not yet (0.1 + 0.2)
+    ros.spin_for(0.3)
+    assert out == []
+    clock.publish(Clock(clock=Time(sec=10, nanosec=310_000_000)))
+    assert ros.spin_until(lambda: len(out) == 1, 2.0)
+
+
+@pytest.mark.parametrize("name", ["lan", "intercontinental", "space"])
+def test_link_presets_are_valid(name):
+    from tissue_sim_ros.nodes.delay_node import preset_values
+
+    values = preset_values(name)
+    cfg = LatencyConfig.from_mapping(values)
+    expect = {"lan": 0.001, "intercontinental": 0.150, "space": 2.0}[name]
+    assert cfg.delay_s == expect

@@ -99,3 +99,21 @@ def test_reset_service_and_diagnostics(ros):
     assert ros.spin_until(lambda: len(diags) > 0, 3.0)
     keys = {kv.key for kv in diags[-1].status[0].values}
     assert {"rate_hz", "late_ticks", "caught_up_steps", "input_age_s", "in_contact"} <= keys
+
+
+def test_distributed_contact_node(ros):
+    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
+        Parameter("contact", value="distributed"), Parameter("indenter_radius_m", value=0.005)]))
+    probe = ros.node("probe")
+    pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    pose = PoseStamped()
+    pose.pose.position.z = -4e-3
+
+    def press():
+        pub.publish(pose)
+        return node._loop.force_N > 0.05
+
+    assert ros.spin_until(press, 5.0)
+    assert node._params.per_area and node._loop.engine.n_cells == 50
+    bad = node.set_parameters([Parameter("tissue.k0", value=-5.0)])[0]
+    assert not bad.successful
