@@ -183,25 +183,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration-s", type=float, default=60.0)
     ap.add_argument("--json")
+    ap.add_argument("--only", choices=("force", "delay"), help="run one of the two benchmarks")
     args = ap.parse_args()
     rclpy.init()
     try:
         res = {"ros_domain_id": os.environ["ROS_DOMAIN_ID"]}
-        print("tissue_force_node, cross-process:")
-        f = res["tissue_force_node"] = bench_force_node(args.duration_s)
-        print(f"  rate {f['rate_hz']:.1f} Hz (node {f['node_rate_hz']:.1f} Hz); period error at the node "
-              f"p50 {f['node_period_error_us']['p50']:.0f} us p99 {f['node_period_error_us']['p99']:.0f} us "
-              f"(goal p99 <= 100 us); at the subscriber p50 {f['arrival_period_error_us']['p50']:.0f} us "
-              f"p99 {f['arrival_period_error_us']['p99']:.0f} us max {f['arrival_period_error_us']['max']:.0f} us")
-        print(f"  late ticks {f['late_ticks']}, caught-up steps {f['caught_up_steps']}, resynced {f['resynced_steps']}; "
-              f"CPU {f['cpu_percent']:.0f} %; pose->wrench latency p50 {f['pose_to_wrench_latency_ms']['p50']:.2f} ms "
-              f"p99 {f['pose_to_wrench_latency_ms']['p99']:.2f} ms (goal p99 <= 1.5 ms)")
-        print("delay_node, 1 kHz input, 50 ms:")
-        d = res["delay_node"] = bench_delay_node(min(args.duration_s, 30.0))
-        print(f"  received {d['received']}/{d['sent']}; at the node |applied - requested| p50 "
-              f"{d['node_release_lateness_us']['p50']:.0f} us p99 {d['node_release_lateness_us']['p99']:.0f} us "
-              f"(goal p99 <= 300 us); end to end p50 {d['abs_error_ms']['p50']:.3f} ms p99 {d['abs_error_ms']['p99']:.3f} ms "
-              f"max {d['abs_error_ms']['max']:.3f} ms; CPU {d['cpu_percent']:.0f} %")
+        if args.only != "delay":
+            print("tissue_force_node, cross-process:")
+            f = res["tissue_force_node"] = bench_force_node(args.duration_s)
+            print(f"  rate {f['rate_hz']:.1f} Hz (node {f['node_rate_hz']:.1f} Hz); period error at the node "
+                  f"p50 {f['node_period_error_us']['p50']:.0f} us p99 {f['node_period_error_us']['p99']:.0f} us "
+                  f"(goal p99 <= 100 us); at the subscriber p50 {f['arrival_period_error_us']['p50']:.0f} us "
+                  f"p99 {f['arrival_period_error_us']['p99']:.0f} us max {f['arrival_period_error_us']['max']:.0f} us")
+            print(f"  late ticks {f['late_ticks']}, caught-up steps {f['caught_up_steps']}, resynced {f['resynced_steps']}; "
+                  f"CPU {f['cpu_percent']:.0f} %; pose->wrench latency p50 {f['pose_to_wrench_latency_ms']['p50']:.2f} ms "
+                  f"p99 {f['pose_to_wrench_latency_ms']['p99']:.2f} ms (goal p99 <= 1.5 ms)")
+        if args.only != "force":
+            print("delay_node, 1 kHz input, 50 ms:")
+            d = res["delay_node"] = bench_delay_node(min(args.duration_s, 30.0))
+            print(f"  received {d['received']}/{d['sent']}; at the node |applied - requested| p50 "
+                  f"{d['node_release_lateness_us']['p50']:.0f} us p99 {d['node_release_lateness_us']['p99']:.0f} us "
+                  f"(goal p99 <= 300 us); end to end p50 {d['abs_error_ms']['p50']:.3f} ms p99 {d['abs_error_ms']['p99']:.3f} ms "
+                  f"max {d['abs_error_ms']['max']:.3f} ms; CPU {d['cpu_percent']:.0f} %")
     finally:
         rclpy.try_shutdown()
     if args.json:

@@ -34,6 +34,7 @@ from .ros_params import declare
 NODE_NAME = "delay_node"
 EVENT_FIELDS = ("seq", "arrival_s", "delay_s", "dropped", "duplicated", "overflow")
 LINK_PRESETS = ("lan", "intercontinental", "space")
+RELEASE_SPIN_S = 1e-3  # before a release, stop waiting on the condition and sleep in 50 us slices
 
 _FLOAT_PARAMS = {  # name: (default, description, lo, hi)
     "delay_s": (0.0, "constant one-way delay (s)", 0.0, 3600.0),
@@ -149,6 +150,9 @@ class DelayNode(Node):
         if self._sim_clock:
             self.create_timer(0.0005, self._release_due)
         else:
+            # the release thread shares the GIL with the executor: hand it over every 100 us
+            # (default 5 ms) so a due release is not held behind a message callback
+            sys.setswitchinterval(min(sys.getswitchinterval(), 1e-4))
             threading.Thread(target=self._release_loop, name="delay_node-release", daemon=True).start()
         self.get_logger().info(f"relaying {type_name} {self._in} -> {self._out}")
 
@@ -211,16 +215,24 @@ class DelayNode(Node):
             self.published += 1
 
     def _release_loop(self) -> None:
-        """Wall/system clock: sleep until the next release, publish, repeat."""
+        """Wall/system clock: sleep until the next release, publish, repeat.
+
+        Condition.wait wakes up late by 0.1-1 ms under load, so it is used only until
+        RELEASE_SPIN_S before the release; the rest is short sleeps.
+        """
         while rclpy.ok(context=self.context) and not self._closing:
             with self._lock:
                 if not self._heap:
                     self._lock.wait(timeout=0.1)
                     continue
                 wait = self._heap[0][0] - self._now_s()
-                if wait > 0:
-                    self._lock.wait(timeout=min(wait, 0.1))
+                if wait > RELEASE_SPIN_S:
+                    self._lock.wait(timeout=min(wait - RELEASE_SPIN_S, 0.1))
                     continue
+            while wait > 0.0:
+                time.sleep(min(wait, 5e-5))
+                wait = self._heap[0][0] - self._now_s() if self._heap else 0.0
+            with self._lock:
                 due = self._pop_due(self._now_s())
             for data in due:
                 try:
