@@ -25,9 +25,10 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
     ],
-    package_data={PACKAGE: ["data/*.csv", "data/*.md"]},
+    package_data={PACKAGE: ["data/*.csv", "data/*.md", "core/msgdefs.json"]},
     python_requires=">=3.10",
-    install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml", "matplotlib"],
+    install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml", "matplotlib", "mcap", "mcap-ros2-support",
+                      "zstandard"],
     extras_require={
         "ros": ROS_WHEELS,
         "test": ["pytest", "hypothesis", "colcon-core", "colcon-ros", "colcon-python-setup-py"],
