@@ -168,6 +168,7 @@ class BagWriter:
         """Write the final metadata record, the summary and metadata.yaml; return the bag dir."""
         if self._closed:
             return self.directory
+        self._writer.flush()  # last chunk first: rosbag2 puts the final metadata after all chunks
         self._writer.add_metadata("rosbag2", {"serialized_metadata": self._serialized(final=True)})
         self._writer.finish()
         self._fh.close()

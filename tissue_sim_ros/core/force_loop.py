@@ -135,11 +135,13 @@ class ForceLoop:
         self._prev_pose: tuple[float, float] | None = None
         self._twist: tuple[float, float] | None = None  # (stamp_s, depth rate m/s)
         self.last_input_s: float | None = None
+        self.poses = 0  # tool poses received
 
     # ------------------------------------------------------------------ inputs
     def on_pose(self, stamp_s: float, position_m) -> float:
         """A tool position sample; returns its depth (m)."""
         d = self.surface.depth_m(position_m)
+        self.poses += 1
         self._prev_pose, self._pose = self._pose, (float(stamp_s), d)
         self.last_input_s = float(stamp_s)
         return d
