@@ -13,15 +13,29 @@ from .core.simulate import DEFAULT_STEP_S, InputError
 USER_ERRORS = (DataError, ParameterError, InputError, BagError, KeyError, ValueError, OSError)
 
 
+def _is_bag(path: str) -> bool:
+    from pathlib import Path
+
+    p = Path(path)
+    return p.suffix == ".mcap" or (p.is_dir() and (any(p.glob("*.mcap")) or (p / "metadata.yaml").exists()))
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .core import default_parameters, preset, simulate
     from .core.paramfile import load_parameters
 
     model = preset(args.model)
     params = load_parameters(args.params, model) if args.params else default_parameters(model)
-    t, depth, _ = read_trajectory_csv(args.input)
+    columns = {}
+    if _is_bag(args.input):  # a measurement bag: tool pose + measured wrench, like a measurement CSV
+        from .core.replay import read_measurement_bag
+
+        t, depth, measured = read_measurement_bag(args.input)
+        columns["measured_force_N"] = measured
+    else:
+        t, depth, _ = read_trajectory_csv(args.input)
     res = simulate(model, params, t, depth, max_step_s=args.max_step_s)
-    write_csv(args.out, {"time_s": t, "depth_m": depth, "force_N": res.force_N})
+    write_csv(args.out, {"time_s": t, "depth_m": depth, "force_N": res.force_N, **columns})
     if not args.quiet:
         print(f"{args.out}: {t.size} samples, {model.name} with '{params.name}', peak force "
               f"{res.force_N.max():.6g} N")
@@ -107,7 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="force for a depth history (CSV time_s,depth_m -> + force_N)")
     s.add_argument("--model", default="wiechert-nonlinear", help=f"preset: {', '.join(PRESET_NAMES)}")
     s.add_argument("--params", help=f"parameter set ({', '.join(PARAMETER_SET_NAMES)}) or YAML file")
-    s.add_argument("--input", required=True, help="CSV with columns time_s,depth_m (or time_ms, depth_mm)")
+    s.add_argument("--input", required=True,
+                   help="CSV with columns time_s,depth_m (or time_ms, depth_mm), or a measurement bag "
+                        "(/tool/pose + /tissue/wrench)")
     s.add_argument("--out", required=True, help="output CSV: time_s,depth_m,force_N")
     s.add_argument("--max-step-s", type=float, default=DEFAULT_STEP_S, help="largest model step (s)")
     s.add_argument("--quiet", action="store_true")

@@ -76,3 +76,15 @@ def test_demo_runs_and_writes_plots(tmp_path):
         assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     assert "worst deviation from the independent integration" in r.stdout
     assert "takacs-nonlinear   step-hold 4 mm, 60 s" in r.stdout
+
+
+def test_simulate_accepts_a_measurement_bag(tmp_path):
+    from pathlib import Path
+
+    bag = Path(__file__).resolve().parents[1] / "data" / "golden" / "ramp"
+    out = tmp_path / "o.csv"
+    r = run(["simulate", "--input", str(bag), "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    tab = read_csv_columns(out, ("time", "depth", "force"))
+    assert tab.columns["depth"].max() > 4e-3 and tab.columns["force"].max() > 1.0
+    assert "measured_force_N" in out.read_text().splitlines()[0]
