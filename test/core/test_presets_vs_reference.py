@@ -61,3 +61,30 @@ def test_nonlinear_stepper_error_is_stated():
         ref = reference_parallel(compiled, proto, t[sel])
         err = np.max(np.abs(res.force_N[sel] - ref)) / ref.max()
         assert err < 1e-5, f"{proto.name}: {err:.2e}"
+
+
+@pytest.mark.parametrize("n_rate", [0.5, 1.0, 1.6])
+def test_onset_spring_and_power_law_dashpots_match_reference(n_rate):
+    """The effect elements: gated quadratic stiffening and power-law dashpots, vs solve_ivp."""
+    from tissue_sim_ros.core.elements import Damper, OnsetSpring, Parallel, Series, Spring
+    from tissue_sim_ros.core.models import Model, template_parameter
+    from tissue_sim_ros.core.params import parameter_set
+
+    model = Model("test", Parallel(Spring("k0", "kappa0"), OnsetSpring("klat", "xlat"),
+                                   Series(Spring("k1", "kappa1"), Damper("b1", "nrate")),
+                                   Series(Spring("k2"), Damper("b2", "nrate"))))
+    vals = {"k0": 2.0, "kappa0": 900.0, "klat": 4e4, "xlat": 2.5e-3, "k1": 5.0, "kappa1": 600.0, "b1": 300.0,
+            "nrate": n_rate, "k2": 20.0, "b2": 40.0}
+    params = parameter_set("t", [template_parameter(k, v, False) for k, v in vals.items()])
+    compiled = compile_model(model, params)
+    for proto in (P.ramp(5e-3, 4e-3), P.step_hold(3.5e-3, 3.0, rise_s=0.05), P.palpation(hold_s=0.5)):
+        t, depth = proto.sample(1000.0)
+        res = simulate(compiled, None, t, depth)
+        sel = slice(1, None, 20)
+        ref = reference_parallel(compiled, proto, t[sel], rtol=1e-7)
+        err = np.max(np.abs(res.force_N[sel] - ref)) / ref.max()
+        assert err < 1e-3, f"{proto.name}, n = {n_rate}: {err:.2e}"
+    # the onset element adds nothing below its onset
+    low = simulate(compiled, None, [0.0, 1.0], [0.0, 2e-3]).force_N[-1]
+    no_lat = compile_model(model, params.with_values({"klat": 0.0}))
+    assert low == pytest.approx(simulate(no_lat, None, [0.0, 1.0], [0.0, 2e-3]).force_N[-1], rel=1e-12)

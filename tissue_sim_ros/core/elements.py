@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Union
 
-__all__ = ["Spring", "Damper", "Parallel", "Series", "Element", "parameter_names", "describe"]
+__all__ = ["Spring", "Damper", "OnsetSpring", "Parallel", "Series", "Element", "parameter_names", "describe"]
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,26 @@ class Spring:
 
 @dataclass(frozen=True)
 class Damper:
-    """Linear dashpot with damping parameter ``b`` (N*s/m)."""
+    """Dashpot with damping parameter ``b`` (N*s/m).
+
+    Linear when ``exponent`` is None; else a power law ``f = b v_ref (|v|/v_ref)^n sign(v)``
+    with ``n`` the named exponent parameter and v_ref = 1 mm/s (so b keeps its units and is
+    the linear damping at 1 mm/s).
+    """
 
     b: str
+    exponent: str | None = None
+
+
+@dataclass(frozen=True)
+class OnsetSpring:
+    """Stiffening that sets in at a depth: ``f = k (x - onset)^2`` for x > onset, else 0.
+
+    ``k`` in N/m^2, ``onset`` in m (lateral tension beyond an onset depth, seed Fig. 10.15 B).
+    """
+
+    k: str
+    onset: str
 
 
 @dataclass(frozen=True)
@@ -61,15 +78,16 @@ class Series:
         object.__setattr__(self, "children", tuple(children))
 
 
-Element = Union[Spring, Damper, Parallel, Series]
+Element = Union[Spring, Damper, OnsetSpring, Parallel, Series]
 
 
 def _check_children(kind: str, children: tuple) -> None:
     if len(children) < 2:
         raise ValueError(f"{kind} needs at least two elements, got {len(children)}")
     for c in children:
-        if not isinstance(c, (Spring, Damper, Parallel, Series)):
-            raise TypeError(f"{kind} element must be Spring, Damper, Parallel or Series, got {type(c).__name__}")
+        if not isinstance(c, (Spring, Damper, OnsetSpring, Parallel, Series)):
+            raise TypeError(f"{kind} element must be Spring, Damper, OnsetSpring, Parallel or Series, "
+                            f"got {type(c).__name__}")
 
 
 def parameter_names(element: Element) -> tuple[str, ...]:
@@ -79,9 +97,10 @@ def parameter_names(element: Element) -> tuple[str, ...]:
     def visit(e: Element) -> None:
         if isinstance(e, Spring):
             out.extend(n for n in (e.k, e.kappa) if n is not None and n not in out)
+        elif isinstance(e, OnsetSpring):
+            out.extend(n for n in (e.k, e.onset) if n not in out)
         elif isinstance(e, Damper):
-            if e.b not in out:
-                out.append(e.b)
+            out.extend(n for n in (e.b, e.exponent) if n is not None and n not in out)
         else:
             for c in e.children:
                 visit(c)
@@ -95,7 +114,9 @@ def is_linear(element: Element) -> bool:
     if isinstance(element, Spring):
         return element.is_linear
     if isinstance(element, Damper):
-        return True
+        return element.exponent is None
+    if isinstance(element, OnsetSpring):
+        return False
     return all(is_linear(c) for c in element.children)
 
 
@@ -104,7 +125,10 @@ def describe(element: Element) -> str:
     if isinstance(element, Spring):
         return element.k if element.kappa is None else f"{element.k}*exp({element.kappa})"
     if isinstance(element, Damper):
-        return element.b
+        return element.b if element.exponent is None else f"{element.b}^{element.exponent}"
+    if isinstance(element, OnsetSpring):
+        return f"{element.k}*(x-{element.onset})^2+"
     sep = " | " if isinstance(element, Parallel) else " - "
-    parts = [describe(c) if isinstance(c, (Spring, Damper)) else f"({describe(c)})" for c in element.children]
+    parts = [describe(c) if isinstance(c, (Spring, Damper, OnsetSpring)) else f"({describe(c)})"
+             for c in element.children]
     return sep.join(parts)

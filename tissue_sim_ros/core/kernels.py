@@ -21,8 +21,10 @@ Time discretisation (fixed step h, depth linear within a step):
   is free and X solves F(X) = 0 (a scalar, bracketed root), i.e. the surface moves on
   the tissue's own dynamics and the force is exactly 0.
 
-Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), k_i(nb), kappa_i(nb), b_i(nb)]``;
-``bonded = 1`` glues the tool to the surface (bilateral: the tissue may pull).
+Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), onset_e(ne), k_i(nb), kappa_i(nb),
+b_i(nb), n_i(nb)]``; ``bonded = 1`` glues the tool to the surface (bilateral: the tissue may
+pull); ``onset_e >= 0`` makes an equilibrium element a gated quadratic spring (eq_force);
+``n_i != 1`` makes a branch dashpot a power law (force b v_ref (|u|/v_ref)^n).
 State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
 with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
 """
@@ -45,6 +47,10 @@ ROOT_ITER_MAX = 200
 FREE_PROBE_M = 1e-5
 
 P_HEAD = 4  # ne, nb, c, bonded
+# Power-law dashpots: reference velocity at which b is the linear damping (m/s), and the
+# force below which the damper law is regularised (its slope is singular at 0 for n > 1).
+V_REF_M_PER_S = 1e-3
+POWER_FORCE_FLOOR_N = 1e-12
 STATE_X0 = 0
 STATE_CONTACT = 1
 STATE_D = 2
@@ -70,6 +76,16 @@ def spring_slope(k, kappa, x):
     """Tangent stiffness dF/dx (N/m) of the same spring."""
     z = min(kappa * abs(x), EXP_ARG_MAX)
     return k * math.exp(z) * (1.0 + z)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def eq_force(k, kappa, onset, x):
+    """Equilibrium element: a spring, or (onset >= 0) a gated quadratic spring
+    ``k (x - onset)^2`` for x > onset, 0 below (stiffening that sets in at a depth)."""
+    if onset >= 0.0:
+        s = x - onset
+        return k * s * s if s > 0.0 else 0.0
+    return spring_force(k, kappa, x)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -103,8 +119,41 @@ def _rosenbrock(d, e, v, h, k, kappa, b):
     return h * _phi1_neg(h * lam) * (v - g / b)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _power_rate(d, v, k, kappa, b, n):
+    """(r, lam) of a branch whose damper force is b v_ref (|u|/v_ref)^n sign(u):
+    damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d)."""
+    g = spring_force(k, kappa, d)
+    ag = max(abs(g), POWER_FORCE_FLOOR_N)
+    q = ag / (b * V_REF_M_PER_S)
+    u = V_REF_M_PER_S * q ** (1.0 / n)
+    if g < 0.0:
+        u = -u
+    elif g == 0.0:
+        u = 0.0
+    du_dg = (1.0 / n) * q ** (1.0 / n - 1.0) / b
+    return v - u, du_dg * spring_slope(k, kappa, d)
+
+
 @njit(cache=True, error_model="numpy")
-def branch_advance(d, e, v, h, k, kappa, b):
+def _power_branch(d, v, h, k, kappa, b, n):
+    """Power-law dashpot branch: exponential Rosenbrock sub-steps sized so the spring force
+    changes by at most DELTA_MAX relative (the law is nonlinear even for a linear spring)."""
+    r, lam = _power_rate(d, v, k, kappa, b, n)
+    dd = h * _phi1_neg(h * lam) * r
+    scale = max(kappa, 1.0 / max(abs(d), 1e-6))
+    m = int(scale * abs(dd) / DELTA_MAX) + 1
+    if m > SUBSTEPS_MAX:
+        m = SUBSTEPS_MAX
+    hs = h / m
+    for _ in range(m):
+        r, lam = _power_rate(d, v, k, kappa, b, n)
+        d = d + hs * _phi1_neg(hs * lam) * r
+    return d, _exp_of(kappa, d)
+
+
+@njit(cache=True, error_model="numpy")
+def branch_advance(d, e, v, h, k, kappa, b, n=1.0):
     """One Maxwell branch over a step h (s) at surface rate v (m/s).
 
     Returns the new spring deformation (m) and its exp(kappa |d|), which the caller
@@ -112,6 +161,8 @@ def branch_advance(d, e, v, h, k, kappa, b):
     """
     if k == 0.0:
         return d + v * h, 1.0
+    if n != 1.0:
+        return _power_branch(d, v, h, k, kappa, b, n)
     if kappa == 0.0:
         # exact solution for a linear branch, time constant b/k
         tau = b / k
@@ -140,13 +191,13 @@ def _trial_force(p, s, x_end, h):
     v = (x_end - s[STATE_X0]) / h
     f = c * v
     for e in range(ne):
-        f += spring_force(p[P_HEAD + e], p[P_HEAD + ne + e], x_end)
-    base = P_HEAD + 2 * ne
+        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x_end)
+    base = P_HEAD + 3 * ne
     for i in range(nb):
         k = p[base + i]
         kappa = p[base + nb + i]
         b = p[base + 2 * nb + i]
-        di, ei = branch_advance(s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b)
+        di, ei = branch_advance(s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b, p[base + 3 * nb + i])
         s[STATE_D + nb + i] = di
         s[STATE_D + 3 * nb + i] = ei
         f += _force_e(k, kappa, di, ei)
@@ -239,8 +290,8 @@ def rest(p, s, depth_m):
     s[STATE_CONTACT] = 1.0 if (depth_m > 0.0 or p[3] != 0.0) else 0.0
     f = 0.0
     for e in range(ne):
-        f += spring_force(p[P_HEAD + e], p[P_HEAD + ne + e], x0)
-    base = P_HEAD + 2 * ne
+        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x0)
+    base = P_HEAD + 3 * ne
     for i in range(nb):
         e = _exp_of(p[base + nb + i], x0)
         s[STATE_D + i] = x0

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .kernels import P_HEAD
-from .elements import Damper, Element, Parallel, Series, Spring, describe, is_linear, parameter_names
+from .elements import Damper, Element, OnsetSpring, Parallel, Series, Spring, describe, is_linear, parameter_names
 from .params import Parameter, ParameterError, ParameterSet, damping, exponent, parameter_set, stiffness
 from .transfer import FosterForm, foster_form, impedance
 
@@ -63,7 +63,7 @@ class CompiledModel:
     ----------
     model : Model
     params : ParameterSet
-    vector : ndarray, shape (4 + 2 ne + 3 nb,)
+    vector : ndarray, shape (4 + 3 ne + 4 nb,)
         Kernel parameter vector (layout in kernels.py).
     n_equilibrium, n_branches : int
     """
@@ -94,14 +94,25 @@ class CompiledModel:
     def branches(self) -> list[tuple[float, float, float]]:
         """(k N/m, kappa 1/m, b N*s/m) per Maxwell branch."""
         ne, nb = self.n_equilibrium, self.n_branches
-        base = P_HEAD + 2 * ne
+        base = P_HEAD + 3 * ne
         v = self.vector
         return [(float(v[base + i]), float(v[base + nb + i]), float(v[base + 2 * nb + i])) for i in range(nb)]
 
+    def branch_exponents(self) -> list[float]:
+        """Dashpot exponent n per branch (1: linear)."""
+        ne, nb = self.n_equilibrium, self.n_branches
+        base = P_HEAD + 3 * ne + 3 * nb
+        return [float(self.vector[base + i]) for i in range(nb)]
+
     def equilibrium_springs(self) -> list[tuple[float, float]]:
-        """(k N/m, kappa 1/m) per equilibrium spring."""
+        """(k N/m, kappa 1/m) per equilibrium element."""
         ne = self.n_equilibrium
         return [(float(self.vector[P_HEAD + e]), float(self.vector[P_HEAD + ne + e])) for e in range(ne)]
+
+    def equilibrium_onsets(self) -> list[float]:
+        """Onset depth (m) per equilibrium element; negative for a regular spring."""
+        ne = self.n_equilibrium
+        return [float(self.vector[P_HEAD + 2 * ne + e]) for e in range(ne)]
 
 
 def parameter_template(model: Model, per_area: bool = False) -> ParameterSet:
@@ -115,7 +126,23 @@ def parameter_template(model: Model, per_area: bool = False) -> ParameterSet:
     return parameter_set(f"{model.name}-template", params, per_area=per_area)
 
 
+# Parameters of the effect catalog (effects.py): name -> (unit, lower, upper, description).
+EFFECT_PARAMETERS = {
+    "klat": ("N/m^2", 0.0, 1e12, "lateral-tension stiffening k (x - xlat)^2 beyond the onset depth"),
+    "xlat": ("m", 0.0, 0.1, "onset depth of lateral tension"),
+    "nrate": ("-", 0.05, 3.0, "power-law exponent of the branch dashpots (1: linear)"),
+    "damage": ("-", 0.0, 0.95, "stiffness lost per earlier loading of the same specimen (fraction)"),
+    "offset": ("m", -0.01, 0.01, "surface position error: contact starts at depth = offset"),
+    "tau_sensor": ("s", 1e-4, 5.0, "time constant of the first-order force sensor"),
+    "bias": ("N", -1000.0, 1000.0, "force sensor offset"),
+}
+
+
 def template_parameter(name: str, value: float, per_area: bool) -> Parameter:
+    """The parameter ``name`` with its unit and bounds, by name (k*, kappa*, b*, or an effect's)."""
+    if name in EFFECT_PARAMETERS:
+        unit, lo, hi, desc = EFFECT_PARAMETERS[name]
+        return Parameter(name, value, unit, lo, hi, desc)
     if name.startswith("kappa"):
         return exponent(name, value, f"spring {name[5:] or ''}".strip())
     if name.startswith("k"):
@@ -159,14 +186,24 @@ def _as_branch(element: Element) -> tuple[Spring, Damper] | None:
     return None
 
 
+NO_ONSET = -1.0  # kernel marker: a regular (ungated) equilibrium spring
+
+
 def _direct_form(element: Element, params: ParameterSet):
-    eq_k, eq_kappa, c = [], [], 0.0
-    br_k, br_kappa, br_b = [], [], []
+    eq_k, eq_kappa, eq_on, c = [], [], [], 0.0
+    br_k, br_kappa, br_b, br_n = [], [], [], []
     for part in _flatten_parallel(element):
         if isinstance(part, Spring):
             eq_k.append(params.value(part.k))
             eq_kappa.append(params.value(part.kappa) if part.kappa else 0.0)
+            eq_on.append(NO_ONSET)
+        elif isinstance(part, OnsetSpring):
+            eq_k.append(params.value(part.k))
+            eq_kappa.append(0.0)
+            eq_on.append(params.value(part.onset))
         elif isinstance(part, Damper):
+            if part.exponent is not None:
+                raise ValueError("a power-law dashpot is supported inside Maxwell branches only")
             c += params.value(part.b)
         else:
             pair = _as_branch(part)
@@ -176,12 +213,13 @@ def _direct_form(element: Element, params: ParameterSet):
             br_k.append(params.value(spring.k))
             br_kappa.append(params.value(spring.kappa) if spring.kappa else 0.0)
             br_b.append(params.value(damper.b))
-    return eq_k, eq_kappa, c, br_k, br_kappa, br_b
+            br_n.append(params.value(damper.exponent) if damper.exponent else 1.0)
+    return eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n
 
 
-def _pack(eq_k, eq_kappa, c, bonded, br_k, br_kappa, br_b) -> np.ndarray:
-    return np.array([len(eq_k), len(br_k), c, 1.0 if bonded else 0.0, *eq_k, *eq_kappa, *br_k, *br_kappa, *br_b],
-                    dtype=float)
+def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n) -> np.ndarray:
+    return np.array([len(eq_k), len(br_k), c, 1.0 if bonded else 0.0, *eq_k, *eq_kappa, *eq_on,
+                     *br_k, *br_kappa, *br_b, *br_n], dtype=float)
 
 
 def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = False,
@@ -216,12 +254,12 @@ def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = Fal
             )
         form = foster_form(*impedance(model.element, params))
         direct = _from_foster(form)
-    eq_k, eq_kappa, c, br_k, br_kappa, br_b = direct
+    eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n = direct
     if not eq_k and not br_k and c == 0.0:
         raise ValueError(f"model '{model.name}' has no element that carries force")
     if contact not in ("unilateral", "bonded"):
         raise ValueError(f"contact = {contact!r}; expected 'unilateral' or 'bonded'")
-    vector = _pack(eq_k, eq_kappa, c, contact == "bonded", br_k, br_kappa, br_b)
+    vector = _pack(eq_k, eq_kappa, eq_on, c, contact == "bonded", br_k, br_kappa, br_b, br_n)
     return CompiledModel(model, params, vector, len(eq_k), len(br_k))
 
 
@@ -229,15 +267,16 @@ def _from_foster(form: FosterForm):
     eq_k = [form.spring_n_per_m] if form.spring_n_per_m > 0.0 else []
     eq_kappa = [0.0] * len(eq_k)
     nb = form.branch_k_n_per_m.size
-    return (eq_k, eq_kappa, form.damper_ns_per_m, list(form.branch_k_n_per_m), [0.0] * nb,
-            list(form.branch_b_ns_per_m))
+    return (eq_k, eq_kappa, [NO_ONSET] * len(eq_k), form.damper_ns_per_m, list(form.branch_k_n_per_m),
+            [0.0] * nb, list(form.branch_b_ns_per_m), [1.0] * nb)
 
 
 def linear_foster(compiled: CompiledModel) -> FosterForm:
     """Foster form of a compiled linear model (for closed-form responses)."""
-    if any(kappa != 0.0 for _, kappa in compiled.equilibrium_springs()) or any(
-        kappa != 0.0 for _, kappa, _ in compiled.branches()
-    ):
+    if (any(kappa != 0.0 for _, kappa in compiled.equilibrium_springs())
+            or any(kappa != 0.0 for _, kappa, _ in compiled.branches())
+            or any(on >= 0.0 for on in compiled.equilibrium_onsets())
+            or any(n != 1.0 for n in compiled.branch_exponents())):
         raise ValueError(f"model '{compiled.model.name}' is nonlinear: no closed-form response")
     br = compiled.branches()
     return FosterForm(

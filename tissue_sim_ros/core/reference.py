@@ -52,11 +52,22 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
     force balance. An equilibrium damper is supported only while the tool stays in contact.
     """
     eq = compiled.equilibrium_springs()
+    onsets = compiled.equilibrium_onsets()
     br = compiled.branches()
+    ns = compiled.branch_exponents()
     c = compiled.equilibrium_damper_ns_per_m()
+    v_ref = 1e-3
+
+    def eq_force(k, kap, on, x):
+        if on >= 0.0:
+            return k * max(x - on, 0.0) ** 2
+        return _g(k, kap, x)
+
+    def damper_velocity(g, b, n):
+        return np.sign(g) * v_ref * (abs(g) / (b * v_ref)) ** (1.0 / n)
 
     def static_force(x0, xs):
-        f = sum(_g(k, kap, x0) for k, kap in eq)
+        f = sum(eq_force(k, kap, on, x0) for (k, kap), on in zip(eq, onsets))
         return f + sum(_g(k, kap, x0 - xi) for (k, kap, _), xi in zip(br, xs))
 
     def surface(t, xs):
@@ -70,7 +81,7 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
 
     def rhs(t, xs):
         x0, _ = surface(t, xs)
-        return np.array([_g(k, kap, x0 - xi) / b for (k, kap, b), xi in zip(br, xs)])
+        return np.array([damper_velocity(_g(k, kap, x0 - xi), b, n) for (k, kap, b), n, xi in zip(br, ns, xs)])
 
     y = np.zeros(len(br))  # dampers at rest: springs take any initial jump
     out = np.zeros(t_eval.size)
