@@ -157,3 +157,52 @@ def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
         w.writerow(names)
         for row in zip(*arrays):
             w.writerow([repr(float(v)) for v in row])
+
+
+def read_measurements_csv(path: str | Path) -> list:
+    """Measurement CSV ``specimen,experiment,time_s,depth_m,force_N`` -> list of Experiment.
+
+    ``specimen`` and ``experiment`` are optional (one experiment per file without them);
+    other units (``time_ms``, ``depth_mm``, ``force_mN``) are converted. Experiments keep
+    the order they first appear in (the order they were performed); time restarts at 0 for
+    each and must increase within it.
+
+    Raises
+    ------
+    DataError
+        With file and line.
+    """
+    from .effects import Experiment
+
+    table = read_csv_columns(path, ("time", "depth", "force"), text_columns=("specimen", "experiment"))
+    spec = table.text.get("specimen", [""] * table.lines.size)
+    expt = table.text.get("experiment", ["1"] * table.lines.size)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, key in enumerate(zip(spec, expt)):
+        groups.setdefault(key, []).append(i)
+    out, seen_per_specimen = [], {}
+    for (sp, ex), rows in groups.items():
+        idx = np.array(rows)
+        t = table.columns["time"][idx]
+        bad = np.flatnonzero(np.diff(t) <= 0.0)
+        if bad.size:
+            line = table.lines[idx[bad[0] + 1]]
+            raise DataError(f"{table.path}:{line}: time {float(t[bad[0] + 1])!r} s does not increase within "
+                            f"experiment {ex!r} of specimen {sp!r} (previous {float(t[bad[0]])!r} s)")
+        if idx.size < 3:
+            raise DataError(f"{table.path}:{table.lines[idx[0]]}: experiment {ex!r} has {idx.size} rows; need >= 3")
+        n = seen_per_specimen.get(sp, 0)
+        seen_per_specimen[sp] = n + 1
+        out.append(Experiment(sp, ex, n, t - t[0], table.columns["depth"][idx], table.columns["force"][idx],
+                              f"{table.path}:{table.lines[idx[0]]}"))
+    return out
+
+
+def write_measurements_csv(path: str | Path, experiments: list) -> None:
+    """Write experiments in the measurement CSV layout (SI units)."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["specimen", "experiment", "time_s", "depth_m", "force_N"])
+        for ex in experiments:
+            for t, d, f in zip(ex.time_s, ex.depth_m, ex.force_N):
+                w.writerow([ex.specimen, ex.name, repr(float(t)), repr(float(d)), repr(float(f))])

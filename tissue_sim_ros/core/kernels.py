@@ -372,3 +372,20 @@ def distributed_history(p, t, depth, weights, areas, max_step_s, force):
             distributed_step(p, states, weights, areas, u0 + du * (i / m), h)
         f = distributed_step(p, states, weights, areas, depth[j], h)
         force[j] = f
+
+
+@njit(cache=True, error_model="numpy")
+def first_order_lag(t, u, tau):
+    """Output (same unit as u) of tau dy/dt = u - y, y(t0) = u(t0), u linear between samples.
+
+    Exact for piecewise-linear input: with slope s over a step of length dt,
+    y1 = u1 - tau s + (y0 - u0 + tau s) exp(-dt / tau).
+    """
+    y = np.empty(u.size)
+    y[0] = u[0]
+    for j in range(1, u.size):
+        dt = t[j] - t[j - 1]
+        s = (u[j] - u[j - 1]) / dt
+        a = math.exp(-dt / tau)
+        y[j] = u[j] - tau * s + (y[j - 1] - u[j - 1] + tau * s) * a
+    return y

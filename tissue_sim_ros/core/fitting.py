@@ -1,0 +1,304 @@
+"""Multi-experiment identification of a model spec (preset + effects) from measurements.
+
+Bounded least squares (scipy ``least_squares``, TRF) in transformed coordinates: log for
+positive parameters (positivity by construction), linear for signed ones (offset, bias).
+Residuals of each experiment are weighted by 1/sqrt(n_e), so every experiment counts
+equally; ``cost="rmse_sum"`` minimises the seed's sum of per-experiment RMSE instead
+(L-BFGS-B). Several starts (the data-scaled guess plus seeded perturbations); the best
+wins. Results are data (:class:`FitResult`), not fitters.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+from .effects import BuiltModel, Experiment, ModelSpec, parameters_for
+from .params import ParameterSet
+
+__all__ = ["fit", "FitResult", "initial_guess", "element_contributions"]
+
+log = logging.getLogger(__name__)
+SIGNED = {"offset", "bias"}
+
+
+def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
+    """Data-scaled starting values: stiffness ~ peak force / peak depth, exponents so that
+    kappa x ~ 2 at the deepest point, relaxation times spread over the record length."""
+    dmax = max(float(np.max(e.depth_m)) for e in experiments)
+    fmax = max(float(np.max(e.force_N)) for e in experiments)
+    dmax = max(dmax, 1e-5)
+    k_scale = max(fmax / dmax, 1e-6)
+    dur = max(float(e.time_s[-1]) for e in experiments)
+    names = built.parameter_names
+    nonlinear = any(n.startswith("kappa") for n in names)
+    guess = {}
+    for n in names:
+        if n.startswith("kappa"):
+            guess[n] = 2.0 / dmax
+        elif n == "klat":
+            guess[n] = 0.5 * fmax / (0.3 * dmax) ** 2
+        elif n == "xlat":
+            guess[n] = 0.6 * dmax
+        elif n == "nrate":
+            guess[n] = 0.8
+        elif n == "damage":
+            guess[n] = 0.05
+        elif n == "offset":
+            guess[n] = 0.0
+        elif n == "tau_sensor":
+            guess[n] = 0.02
+        elif n == "bias":
+            guess[n] = 0.0
+        elif n.startswith("k"):
+            i = int(n[1:] or 0) if n[1:].isdigit() else 0
+            guess[n] = (0.3 if i == 0 else 0.4) * k_scale * (math.exp(-2.0) if nonlinear else 1.0)
+        elif n.startswith("b"):
+            i = int(n[1:]) if n[1:].isdigit() else 1
+            k = guess.get(f"k{i}", 0.4 * k_scale)
+            tau = dur * 0.03 * 8.0 ** (i - 1)  # 3 %, 24 %, ... of the record
+            guess[n] = max(k * tau, 1e-9)
+    return guess
+
+
+@dataclass
+class FitResult:
+    """A fitted spec.
+
+    Attributes
+    ----------
+    spec : ModelSpec
+    params : ParameterSet
+    rmse_N : float
+        Mean of the per-experiment RMSE (N).
+    per_experiment : list of dict
+        ``{"experiment", "rmse_N", "n"}`` per experiment.
+    predictions, residuals : list of ndarray
+        Model force and measured - model (N) per experiment.
+    std_error : dict of str to float
+        Standard error of each parameter (its unit), NaN where the covariance is unreliable.
+    correlation : ndarray, shape (p, p)
+    flags : list of str
+        Identifiability warnings.
+    """
+
+    spec: ModelSpec
+    params: ParameterSet
+    rmse_N: float
+    per_experiment: list
+    predictions: list
+    residuals: list
+    n_samples: int
+    n_free: int
+    rss: float
+    std_error: dict = field(default_factory=dict)
+    correlation: np.ndarray | None = None
+    flags: list = field(default_factory=list)
+    elapsed_s: float = 0.0
+    nfev: int = 0
+    success: bool = True
+
+    @property
+    def bic(self) -> float:
+        """Bayesian information criterion of the (Gaussian, unweighted) residuals."""
+        n = max(self.n_samples, 1)
+        return n * math.log(max(self.rss, 1e-300) / n) + self.n_free * math.log(n)
+
+    def to_json(self) -> dict:
+        return {"model": self.spec.base, "effects": list(self.spec.effects), "rmse_N": self.rmse_N,
+                "per_experiment": self.per_experiment,
+                "params": {p.name: {"value": p.value, "unit": p.unit, "std_error": self.std_error.get(p.name)}
+                           for p in self.params},
+                "bic": self.bic, "flags": self.flags, "elapsed_s": self.elapsed_s, "nfev": self.nfev}
+
+
+class _Transform:
+    """Free parameters <-> optimiser coordinates (log for positive ones)."""
+
+    def __init__(self, template: ParameterSet, free: list[str]):
+        self.template = template
+        self.free = free
+        self.log = [n not in SIGNED for n in free]
+        lo, hi = [], []
+        for n, is_log in zip(free, self.log):
+            p = template[n]
+            if is_log:
+                floor = max(p.lower, 1e-12 * max(abs(p.value), 1e-30), 1e-300)
+                lo.append(math.log(floor))
+                hi.append(math.log(p.upper))
+            else:
+                lo.append(p.lower)
+                hi.append(p.upper)
+        self.lo, self.hi = np.array(lo), np.array(hi)
+
+    def to_theta(self, values: dict) -> np.ndarray:
+        th = np.array([math.log(max(values[n], math.exp(lo))) if is_log else values[n]
+                       for n, is_log, lo in zip(self.free, self.log, self.lo)])
+        return np.clip(th, self.lo + 1e-12, self.hi - 1e-12)
+
+    def to_values(self, theta: np.ndarray) -> dict:
+        return {n: (math.exp(t) if is_log else float(t)) for n, is_log, t in zip(self.free, self.log, theta)}
+
+
+def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", starts: int = 3,
+        init: dict | None = None, fixed: dict | None = None, max_step_s: float = 5e-3, seed: int = 0,
+        max_nfev: int | None = None, progress: Callable[[str], None] | None = None,
+        uncertainty: bool = True) -> FitResult:
+    """Fit ``spec`` to ``experiments``.
+
+    Parameters
+    ----------
+    cost : {"lsq", "rmse_sum"}
+        Per-experiment-normalised least squares, or the seed's sum of per-experiment RMSE.
+    starts : int
+        Number of starts (>= 1).
+    init, fixed : dict
+        Starting values / values held fixed (by parameter name).
+    """
+    if cost not in ("lsq", "rmse_sum"):
+        raise ValueError(f"cost = {cost!r}; expected 'lsq' or 'rmse_sum'")
+    if not experiments:
+        raise ValueError("no experiments to fit")
+    t_start = time.perf_counter()
+    built = spec.build()
+    guess = initial_guess(built, experiments)
+    guess.update(init or {})
+    guess.update(fixed or {})
+    template = parameters_for(built, guess)
+    free = [n for n in built.parameter_names if n not in (fixed or {})]
+    tr = _Transform(template, free)
+    weights = [1.0 / math.sqrt(e.time_s.size) for e in experiments]
+    measured = [e.force_N for e in experiments]
+    nfev = [0]
+
+    def residual_list(theta):
+        nfev[0] += 1
+        vals = dict(guess, **tr.to_values(theta))
+        params = template.with_values(vals)
+        return [f - m for f, m in zip(built.simulate(params, experiments, max_step_s), measured)]
+
+    def fun(theta):
+        try:
+            res = residual_list(theta)
+        except (ValueError, FloatingPointError):
+            return np.full(sum(m.size for m in measured), 1e6)
+        r = np.concatenate([w * x for w, x in zip(weights, res)])
+        return np.where(np.isfinite(r), r, 1e6)
+
+    def rmse_sum(theta):
+        r = fun(theta)
+        total, i = 0.0, 0
+        for m, w in zip(measured, weights):
+            seg = r[i:i + m.size] / w
+            total += math.sqrt(float(np.mean(seg**2)))
+            i += m.size
+        return total
+
+    rng = np.random.default_rng(seed)
+    theta0 = tr.to_theta(guess)
+    best = None
+    for s in range(max(1, starts)):
+        th = theta0 if s == 0 else np.clip(theta0 + rng.normal(0.0, 0.7, theta0.size) * np.array(tr.log),
+                                           tr.lo + 1e-9, tr.hi - 1e-9)
+        if cost == "lsq":
+            r = least_squares(fun, th, bounds=(tr.lo, tr.hi), method="trf", x_scale="jac",
+                              max_nfev=max_nfev or 60 * (len(free) + 1), diff_step=1e-5)
+            value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
+        else:
+            r = minimize(rmse_sum, th, method="L-BFGS-B", bounds=list(zip(tr.lo, tr.hi)),
+                         options={"maxfun": max_nfev or 80 * (len(free) + 1)})
+            value, theta, jac = float(r.fun), r.x, None
+        if progress:
+            progress(f"start {s + 1}/{max(1, starts)}: cost {value:.4g}")
+        if best is None or value < best[0]:
+            best = (value, theta, jac)
+    _, theta, jac = best
+    vals = dict(guess, **tr.to_values(theta))
+    params = template.with_values(vals)
+    preds = built.simulate(params, experiments, max_step_s)
+    res = [m - p for m, p in zip(measured, preds)]
+    per = [{"experiment": e.label, "rmse_N": float(np.sqrt(np.mean(r**2))), "n": int(r.size)}
+           for e, r in zip(experiments, res)]
+    rss = float(sum(np.sum(r**2) for r in res))
+    n_samples = int(sum(r.size for r in res))
+    result = FitResult(spec, params, float(np.mean([p["rmse_N"] for p in per])), per, preds, res, n_samples,
+                       len(free), rss, nfev=nfev[0])
+    if uncertainty:
+        if jac is None:
+            jac = _jacobian(fun, theta, tr)
+        _uncertainty(result, jac, theta, tr, experiments)
+    result.elapsed_s = time.perf_counter() - t_start
+    return result
+
+
+def _jacobian(fun, theta, tr) -> np.ndarray:
+    f0 = fun(theta)
+    jac = np.empty((f0.size, theta.size))
+    for j in range(theta.size):
+        h = 1e-5 * max(1.0, abs(theta[j]))
+        t = theta.copy()
+        t[j] += h
+        jac[:, j] = (fun(t) - f0) / h
+    return jac
+
+
+def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Transform,
+                 experiments: list[Experiment]) -> None:
+    """Covariance from the Jacobian (delta method back to parameter units), correlations,
+    and identifiability flags."""
+    # the residuals were weighted by 1/sqrt(n_e): undo it so s^2 is the per-sample variance
+    row_w = np.concatenate([np.full(e.time_s.size, math.sqrt(e.time_s.size)) for e in experiments])
+    j = jac * row_w[:, None]
+    dof = max(result.n_samples - result.n_free, 1)
+    s2 = result.rss / dof
+    jtj = j.T @ j
+    cond = np.linalg.cond(jtj) if jtj.size else 0.0
+    if not np.isfinite(cond) or cond > 1e14:
+        result.flags.append(f"covariance unreliable (condition number {cond:.1e}): some parameters are not "
+                            "identifiable from these data; standard errors set to NaN")
+        result.std_error = {n: math.nan for n in tr.free}
+        result.correlation = None
+        return
+    cov = s2 * np.linalg.inv(jtj)
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    result.correlation = cov / np.outer(np.where(sd > 0, sd, 1), np.where(sd > 0, sd, 1))
+    for n, is_log, t, s in zip(tr.free, tr.log, theta, sd):
+        value = math.exp(t) if is_log else float(t)
+        se = value * s if is_log else s
+        result.std_error[n] = float(se)
+        if is_log and s > 1.0:
+            result.flags.append(f"{n}: relative standard error {s * 100:.0f} % - not identifiable from these data")
+    if result.correlation is not None:
+        c = result.correlation
+        for a in range(len(tr.free)):
+            for b in range(a + 1, len(tr.free)):
+                if abs(c[a, b]) > 0.99:
+                    result.flags.append(f"{tr.free[a]} and {tr.free[b]} correlate ({c[a, b]:+.3f}): only their "
+                                        "combination is determined")
+
+
+def element_contributions(spec: ModelSpec, params: ParameterSet, experiments: list[Experiment],
+                          max_step_s: float = 5e-3) -> dict:
+    """Share of the peak force carried by each spring-bearing element: the largest change of
+    force when its stiffness is set to zero, over the largest force (fraction)."""
+    built = spec.build()
+    full = built.simulate(params, experiments, max_step_s)
+    peak = max(float(np.max(np.abs(f))) for f in full) or 1.0
+    out = {}
+    for p in params:
+        if p.name.startswith("k") and not p.name.startswith("kappa") and p.value > 0:
+            without = built.simulate(params.with_values({p.name: 0.0}), experiments, max_step_s)
+            out[p.name] = max(float(np.max(np.abs(a - b))) for a, b in zip(full, without)) / peak
+    return out
+
+
+def contribution_flags(contrib: dict, threshold: float = 0.01) -> list[str]:
+    """Flags for elements that carry less than ``threshold`` of the force."""
+    return [f"{name}: its element carries {share * 100:.2f} % of the peak force (< {threshold * 100:g} %): "
+            "not identifiable; consider removing it" for name, share in contrib.items() if share < threshold]
