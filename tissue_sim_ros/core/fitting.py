@@ -147,7 +147,7 @@ class _Transform:
 
 
 def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", starts: int = 3,
-        init: dict | None = None, fixed: dict | None = None, max_step_s: float = 5e-3, seed: int = 0,
+        init: dict | None = None, fixed: dict | None = None, max_step_s: float = 0.02, seed: int = 0,
         max_nfev: int | None = None, progress: Callable[[str], None] | None = None,
         uncertainty: bool = True) -> FitResult:
     """Fit ``spec`` to ``experiments``.
@@ -208,7 +208,7 @@ def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", start
                                            tr.lo + 1e-9, tr.hi - 1e-9)
         if cost == "lsq":
             r = least_squares(fun, th, bounds=(tr.lo, tr.hi), method="trf", x_scale="jac",
-                              max_nfev=max_nfev or 60 * (len(free) + 1), diff_step=1e-5)
+                              max_nfev=max_nfev or 30 * (len(free) + 1), diff_step=1e-5, ftol=1e-7, xtol=1e-7)
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
             r = minimize(rmse_sum, th, method="L-BFGS-B", bounds=list(zip(tr.lo, tr.hi)),
@@ -284,7 +284,7 @@ def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Tra
 
 
 def element_contributions(spec: ModelSpec, params: ParameterSet, experiments: list[Experiment],
-                          max_step_s: float = 5e-3) -> dict:
+                          max_step_s: float = 0.02) -> dict:
     """Share of the peak force carried by each spring-bearing element: the largest change of
     force when its stiffness is set to zero, over the largest force (fraction)."""
     built = spec.build()

@@ -302,7 +302,7 @@ def rest(p, s, depth_m):
     return f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def simulate_history(p, t, depth, max_step_s, force, surface, contact):
     """Force (N) for a depth history; fills force, surface (m) and contact (0/1) arrays.
 
@@ -374,7 +374,7 @@ def distributed_history(p, t, depth, weights, areas, max_step_s, force):
         force[j] = f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def first_order_lag(t, u, tau):
     """Output (same unit as u) of tau dy/dt = u - y, y(t0) = u(t0), u linear between samples.
 
