@@ -240,12 +240,15 @@ def diagnose(spec: ModelSpec, experiments: list[Experiment], effects: list[str] 
 
 def _recommend(spec, base, noise, failures, cands, base_cv):
     ratio = base.rmse_N / noise if noise > 0 else math.inf
-    if (ratio <= NOISE_CONSISTENT and not failures) or not cands:
+    best = cands[0] if cands else None
+    significant = best is not None and best["delta_bic"] < BIC_SIGNIFICANT
+    if not significant and (ratio <= NOISE_CONSISTENT and not failures or best is None):
         return None, (f"The residual of {spec.name} is consistent with noise (RMSE {base.rmse_N:.3g} N = "
-                      f"{ratio:.2f}x the estimated noise {noise:.3g} N, no systematic region): nothing to add.")
-    best = cands[0]
-    cv_ok = math.isnan(best["cv_rmse_N"]) or math.isnan(base_cv) or best["cv_rmse_N"] < 0.97 * base_cv
-    if best["delta_bic"] < BIC_SIGNIFICANT and cv_ok and (ratio > NOISE_CONSISTENT or failures):
+                      f"{ratio:.2f}x the estimated noise {noise:.3g} N, no systematic region, no effect with "
+                      f"significant evidence): nothing to add.")
+    # held-out experiments must be predicted better too (guards against fitting noise)
+    cv_ok = math.isnan(best["cv_rmse_N"]) or math.isnan(base_cv) or best["cv_rmse_N"] < base_cv
+    if significant and cv_ok:
         eff = EFFECTS[best["effect"]]
         where = ", ".join(best["regions_cleared_where"][:4]) or "throughout"
         cv = (f"; held-out prediction error {best['cv_rmse_N']:.3g} N vs {base_cv:.3g} N"

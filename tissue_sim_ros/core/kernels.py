@@ -51,6 +51,9 @@ P_HEAD = 4  # ne, nb, c, bonded
 # force below which the damper law is regularised (its slope is singular at 0 for n > 1).
 V_REF_M_PER_S = 1e-3
 POWER_FORCE_FLOOR_N = 1e-12
+POWER_DELTA_MAX = 0.05
+POWER_D_FLOOR_M = 1e-4
+POWER_SUBSTEPS_MAX = 256
 STATE_X0 = 0
 STATE_CONTACT = 1
 STATE_D = 2
@@ -141,10 +144,12 @@ def _power_branch(d, v, h, k, kappa, b, n):
     changes by at most DELTA_MAX relative (the law is nonlinear even for a linear spring)."""
     r, lam = _power_rate(d, v, k, kappa, b, n)
     dd = h * _phi1_neg(h * lam) * r
-    scale = max(kappa, 1.0 / max(abs(d), 1e-6))
-    m = int(scale * abs(dd) / DELTA_MAX) + 1
-    if m > SUBSTEPS_MAX:
-        m = SUBSTEPS_MAX
+    # relative change of the spring deformation per sub-step <= POWER_DELTA_MAX (deformations
+    # below POWER_D_FLOOR_M count as that floor, so a sign change does not explode the count)
+    scale = max(kappa, 1.0 / max(abs(d), POWER_D_FLOOR_M))
+    m = int(scale * abs(dd) / POWER_DELTA_MAX) + 1
+    if m > POWER_SUBSTEPS_MAX:
+        m = POWER_SUBSTEPS_MAX
     hs = h / m
     for _ in range(m):
         r, lam = _power_rate(d, v, k, kappa, b, n)

@@ -130,7 +130,7 @@ def parameter_template(model: Model, per_area: bool = False) -> ParameterSet:
 EFFECT_PARAMETERS = {
     "klat": ("N/m^2", 0.0, 1e12, "lateral-tension stiffening k (x - xlat)^2 beyond the onset depth"),
     "xlat": ("m", 0.0, 0.1, "onset depth of lateral tension"),
-    "nrate": ("-", 0.05, 3.0, "power-law exponent of the branch dashpots (1: linear)"),
+    "nrate": ("-", 0.2, 2.0, "power-law exponent of the branch dashpots (1: linear)"),
     "damage": ("-", 0.0, 0.95, "stiffness lost per earlier loading of the same specimen (fraction)"),
     "offset": ("m", -0.01, 0.01, "surface position error: contact starts at depth = offset"),
     "tau_sensor": ("s", 1e-4, 5.0, "time constant of the first-order force sensor"),

@@ -39,10 +39,21 @@ def seed_experiment_protocols(depth_scale: float = 1.0, hold_s: float = 8.0) -> 
     ]
 
 
+# Ground truth of the base models: Table 10.1-sized stiffness, but relaxation times that
+# differ (0.3 s and 100 s; Table 10.1's linear set has 173 s and 196 s, which a fit cannot
+# tell apart), so that a missing third time scale or rate dependence is visible.
+SYNTH_BASE_VALUES = {
+    "wiechert-linear": {"k0": 4.86, "k1": 57.81, "b1": 57.81 * 0.3, "k2": 53.32, "b2": 53.32 * 100.0},
+    "wiechert-nonlinear": {"k0": 2.03, "k1": 2.0, "b1": 2.0 * 0.6, "k2": 1.0, "b2": 60.0,
+                           "kappa0": 909.9, "kappa1": 900.0, "kappa2": 500.0},
+    "maxwell": {"k1": 57.81, "b1": 57.81 * 3.0},
+    "sls": {"k0": 4.86, "k1": 57.81, "b1": 57.81 * 3.0},
+}
+
 # Values that make each hidden effect clearly present (for a Table 10.1-sized specimen).
 TRUE_EFFECT_VALUES = {
     "progressive_stiffness": {"kappa0": 700.0, "kappa1": 900.0, "kappa2": 500.0, "kappa3": 500.0},
-    "extra_relaxation": {"k3": 40.0, "b3": 60.0, "kappa3": 600.0},
+    "extra_relaxation": {"k3": 150.0, "b3": 150.0 * 5.0, "kappa3": 600.0},
     "residual_stress": {"k0": 40.0, "kappa0": 600.0},
     "lateral_tension": {"klat": 6e4, "xlat": 2.4e-3},
     "damage_softening": {"damage": 0.12},
@@ -58,6 +69,7 @@ def true_parameters(spec: ModelSpec, base_values: dict | None = None, scale: dic
     effect's TRUE_EFFECT_VALUES, each multiplied by ``scale[name]`` if given."""
     built = spec.build()
     values = dict(default_parameters(preset(spec.base)).values())
+    values.update(SYNTH_BASE_VALUES.get(spec.base, {}))
     values.update(base_values or {})
     for e in spec.effects:
         for k, v in TRUE_EFFECT_VALUES[e].items():
