@@ -1,4 +1,4 @@
-"""``tissue-sim`` command line: simulate | replay | record | golden | demo."""
+"""``tissue-sim`` command line: simulate | fit | diagnose | synth | replay | record | golden | demo."""
 
 from __future__ import annotations
 
@@ -107,6 +107,99 @@ def _cmd_golden(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_data(path: str):
+    from pathlib import Path
+
+    from .core.data import read_measurements_csv
+    from .core.effects import Experiment
+
+    if _is_bag(path):
+        from .core.replay import read_measurement_bag
+
+        t, d, f = read_measurement_bag(path)
+        return [Experiment(Path(path).name, "bag", 0, t, d, f, str(path))]
+    if Path(path).is_dir():
+        from .core.phantom import read_phantom_folder
+
+        return read_phantom_folder(path)
+    return read_measurements_csv(path)
+
+
+def _progress(args):
+    return None if args.quiet else (lambda msg: print(msg, flush=True))
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    import json
+
+    from .core.effects import ModelSpec
+    from .core.fitting import fit
+
+    data = _load_data(args.data)
+    spec = ModelSpec(args.model, tuple(args.add or ()))
+    res = fit(spec, data, cost=args.cost, starts=args.starts, progress=_progress(args))
+    if not args.quiet:
+        print(f"{spec.name}: RMSE {res.rmse_N:.4g} N (mean of per-experiment RMSE) in {res.elapsed_s:.1f} s")
+        for p in res.params:
+            print(f"  {p.name:<10} {p.value:12.5g} {p.unit:<8} +- {res.std_error.get(p.name, float('nan')):.3g}")
+        for f in res.flags:
+            print(f"  ! {f}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(res.to_json(), fh, indent=2)
+    if args.report:
+        from .core.diagnosis import Diagnosis
+        from .core.report import write_report
+
+        d = Diagnosis(spec, res, float("nan"), [], [], {}, [], None, f"fit of {spec.name}")
+        print(f"report: {write_report(args.report, data, [d])}")
+    return 0
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    import json
+
+    from .core.diagnosis import diagnose, diagnose_iteratively
+    from .core.effects import ModelSpec
+
+    data = _load_data(args.data)
+    spec = ModelSpec(args.model, tuple(args.add or ()))
+    if args.iterate:
+        rounds = diagnose_iteratively(spec, data, starts=args.starts, progress=_progress(args))
+    else:
+        rounds = [diagnose(spec, data, starts=args.starts, progress=_progress(args))]
+    d = rounds[-1] if args.iterate else rounds[0]
+    if not args.quiet:
+        for i, r in enumerate(rounds):
+            print(f"round {i}: {r.spec.name}: RMSE {r.baseline.rmse_N:.4g} N -> recommended {r.recommended}")
+    if args.json:
+        doc = rounds[0].to_json()
+        if args.iterate:
+            doc["rounds"] = [r.to_json() for r in rounds]
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=2, default=float)
+    if args.report:
+        from .core.report import write_report
+
+        print(f"report: {write_report(args.report, data, rounds)}")
+    del d
+    return 0
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from .core.data import write_measurements_csv
+    from .core.effects import ModelSpec
+    from .core.synth import synthesize
+
+    spec = ModelSpec(args.model, tuple(args.hidden_effect or ()))
+    data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed)
+    write_measurements_csv(args.out, data)
+    if not args.quiet:
+        print(f"{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples of {spec.name} "
+              f"+ noise {args.noise:g} N (hidden: {', '.join(spec.effects) or 'none'})")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from . import demo
 
@@ -148,6 +241,33 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--only", action="append", help="scenario name (repeatable)")
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(func=_cmd_golden)
+    from .core.effects import EFFECT_IDS
+
+    for name, func, helptext in (("fit", _cmd_fit, "fit a model (+ effects) to measurements"),
+                                 ("diagnose", _cmd_diagnose, "find what physics the model lacks")):
+        q = sub.add_parser(name, help=helptext)
+        q.add_argument("data", help="measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement "
+                                    "bag, or a phantom folder")
+        q.add_argument("--model", default="wiechert-linear", help="base preset")
+        q.add_argument("--add", action="append", choices=EFFECT_IDS, help="effect to add (repeatable)")
+        q.add_argument("--starts", type=int, default=3, help="optimiser starts")
+        q.add_argument("--json", help="write the result as JSON")
+        q.add_argument("--report", help="directory for PNG figures and index.html")
+        q.add_argument("--quiet", action="store_true")
+        if name == "fit":
+            q.add_argument("--cost", choices=("lsq", "rmse_sum"), default="lsq",
+                           help="normalised least squares, or the seed's sum of per-experiment RMSE")
+        else:
+            q.add_argument("--iterate", action="store_true", help="add the recommended effect and repeat")
+        q.set_defaults(func=func)
+    y = sub.add_parser("synth", help="measurement-like data with hidden effects")
+    y.add_argument("--model", default="wiechert-linear")
+    y.add_argument("--hidden-effect", action="append", choices=EFFECT_IDS)
+    y.add_argument("--noise", type=float, default=0.005, help="noise standard deviation (N)")
+    y.add_argument("--seed", type=int, default=0)
+    y.add_argument("--out", required=True)
+    y.add_argument("--quiet", action="store_true")
+    y.set_defaults(func=_cmd_synth)
     d = sub.add_parser("demo", help="the main job on an embedded default (no arguments needed)")
     d.add_argument("--out-dir", default="tissue-sim-demo", help="where plots go")
     d.add_argument("--quiet", action="store_true")

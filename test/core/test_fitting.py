@@ -1,0 +1,54 @@
+"""Fitting: recovers known parameters, reports uncertainty, flags what the data cannot determine."""
+
+import numpy as np
+import pytest
+
+from tissue_sim_ros.core.data import DataError, read_measurements_csv, write_measurements_csv
+from tissue_sim_ros.core.effects import ModelSpec
+from tissue_sim_ros.core.fitting import contribution_flags, element_contributions, fit
+from tissue_sim_ros.core.presets import parameter_set_named
+from tissue_sim_ros.core.synth import synthesize
+
+
+def test_fit_recovers_truth_with_standard_errors():
+    spec = ModelSpec("sls")
+    data, truth = synthesize(spec, noise_N=0.002, seed=4)
+    res = fit(spec, data, starts=2)
+    assert res.rmse_N == pytest.approx(0.002, rel=0.1)
+    for p in truth:
+        est, se = res.params.value(p.name), res.std_error[p.name]
+        assert abs(est - p.value) < 5 * se + 1e-3 * p.value, (p.name, est, p.value, se)
+    assert res.correlation.shape == (3, 3)
+
+
+def test_rmse_sum_cost_works_too():
+    spec = ModelSpec("sls")
+    data, truth = synthesize(spec, noise_N=0.002, seed=5)
+    res = fit(spec, data, starts=1, cost="rmse_sum")
+    assert res.rmse_N < 0.003
+
+
+def test_seed_table_10_1_second_branch_is_flagged():
+    """Table 10.1 (nonlinear): the k2 branch carries < 1 % of the force on the seed protocols."""
+    spec = ModelSpec("wiechert-nonlinear")
+    data, _ = synthesize(spec, noise_N=0.001, seed=1, params=parameter_set_named("takacs-nonlinear"))
+    share = element_contributions(spec, parameter_set_named("takacs-nonlinear"), data)
+    assert share["k2"] < 0.01 < share["k1"]
+    flags = contribution_flags(share)
+    assert any(f.startswith("k2:") for f in flags) and not any(f.startswith("k1:") for f in flags)
+
+
+def test_measurement_csv_roundtrip_and_errors(tmp_path):
+    data, _ = synthesize(ModelSpec("sls"), noise_N=0.001, seed=2)
+    p = tmp_path / "m.csv"
+    write_measurements_csv(p, data)
+    back = read_measurements_csv(p)
+    assert [e.name for e in back] == [e.name for e in data]
+    assert [e.index_in_specimen for e in back] == [0, 1, 2, 3]
+    np.testing.assert_allclose(back[2].force_N, data[2].force_N)
+    p.write_text("specimen,experiment,time_s,depth_m,force_N\nA,1,0,0,0\nA,1,0.1,0,0\nA,1,0.05,0,0\n")
+    with pytest.raises(DataError, match=r"m.csv:4: time 0.05 s does not increase within experiment '1'"):
+        read_measurements_csv(p)
+    p.write_text("time_ms,depth_mm,force_mN\n0,0,0\n10,0.1,5\n20,0.2,9\n")
+    e = read_measurements_csv(p)[0]
+    assert e.force_N[-1] == pytest.approx(0.009) and e.depth_m[-1] == pytest.approx(2e-4)
