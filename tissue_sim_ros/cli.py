@@ -125,6 +125,15 @@ def _load_data(path: str):
     return read_measurements_csv(path)
 
 
+def _spec(args):
+    from .core.effects import ModelSpec
+
+    spec = ModelSpec.from_yaml(args.spec) if args.spec else ModelSpec(args.model)
+    for e in args.add or ():
+        spec = spec.plus(e)
+    return spec
+
+
 def _progress(args):
     return None if args.quiet else (lambda msg: print(msg, flush=True))
 
@@ -136,7 +145,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from .core.fitting import fit
 
     data = _load_data(args.data)
-    spec = ModelSpec(args.model, tuple(args.add or ()))
+    spec = _spec(args)
     res = fit(spec, data, cost=args.cost, starts=args.starts, progress=_progress(args))
     if not args.quiet:
         print(f"{spec.name}: RMSE {res.rmse_N:.4g} N (mean of per-experiment RMSE) in {res.elapsed_s:.1f} s")
@@ -163,7 +172,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .core.effects import ModelSpec
 
     data = _load_data(args.data)
-    spec = ModelSpec(args.model, tuple(args.add or ()))
+    spec = _spec(args)
     if args.iterate:
         rounds = diagnose_iteratively(spec, data, starts=args.starts, progress=_progress(args))
     else:
@@ -250,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "bag, or a phantom folder")
         q.add_argument("--model", default="wiechert-linear", help="base preset")
         q.add_argument("--add", action="append", choices=EFFECT_IDS, help="effect to add (repeatable)")
+        q.add_argument("--spec", help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)")
         q.add_argument("--starts", type=int, default=3, help="optimiser starts")
         q.add_argument("--json", help="write the result as JSON")
         q.add_argument("--report", help="directory for PNG figures and index.html")

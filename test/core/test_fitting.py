@@ -52,3 +52,26 @@ def test_measurement_csv_roundtrip_and_errors(tmp_path):
     p.write_text("time_ms,depth_mm,force_mN\n0,0,0\n10,0.1,5\n20,0.2,9\n")
     e = read_measurements_csv(p)[0]
     assert e.force_N[-1] == pytest.approx(0.009) and e.depth_m[-1] == pytest.approx(2e-4)
+
+
+def test_unreliable_covariance_falls_back_to_bootstrap():
+    """A branch the data cannot see: the covariance is flagged and the bootstrap gives errors."""
+    spec = ModelSpec("wiechert-nonlinear")
+    data, _ = synthesize(ModelSpec("wiechert-nonlinear"), noise_N=0.001, seed=1,
+                         params=parameter_set_named("takacs-nonlinear"))
+    res = fit(spec, data[:2], starts=1, init=parameter_set_named("takacs-nonlinear").values(), bootstrap=6)
+    if res.correlation is None:
+        assert any("bootstrap" in f for f in res.flags)
+        assert all(np.isfinite(v) for v in res.std_error.values())
+    else:  # covariance usable: then the weak branch must show a huge relative error instead
+        assert any(f.startswith(("k2", "kappa2", "b2")) for f in res.flags), res.flags
+
+
+def test_model_spec_from_yaml(tmp_path):
+    p = tmp_path / "m.yaml"
+    p.write_text("model: wiechert-linear\neffects:\n  - progressive_stiffness\n  - sensor_lag\n")
+    spec = ModelSpec.from_yaml(p)
+    assert spec.effects == ("progressive_stiffness", "sensor_lag")
+    p.write_text("model: wiechert-linear\neffects: [warp_drive]\n")
+    with pytest.raises(KeyError, match="unknown effect"):
+        ModelSpec.from_yaml(p)

@@ -24,6 +24,8 @@ def _exe(name, module):
 def _drive(ros, seconds):
     probe = ros.node("record_driver")
     pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    # both the node and the recorder must be matched, else one of them misses the first poses
+    assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 20.0), "node/recorder not matched"
     pose = PoseStamped()
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:

@@ -269,6 +269,22 @@ class ModelSpec:
     def name(self) -> str:
         return self.base + "".join(f"+{e}" for e in self.effects)
 
+    @classmethod
+    def from_yaml(cls, path) -> "ModelSpec":
+        """``model: PRESET`` and ``effects: [ID, ...]`` from a YAML file (one line per effect)."""
+        import yaml
+
+        try:
+            doc = yaml.safe_load(open(path, encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"{path}: cannot read model spec: {exc}") from None
+        if not isinstance(doc, dict) or "model" not in doc:
+            raise ValueError(f"{path}: expected 'model: PRESET' and optionally 'effects: [ID, ...]'")
+        effects = doc.get("effects") or []
+        if not isinstance(effects, list):
+            raise ValueError(f"{path}: 'effects' must be a list of effect ids")
+        return cls(str(doc["model"]), tuple(str(e) for e in effects))
+
     def plus(self, effect: str) -> "ModelSpec":
         if effect in self.effects:
             raise ValueError(f"effect {effect!r} is already in {self.name}")

@@ -149,7 +149,7 @@ class _Transform:
 def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", starts: int = 3,
         init: dict | None = None, fixed: dict | None = None, max_step_s: float = 0.02, seed: int = 0,
         max_nfev: int | None = None, progress: Callable[[str], None] | None = None,
-        uncertainty: bool = True) -> FitResult:
+        uncertainty: bool = True, bootstrap: int = 20) -> FitResult:
     """Fit ``spec`` to ``experiments``.
 
     Parameters
@@ -160,6 +160,9 @@ def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", start
         Number of starts (>= 1).
     init, fixed : dict
         Starting values / values held fixed (by parameter name).
+    bootstrap : int
+        Residual-bootstrap refits used for the standard errors when the covariance is
+        unreliable (0: none).
     """
     if cost not in ("lsq", "rmse_sum"):
         raise ValueError(f"cost = {cost!r}; expected 'lsq' or 'rmse_sum'")
@@ -233,6 +236,8 @@ def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", start
         if jac is None:
             jac = _jacobian(fun, theta, tr)
         _uncertainty(result, jac, theta, tr, experiments)
+        if bootstrap and result.correlation is None:
+            _bootstrap(result, spec, experiments, bootstrap, max_step_s, seed, progress)
     result.elapsed_s = time.perf_counter() - t_start
     return result
 
@@ -281,6 +286,30 @@ def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Tra
                 if abs(c[a, b]) > 0.99:
                     result.flags.append(f"{tr.free[a]} and {tr.free[b]} correlate ({c[a, b]:+.3f}): only their "
                                         "combination is determined")
+
+
+def _bootstrap(result: FitResult, spec: ModelSpec, experiments: list[Experiment], n: int, max_step_s: float,
+               seed: int, progress) -> None:
+    """Standard errors from refits to the model plus resampled residuals (where the
+    covariance cannot be trusted); spreads of log-parameters beyond 1 decade are flagged."""
+    rng = np.random.default_rng(seed + 1)
+    draws = {p.name: [] for p in result.params}
+    for b in range(n):
+        fake = [Experiment(e.specimen, e.name, e.index_in_specimen, e.time_s, e.depth_m,
+                           pred + rng.choice(res, res.size, replace=True), e.source)
+                for e, pred, res in zip(experiments, result.predictions, result.residuals)]
+        f = fit(spec, fake, starts=1, init=result.params.values(), max_step_s=max_step_s, uncertainty=False,
+                max_nfev=8 * (len(result.params) + 1))
+        for p in f.params:
+            draws[p.name].append(p.value)
+        if progress and (b + 1) % 5 == 0:
+            progress(f"bootstrap {b + 1}/{n}")
+    result.std_error = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
+    result.flags.append(f"standard errors from a {n}-draw residual bootstrap")
+    for k, v in draws.items():
+        v = np.asarray(v)
+        if np.all(v > 0) and np.std(np.log10(v)) > 1.0:
+            result.flags.append(f"{k}: bootstrap spread over more than a decade - not identifiable")
 
 
 def element_contributions(spec: ModelSpec, params: ParameterSet, experiments: list[Experiment],
