@@ -1,9 +1,14 @@
-"""The main job on an embedded default: the seed's protocols with the seed's parameters.
+"""The main job on an embedded default (``tissue-sim demo``, the README's first command).
 
-Simulates the takacs-nonlinear and takacs-linear Wiechert models through the seed's
-step-hold (4 mm, 60 s) and 20/100 mm/min ramps (3.6 mm), checks each curve against an
-independent solve_ivp integration, runs the distributed verification (6 mm at 5-40 mm/s,
-Table 10.2), prints a summary and writes the plots.
+0. Physics check: takacs-nonlinear/-linear through the seed's step-hold (4 mm, 60 s) and
+   20/100 mm/min ramps (3.6 mm) against an independent solve_ivp; the distributed run.
+1. Live loop: tissue_force_node and two delay_node links (intercontinental) as processes,
+   a scripted palpation at 1 kHz, recorded into a rosbag2 MCAP bag; rate, jitter, delays.
+2. Replay of that bag against the core.
+3. Diagnosis of bundled data with two hidden effects, from wiechert-linear, until the
+   residual is noise.
+4. The same on the real silicone phantom data.
+5. An HTML report.
 """
 
 from __future__ import annotations
@@ -25,17 +30,12 @@ from .core.transfer import ramp_response, step_response
 DAQ_RATE_HZ = 62.5  # the seed's force DAQ sampling rate
 
 
-def _say(msg: str, quiet: bool) -> None:
-    if not quiet:
-        print(msg, flush=True)
-
-
 def seed_protocols() -> list[P.Protocol]:
     """Step-hold 4 mm / 60 s and the 20 and 100 mm/min ramps to 3.6 mm."""
     return [P.step_hold(4e-3, 60.0), P.ramp(20 * P.MM_PER_MIN), P.ramp(100 * P.MM_PER_MIN)]
 
 
-def run_point_models(quiet: bool = False) -> dict:
+def run_point_models() -> dict:
     """Simulate both seed sets on the seed protocols; compare with independent references."""
     out = {}
     cases = [("wiechert-nonlinear", "takacs-nonlinear"), ("wiechert-linear", "takacs-linear")]
@@ -59,7 +59,7 @@ def run_point_models(quiet: bool = False) -> dict:
     return out
 
 
-def run_distributed(quiet: bool = False) -> dict:
+def run_distributed() -> dict:
     """The seed's nonuniform verification: 6 mm at 5/10/20/40 mm/s, Table 10.2 parameters."""
     dm = DistributedModel(preset("wiechert-nonlinear"), parameter_set_named("takacs-specific"))
     out = {}
@@ -73,22 +73,16 @@ def run_distributed(quiet: bool = False) -> dict:
     return out
 
 
-def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
-    outp = Path(out_dir)
-    t_start = time.perf_counter()
-    _say("tissue_sim_ros demo: nonlinear Wiechert tissue model (Takacs, Rudas, Haidegger)", quiet)
-    _say("[1/3] point model: seed protocols with Table 10.1 parameters, checked against solve_ivp "
-         "(first run compiles the kernels, ~10 s)...", quiet)
-    point = run_point_models(quiet)
-    _say(f"{'parameter set':<18} {'protocol':<28} {'peak N':>8} {'end N':>8} {'max|sim-ref|/peak':>18}", quiet)
+def _physics_check(outp: Path, say) -> tuple[list[Path], float]:
+    """Step 0: the seed's protocols and the distributed run, against independent integration."""
+    point = run_point_models()
+    say(f"    {'parameter set':<18} {'protocol':<28} {'peak N':>8} {'end N':>8} {'max|sim-ref|/peak':>18}")
     for (set_name, proto), r in point.items():
-        _say(f"{set_name:<18} {proto:<28} {r['peak_N']:8.4f} {r['final_N']:8.4f} {r['max_rel_dev']:18.2e}", quiet)
-    _say("[2/3] distributed contact (Eq. 10.19-10.20), 6 mm, Table 10.2 parameters as printed...", quiet)
-    dist = run_distributed(quiet)
+        say(f"    {set_name:<18} {proto:<28} {r['peak_N']:8.4f} {r['final_N']:8.4f} {r['max_rel_dev']:18.2e}")
+    dist = run_distributed()
     for rate, r in dist.items():
-        _say(f"  {rate:>3} mm/s: force at 6 mm {r['force'][-1]:7.3f} N, run {r['run_s'] * 1e3:7.2f} ms "
-             f"(seed: 0.5-1.5 s per run)", quiet)
-    _say("[3/3] plots...", quiet)
+        say(f"    distributed, {rate:>2} mm/s: force at 6 mm {r['force'][-1]:6.3f} N in {r['run_s'] * 1e3:5.1f} ms "
+            "(seed: 0.5-1.5 s per run)")
     paths = []
     sh = [k for k in point if k[1].startswith("step-hold")]
     paths.append(curves_png(
@@ -105,12 +99,134 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
     paths.append(curves_png(
         outp / "distributed.png", "Line indentation, Table 10.2 (distributed model)", "depth [mm]", "force [N]",
         [{"x": r["depth"] * 1e3, "y": r["force"], "label": f"{rate} mm/s"} for rate, r in dist.items()]))
-    for p in paths:
-        _say(f"  wrote {p}", quiet)
-    worst = max(r["max_rel_dev"] for r in point.values())
-    _say(f"done in {time.perf_counter() - t_start:.1f} s; worst deviation from the independent integration: "
-         f"{worst:.2e} of peak force", quiet)
-    return 0 if worst < 1e-2 else 1
+    return paths, max(r["max_rel_dev"] for r in point.values())
+
+
+def _timing_png(path: Path, gaps_ms) -> Path:
+    from .core.plots import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 3.4), dpi=100)
+    ax.hist(np.clip(gaps_ms, 0, 5), bins=100, color="C0")
+    ax.set_yscale("log")
+    ax.set_xlabel("time between wrench messages at the recorder [ms] (clipped at 5)")
+    ax.set_ylabel("count")
+    ax.set_title("tissue_force_node timing (1 kHz target)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
+    """The whole story: physics check, live loop with latency, replay, two diagnoses, report."""
+    from .core.data import read_measurements_csv
+    from .core.diagnosis import diagnose_iteratively
+    from .core.effects import ModelSpec
+    from .core.phantom import PHANTOM_CREDIT, read_phantom_folder
+    from .core.replay import plot_replay, replay_bag
+    from .core.report import write_report
+
+    outp = Path(out_dir)
+    outp.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    clock = lambda: f"[{time.perf_counter() - t_start:5.1f} s]"  # noqa: E731
+    say = (lambda msg: None) if quiet else (lambda msg: print(msg, flush=True))
+    ok = True
+    say("tissue_sim_ros demo: the nonlinear Wiechert tissue of Takacs, Rudas and Haidegger, end to end")
+    say(f"{clock()} [0/5] physics check: seed protocols (Table 10.1) vs independent solve_ivp; distributed run "
+        "(first run compiles the kernels) ...")
+    paths, worst = _physics_check(outp, say)
+    ok &= worst < 1e-2
+    html_parts = [f"<p>Physics check: worst deviation from an independent integration {worst:.2e} of the peak "
+                  "force.</p>"] + [f'<img src="{p.name}">' for p in paths]
+
+    bag = outp / "palpation_bag"
+    live = None
+    try:
+        import rclpy  # noqa: F401
+        have_ros = True
+    except ImportError:
+        have_ros = False
+    if have_ros:
+        from .live_demo import run_live
+
+        if bag.exists():
+            import shutil
+
+            shutil.rmtree(bag)
+        say(f"{clock()} [1/5] live teleoperation loop: tissue_force_node + two delay_node links, recorded to {bag}")
+        live = run_live(bag, say)
+        f, r = live["forward"], live["return"]
+        say(f"    tissue_force_node: {live['wrenches']} wrenches, rate {live['rate_hz']:.1f} Hz (model time), "
+            f"{live['arrival_rate_hz']:.1f} Hz at the recorder; period p50 {live['period_ms_p50']:.3f} ms, "
+            f"p99 {live['period_ms_p99']:.3f} ms, sd {live['period_ms_sd']:.3f} ms")
+        for name, l in (("forward link /master/pose -> /tool/pose", f), ("return link /tissue/wrench -> "
+                                                                          "/master/wrench", r)):
+            say(f"    {name}: {l['messages']} messages, {l['dropped']} dropped, delay {l['delay_ms_mean']:.1f} "
+                f"+- {l['delay_ms_sd']:.1f} ms (p99 {l['delay_ms_p99']:.1f} ms)")
+        html_parts.append(f'<h2>Live loop</h2><pre>{live_summary(live)}</pre>'
+                          f'<img src="{_timing_png(outp / "node_timing.png", live["gaps_ms"]).name}">')
+        say(f"{clock()} [2/5] replay against the core: this live bag, then the golden regression bags ...")
+        res = replay_bag(bag, tolerance_N=1e-3)
+        say(f"    live bag (wall clock): {res.summary()}")
+        say("    (approximate by nature: the recorder logs a pose a little before or after the node used it, "
+            "so a fast change can shift by a tick)")
+        png = plot_replay(res, outp / "replay.png")
+        html_parts.append(f"<h2>Replay</h2><p>Live bag: {res.summary()}</p><img src='{png.name}'>")
+        golden = Path(__file__).resolve().parents[1] / "test" / "data" / "golden"
+        if golden.is_dir():
+            for g in sorted(p for p in golden.iterdir() if p.is_dir()):
+                gr = replay_bag(g, tolerance_N=1e-6)
+                say(f"    golden {g.name:<18} {gr.summary()}")
+                html_parts.append(f"<p>golden {g.name}: {gr.summary()}</p>")
+                ok &= gr.passed
+    else:
+        say(f"{clock()} [1/5] [2/5] skipped: rclpy is not installed (install the 'ros' extra for the live loop)")
+
+    data_path = Path(__file__).with_name("data") / "palpation_hidden_effects.csv"
+    data = read_measurements_csv(data_path)
+    say(f"{clock()} [3/5] diagnosis of {data_path.name} ({len(data)} experiments, hidden effects) "
+        "starting from wiechert-linear ...")
+    rounds = diagnose_iteratively(ModelSpec("wiechert-linear"), data, starts=2,
+                                  progress=None if quiet else (lambda m: print("    " + m, flush=True)))
+    say("    " + " -> ".join(f"{r.spec.name} ({r.baseline.rmse_N * 1e3:.1f} mN)" for r in rounds)
+        + f"; noise {rounds[0].noise_N * 1e3:.1f} mN")
+    synth_html = write_report(outp / "diagnosis_synthetic", data, rounds, "Diagnosis: bundled data, hidden effects")
+    ok &= rounds[-1].recommended is None and len(rounds) >= 3
+
+    phantom = read_phantom_folder(Path(__file__).with_name("data") / "phantom" / "EF30_0T", every=4)
+    say(f"{clock()} [4/5] diagnosis of the real silicone phantom (Ecoflex 00-30, {len(phantom)} tests, CC BY 4.0) "
+        "from wiechert-linear ...")
+    prounds = diagnose_iteratively(ModelSpec("wiechert-linear"), phantom, starts=2, max_rounds=3,
+                                   progress=None if quiet else (lambda m: print("    " + m, flush=True)))
+    say("    " + " -> ".join(f"{r.spec.name} ({r.baseline.rmse_N:.2f} N)" for r in prounds)
+        + f"; error cut by a factor {prounds[0].baseline.rmse_N / prounds[-1].baseline.rmse_N:.0f}")
+    phantom_html = write_report(outp / "diagnosis_phantom", phantom, prounds,
+                                "Diagnosis: Ecoflex 00-30 phantom", f"<p>Data: {PHANTOM_CREDIT}</p>")
+    say(f"{clock()} [5/5] report ...")
+    html_parts.append(f"<h2>Diagnosis</h2><ul><li><a href='{synth_html.relative_to(outp)}'>bundled data with hidden "
+                      f"effects</a>: {' -> '.join(r.spec.name for r in rounds)}</li>"
+                      f"<li><a href='{phantom_html.relative_to(outp)}'>silicone phantom</a>: "
+                      f"{' -> '.join(r.spec.name for r in prounds)}</li></ul>")
+    for sub, rr in (("diagnosis_synthetic", rounds), ("diagnosis_phantom", prounds)):
+        if len(rr) > 1:
+            html_parts.append(f"<img src='{sub}/error_falling.png'>")
+        html_parts.append(f"<p>{rr[0].explanation}</p>")
+    index = outp / "index.html"
+    index.write_text("<!doctype html><html><head><meta charset='utf-8'><title>tissue_sim_ros demo</title>"
+                     "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}</style></head><body>"
+                     "<h1>tissue_sim_ros demo</h1>" + "".join(html_parts) + "</body></html>", encoding="utf-8")
+    say(f"{clock()} done: report {index.resolve()}")
+    return 0 if ok else 1
+
+
+def live_summary(live: dict) -> str:
+    f, r = live["forward"], live["return"]
+    return (f"wrenches {live['wrenches']}, rate {live['rate_hz']:.1f} Hz, period p50 {live['period_ms_p50']:.3f} ms "
+            f"p99 {live['period_ms_p99']:.3f} ms\nforward link: {f['messages']} msgs, {f['dropped']} dropped, "
+            f"delay {f['delay_ms_mean']:.1f} +- {f['delay_ms_sd']:.1f} ms\nreturn link: {r['messages']} msgs, "
+            f"{r['dropped']} dropped, delay {r['delay_ms_mean']:.1f} +- {r['delay_ms_sd']:.1f} ms")
 
 
 if __name__ == "__main__":

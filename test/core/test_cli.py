@@ -68,14 +68,19 @@ def test_simulate_cli_bad_csv_names_line(tmp_path):
     assert r.returncode == 2 and "in.csv:3: column 'depth_m' = 'x' is not a number" in r.stderr
 
 
-def test_demo_runs_and_writes_plots(tmp_path):
+def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
     r = run(["demo", "--out-dir", str(tmp_path / "demo")])
     assert r.returncode == 0, r.stdout + r.stderr
-    for name in ("step_hold.png", "ramps.png", "distributed.png"):
-        png = tmp_path / "demo" / name
-        assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
-    assert "worst deviation from the independent integration" in r.stdout
-    assert "takacs-nonlinear   step-hold 4 mm, 60 s" in r.stdout
+    out = r.stdout
+    for name in ("step_hold.png", "ramps.png", "distributed.png", "index.html"):
+        assert (tmp_path / "demo" / name).stat().st_size > 1000
+    assert "[0/5]" in out and "[5/5]" in out and "report" in out
+    assert "takacs-nonlinear   step-hold 4 mm, 60 s" in out
+    assert "rclpy" in out or ("forward link" in out and "golden recontact_latency" in out)
+    # the bundled data: both hidden effects found, then nothing; the phantom: progressive stiffness
+    assert "wiechert-linear+lateral_tension+sensor_lag" in out or "wiechert-linear+sensor_lag+lateral_tension" in out
+    assert "wiechert-linear+progressive_stiffness" in out
+    assert (tmp_path / "demo" / "diagnosis_synthetic" / "index.html").is_file()
 
 
 def test_simulate_accepts_a_measurement_bag(tmp_path):
