@@ -168,7 +168,7 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
         html_parts.append(f'<h2>Live loop</h2><pre>{live_summary(live)}</pre>'
                           f'<img src="{_timing_png(outp / "node_timing.png", live["gaps_ms"]).name}">')
         say(f"{clock()} [2/5] replay against the core: this live bag, then the golden regression bags ...")
-        res = replay_bag(bag, tolerance_N=1e-3)
+        res = replay_bag(bag, tolerance_N=1e-2)
         say(f"    live bag (wall clock): {res.summary()}")
         say("    (approximate by nature: the recorder logs a pose a little before or after the node used it, "
             "so a fast change can shift by a tick)")

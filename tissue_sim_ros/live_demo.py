@@ -17,8 +17,9 @@ from .core import protocols as P
 from .core.bag_read import BagReader
 from .core.bag_write import BagWriter
 
-LINK_TOPICS = ("/master/pose", "/tool/pose", "/tissue/wrench", "/master/wrench", "/forward_link/events",
-               "/return_link/events")
+# What the node saw and did, and what each link did (the master-side streams are left out:
+# at 1 kHz each they would load the recorder and delay its log times).
+LINK_TOPICS = ("/tool/pose", "/tissue/wrench", "/forward_link/events", "/return_link/events")
 
 
 def _exe(name: str, module: str) -> list[str]:
@@ -76,16 +77,19 @@ def run_live(bag_dir: Path, say, preset: str = "intercontinental") -> dict:
         say("  starting tissue_force_node and the forward/return delay links "
             f"({preset} preset) as processes, waiting for discovery ...")
         end = time.monotonic() + 60.0
-        while time.monotonic() < end and not (pub.get_subscription_count() >= 2 and
-                                              {"/tool/pose", "/tissue/wrench", "/master/wrench"} <= rec._subscribed):
+        while time.monotonic() < end and not (pub.get_subscription_count() >= 1 and
+                                              {"/tool/pose", "/tissue/wrench"} <= rec._subscribed):
             ex.spin_once(timeout_sec=0.01)
             if any(p.poll() is not None for p in procs):
                 raise RuntimeError("a node exited: " + "".join(p.stdout.read() for p in procs if p.poll() is not None))
         if time.monotonic() >= end:
             raise RuntimeError("nodes did not come up within 60 s")
-        cfg = fetch_node_config(driver, ex)
-        if cfg is not None:
-            writer.custom_data = cfg.custom_data()
+        cfg = None
+        while cfg is None and time.monotonic() < end:
+            cfg = fetch_node_config(driver, ex, timeout_s=2.0)
+        if cfg is None:
+            raise RuntimeError("tissue_force_node's parameters could not be read")
+        writer.custom_data = cfg.custom_data()
         proto = P.palpation()
         say(f"  palpation (approach, ramp to 4 mm, hold, fast retract, re-contact) for {proto.duration_s:.1f} s "
             "at 1 kHz through the forward link ...")
