@@ -67,7 +67,8 @@ def record_scenario(out_dir: Path, name: str, protocol: P.Protocol, link: dict |
     sim = [Parameter("use_sim_time", value=True)]
     nodes = []
     try:
-        force = TissueForceNode(context=ctx, parameter_overrides=sim)
+        # defaults, except a 20 ms fade-in so the start-up fade is over before the tool touches
+        force = TissueForceNode(context=ctx, parameter_overrides=sim + [Parameter("fade_s", value=0.02)])
         nodes.append(force)
         pose_topic = "/tool/pose"
         delay = None
@@ -125,9 +126,10 @@ def record_scenario(out_dir: Path, name: str, protocol: P.Protocol, link: dict |
             wrenches = rec.counts["/tissue/wrench"]
             clock.publish(Clock(clock=_stamp(tk)))
             spin_until(lambda: rec.counts["/tissue/wrench"] > wrenches)
-        cfg = NodeConfig(force._model.name, force._params, force._loop.step_s, force._loop.surface.point_m,
-                         force._loop.surface.normal, force._loop.max_force_n, force._loop.extrapolate_max_s,
-                         force._loop.twist_fresh_s, force._start_ns)
+        lp = force._loop
+        cfg = NodeConfig(force._model.name, force._params, lp.step_s, lp.surface.point_m, lp.surface.normal,
+                         lp.max_force_n, lp.extrapolate_max_s, lp.twist_fresh_s, force._start_ns,
+                         lp.input_timeout_s, lp.fade_s, lp.max_rate_n_per_s)
         writer.custom_data = cfg.custom_data() | {"tissue_sim_ros.scenario": name,
                                                   "tissue_sim_ros.link": repr(link)}
         writer.close()

@@ -98,7 +98,7 @@ def fetch_node_config(node: Node, executor, target: str = "/tissue_force_node", 
 
     listed = call(client.list_parameters(prefixes=["tissue"], depth=0))
     names = ["model", "params", "rate_hz", "surface_point_m", "surface_normal", "max_force_n",
-             "extrapolate_max_s", "twist_fresh_s"]
+             "extrapolate_max_s", "twist_fresh_s", "input_timeout_s", "fade_s", "max_force_rate_n_per_s"]
     tissue = [n for n in (listed.result.names if listed else []) if n.startswith("tissue.")]
     got = call(client.get_parameters(names + tissue))
     if got is None:
@@ -109,4 +109,5 @@ def fetch_node_config(node: Node, executor, target: str = "/tissue_force_node", 
     return NodeConfig(str(values["model"]), params, 1.0 / float(values["rate_hz"]),
                       tuple(values["surface_point_m"]), tuple(values["surface_normal"]),
                       float(values["max_force_n"]), float(values["extrapolate_max_s"]),
-                      float(values["twist_fresh_s"]))
+                      float(values["twist_fresh_s"]), None, float(values["input_timeout_s"]),
+                      float(values["fade_s"]), float(values["max_force_rate_n_per_s"]))

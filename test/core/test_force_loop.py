@@ -94,3 +94,83 @@ def test_reset():
     assert loop.force_N == 0.0
     fresh = Stepper(preset("wiechert-nonlinear"), NONLIN, 1e-3)
     np.testing.assert_array_equal(loop.engine.state(), fresh.state())
+
+
+# ----------------------------------------------------------------------------- safety
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def safe_loop(**kw):
+    opts = dict(max_force_n=2.0, input_timeout_s=0.1, fade_s=0.5, max_rate_n_per_s=500.0, max_jump_m=0.01)
+    opts.update(kw)
+    return make_loop(**opts)
+
+
+def test_input_loss_fades_out_without_a_step_and_back_in():
+    loop = safe_loop()
+    loop.start(0.0)
+    t, forces = 0.0, []
+    for k in range(1, 1500):  # press 3 mm for 1.5 s
+        t = k * 1e-3
+        loop.on_pose(t, (0, 0, -3e-3), t)
+        forces.append(loop.tick(t).force_N)
+    pressed = forces[-1]
+    assert pressed > 0.2
+    out = []
+    for k in range(1500, 2400):  # the publisher dies: no more poses
+        t = k * 1e-3
+        out.append(loop.tick(t).force_N)
+    out = np.array(out)
+    assert np.all(out[:95] > 0.95 * pressed * 0.99)          # within the 100 ms timeout: unchanged
+    assert np.max(np.abs(np.diff(out))) <= 1.2 * pressed * 1e-3 / 0.5  # a ramp (plus relaxation), never a step
+    assert out[-1] == 0.0 and loop.gain == 0.0               # faded out after timeout + fade
+    back = []
+    for k in range(2400, 3200):  # input returns
+        t = k * 1e-3
+        loop.on_pose(t, (0, 0, -3e-3), t)
+        back.append(loop.tick(t).force_N)
+    assert np.max(np.diff(back)) <= 0.5 + 1e-9 and back[-1] > 0.9 * back[-2] > 0 and loop.gain == 1.0
+
+
+@pytest.mark.parametrize("stamp,pos,reason", [
+    (float("nan"), (0, 0, -1e-3), "non-finite value"),
+    (0.5, (0, 0, float("inf")), "non-finite value"),
+    (0.0005, (0, 0, -1e-3), "stamp older than the previous pose"),
+    (5.0, (0, 0, -1e-3), "stamp in the future"),
+    (0.0015, (0, 0, -0.5), "jump larger than max_jump_m"),
+])
+def test_bad_poses_are_rejected_and_state_kept(stamp, pos, reason):
+    loop = safe_loop()
+    loop.start(0.0)
+    loop.on_pose(0.001, (0, 0, -1e-3), 0.001)
+    loop.tick(0.001)
+    state = loop.engine.state()
+    assert loop.on_pose(stamp, pos, 0.002) is None
+    assert loop.rejected == {reason: 1}
+    assert loop.depth_at(0.002) == pytest.approx(1e-3)
+    np.testing.assert_array_equal(loop.engine.state(), state)
+
+
+@settings(max_examples=30, deadline=None)
+@given(depths=st.lists(st.floats(-0.02, 0.02, allow_nan=False), min_size=1, max_size=60),
+       gaps=st.lists(st.floats(0.0, 0.05), min_size=1, max_size=60),
+       max_force=st.floats(0.01, 10.0), rate=st.floats(1.0, 1e4), k0=st.floats(0.1, 1e3),
+       kappa0=st.floats(0.0, 5e3), drop=st.lists(st.booleans(), min_size=1, max_size=60))
+def test_output_invariants_for_arbitrary_input_and_timing(depths, gaps, max_force, rate, k0, kappa0, drop):
+    """Finite, >= 0, <= max_force_n, slew <= rate limit, whatever the trajectory, timing and parameters."""
+    params = NONLIN.with_values({"k0": k0, "kappa0": kappa0})
+    loop = ForceLoop(Stepper(preset("wiechert-nonlinear"), params, 1e-3), 1e-3, max_force_n=max_force,
+                     input_timeout_s=0.1, fade_s=0.2, max_rate_n_per_s=rate, max_jump_m=0.05)
+    loop.start(0.0)
+    t, prev = 0.0, 0.0
+    for i, d in enumerate(depths):
+        dt = gaps[i % len(gaps)]
+        t += dt
+        if not drop[i % len(drop)]:
+            loop.on_pose(t, (0.0, 0.0, -d), t)
+        r = loop.tick(t)
+        f = r.force_N
+        assert math.isfinite(f) and 0.0 <= f <= max_force
+        assert abs(f - prev) <= rate * max(r.steps, 0) * 1e-3 + 1e-12
+        prev = f

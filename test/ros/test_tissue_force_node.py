@@ -22,7 +22,10 @@ def _stamp(ns):
 
 
 def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
-    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[Parameter("use_sim_time", value=True)]))
+    # fade-in over one step and no slew limit: the raw physics, comparable with simulate()
+    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("fade_s", value=1e-3),
+        Parameter("max_force_rate_n_per_s", value=1e9)]))
     probe = ros.node("probe")
     clock_pub = probe.create_publisher(Clock, "/clock", 10)
     pose_pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
@@ -45,8 +48,7 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
         pose.pose.position.z = -depth[k]
         pose_pub.publish(pose)
         ros.executor.spin_once(timeout_sec=0.0)
-        ros.spin_until(lambda: node._loop.last_input_s is not None and abs(node._loop.last_input_s - k * 1e-3) < 1e-9,
-                       1.0, 0.0)
+        ros.spin_until(lambda: node._loop.poses >= k, 1.0, 0.0)
         clock_pub.publish(Clock(clock=_stamp(ns)))
         assert ros.spin_until(lambda: ns in got, 2.0), f"no wrench stamped at step {k}"
     # the node starts at rest at t0 with no tool: the same as simulate() from a free start

@@ -9,7 +9,11 @@ decides a force lives here or in the stepper, so it is testable without a ROS gr
 * timing: every tick runs as many model steps as the clock says are due, so model time
   never drifts from the clock; a late tick catches up; after a stall of more than
   ``max_catchup_steps`` the loop resynchronises instead of bursting;
-* output limits: finite, >= 0 along the normal, <= ``max_force_n``.
+* input checks: non-finite values, stamps out of order or from the future, and jumps larger
+  than ``max_jump_m`` are rejected with a reason (the model keeps its last valid input);
+* input loss: ``input_timeout_s`` after the last valid pose the output fades linearly to 0
+  over ``fade_s`` (no step), and fades back in over ``fade_s`` when input returns;
+* output limits: finite, >= 0 along the normal, <= ``max_force_n``, slew <= ``max_rate_n_per_s``.
 """
 
 from __future__ import annotations
@@ -112,7 +116,9 @@ class ForceLoop:
 
     def __init__(self, engine: Engine, step_s: float, surface: SurfacePlane | None = None,
                  max_force_n: float = math.inf, max_catchup_steps: int = 1000,
-                 extrapolate_max_s: float = 0.02, twist_fresh_s: float = 0.05) -> None:
+                 extrapolate_max_s: float = 0.02, twist_fresh_s: float = 0.05,
+                 input_timeout_s: float = math.inf, fade_s: float = 0.5, max_rate_n_per_s: float = math.inf,
+                 max_jump_m: float = math.inf, future_tolerance_s: float = 0.05) -> None:
         if not (math.isfinite(step_s) and step_s > 0):
             raise ValueError(f"step_s = {step_s!r} must be > 0 s")
         if not (max_force_n > 0):
@@ -135,15 +141,40 @@ class ForceLoop:
         self._prev_pose: tuple[float, float] | None = None
         self._twist: tuple[float, float] | None = None  # (stamp_s, depth rate m/s)
         self.last_input_s: float | None = None
-        self.poses = 0  # tool poses received
+        self.poses = 0  # tool poses accepted
+        self.input_timeout_s = float(input_timeout_s)
+        self.fade_s = max(float(fade_s), 1e-9)
+        self.max_rate_n_per_s = float(max_rate_n_per_s)
+        self.max_jump_m = float(max_jump_m)
+        self.future_tolerance_s = float(future_tolerance_s)
+        # output fade factor in [0, 1]; with a timeout, output fades in with the first input
+        self.gain = 0.0 if math.isfinite(self.input_timeout_s) else 1.0
+        self.rejected: dict[str, int] = {}
+        self._last_output_N = 0.0
 
     # ------------------------------------------------------------------ inputs
-    def on_pose(self, stamp_s: float, position_m) -> float:
-        """A tool position sample; returns its depth (m)."""
+    def check_pose(self, stamp_s: float, position_m, now_s: float | None = None) -> str:
+        """Why a pose would be rejected ("" if it is valid)."""
+        if not (math.isfinite(stamp_s) and all(math.isfinite(float(c)) for c in position_m)):
+            return "non-finite value"
+        if self._pose is not None and stamp_s < self._pose[0]:
+            return "stamp older than the previous pose"
+        if now_s is not None and stamp_s > now_s + self.future_tolerance_s:
+            return "stamp in the future"
+        if self._pose is not None and abs(self.surface.depth_m(position_m) - self._pose[1]) > self.max_jump_m:
+            return "jump larger than max_jump_m"
+        return ""
+
+    def on_pose(self, stamp_s: float, position_m, now_s: float | None = None) -> float | None:
+        """A tool position sample; returns its depth (m), or None if rejected (counted by reason)."""
+        reason = self.check_pose(stamp_s, position_m, now_s)
+        if reason:
+            self.rejected[reason] = self.rejected.get(reason, 0) + 1
+            return None
         d = self.surface.depth_m(position_m)
         self.poses += 1
         self._prev_pose, self._pose = self._pose, (float(stamp_s), d)
-        self.last_input_s = float(stamp_s)
+        self.last_input_s = float(stamp_s) if now_s is None else float(now_s)
         return d
 
     def on_twist(self, stamp_s: float, velocity_m_per_s) -> None:
@@ -197,8 +228,25 @@ class ForceLoop:
             self.steps += 1
             f = self.engine.step(self.depth_at(self.model_time_s))
         if due > 0:
-            self.force_N = self.limit(f)
+            self._update_gain(now_s, due * self.step_s)
+            self.force_N = self._slew(self.gain * self.limit(f), due * self.step_s)
         return TickResult(self.force_N, self.model_time_s, max(due, 0), skipped)
+
+    def _update_gain(self, now_s: float, dt_s: float) -> None:
+        """Fade out after the input timeout, back in when input returns (linear, fade_s)."""
+        stale = math.isfinite(self.input_timeout_s) and (
+            self.last_input_s is None or now_s - self.last_input_s > self.input_timeout_s)
+        step = dt_s / self.fade_s
+        self.gain = max(0.0, self.gain - step) if stale else min(1.0, self.gain + step)
+
+    def _slew(self, target_n: float, dt_s: float) -> float:
+        """Limit the output's rate of change to max_rate_n_per_s."""
+        if math.isfinite(self.max_rate_n_per_s):
+            lim = self.max_rate_n_per_s * dt_s
+            target_n = min(max(target_n, self._last_output_N - lim), self._last_output_N + lim)
+        target_n = min(max(target_n, 0.0), self.max_force_n)
+        self._last_output_N = target_n
+        return target_n
 
     def limit(self, force_n: float) -> float:
         """Output limits: NaN/inf or negative -> 0, saturate at max_force_n (N)."""
@@ -210,6 +258,7 @@ class ForceLoop:
         """Tissue back to rest; model time keeps following the clock."""
         self.engine.reset()
         self.force_N = 0.0
+        self._last_output_N = 0.0
 
     def input_age_s(self, now_s: float) -> float:
         """Seconds since the last tool pose (inf before any)."""

@@ -45,21 +45,26 @@ class NodeConfig:
     extrapolate_max_s: float = 0.02
     twist_fresh_s: float = 0.05
     start_ns: int | None = None
+    input_timeout_s: float = math.inf
+    fade_s: float = 0.5
+    max_rate_n_per_s: float = math.inf
 
     def custom_data(self) -> dict:
         """As stored in a bag's rosbag2 custom_data (strings only)."""
         d = {"model": self.model, "params": json.dumps(self.params.values()), "params_name": self.params.name,
              "step_s": repr(self.step_s), "surface_point_m": json.dumps(list(self.surface_point_m)),
              "surface_normal": json.dumps(list(self.surface_normal)), "max_force_n": repr(self.max_force_n),
-             "extrapolate_max_s": repr(self.extrapolate_max_s), "twist_fresh_s": repr(self.twist_fresh_s)}
+             "extrapolate_max_s": repr(self.extrapolate_max_s), "twist_fresh_s": repr(self.twist_fresh_s),
+             "input_timeout_s": repr(self.input_timeout_s), "fade_s": repr(self.fade_s),
+             "max_rate_n_per_s": repr(self.max_rate_n_per_s)}
         if self.start_ns is not None:
             d["start_ns"] = str(self.start_ns)
         return {PREFIX + k: v for k, v in d.items()}
 
     def with_params(self, values: dict) -> "NodeConfig":
-        return NodeConfig(self.model, self.params.with_values(values), self.step_s, self.surface_point_m,
-                          self.surface_normal, self.max_force_n, self.extrapolate_max_s, self.twist_fresh_s,
-                          self.start_ns)
+        from dataclasses import replace
+
+        return replace(self, params=self.params.with_values(values))
 
 
 def config_from_custom_data(custom: dict, where: str = "bag") -> NodeConfig:
@@ -80,7 +85,9 @@ def config_from_custom_data(custom: dict, where: str = "bag") -> NodeConfig:
                           tuple(json.loads(get("surface_point_m", "[0,0,0]"))),
                           tuple(json.loads(get("surface_normal", "[0,0,1]"))),
                           float(get("max_force_n", "50.0")), float(get("extrapolate_max_s", "0.02")),
-                          float(get("twist_fresh_s", "0.05")), int(start) if start is not None else None)
+                          float(get("twist_fresh_s", "0.05")), int(start) if start is not None else None,
+                          float(get("input_timeout_s", "inf")), float(get("fade_s", "0.5")),
+                          float(get("max_rate_n_per_s", "inf")))
     except (ValueError, TypeError, AttributeError) as exc:
         raise BagError(f"{where}: bad tissue_sim_ros custom_data: {exc}") from None
 
@@ -153,7 +160,8 @@ def replay_bag(path: str | Path, tolerance_N: float = 1e-6, config: NodeConfig |
     surface = SurfacePlane(cfg.surface_point_m, cfg.surface_normal)
     loop = ForceLoop(Stepper(model, cfg.params, step_s=cfg.step_s), cfg.step_s, surface,
                      max_force_n=cfg.max_force_n, extrapolate_max_s=cfg.extrapolate_max_s,
-                     twist_fresh_s=cfg.twist_fresh_s, max_catchup_steps=10**9)
+                     twist_fresh_s=cfg.twist_fresh_s, max_catchup_steps=10**9, input_timeout_s=cfg.input_timeout_s,
+                     fade_s=cfg.fade_s, max_rate_n_per_s=cfg.max_rate_n_per_s)
     loop.start(0.0)
     rel = lambda ns: (ns - start_ns) * 1e-9  # noqa: E731
     times, recorded, replayed = [], [], []
@@ -161,7 +169,9 @@ def replay_bag(path: str | Path, tolerance_N: float = 1e-6, config: NodeConfig |
     for m in events:
         if m.topic == pose_topic:
             ns = _stamp_ns(m.message.header) or m.log_time_ns
-            loop.on_pose(rel(ns), _vec(m.message.pose.position))
+            # the node times input age by arrival; the recorder's log time stands in for it
+            loop.on_pose(rel(ns), _vec(m.message.pose.position),
+                         rel(m.log_time_ns) if math.isfinite(cfg.input_timeout_s) else None)
         elif m.topic == TWIST_TOPIC:
             ns = _stamp_ns(m.message.header) or m.log_time_ns
             loop.on_twist(rel(ns), _vec(m.message.twist.linear))

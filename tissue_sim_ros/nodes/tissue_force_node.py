@@ -71,6 +71,16 @@ class TissueForceNode(Node):
         fresh = declare(self, "twist_fresh_s", 0.05, "a twist older than this is not used (s)", lo=0.0, hi=10.0)
         catchup = declare(self, "max_catchup_steps", 1000, "most model steps one late tick may run",
                           read_only=True, lo=1, hi=1_000_000)
+        timeout = declare(self, "input_timeout_s", 0.1, "no valid pose for this long: fade the force out (s)",
+                          read_only=True, lo=1e-3, hi=60.0)
+        fade = declare(self, "fade_s", 0.5, "fade-out / fade-in time of the force (s)", read_only=True,
+                       lo=1e-3, hi=60.0)
+        rate_limit = declare(self, "max_force_rate_n_per_s", 1000.0, "largest change of the output force (N/s)",
+                             read_only=True, lo=1e-3, hi=1e9)
+        jump = declare(self, "max_jump_m", 0.01, "a pose farther than this from the previous one is rejected (m)",
+                       read_only=True, lo=1e-6, hi=10.0)
+        self._expected_frame = declare(self, "expected_frame_id", "",
+                                       "reject poses in another frame ('' = accept any)", read_only=True)
         diag_rate = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics publish rate (Hz)", read_only=True,
                             lo=0.01, hi=100.0)
         reliability = declare(self, "qos_reliability", "best_effort", "best_effort (sensor data) | reliable",
@@ -91,7 +101,8 @@ class TissueForceNode(Node):
             declare(self, f"tissue.{p.name}", float(p.value), f"{p.description} [{p.unit}] (live)",
                     lo=p.lower, hi=p.upper)
         self._loop = ForceLoop(engine, step_s, SurfacePlane(tuple(point), tuple(normal)), max_force_n=max_force,
-                               max_catchup_steps=catchup, extrapolate_max_s=extrap, twist_fresh_s=fresh)
+                               max_catchup_steps=catchup, extrapolate_max_s=extrap, twist_fresh_s=fresh,
+                               input_timeout_s=timeout, fade_s=fade, max_rate_n_per_s=rate_limit, max_jump_m=jump)
         self._lock = threading.Lock()
         self._pending: dict = {}
         self._start_ns: int | None = None
@@ -134,13 +145,25 @@ class TissueForceNode(Node):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
-        if not self._finite(p.x, p.y, p.z):
+        if self._expected_frame and msg.header.frame_id != self._expected_frame:
+            self._reject(f"wrong frame_id '{msg.header.frame_id}' (expected '{self._expected_frame}')")
             return
         with self._lock:
             if self._start_ns is None:
                 return  # loop not started yet: the first tick anchors time
+            now_s = self._rel_s(self.get_clock().now().nanoseconds)
+            before = sum(self._loop.rejected.values())
+            if self._loop.on_pose(self._stamp_s(msg.header), (p.x, p.y, p.z), now_s) is None:
+                reason = next((r for r, n in self._loop.rejected.items() if n), "invalid pose")
+                if sum(self._loop.rejected.values()) > before:
+                    self._reject(reason)
+                return
             self._pose_frame = msg.header.frame_id
-            self._loop.on_pose(self._stamp_s(msg.header), (p.x, p.y, p.z))
+
+    def _reject(self, reason: str) -> None:
+        self._rejected_inputs += 1
+        self.get_logger().warning(f"rejected tool pose: {reason}; keeping the last valid state",
+                                  throttle_duration_sec=1.0)
 
     def _on_twist(self, msg: TwistStamped) -> None:
         v = msg.twist.linear
@@ -227,7 +250,9 @@ class TissueForceNode(Node):
         ticks = np.array(self._tick_wall_ns, dtype=np.int64)
         out = {"ticks": self._loop.ticks, "steps": self._loop.steps, "late_ticks": self._loop.late_ticks,
                "caught_up_steps": self._loop.caught_up_steps, "resynced_steps": self._loop.resynced_steps,
-               "rejected_inputs": self._rejected_inputs}
+               "rejected_inputs": self._rejected_inputs, "output_gain": self._loop.gain}
+        for reason, n in self._loop.rejected.items():
+            out[f"rejected: {reason}"] = n
         if ticks.size > 2:
             periods = np.diff(ticks) * 1e-9
             out["rate_hz"] = float(1.0 / periods.mean())

@@ -51,6 +51,9 @@ rosbag2_bagfile_information:
     tissue_sim_ros.max_force_n: '50.0'
     tissue_sim_ros.extrapolate_max_s: '0.02'
     tissue_sim_ros.twist_fresh_s: '0.05'
+    tissue_sim_ros.input_timeout_s: '0.1'
+    tissue_sim_ros.fade_s: '0.02'
+    tissue_sim_ros.max_rate_n_per_s: '1000.0'
     tissue_sim_ros.start_ns: '1000000000000'
     tissue_sim_ros.scenario: recontact
     tissue_sim_ros.link: None
