@@ -141,7 +141,6 @@ def _progress(args):
 def _cmd_fit(args: argparse.Namespace) -> int:
     import json
 
-    from .core.effects import ModelSpec
     from .core.fitting import fit
 
     data = _load_data(args.data)
@@ -169,7 +168,6 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     import json
 
     from .core.diagnosis import diagnose, diagnose_iteratively
-    from .core.effects import ModelSpec
 
     data = _load_data(args.data)
     spec = _spec(args)

@@ -25,7 +25,7 @@ from .core.distributed import DistributedModel
 from .core.models import linear_foster
 from .core.plots import curves_png
 from .core.reference import reference_parallel
-from .core.transfer import ramp_response, step_response
+from .core.transfer import ramp_response
 
 DAQ_RATE_HZ = 62.5  # the seed's force DAQ sampling rate
 
@@ -143,11 +143,9 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
 
     bag = outp / "palpation_bag"
     live = None
-    try:
-        import rclpy  # noqa: F401
-        have_ros = True
-    except ImportError:
-        have_ros = False
+    import importlib.util
+
+    have_ros = importlib.util.find_spec("rclpy") is not None
     if have_ros:
         from .live_demo import run_live
 

@@ -7,8 +7,6 @@ import html
 import math
 from pathlib import Path
 
-import numpy as np
-
 from .plots import _pyplot
 
 __all__ = ["write_report"]

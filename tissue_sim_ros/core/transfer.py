@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import Polynomial as P
 
-from .elements import Damper, Element, Parallel, Series, Spring
+from .elements import Damper, Element, Parallel, Spring
 from .params import ParameterSet
 
 __all__ = [

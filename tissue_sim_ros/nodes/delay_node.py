@@ -29,7 +29,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.config_files import config_dir, load_ros_parameters
 from ..core.latency import JITTER_DISTRIBUTIONS, LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
-from .ros_params import declare
+from .ros_params import declare, run_node
 
 NODE_NAME = "delay_node"
 EVENT_FIELDS = ("seq", "arrival_s", "delay_s", "dropped", "duplicated", "overflow")
@@ -299,21 +299,7 @@ class DelayNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = DelayNode()
-    except (LatencyError, ValueError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(DelayNode, NODE_NAME, (LatencyError, ValueError), args)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,12 @@
-"""Declaring parameters with descriptors (description, range, read-only) in one call."""
+"""Shared node plumbing: parameters with descriptors in one call, stamps, and main()."""
 
 from __future__ import annotations
 
+import sys
+from typing import Callable
+
+import rclpy
+import rclpy.executors
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
@@ -28,3 +33,24 @@ def stamp_to_ns(stamp) -> int:
 def ns_to_stamp(ns: int, stamp) -> None:
     """Write int nanoseconds into a builtin_interfaces/Time in place."""
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def run_node(make: Callable[[], Node], name: str, startup_errors: tuple, args=None) -> int:
+    """Init, build the node (a bad start-up parameter: one-line error, exit 2), spin until
+    Ctrl-C or shutdown, clean up; the process exit status."""
+    rclpy.init(args=args)
+    try:
+        node = make()
+    except startup_errors as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"{name}: error: {msg}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

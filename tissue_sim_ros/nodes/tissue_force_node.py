@@ -15,8 +15,6 @@ import threading
 import time
 
 import numpy as np
-import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -28,7 +26,7 @@ from ..core import ParameterError, Stepper, compile_model, default_parameters, p
 from ..core.distributed import DistributedModel, LineIndenter
 from ..core.force_loop import ForceLoop, SurfacePlane
 from ..core.paramfile import load_parameters
-from .ros_params import declare, ns_to_stamp, stamp_to_ns
+from .ros_params import declare, ns_to_stamp, run_node, stamp_to_ns
 
 NODE_NAME = "tissue_force_node"
 LIVE_GEOMETRY = ("surface_point_m", "surface_normal")
@@ -281,21 +279,7 @@ class TissueForceNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = TissueForceNode()
-    except (ParameterError, ValueError, KeyError) as exc:
-        print(f"{NODE_NAME}: error: {exc.args[0] if isinstance(exc, KeyError) else exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TissueForceNode, NODE_NAME, (ParameterError, ValueError, KeyError), args)
 
 
 if __name__ == "__main__":
