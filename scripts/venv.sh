@@ -27,6 +27,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   "$venv/bin/python" -m pip install -q --disable-pip-version-check -e "$root[$extras]"
   echo "$want" > "$stamp"
 fi
-export PATH="$venv/bin:$PATH"
+# setup.cfg puts executables where `ros2 run` looks (lib/tissue_sim_ros, the ament_python
+# layout), also in this venv: put that folder on PATH with the venv's bin.
+export PATH="$venv/lib/tissue_sim_ros:$venv/bin:$PATH"
 # Keep ROS 2 discovery on this host (loopback) unless the caller chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
