@@ -156,9 +156,10 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
         say(f"{clock()} [1/5] live teleoperation loop: tissue_force_node + two delay_node links, recorded to {bag}")
         live = run_live(bag, say)
         f, r = live["forward"], live["return"]
-        say(f"    tissue_force_node: {live['wrenches']} wrenches, rate {live['rate_hz']:.1f} Hz (model time), "
-            f"{live['arrival_rate_hz']:.1f} Hz at the recorder; period p50 {live['period_ms_p50']:.3f} ms, "
-            f"p99 {live['period_ms_p99']:.3f} ms, sd {live['period_ms_sd']:.3f} ms")
+        say(f"    tissue_force_node: {live['wrenches']} wrenches published at {live['rate_hz']:.1f} Hz of model time "
+            f"({live['arrival_rate_hz']:.1f} Hz at the recorder; the model itself steps at 1 kHz, late ticks catch "
+            f"up); period at the recorder p50 {live['period_ms_p50']:.3f} ms, p99 {live['period_ms_p99']:.3f} ms, "
+            f"sd {live['period_ms_sd']:.3f} ms")
         for name, l in (("forward link /master/pose -> /tool/pose", f), ("return link /tissue/wrench -> "
                                                                           "/master/wrench", r)):
             say(f"    {name}: {l['messages']} messages, {l['dropped']} dropped, delay {l['delay_ms_mean']:.1f} "
