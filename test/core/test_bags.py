@@ -173,8 +173,12 @@ WRITER = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 0.55, 0.8, 1.1, 1.7])
+KILL_DELAYS_S = [round(float(x), 3) for x in np.random.default_rng(2026).uniform(0.0, 1.2, 20)]
+
+
+@pytest.mark.parametrize("delay_s", KILL_DELAYS_S)
 def test_killed_writer_leaves_readable_prefix(tmp_path, delay_s):
+    """SIGKILL at 20 random moments: every file reads up to its last chunk, nothing partial."""
     bag = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(bag)], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "ready"
@@ -183,7 +187,7 @@ def test_killed_writer_leaves_readable_prefix(tmp_path, delay_s):
     proc.wait()
     r = BagReader(bag)
     values = [m.message.wrench.force.z for m in r.messages(["/tissue/wrench"])]
-    assert len(values) >= 150
+    assert len(values) >= 150  # the writer flushed 200 before "ready"
     assert values == [float(i) for i in range(len(values))]  # a prefix, nothing partial, nothing out of order
     assert not (bag / "metadata.yaml").exists()
 

@@ -1,0 +1,98 @@
+"""Fuzzing the readers: truncated, corrupted and random files give one clear error type (or,
+for bags, a readable prefix with the problem reported) - never a hang, a crash or garbage."""
+
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tissue_sim_ros.core.bag_read import BagError, BagReader
+from tissue_sim_ros.core.data import DataError, read_measurements_csv, read_trajectory_csv
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden" / "sine" / "sine_0.mcap"
+ORIGINAL = GOLDEN.read_bytes()
+FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def _read_all(path):
+    try:
+        r = BagReader(path)
+        msgs = list(r.messages(decode=True))
+    except BagError as exc:
+        assert str(exc)
+        return None
+    return r, msgs
+
+
+@FUZZ
+@given(cut=st.integers(0, len(ORIGINAL)))
+def test_truncated_bag(tmp_path, cut):
+    p = tmp_path / "t.mcap"
+    p.write_bytes(ORIGINAL[:cut])
+    out = _read_all(p)
+    if out is not None:
+        r, msgs = out
+        full = 2400
+        assert len(msgs) <= full
+        if cut < len(ORIGINAL) - 16:  # summary cut off or data lost: said so, or all messages survived
+            assert r.problems or len(msgs) == full
+        for m in msgs:
+            assert m.message is not None
+
+
+@FUZZ
+@given(pos=st.integers(0, len(ORIGINAL) - 1), data=st.binary(min_size=1, max_size=64))
+def test_corrupted_bag(tmp_path, pos, data):
+    b = bytearray(ORIGINAL)
+    b[pos:pos + len(data)] = data
+    p = tmp_path / "c.mcap"
+    p.write_bytes(bytes(b[: len(ORIGINAL)]))
+    out = _read_all(p)
+    if out is not None:
+        r, msgs = out
+        assert all(m.message is not None for m in msgs)
+
+
+@FUZZ
+@given(data=st.binary(max_size=2048))
+def test_random_bytes_bag(tmp_path, data):
+    p = tmp_path / "r.mcap"
+    p.write_bytes(data)
+    out = _read_all(p)
+    if out is not None:
+        assert out[0].problems or not out[1]
+
+
+@FUZZ
+@given(text=st.text(max_size=400))
+def test_random_text_csv(tmp_path, text):
+    p = tmp_path / "r.csv"
+    p.write_text(text, encoding="utf-8")
+    for reader in (read_trajectory_csv, read_measurements_csv):
+        try:
+            reader(p)
+        except DataError as exc:
+            assert str(p) in str(exc)
+
+
+@FUZZ
+@given(rows=st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(), st.floats()),
+                     max_size=20))
+def test_numeric_garbage_csv(tmp_path, rows):
+    p = tmp_path / "g.csv"
+    p.write_text("time_s,depth_m,force_N\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
+    try:
+        exps = read_measurements_csv(p)
+    except DataError as exc:
+        assert "g.csv" in str(exc)
+        return
+    for e in exps:
+        assert e.time_s.size >= 3 and all(e.time_s[1:] > e.time_s[:-1])
+
+
+def test_binary_csv_is_a_clear_error(tmp_path):
+    p = tmp_path / "b.csv"
+    p.write_bytes(b"\xff\xfe\x00garbage\x00")
+    with pytest.raises(DataError, match="b.csv"):
+        read_measurements_csv(p)
