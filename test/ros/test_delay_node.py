@@ -117,3 +117,43 @@ def test_link_presets_are_valid(name):
     cfg = LatencyConfig.from_mapping(values)
     expect = {"lan": 0.001, "intercontinental": 0.150, "space": 2.0}[name]
     assert cfg.delay_s == expect
+
+
+@pytest.mark.parametrize("loss", [0.0, 1.0])
+def test_burst_10khz_bounded_queue_and_exact_stats(ros, loss):
+    """10 kHz for 1 s into a 0.5 s link with a 300-message queue: tail drop beyond it, memory
+    bounded, and every message accounted for exactly once."""
+    overrides = [Parameter("input_topic", value="/burst/in"), Parameter("output_topic", value="/burst/out"),
+                 Parameter("message_type", value="geometry_msgs/msg/PoseStamped"), Parameter("delay_s", value=0.5),
+                 Parameter("queue_limit", value=300), Parameter("loss_probability", value=loss)]
+    node = ros.add(DelayNode(context=ros.context, parameter_overrides=overrides))
+    probe = ros.node("burst_probe")
+    q = QoSProfile(depth=1000)
+    pub = probe.create_publisher(PoseStamped, "/burst/in", q)
+    out = []
+    probe.create_subscription(PoseStamped, "/burst/out", out.append, q)
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0 and node._pub.get_subscription_count() > 0, 5.0)
+    msg = PoseStamped()
+    peak = 0
+    t0 = time.monotonic()
+    sent = 0
+    while time.monotonic() - t0 < 1.0:
+        for _ in range(10):
+            pub.publish(msg)
+            sent += 1
+        ros.executor.spin_once(timeout_sec=0.0)
+        peak = max(peak, node.in_flight())
+        while time.monotonic() - t0 < sent / 10000.0:
+            ros.executor.spin_once(timeout_sec=0.0)
+    ros.spin_until(lambda: node._process.received >= sent, 5.0)
+    ros.spin_for(0.8)
+    p = node._process
+    assert peak <= 300  # bounded
+    assert p.received <= sent
+    if loss == 1.0:
+        assert p.dropped == p.received and node.published == 0 and not out
+    else:
+        assert node.overflow > 0 and p.dropped == 0
+        # every received message was either published or refused at the full queue
+        assert node.published + node.overflow + node.in_flight() == p.received
+        assert len(out) <= node.published
