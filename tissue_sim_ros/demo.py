@@ -103,7 +103,7 @@ def _physics_check(outp: Path, say) -> tuple[list[Path], float]:
 
 
 def _timing_png(path: Path, gaps_ms) -> Path:
-    from .core.plots import _pyplot
+    from .core.plots import _pyplot, save_png
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 3.4), dpi=100)
@@ -112,10 +112,7 @@ def _timing_png(path: Path, gaps_ms) -> Path:
     ax.set_xlabel("time between wrench messages at the recorder [ms] (clipped at 5)")
     ax.set_ylabel("count")
     ax.set_title("tissue_force_node timing (1 kHz target)")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:

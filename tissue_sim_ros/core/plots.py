@@ -15,6 +15,17 @@ def _pyplot():
     return plt
 
 
+def save_png(fig, path: str | Path) -> Path:
+    """Lay out, write and close a figure (parent folders created); return the path."""
+    plt = _pyplot()
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def curves_png(path: str | Path, title: str, xlabel: str, ylabel: str,
                lines: Sequence[dict], markers: Sequence[dict] = ()) -> Path:
     """Line plot: each item of ``lines``/``markers`` is ``{x, y, label}`` (markers drawn as dots).
@@ -34,9 +45,4 @@ def curves_png(path: str | Path, title: str, xlabel: str, ylabel: str,
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)

@@ -188,7 +188,7 @@ def replay_bag(path: str | Path, tolerance_N: float = 1e-6, config: NodeConfig |
 
 def plot_replay(result: ReplayResult, path: str | Path) -> Path:
     """PNG: recorded vs replayed force and their difference."""
-    from .plots import _pyplot
+    from .plots import _pyplot, save_png
 
     plt = _pyplot()
     fig, (a, b) = plt.subplots(2, 1, figsize=(7.0, 5.0), dpi=110, sharex=True)
@@ -206,12 +206,7 @@ def plot_replay(result: ReplayResult, path: str | Path) -> Path:
     b.set_xlabel("time [s]")
     b.grid(alpha=0.3)
     fig.suptitle(result.summary(), fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def read_measurement_bag(path: str | Path, surface: SurfacePlane | None = None, pose_topic: str = POSE_TOPIC,

@@ -7,7 +7,7 @@ import html
 import math
 from pathlib import Path
 
-from .plots import _pyplot
+from .plots import _pyplot, save_png
 
 __all__ = ["write_report"]
 
@@ -39,10 +39,7 @@ def _fig_fit(path: Path, experiments, fit_result, failures, title: str) -> Path:
         if row == 0:
             a.legend(fontsize=7)
     fig.suptitle(title + "   (red: model too stiff, green: too soft)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def _fig_rounds(path: Path, rounds) -> Path:
@@ -58,10 +55,7 @@ def _fig_rounds(path: Path, rounds) -> Path:
     ax.set_ylabel("RMSE [N]")
     ax.set_title("The error falling as missing effects are added")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
