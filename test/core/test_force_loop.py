@@ -50,6 +50,21 @@ def test_late_tick_catches_up_without_drift():
     assert loop.tick(0.0106).steps == 0  # early: nothing due
     r = loop.tick(0.0111)
     assert r.steps == 1 and loop.model_time_s == pytest.approx(0.011)
+    assert loop.lag_s(0.0111) == pytest.approx(1e-4)
+    hist = loop.late_tick_histogram()
+    assert hist["1"] == 1 and hist["6-10"] == 1 and sum(hist.values()) == 2  # the early tick ran nothing
+
+
+def test_late_tick_histogram_bins_every_tick_once():
+    loop = make_loop(max_catchup_steps=5000)
+    loop.start(0.0)
+    now, dues = 0.0, [1, 2, 3, 4, 5, 9, 10, 11, 100, 101, 1000, 1001, 3000]
+    for d in dues:
+        now += d * 1e-3
+        assert loop.tick(now + 1e-7).steps == d
+    hist = loop.late_tick_histogram()
+    assert list(hist) == ["1", "2", "3", "4-5", "6-10", "11-20", "21-50", "51-100", "101-1000", ">1000"]
+    assert list(hist.values()) == [1, 1, 1, 2, 2, 1, 0, 1, 2, 2]
 
 
 def test_stall_resynchronises_instead_of_bursting():
@@ -158,7 +173,7 @@ def test_bad_poses_are_rejected_and_state_kept(stamp, pos, reason):
        max_force=st.floats(0.01, 10.0), rate=st.floats(1.0, 1e4), k0=st.floats(0.1, 1e3),
        kappa0=st.floats(0.0, 5e3), drop=st.lists(st.booleans(), min_size=1, max_size=60))
 def test_output_invariants_for_arbitrary_input_and_timing(depths, gaps, max_force, rate, k0, kappa0, drop):
-    """Finite, >= 0, <= max_force_n, slew <= rate limit, whatever the trajectory, timing and parameters."""
+    """Finite, >= 0, <= max_force_n, change per tick <= rate limit x step, whatever the trajectory, timing and parameters."""
     params = NONLIN.with_values({"k0": k0, "kappa0": kappa0})
     loop = ForceLoop(Stepper(preset("wiechert-nonlinear"), params, 1e-3), 1e-3, max_force_n=max_force,
                      input_timeout_s=0.1, fade_s=0.2, max_rate_n_per_s=rate, max_jump_m=0.05)
@@ -172,5 +187,25 @@ def test_output_invariants_for_arbitrary_input_and_timing(depths, gaps, max_forc
         r = loop.tick(t)
         f = r.force_N
         assert math.isfinite(f) and 0.0 <= f <= max_force
-        assert abs(f - prev) <= rate * max(r.steps, 0) * 1e-3 + 1e-12
+        assert abs(f - prev) <= (rate * 1e-3 + 1e-12 if r.steps else 0.0)  # per published value
         prev = f
+
+
+def test_stall_reaches_the_output_as_a_bounded_ramp_not_a_jump():
+    """300 ms without a tick while the tool presses in: the model catches up at once, the
+    published force follows at max_force_rate_n_per_s per message."""
+    loop = safe_loop(max_force_n=50.0, max_rate_n_per_s=200.0)
+    loop.start(0.0)
+    t = 0.0
+    for k in range(1, 200):
+        t = k * 1e-3
+        loop.on_pose(t, (0, 0, 0.0), t)
+        loop.tick(t)
+    t = 0.5
+    loop.on_pose(t, (0, 0, -6e-3), t)  # pressed 6 mm during the stall
+    r = loop.tick(t)
+    assert r.steps == 301 and loop.caught_up_steps == 300 and r.resynced_steps == 0
+    assert loop.lag_s(t) == pytest.approx(0.0, abs=1e-9)
+    assert r.force_N == pytest.approx(200.0 * 1e-3)   # one message's worth of slew
+    target = loop.limit(loop.engine.step(6e-3))
+    assert target > 1.0                                  # the model itself is far ahead

@@ -13,7 +13,9 @@ decides a force lives here or in the stepper, so it is testable without a ROS gr
   than ``max_jump_m`` are rejected with a reason (the model keeps its last valid input);
 * input loss: ``input_timeout_s`` after the last valid pose the output fades linearly to 0
   over ``fade_s`` (no step), and fades back in over ``fade_s`` when input returns;
-* output limits: finite, >= 0 along the normal, <= ``max_force_n``, slew <= ``max_rate_n_per_s``.
+* output limits: finite, >= 0 along the normal, <= ``max_force_n``; between two published
+  values the force changes by at most ``max_rate_n_per_s * step_s`` (also after a late tick
+  that ran many steps, so a CPU stall never reaches the device as a jump).
 """
 
 from __future__ import annotations
@@ -24,7 +26,11 @@ from typing import Protocol as TypingProtocol
 
 import numpy as np
 
-__all__ = ["SurfacePlane", "ForceLoop", "TickResult", "Engine"]
+__all__ = ["SurfacePlane", "ForceLoop", "TickResult", "Engine", "LATE_TICK_BINS"]
+
+#: Upper edges (steps due in one tick, inclusive) of the late-tick histogram: a tick that
+#: runs 1 step is on time; 2 is one step (1 ms at 1 kHz) late; the last bin is everything above.
+LATE_TICK_BINS = (1, 2, 3, 5, 10, 20, 50, 100, 1000)
 
 
 class Engine(TypingProtocol):
@@ -136,6 +142,8 @@ class ForceLoop:
         self.late_ticks = 0
         self.caught_up_steps = 0
         self.resynced_steps = 0
+        # ticks by steps due (see LATE_TICK_BINS); the extra last bin holds the rest
+        self.due_histogram = [0] * (len(LATE_TICK_BINS) + 1)
         self.force_N = 0.0
         self._pose: tuple[float, float] | None = None  # (stamp_s, depth_m)
         self._prev_pose: tuple[float, float] | None = None
@@ -220,6 +228,8 @@ class ForceLoop:
             self.steps += skipped  # resynchronise: model time jumps with the clock
             self.resynced_steps += skipped
             due = self.max_catchup_steps
+        if due > 0:
+            self.due_histogram[_bin_of(due + skipped)] += 1
         if due > 1:
             self.late_ticks += 1
             self.caught_up_steps += due - 1
@@ -228,9 +238,24 @@ class ForceLoop:
             self.steps += 1
             f = self.engine.step(self.depth_at(self.model_time_s))
         if due > 0:
-            self._update_gain(now_s, due * self.step_s)
-            self.force_N = self._slew(self.gain * self.limit(f), due * self.step_s)
+            # fade and slew advance by one step per published value, however many steps ran: after
+            # a stall the device sees the same bounded change per message, never a jump
+            self._update_gain(now_s, self.step_s)
+            self.force_N = self._slew(self.gain * self.limit(f), self.step_s)
         return TickResult(self.force_N, self.model_time_s, max(due, 0), skipped)
+
+    def lag_s(self, now_s: float) -> float:
+        """How far model time trails the clock (s); < step_s right after a tick when nothing drifts."""
+        return now_s - self.model_time_s
+
+    def late_tick_histogram(self) -> dict[str, int]:
+        """Ticks by the number of steps they ran: {"1": on time, "2": 1 step late, ..., ">1000": ...}."""
+        out, lo = {}, 1
+        for edge, n in zip(LATE_TICK_BINS, self.due_histogram):
+            out[str(edge) if edge == lo else f"{lo}-{edge}"] = n
+            lo = edge + 1
+        out[f">{LATE_TICK_BINS[-1]}"] = self.due_histogram[-1]
+        return out
 
     def _update_gain(self, now_s: float, dt_s: float) -> None:
         """Fade out after the input timeout, back in when input returns (linear, fade_s)."""
@@ -263,3 +288,10 @@ class ForceLoop:
     def input_age_s(self, now_s: float) -> float:
         """Seconds since the last tool pose (inf before any)."""
         return math.inf if self.last_input_s is None else now_s - self.last_input_s
+
+
+def _bin_of(due: int) -> int:
+    for i, edge in enumerate(LATE_TICK_BINS):
+        if due <= edge:
+            return i
+    return len(LATE_TICK_BINS)

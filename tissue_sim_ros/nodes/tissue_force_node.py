@@ -109,6 +109,7 @@ class TissueForceNode(Node):
         self._rejected_inputs = 0
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
+        self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
 
         qos = _qos(reliability)
         self._pub = self.create_publisher(WrenchStamped, "/tissue/wrench", qos)
@@ -199,6 +200,11 @@ class TissueForceNode(Node):
             if self._pending:
                 self._apply_pending()
             r = self._loop.tick(self._rel_s(now_ns))
+            if r.resynced_steps:
+                self.get_logger().warning(
+                    f"loop stalled for {(r.resynced_steps + r.steps) * self._loop.step_s * 1e3:.0f} ms (more than "
+                    f"max_catchup_steps): skipped {r.resynced_steps} model steps to stay on the clock",
+                    throttle_duration_sec=1.0)
             if r.steps == 0:
                 return  # an early tick: no new model time, nothing new to publish
             n = self._loop.surface.normal
@@ -251,6 +257,8 @@ class TissueForceNode(Node):
                "rejected_inputs": self._rejected_inputs, "output_gain": self._loop.gain}
         for reason, n in self._loop.rejected.items():
             out[f"rejected: {reason}"] = n
+        for label, n in self._loop.late_tick_histogram().items():
+            out[f"ticks running {label} steps"] = n
         if ticks.size > 2:
             periods = np.diff(ticks) * 1e-9
             out["rate_hz"] = float(1.0 / periods.mean())
@@ -259,6 +267,22 @@ class TissueForceNode(Node):
             out["period_error_p99_us"] = float(np.percentile(err, 99))
         return out
 
+    def _health(self, stats: dict, input_age_s: float) -> tuple[bytes, str]:
+        """Diagnostic level and message: stale input, or the loop falling behind its clock since last time."""
+        steps, caught, resynced = stats["steps"], stats["caught_up_steps"], stats["resynced_steps"]
+        d_steps, d_caught, d_resynced = (a - b for a, b in zip((steps, caught, resynced), self._diag_prev))
+        self._diag_prev = (steps, caught, resynced)
+        problems = []
+        if d_resynced > 0:
+            problems.append(f"loop stalled: skipped {d_resynced} model steps")
+        if d_steps > 0 and d_caught > 0.1 * d_steps:  # normal scheduling jitter stays well below 10 %
+            problems.append(f"loop late: {d_caught} of {d_steps} steps ran as catch-up (CPU starved?)")
+        if not math.isfinite(input_age_s) or input_age_s > 0.5:
+            problems.append("no recent tool pose")
+        if problems:
+            return DiagnosticStatus.WARN, "; ".join(problems)
+        return DiagnosticStatus.OK, "running"
+
     def _publish_diagnostics(self) -> None:
         with self._lock:
             stats = self.loop_stats()
@@ -266,12 +290,11 @@ class TissueForceNode(Node):
             age = self._loop.input_age_s(now_s)
             contact = bool(getattr(self._loop.engine, "in_contact", self._loop.force_N > 0.0))
             force = self._loop.force_N
+            lag_ms = self._loop.lag_s(now_s) * 1e3 if self._start_ns is not None else 0.0
         st = DiagnosticStatus(name=f"{self.get_name()}: loop", hardware_id="tissue_sim_ros")
-        stale = not math.isfinite(age) or age > 0.5
-        st.level = DiagnosticStatus.WARN if stale else DiagnosticStatus.OK
-        st.message = "no recent tool pose" if stale else "running"
+        st.level, st.message = self._health(stats, age)
         values = dict(stats, input_age_s=age, in_contact=contact, force_N=force, model=self._model.name,
-                      params=self._params.name)
+                      params=self._params.name, model_lag_ms=lag_ms)
         st.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
