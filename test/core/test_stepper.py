@@ -106,3 +106,15 @@ def test_reset_returns_to_rest():
     fresh = Stepper(preset("wiechert-nonlinear"), NONLIN)
     np.testing.assert_array_equal(st.state(), fresh.state())
     assert st.step(1e-4) == fresh.step(1e-4)
+
+
+def test_run_equals_stepping_one_by_one():
+    model, params = preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear")
+    depths = np.clip(np.sin(np.linspace(0, 9, 3000)) * 4e-3, -1e-3, None)
+    a, b = Stepper(model, params), Stepper(model, params)
+    forces = [a.step(x) for x in depths]
+    assert b.run(depths) == forces[-1]
+    np.testing.assert_array_equal(a.state(), b.state())
+    assert b.steps == a.steps == depths.size
+    with pytest.raises(InputError, match=r"depths_m\[2\]"):
+        b.run(np.array([1e-3, 1e-3, np.nan]))

@@ -282,6 +282,15 @@ def step(p, s, depth_m, h):
 
 
 @njit(cache=True, error_model="numpy")
+def step_through(p, s, depths_m, h):
+    """``step`` once per depth in depths_m (m); return the last force (N), 0 for none."""
+    f = 0.0
+    for i in range(depths_m.size):
+        f = step(p, s, depths_m[i], h)
+    return f
+
+
+@njit(cache=True, error_model="numpy")
 def rest(p, s, depth_m):
     """Put s at rest (every element undeformed) and apply depth_m instantly; return force (N).
 

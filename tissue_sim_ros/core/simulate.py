@@ -190,6 +190,18 @@ class Stepper:
         self.steps += 1
         return self.force_N
 
+    def run(self, depths_m) -> float:
+        """``step`` through a depth sequence (m) in one compiled loop; return the last force (N)."""
+        d = np.ascontiguousarray(depths_m, dtype=float)
+        if d.size == 0:
+            return self.force_N
+        if not np.all(np.isfinite(d)):
+            bad = int(np.flatnonzero(~np.isfinite(d))[0])
+            raise InputError(f"depths_m[{bad}] = {d[bad]!r} is not finite; state kept")
+        self.force_N = kernels.step_through(self._p, self._state, d, self._h)
+        self.steps += d.size
+        return self.force_N
+
     def reset(self, depth_m: float = 0.0) -> float:
         """Return the tissue to rest (every element undeformed) at ``depth_m``; return force (N)."""
         self._state[:] = 0.0

@@ -1,0 +1,360 @@
+"""Model-mediated force feedback: the tissue model runs on the master's pose (no delay),
+its parameters and the surface position are estimated from the delayed slave data (ROS-free).
+
+Pieces, each usable alone:
+
+* :class:`WindowedEstimator` - refits a model spec (default nonlinear Wiechert plus the
+  catalog's ``contact_offset``, i.e. the surface position) to the slave's (tool position,
+  force) record with the core's :func:`~tissue_sim_ros.core.fitting.fit`, warm-started
+  from the previous estimate. The record starts with the tool off the tissue, so the model
+  starts from rest as the fit assumes; it is subsampled to at most ``max_fit_samples``.
+  Confidence is the fit's normalised RMSE (RMSE / RMS of the measured force in contact).
+* :class:`ModelMediatedPredictor` - steps the estimated model on the master's depth every
+  step; when a new estimate arrives it re-simulates the master's recent depth history
+  with it (so the branch states match the new parameters) and hands over without a jump:
+  the output difference at the switch becomes an offset that decays at no more than
+  ``max_update_rate_n_per_s``. While no estimate explains the data (NRMSE above
+  ``fallback_nrmse``) the output is the delayed slave force (direct feedback), with the
+  same rate-limited handover in both directions.
+
+Geometry is one-dimensional along the surface normal: positions are the tool's coordinate
+along the outward normal in the master's frame (m); the master believes the surface is at
+``nominal_surface_m`` and the estimator finds the true one (``surface_m``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .effects import Experiment, ModelSpec, parameters_for
+from .fitting import fit, initial_guess
+from .params import ParameterSet
+from .presets import default_parameters, preset
+from .simulate import Stepper
+
+__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "PredictorConfig"]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One refit.
+
+    Attributes
+    ----------
+    params : ParameterSet
+        Tree parameters of the predictor's model (no wrapper values).
+    surface_m : float
+        Estimated surface position along the normal (m, master frame).
+    nrmse : float
+        Fit RMSE over the RMS of the measured force in contact (dimensionless).
+    rmse_N : float
+    samples : int
+        Samples the fit used.
+    record_s : float
+        Length of the slave record fitted (s).
+    elapsed_s : float
+        Wall time of the fit (s).
+    """
+
+    params: ParameterSet
+    surface_m: float
+    nrmse: float
+    rmse_N: float
+    samples: int
+    record_s: float
+    elapsed_s: float
+
+
+@dataclass
+class PredictorConfig:
+    """Settings of the estimator and the predictor (SI units).
+
+    Attributes
+    ----------
+    model : str
+        Core preset the predictor runs (its parameters are estimated).
+    nominal_surface_m : float
+        Where the master believes the surface is, along the normal (m).
+    refit_period_s : float
+        Time between refits (s of slave-record time).
+    min_contact_s : float
+        Contact record needed before the first fit (s).
+    max_fit_samples : int
+        The record is subsampled to at most this many samples.
+    max_record_s : float
+        Longest record kept (s); older samples are dropped at the next out-of-contact time.
+    max_nfev : int
+        Least-squares iterations per refit (scipy's max_nfev; bounds its time: warm starts
+        need few).
+    max_refit_period_s : float
+        While the fits explain the data well (NRMSE below half the fallback threshold) the
+        refit period doubles up to this (s); it returns to refit_period_s otherwise.
+    contact_rate_hz : float
+        The fitted record keeps in-contact samples at up to this rate and out-of-contact
+        samples at a tenth of it, then thins uniformly to max_fit_samples.
+    fit_step_s : float
+        Largest integration step of the fits (s); the record's sample spacing is split into
+        steps no longer than this.
+    explore_starts, explore_every : int
+        The first fit, and every explore_every-th after it (0: never), is a multi-start fit
+        (explore_starts starts, 5 x max_nfev) that can leave a local minimum the warm
+        starts would stay in; the others refine the previous estimate.
+    fallback_nrmse : float
+        Above this NRMSE the model is not trusted: direct (delayed) feedback instead.
+    max_update_rate_n_per_s : float
+        Largest rate (N/s) at which a parameter update or a mode switch may move the output.
+    history_s : float
+        Master depth history re-simulated on an update (s).
+    contact_force_n : float
+        Force above which a slave sample counts as in contact (N).
+    max_force_n : float
+        Output saturation (N).
+    prior : dict
+        Starting parameter values of the predictor's model (default: the preset's
+        literature set, e.g. Table 10.1 for the nonlinear Wiechert model).
+    start_with_prior : bool
+        Display the prior model (at the nominal surface) from the start instead of the
+        delayed force, until the first fit confirms or replaces it. The first contact is
+        then felt at once, with the prior's error instead of a round trip's.
+    """
+
+    model: str = "wiechert-nonlinear"
+    nominal_surface_m: float = 0.0
+    refit_period_s: float = 1.0
+    min_contact_s: float = 0.1
+    max_fit_samples: int = 600
+    max_record_s: float = 60.0
+    max_nfev: int = 10
+    explore_starts: int = 3
+    explore_every: int = 4
+    fit_step_s: float = 0.01
+    fallback_nrmse: float = 0.2
+    max_update_rate_n_per_s: float = 5.0
+    history_s: float = 30.0
+    contact_force_n: float = 0.02
+    max_force_n: float = 50.0
+    step_s: float = 1e-3
+    prior: dict = field(default_factory=dict)
+    start_with_prior: bool = False
+    max_refit_period_s: float = 4.0
+    contact_rate_hz: float = 200.0
+
+    def __post_init__(self) -> None:
+        for name in ("refit_period_s", "min_contact_s", "max_record_s", "fallback_nrmse", "max_update_rate_n_per_s",
+                     "history_s", "contact_force_n", "max_force_n", "step_s", "fit_step_s", "max_refit_period_s",
+                     "contact_rate_hz"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"predictor {name} = {v!r}; expected a finite number > 0")
+        if int(self.max_fit_samples) < 20 or int(self.max_nfev) < 1:
+            raise ValueError(f"max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1")
+
+
+class WindowedEstimator:
+    """Refits the predictor's model to the slave record (see module docstring)."""
+
+    def __init__(self, config: PredictorConfig) -> None:
+        self.config = config
+        self.spec = ModelSpec(config.model, ("contact_offset",))
+        self._built = self.spec.build()
+        self._t: list[float] = []
+        self._pos: list[float] = []
+        self._f: list[float] = []
+        self._values: dict | None = dict(config.prior) or None
+        self._last_fit_t = -math.inf
+        self._contact_s = 0.0
+        self.period_s = config.refit_period_s
+        self.fits = 0
+        self.latest: Estimate | None = None
+
+    def add(self, time_s: float, position_m: float, force_N: float) -> None:
+        """One slave sample: time (s), tool position along the normal (m), measured force (N)."""
+        if not (math.isfinite(time_s) and math.isfinite(position_m) and math.isfinite(force_N)):
+            return
+        if self._t and time_s <= self._t[-1]:
+            return  # duplicates or reordered samples add nothing
+        if self._t and force_N > self.config.contact_force_n:
+            self._contact_s += time_s - self._t[-1]
+        self._t.append(float(time_s))
+        self._pos.append(float(position_m))
+        self._f.append(float(force_N))
+        if time_s - self._t[0] > self.config.max_record_s and force_N < self.config.contact_force_n:
+            # restart the record off the tissue (the fit starts it from rest)
+            self._t, self._pos, self._f = [time_s], [position_m], [force_N]
+
+    @property
+    def contact_s(self) -> float:
+        """Length of slave record in contact (s)."""
+        return self._contact_s
+
+    def due(self) -> bool:
+        """Enough contact record and refit_period_s of new record since the last fit."""
+        return bool(self.contact_s >= self.config.min_contact_s and self._t
+                and self._t[-1] - self._last_fit_t >= self.period_s)
+
+    def experiment(self) -> Experiment:
+        """The record as one experiment (nominal depth), subsampled to max_fit_samples."""
+        t = np.asarray(self._t)
+        depth = self.config.nominal_surface_m - np.asarray(self._pos)
+        f = np.asarray(self._f)
+        # dense in contact (where the force carries information), sparse off the tissue
+        contact = f > self.config.contact_force_n
+        dt_in, dt_out = 1.0 / self.config.contact_rate_hz, 10.0 / self.config.contact_rate_hz
+        keep, last = [0], t[0]
+        for i in range(1, t.size - 1):
+            if t[i] - last >= (dt_in if contact[i] or contact[i - 1] or contact[i + 1] else dt_out):
+                keep.append(i)
+                last = t[i]
+        keep.append(t.size - 1)
+        idx = np.unique(keep)
+        if idx.size > self.config.max_fit_samples:
+            idx = idx[np.unique(np.linspace(0, idx.size - 1, self.config.max_fit_samples).round().astype(int))]
+        t, depth, f = t[idx], depth[idx], f[idx]
+        return Experiment("slave", "record", 0, t - t[0], depth, f, "slave record")
+
+    def refit(self) -> Estimate:
+        """Fit now (warm start from the previous estimate)."""
+        ex = self.experiment()
+        self._last_fit_t = self._t[-1]
+        first = self._values is None
+        init = self._first_guess(ex) if first else self._values
+        # the first fit (and every refit_starts-th) explores; the others refine the warm start
+        explore = first or (self.config.explore_every and self.fits % self.config.explore_every == 0)
+        r = fit(self.spec, [ex], starts=self.config.explore_starts if explore else 1, init=init,
+                uncertainty=False, max_nfev=self.config.max_nfev * (5 if explore else 1),
+                max_step_s=self.config.fit_step_s, seed=self.fits)
+        values = r.params.values()
+        self._values = values
+        self.fits += 1
+        contact = ex.force_N > self.config.contact_force_n
+        scale = float(np.sqrt(np.mean(ex.force_N[contact] ** 2))) if contact.any() else 1.0
+        tree, wrap = self._built.split(r.params)
+        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], r.rmse_N / max(scale, 1e-12),
+                       r.rmse_N, int(ex.time_s.size), float(ex.time_s[-1]), r.elapsed_s)
+        self.latest = est
+        good = est.nrmse < 0.5 * self.config.fallback_nrmse
+        self.period_s = min(2.0 * self.period_s, self.config.max_refit_period_s) if good else \
+            self.config.refit_period_s
+        return est
+
+    def _first_guess(self, ex: Experiment) -> dict:
+        """Data-scaled guess with the surface where the measured force first rises."""
+        g = initial_guess(self._built, [ex])
+        rising = np.flatnonzero(ex.force_N > self.config.contact_force_n)
+        g["offset"] = float(ex.depth_m[rising[0]]) if rising.size else 0.0
+        return g
+
+    def parameters_for(self, values: dict) -> ParameterSet:
+        return parameters_for(self._built, values)
+
+
+class ModelMediatedPredictor:
+    """Master-side force: the estimated model on the master's pose, or direct feedback.
+
+    Call :meth:`on_slave_sample` with every (delayed) slave sample, :meth:`step` once per
+    master step, and :meth:`update` (or let :meth:`step` do it with ``auto_refit``) to
+    refit; the result of :meth:`step` is the force to display (N, >= 0).
+    """
+
+    def __init__(self, config: PredictorConfig | None = None, auto_refit: bool = True) -> None:
+        self.config = config or PredictorConfig()
+        self.estimator = WindowedEstimator(self.config)
+        self.auto_refit = auto_refit
+        self._stepper: Stepper | None = None
+        self._surface_m = self.config.nominal_surface_m
+        self._history: deque = deque(maxlen=max(2, int(self.config.history_s / self.config.step_s)))
+        self._offset_N = 0.0          # output - source right after a handover, decays at the rate limit
+        self._direct_N = 0.0          # latest delayed slave force
+        self.using_model = False
+        self.estimate: Estimate | None = None
+        self.force_N = 0.0
+        self.source_N = 0.0
+        self.updates = 0
+        self.fallbacks = 0
+        self.warnings: list[str] = []
+        if self.config.start_with_prior:
+            params = default_parameters(self._model())
+            if self.config.prior:
+                params = params.with_values({k: v for k, v in self.config.prior.items() if k in params.names})
+            self._stepper = Stepper(self._model(), params, self.config.step_s)
+            self.using_model = True
+
+    # ----------------------------------------------------------- inputs
+    def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
+        """A slave sample as it arrives at the master (delayed): its slave time, tool position, force."""
+        if math.isfinite(force_N):
+            self._direct_N = max(float(force_N), 0.0)
+        self.estimator.add(time_s, position_m, force_N)
+
+    @property
+    def confident(self) -> bool:
+        return self.estimate is not None and self.estimate.nrmse <= self.config.fallback_nrmse
+
+    # ----------------------------------------------------------- updates
+    def update(self) -> Estimate:
+        """Refit and apply the estimate (or fall back); the output never jumps."""
+        est = self.estimator.refit()
+        self.apply(est)
+        return est
+
+    def apply(self, est: Estimate) -> None:
+        """Switch to an estimate: rebuild the model state from the master history, hand over."""
+        before = self.force_N
+        self.estimate = est
+        if est.nrmse > self.config.fallback_nrmse:
+            if self.using_model or self.fallbacks == 0:
+                self.warnings.append(
+                    f"model does not explain the slave data (NRMSE {est.nrmse:.2f} > {self.config.fallback_nrmse:g}): "
+                    "direct delayed feedback")
+            self.fallbacks += int(self.using_model)
+            self.using_model = False
+            self._stepper = None
+            source = self._direct_N
+        else:
+            stepper = Stepper(self._model(), est.params, self.config.step_s)
+            # branch states consistent with the new parameters
+            stepper.run(est.surface_m - np.fromiter(self._history, float, len(self._history)))
+            self._stepper = stepper
+            self._surface_m = est.surface_m
+            self.using_model = True
+            self.updates += 1
+            source = stepper.force_N
+        self.source_N = source
+        self._offset_N = before - source  # continuity at the switch
+
+    def _model(self):
+        return preset(self.config.model)
+
+    # ----------------------------------------------------------- the loop
+    def step(self, master_position_m: float) -> float:
+        """One master step at the master's tool position (m along the normal); the force (N)."""
+        if not math.isfinite(master_position_m):
+            return self.force_N  # keep the last output; the caller's input checks report it
+        self._history.append(float(master_position_m))
+        if self.auto_refit and self.estimator.due():
+            self.update()
+        if self.using_model and self._stepper is not None:
+            source = self._stepper.step(self._surface_m - master_position_m)
+        else:
+            source = self._direct_N
+        self.source_N = source
+        # the handover offset decays by at most one rate-limit step per step
+        lim = self.config.max_update_rate_n_per_s * self.config.step_s
+        self._offset_N = 0.0 if abs(self._offset_N) <= lim else self._offset_N - math.copysign(lim, self._offset_N)
+        out = source + self._offset_N
+        if not math.isfinite(out):
+            out = 0.0
+        self.force_N = min(max(out, 0.0), self.config.max_force_n)
+        return self.force_N
+
+    def status(self) -> dict:
+        """Mode, estimate and counters, for diagnostics."""
+        e = self.estimate
+        return {"mode": "model" if self.using_model else "direct", "updates": self.updates, "fits": self.estimator.fits,
+                "fallbacks": self.fallbacks, "nrmse": e.nrmse if e else float("nan"),
+                "surface_m": e.surface_m if e else float("nan"), "handover_offset_N": self._offset_N,
+                "params": e.params.values() if e else {}}
