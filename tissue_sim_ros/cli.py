@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from .core.bag_read import BagError
@@ -207,6 +208,45 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_teleop_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from .core.teleop import SCHEMES, TeleopConfig, teleop_bench
+    from .core.teleop_report import result_to_json, write_teleop_report
+
+    if args.delay_ms < 0 or not math.isfinite(args.delay_ms):
+        raise ValueError(f"--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms")
+    schemes = tuple(args.scheme or SCHEMES)
+    cfg = TeleopConfig(delay_s=args.delay_ms / 1e3, duration_s=args.duration_s,
+                       jitter_s=None if args.jitter_ms is None else args.jitter_ms / 1e3,
+                       loss_probability=args.loss, max_damping_ns_per_m=args.max_damping, seed=args.seed)
+    say = (lambda m: None) if args.quiet else (lambda m: print(m, flush=True))
+    result = teleop_bench(cfg, schemes, progress=say)
+    doc = result_to_json(result)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=2)
+    if not args.quiet:
+        print(f"{'scheme':<20} {'RMS [mN]':>9} {'peak [mN]':>9} {'injected [mJ]':>13}  notes")
+        for s, m in result["schemes"].items():
+            note = ""
+            if "converged_after_contact_s" in m:
+                note = (f"model in use {m['converged_after_contact_s']:.2f} s after contact, then RMS "
+                        f"{m['rms_after_convergence_N'] * 1e3:.2f} mN; {m['fallbacks']} fallbacks")
+            if s.endswith("passive"):
+                note += f"{'; ' if note else ''}PC active {m['passivity_active_steps']} steps"
+            print(f"{s:<20} {m['rms_N'] * 1e3:9.2f} {m['peak_N'] * 1e3:9.1f} {m['energy_J'] * 1e3:13.4f}  {note}")
+        if "predictor_vs_direct_rms_ratio" in result:
+            print(f"predictor vs delayed direct feedback: {result['predictor_vs_direct_rms_ratio']:.2f}x lower RMS error")
+        if args.json:
+            print(f"wrote {args.json}")
+    if args.report:
+        index = write_teleop_report(args.report, result)
+        if not args.quiet:
+            print(f"report: {index}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from . import demo
 
@@ -276,6 +316,19 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--out", required=True)
     y.add_argument("--quiet", action="store_true")
     y.set_defaults(func=_cmd_synth)
+    tb = sub.add_parser("teleop-bench", help="closed-loop teleoperation benchmark (headless, simulated time)")
+    tb.add_argument("--delay-ms", type=float, required=True, help="one-way delay of both links (ms)")
+    tb.add_argument("--duration-s", type=float, default=60.0, help="length of the run (s of palpation cycles)")
+    tb.add_argument("--jitter-ms", type=float, help="jitter sd (ms); default min(10 %% of delay, 20 ms)")
+    tb.add_argument("--loss", type=float, default=0.01, help="loss probability of each link (correlated 0.5)")
+    tb.add_argument("--max-damping", type=float, default=200.0, help="passivity controller damping bound (N*s/m)")
+    tb.add_argument("--scheme", action="append", choices=("direct", "direct_passive", "predictor", "predictor_passive"),
+                    help="scheme to run (repeatable); default all four")
+    tb.add_argument("--seed", type=int, default=1, help="link seed (same seed, same network)")
+    tb.add_argument("--json", help="write the figures as JSON")
+    tb.add_argument("--report", help="directory for PNG figures and index.html")
+    tb.add_argument("--quiet", action="store_true")
+    tb.set_defaults(func=_cmd_teleop_bench)
     d = sub.add_parser("demo", help="the main job on an embedded default (no arguments needed)")
     d.add_argument("--out-dir", default="tissue-sim-demo", help="where plots go")
     d.add_argument("--quiet", action="store_true")

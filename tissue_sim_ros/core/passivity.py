@@ -100,14 +100,16 @@ class PassivityController:
         e_pre = self.energy_J + f * v * dt_s
         if self.enabled and e_pre < 0.0:
             self.active_steps += 1
-            if v != 0.0:
-                alpha = min(-e_pre / (v * v * dt_s), self.max_damping_ns_per_m)
+            v2dt = v * v * dt_s
+            # v * v can underflow to 0 while f * v * dt < 0: then only the bound applies
+            alpha = self.max_damping_ns_per_m if v2dt <= 0.0 else min(-e_pre / v2dt, self.max_damping_ns_per_m)
             f_out = max(f + alpha * v, 0.0)
             if self.energy_J + f_out * v * dt_s < 0.0:
                 # bounded damping is not enough: lower the force so that E stays exactly >= 0
                 limited = True
                 self.limited_steps += 1
-                f_out = max(min(f_out, self.energy_J / (abs(v) * dt_s)), 0.0) if v != 0.0 else f_out
+                budget = abs(v) * dt_s
+                f_out = max(min(f_out, self.energy_J / budget), 0.0) if budget > 0.0 else 0.0
             self.dissipated_J += (f_out - f) * v * dt_s
             f = f_out
         self.energy_J = max(self.energy_J + f * v * dt_s, 0.0) if self.enabled else self.energy_J + f * v * dt_s

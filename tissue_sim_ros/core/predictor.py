@@ -36,7 +36,7 @@ from .params import ParameterSet
 from .presets import default_parameters, preset
 from .simulate import Stepper
 
-__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "PredictorConfig"]
+__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "PredictorConfig", "canonical_branch_order"]
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,11 @@ class PredictorConfig:
         (explore_starts starts, 5 x max_nfev) that can leave a local minimum the warm
         starts would stay in; the others refine the previous estimate.
     fallback_nrmse : float
-        Above this NRMSE the model is not trusted: direct (delayed) feedback instead.
+        Above this NRMSE (over the last ``confidence_window_s`` of record in contact) the
+        model is not trusted: direct (delayed) feedback instead. It is trusted again only
+        below 0.8 x this (hysteresis, so the output does not flap between the two).
+    confidence_window_s : float
+        Recent record (s) the confidence is computed on.
     max_update_rate_n_per_s : float
         Largest rate (N/s) at which a parameter update or a mode switch may move the output.
     history_s : float
@@ -141,17 +145,36 @@ class PredictorConfig:
     prior: dict = field(default_factory=dict)
     start_with_prior: bool = False
     max_refit_period_s: float = 4.0
+    confidence_window_s: float = 5.0
     contact_rate_hz: float = 200.0
 
     def __post_init__(self) -> None:
         for name in ("refit_period_s", "min_contact_s", "max_record_s", "fallback_nrmse", "max_update_rate_n_per_s",
                      "history_s", "contact_force_n", "max_force_n", "step_s", "fit_step_s", "max_refit_period_s",
-                     "contact_rate_hz"):
+                     "contact_rate_hz", "confidence_window_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"predictor {name} = {v!r}; expected a finite number > 0")
         if int(self.max_fit_samples) < 20 or int(self.max_nfev) < 1:
             raise ValueError(f"max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1")
+
+
+def canonical_branch_order(values: dict) -> dict:
+    """Maxwell branches renumbered by relaxation time b_i / k_i, fastest first.
+
+    The branches of a Wiechert model are interchangeable: a fit may return them in any
+    order (label switching), which makes estimates hard to compare or to warm start.
+    """
+    idx = sorted(int(n[1:]) for n in values if n.startswith("b") and n[1:].isdigit() and f"k{n[1:]}" in values)
+    if len(idx) < 2:
+        return dict(values)
+    order = sorted(idx, key=lambda i: values[f"b{i}"] / max(values[f"k{i}"], 1e-300))
+    out = dict(values)
+    for new, old in zip(idx, order):
+        for stem in ("k", "kappa", "b"):
+            if f"{stem}{old}" in values:
+                out[f"{stem}{new}"] = values[f"{stem}{old}"]
+    return out
 
 
 class WindowedEstimator:
@@ -227,19 +250,31 @@ class WindowedEstimator:
         r = fit(self.spec, [ex], starts=self.config.explore_starts if explore else 1, init=init,
                 uncertainty=False, max_nfev=self.config.max_nfev * (5 if explore else 1),
                 max_step_s=self.config.fit_step_s, seed=self.fits)
-        values = r.params.values()
+        values = canonical_branch_order(r.params.values())
         self._values = values
         self.fits += 1
-        contact = ex.force_N > self.config.contact_force_n
-        scale = float(np.sqrt(np.mean(ex.force_N[contact] ** 2))) if contact.any() else 1.0
-        tree, wrap = self._built.split(r.params)
-        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], r.rmse_N / max(scale, 1e-12),
+        tree, wrap = self._built.split(r.params.with_values(values))
+        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], self._recent_nrmse(ex, r.residuals[0]),
                        r.rmse_N, int(ex.time_s.size), float(ex.time_s[-1]), r.elapsed_s)
         self.latest = est
         good = est.nrmse < 0.5 * self.config.fallback_nrmse
         self.period_s = min(2.0 * self.period_s, self.config.max_refit_period_s) if good else \
             self.config.refit_period_s
         return est
+
+    def _recent_nrmse(self, ex: Experiment, residual: np.ndarray) -> float:
+        """RMS residual over the RMS measured force, in contact, over the last
+        confidence_window_s of the record: does the model explain what the tissue does now?
+        (A whole-record figure would average a drifting tissue into looking fine.)"""
+        contact = ex.force_N > self.config.contact_force_n
+        recent = ex.time_s >= ex.time_s[-1] - self.config.confidence_window_s
+        sel = contact & recent
+        if sel.sum() < 10:
+            sel = contact
+        if not sel.any():
+            return 0.0
+        scale = float(np.sqrt(np.mean(ex.force_N[sel] ** 2)))
+        return float(np.sqrt(np.mean(residual[sel] ** 2))) / max(scale, 1e-12)
 
     def _first_guess(self, ex: Experiment) -> dict:
         """Data-scaled guess with the surface where the measured force first rises."""
@@ -292,7 +327,8 @@ class ModelMediatedPredictor:
 
     @property
     def confident(self) -> bool:
-        return self.estimate is not None and self.estimate.nrmse <= self.config.fallback_nrmse
+        """The current estimate explains the recent slave data (the model is in use)."""
+        return self.using_model and self.estimate is not None
 
     # ----------------------------------------------------------- updates
     def update(self) -> Estimate:
@@ -305,10 +341,11 @@ class ModelMediatedPredictor:
         """Switch to an estimate: rebuild the model state from the master history, hand over."""
         before = self.force_N
         self.estimate = est
-        if est.nrmse > self.config.fallback_nrmse:
-            if self.using_model or self.fallbacks == 0:
+        limit = self.config.fallback_nrmse * (1.0 if self.using_model else 0.8)
+        if est.nrmse > limit:
+            if self.using_model:
                 self.warnings.append(
-                    f"model does not explain the slave data (NRMSE {est.nrmse:.2f} > {self.config.fallback_nrmse:g}): "
+                    f"model does not explain the slave data (NRMSE {est.nrmse:.2f} > {limit:.2g}): "
                     "direct delayed feedback")
             self.fallbacks += int(self.using_model)
             self.using_model = False

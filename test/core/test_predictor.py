@@ -1,0 +1,159 @@
+"""Model-mediated predictor: the estimator recovers known parameters from delayed data,
+updates never move the force faster than the configured rate, and the fallback triggers
+when the slave tissue has an effect the model lacks and cannot fit."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tissue_sim_ros.core.effects import Experiment, ModelSpec, parameters_for
+from tissue_sim_ros.core.latency import LatencyConfig, LatencyProcess
+from tissue_sim_ros.core.predictor import (Estimate, ModelMediatedPredictor, PredictorConfig, WindowedEstimator,
+                                           canonical_branch_order)
+from tissue_sim_ros.core.presets import parameter_set_named
+from tissue_sim_ros.core.synth import SYNTH_BASE_VALUES
+from tissue_sim_ros.core.teleop import reference_depth
+
+SPEC = ModelSpec("wiechert-nonlinear", ("contact_offset",))
+TRUTH = dict(SYNTH_BASE_VALUES["wiechert-nonlinear"], offset=-4e-4)  # true surface 0.4 mm above nominal
+
+
+def slave_record(duration_s=24.0, values=TRUTH, spec=SPEC, noise_n=0.002, seed=0):
+    """Slave (time, tool position, force) at 1 kHz for the bench's palpation cycles."""
+    built = spec.build()
+    t = np.arange(0.0, duration_s, 1e-3)
+    depth = reference_depth(duration_s, t)
+    ex = Experiment("", "", 0, t, depth, np.zeros_like(t))
+    f = built.simulate(parameters_for(built, values), [ex], 1e-3)[0]
+    f = f + np.random.default_rng(seed).normal(0.0, noise_n, f.size)
+    return t, -depth, f  # the master believes the surface at 0: position = -nominal depth
+
+
+def delayed(t, link_seed=3, delay_s=0.2, loss=0.05):
+    """Arrival order of the samples through a jittery, lossy link: [(arrival_s, index)]."""
+    link = LatencyProcess(LatencyConfig(delay_s=delay_s, jitter_s=0.02, jitter_correlation=0.5,
+                                        loss_probability=loss, seed=link_seed))
+    arrivals = [(r, i) for i in range(t.size) for r in link.on_message(t[i]).release_s]
+    return sorted(arrivals)
+
+
+@pytest.mark.parametrize("link_seed", [3, 11, 5])
+def test_estimator_recovers_known_parameters_from_delayed_lossy_data(link_seed):
+    t, pos, f = slave_record()
+    est = WindowedEstimator(PredictorConfig())
+    for _, i in delayed(t, link_seed):
+        est.add(t[i], pos[i], f[i])
+        if est.due():
+            est.refit()
+    e = est.refit()
+    assert est.fits >= 4
+    assert e.nrmse < 0.02 and e.rmse_N < 1.5 * 0.002          # at the noise level
+    assert e.surface_m == pytest.approx(4e-4, abs=1.5e-4)       # surface within 0.15 mm
+    values = e.params.values()
+    for name in ("k0", "kappa0", "k1", "kappa1", "b1", "k2", "kappa2", "b2"):
+        assert values[name] == pytest.approx(TRUTH[name], rel=0.35), name
+    # relaxation time of the fast branch (b1 / k1 at small strain), the identifiable combination
+    assert values["b1"] / values["k1"] == pytest.approx(TRUTH["b1"] / TRUTH["k1"], rel=0.4)
+
+
+def test_branches_are_numbered_by_relaxation_time():
+    swapped = {"k0": 1.0, "k1": 1.0, "kappa1": 5.0, "b1": 60.0, "k2": 2.0, "kappa2": 9.0, "b2": 1.2, "offset": 0.1}
+    assert canonical_branch_order(swapped) == {"k0": 1.0, "k1": 2.0, "kappa1": 9.0, "b1": 1.2, "k2": 1.0,
+                                               "kappa2": 5.0, "b2": 60.0, "offset": 0.1}
+    assert canonical_branch_order({"k0": 1.0}) == {"k0": 1.0}
+
+
+def test_estimator_ignores_non_finite_and_reordered_samples():
+    est = WindowedEstimator(PredictorConfig())
+    est.add(0.0, 0.0, 0.0)
+    est.add(0.001, float("nan"), 0.1)
+    est.add(0.002, 0.0, float("inf"))
+    est.add(0.003, 0.0, 0.1)
+    est.add(0.001, 0.0, 0.5)   # older than the last accepted
+    ex = est.experiment()
+    np.testing.assert_array_equal(ex.time_s, [0.0, 0.003])
+    np.testing.assert_array_equal(ex.force_N, [0.0, 0.1])
+
+
+def _estimate(values, surface_m=0.0, nrmse=0.01):
+    params = parameter_set_named("takacs-nonlinear").with_values(values)
+    return Estimate(params, surface_m, nrmse, 0.0, 100, 1.0, 0.0)
+
+
+def _pressed_predictor(rate, depth_m=3e-3, steps=500):
+    p = ModelMediatedPredictor(PredictorConfig(max_update_rate_n_per_s=rate), auto_refit=False)
+    p.apply(_estimate({}))
+    for _ in range(steps):
+        p.step(-depth_m)
+    return p
+
+
+@settings(max_examples=25, deadline=None)
+@given(scale=st.floats(0.05, 20.0), surface_mm=st.floats(-1.5, 1.5), rate=st.floats(0.1, 50.0))
+def test_parameter_updates_never_move_the_force_faster_than_the_rate(scale, surface_mm, rate):
+    p = _pressed_predictor(rate)
+    base = parameter_set_named("takacs-nonlinear").values()
+    before = p.force_N
+    p.apply(_estimate({k: (v * scale if k.startswith("k") and not k.startswith("kappa") else v)
+                       for k, v in base.items()}, surface_mm * 1e-3))
+    assert p.force_N == before  # the switch itself changes nothing
+    prev_out, prev_src = before, None
+    for _ in range(3000):
+        out = p.step(-3e-3)
+        if prev_src is not None:
+            # output change = source change + at most one rate step of the handover
+            assert abs((out - prev_out) - (p.source_N - prev_src)) <= rate * 1e-3 + 1e-12 or out in (0.0, 50.0)
+        prev_out, prev_src = out, p.source_N
+    assert p.status()["handover_offset_N"] == 0.0 or 3000 * rate * 1e-3 < abs(before - p.source_N)
+
+
+def test_fallback_triggers_when_the_tissue_has_an_effect_the_model_cannot_fit():
+    """Damage softening (each loading softer than the last): no constant-parameter model
+    explains the record, so the predictor hands back to direct feedback and warns."""
+    spec = ModelSpec("wiechert-nonlinear", ("contact_offset", "damage_softening"))
+    built = spec.build()
+    values = dict(TRUTH, damage=0.45)
+    period = 3.4  # one palpation cycle of reference_depth
+    rows_t, rows_pos, rows_f = [], [], []
+    for n in range(5):  # five loadings of one specimen, each from rest
+        t = np.arange(0.0, period, 1e-3)
+        depth = reference_depth(period, t)
+        ex = Experiment("s", f"l{n}", n, t, depth, np.zeros_like(t))
+        rows_t.append(t + n * period)
+        rows_pos.append(-depth)
+        rows_f.append(built.simulate(parameters_for(built, values), [ex], 1e-3)[0])
+    t, pos, f = (np.concatenate(x) for x in (rows_t, rows_pos, rows_f))
+
+    def run(force):
+        p = ModelMediatedPredictor(PredictorConfig())
+        out = []
+        for i in range(t.size):  # 200 ms late, no loss
+            j = i - 200
+            if j >= 0:
+                p.on_slave_sample(t[j], pos[j], force[j])
+            out.append(p.step(pos[i]))
+        return p, np.array(out)
+
+    p, out = run(f)
+    assert p.estimator.fits >= 3
+    assert not p.using_model and p.status()["mode"] == "direct"
+    assert p.estimate.nrmse > p.config.fallback_nrmse
+    assert any("does not explain" in w for w in p.warnings)
+    # in fallback the output is the delayed slave force (after the rate-limited handover)
+    tail = slice(-200, None)
+    np.testing.assert_allclose(out[tail], np.clip(f[-400:-200], 0, None), atol=1e-9)
+
+    # control: the same protocol without damage is explained and the model is used
+    undamaged = np.concatenate([rows_f[0]] * 5)
+    q, _ = run(undamaged)
+    assert q.using_model and q.estimate.nrmse < 0.05
+
+
+def test_config_rejects_bad_values_by_name():
+    with pytest.raises(ValueError, match="fallback_nrmse"):
+        PredictorConfig(fallback_nrmse=-1.0)
+    with pytest.raises(ValueError, match="max_update_rate_n_per_s"):
+        PredictorConfig(max_update_rate_n_per_s=math.inf)
