@@ -44,6 +44,7 @@ setup(
             "tissue-sim = tissue_sim_ros.cli:main",
             "tissue_force_node = tissue_sim_ros.nodes.tissue_force_node:main",
             "delay_node = tissue_sim_ros.nodes.delay_node:main",
+            "predictor_node = tissue_sim_ros.nodes.predictor_node:main",
         ],
     },
 )

@@ -120,7 +120,7 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
                        capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     prefix = tmp_path / "install" / "tissue_sim_ros"
-    for name in ("tissue_force_node", "delay_node"):
+    for name in ("tissue_force_node", "delay_node", "predictor_node"):
         assert (prefix / "lib" / "tissue_sim_ros" / name).is_file()
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "tissue_sim_ros").is_file()
     assert (prefix / "share" / "tissue_sim_ros" / "config" / "delay_intercontinental.yaml").is_file()

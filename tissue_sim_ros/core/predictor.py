@@ -221,9 +221,10 @@ class WindowedEstimator:
 
     def experiment(self) -> Experiment:
         """The record as one experiment (nominal depth), subsampled to max_fit_samples."""
-        t = np.asarray(self._t)
-        depth = self.config.nominal_surface_m - np.asarray(self._pos)
-        f = np.asarray(self._f)
+        n = len(self._t)  # a snapshot: samples may be appended from another thread meanwhile
+        t = np.asarray(self._t[:n])
+        depth = self.config.nominal_surface_m - np.asarray(self._pos[:n])
+        f = np.asarray(self._f[:n])
         # dense in contact (where the force carries information), sparse off the tissue
         contact = f > self.config.contact_force_n
         dt_in, dt_out = 1.0 / self.config.contact_rate_hz, 10.0 / self.config.contact_rate_hz
@@ -324,6 +325,11 @@ class ModelMediatedPredictor:
         if math.isfinite(force_N):
             self._direct_N = max(float(force_N), 0.0)
         self.estimator.add(time_s, position_m, force_N)
+
+    def on_direct_force(self, force_N: float) -> None:
+        """The latest slave force alone (N), e.g. when its position partner was lost on the link."""
+        if math.isfinite(force_N):
+            self._direct_N = max(float(force_N), 0.0)
 
     @property
     def confident(self) -> bool:

@@ -1,7 +1,9 @@
 """tissue_force_node: tool pose/twist in, tissue reaction wrench out at rate_hz.
 
 Topics: /tool/pose (PoseStamped), /tool/twist (TwistStamped, optional) ->
-/tissue/wrench (WrenchStamped); /diagnostics (DiagnosticArray); service ~/reset (Trigger).
+/tissue/wrench (WrenchStamped) and /tissue/tool_point (PointStamped: the tool position the
+model used for that wrench, same stamp; what a slave robot reports with its force);
+/diagnostics (DiagnosticArray); service ~/reset (Trigger).
 All physics is in tissue_sim_ros.core (Stepper / DistributedModel behind a ForceLoop);
 this module converts messages and parameters.
 """
@@ -16,7 +18,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -109,10 +111,12 @@ class TissueForceNode(Node):
         self._rejected_inputs = 0
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
+        self._point = PointStamped()
         self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
 
         qos = _qos(reliability)
         self._pub = self.create_publisher(WrenchStamped, "/tissue/wrench", qos)
+        self._point_pub = self.create_publisher(PointStamped, "/tissue/tool_point", qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(PoseStamped, "/tool/pose", self._on_pose, qos)
         self.create_subscription(TwistStamped, "/tool/twist", self._on_twist, qos)
@@ -213,7 +217,13 @@ class TissueForceNode(Node):
             w.header.frame_id = self._frame_id or self._pose_frame
             w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
                                                                     r.force_N * n[2])
+            # the tool position the last step used: surface point moved by -depth along the normal
+            depth = self._loop.depth_at(r.model_time_s)
+            q, sp = self._point, self._loop.surface.point_m
+            q.header.stamp, q.header.frame_id = w.header.stamp, w.header.frame_id
+            q.point.x, q.point.y, q.point.z = (sp[0] - depth * n[0], sp[1] - depth * n[1], sp[2] - depth * n[2])
         self._pub.publish(w)
+        self._point_pub.publish(q)
         self._tick_wall_ns.append(time.perf_counter_ns())
 
     # ------------------------------------------------------------ services

@@ -1,0 +1,68 @@
+"""predictor_node in a loop with tissue_force_node (in one process, no delay links): it
+pairs the slave's wrench and tool point, fits, switches to the model and then displays
+the model force on the master's pose; the passivity energy is published and >= 0."""
+
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.qos import qos_profile_sensor_data
+from std_msgs.msg import Float64MultiArray
+
+from tissue_sim_ros.nodes.predictor_node import PredictorNode
+from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
+
+
+def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
+    from rclpy.parameter import Parameter
+
+    ros.add(TissueForceNode(context=ros.context))
+    pred = ros.add(PredictorNode(context=ros.context, parameter_overrides=[
+        Parameter("refit_period_s", Parameter.Type.DOUBLE, 0.5)]))
+    probe = ros.node("master_probe")
+    # no links here: the slave's topics feed the predictor's "delayed" inputs directly
+    relay_w = probe.create_publisher(WrenchStamped, "/master/wrench", qos_profile_sensor_data)
+    from geometry_msgs.msg import PointStamped
+    relay_p = probe.create_publisher(PointStamped, "/master/slave_point", qos_profile_sensor_data)
+    probe.create_subscription(WrenchStamped, "/tissue/wrench", relay_w.publish, qos_profile_sensor_data)
+    probe.create_subscription(PointStamped, "/tissue/tool_point", relay_p.publish, qos_profile_sensor_data)
+    felt, slave, energy = [], [], []
+    probe.create_subscription(WrenchStamped, "/master/feedback_wrench",
+                              lambda m: felt.append((time.monotonic(), m.wrench.force.z)), qos_profile_sensor_data)
+    probe.create_subscription(WrenchStamped, "/tissue/wrench",
+                              lambda m: slave.append((time.monotonic(), m.wrench.force.z)), qos_profile_sensor_data)
+    probe.create_subscription(Float64MultiArray, "/predictor_node/passivity", lambda m: energy.append(list(m.data)), 50)
+    tool = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    master = probe.create_publisher(PoseStamped, "/master/pose", qos_profile_sensor_data)
+    msg = PoseStamped()
+    t0 = time.monotonic()
+    end = t0 + 12.0
+    while time.monotonic() < end:
+        t = time.monotonic() - t0
+        # above the surface, then press-and-hold cycles of 3 mm at 6 mm/s
+        phase = t % 2.5
+        depth = -1e-3 if t < 0.5 else min(max(-1e-3 + 6e-3 * phase, -1e-3), 3e-3) if phase < 1.5 else -1e-3
+        msg.pose.position.z = -depth
+        ns = time.time_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        tool.publish(msg)
+        master.publish(msg)
+        ros.spin_for(0.002)
+        if pred.status()["updates"] >= 2 and t > 8.0:
+            break
+    st = pred.status()
+    assert st["fits"] >= 2 and st["updates"] >= 1, st
+    assert st["mode"] == "model", st
+    assert st["nrmse"] < 0.2
+    f = np.array([x[1] for x in felt])
+    assert f.size > 1000 and np.all(np.isfinite(f)) and np.all(f >= 0.0) and f.max() > 0.05
+    e = np.array(energy)
+    assert e.shape[1] == 3 and np.all(e[:, 0] >= 0.0)
+
+
+def test_predictor_node_rejects_an_unknown_mode(ros):
+    from rclpy.parameter import Parameter
+
+    with pytest.raises(ValueError, match="mode"):
+        PredictorNode(context=ros.context, parameter_overrides=[Parameter("mode", Parameter.Type.STRING, "magic")])

@@ -1,0 +1,211 @@
+"""predictor_node (master side): the force the operator feels, now, not a round trip later.
+
+Topics: /master/pose (PoseStamped, the master's tool pose), the delayed slave data
+/master/wrench (WrenchStamped) and /master/slave_point (PointStamped, the tool position the
+slave's force belongs to, same stamp; from tissue_force_node's /tissue/tool_point through a
+return delay_node) -> /master/feedback_wrench (WrenchStamped, rate_hz);
+~/passivity (Float64MultiArray: observed energy J, damping N*s/m, dissipated J);
+/diagnostics. ``mode``: ``predictor`` (model-mediated, falls back to direct feedback with a
+warning when the model does not explain the slave data) or ``direct``; ``passivity``: the
+time-domain passivity controller on the output. All physics is in tissue_sim_ros.core
+(ModelMediatedPredictor, PassivityController); refits run in a worker thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from ..core.force_loop import SurfacePlane
+from ..core.passivity import PassivityController
+from ..core.predictor import ModelMediatedPredictor, PredictorConfig
+from .ros_params import declare, run_node, stamp_to_ns
+
+NODE_NAME = "predictor_node"
+MODES = ("predictor", "direct")
+
+
+class PredictorNode(Node):
+    """Master-side feedback: see module docstring and README for topics and parameters."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        rate = declare(self, "rate_hz", 1000.0, "output rate (Hz)", read_only=True, lo=1.0, hi=20000.0)
+        self._mode = declare(self, "mode", "predictor", "predictor (model-mediated) | direct", read_only=True)
+        if self._mode not in MODES:
+            raise ValueError(f"parameter mode = {self._mode!r}; expected one of {', '.join(MODES)}")
+        passivity = declare(self, "passivity", True, "time-domain passivity controller on the output",
+                            read_only=True)
+        max_damping = declare(self, "max_damping_ns_per_m", 200.0, "passivity damping bound (N*s/m)",
+                              read_only=True, lo=1e-6, hi=1e6)
+        model = declare(self, "model", "wiechert-nonlinear", "core preset the predictor runs", read_only=True)
+        point = declare(self, "surface_point_m", [0.0, 0.0, 0.0], "believed surface point (m, master frame)",
+                        read_only=True)
+        normal = declare(self, "surface_normal", [0.0, 0.0, 1.0], "outward surface normal", read_only=True)
+        cfg = PredictorConfig(
+            model=model, step_s=1.0 / rate,
+            refit_period_s=declare(self, "refit_period_s", 1.0, "time between refits (s)", read_only=True,
+                                   lo=0.05, hi=600.0),
+            fallback_nrmse=declare(self, "fallback_nrmse", 0.2, "above this NRMSE: direct feedback",
+                                   read_only=True, lo=1e-3, hi=10.0),
+            max_update_rate_n_per_s=declare(self, "max_update_rate_n_per_s", 5.0,
+                                            "largest output rate of a parameter update / mode switch (N/s)",
+                                            read_only=True, lo=1e-3, hi=1e6),
+            max_force_n=declare(self, "max_force_n", 50.0, "output saturation (N)", read_only=True, lo=1e-6, hi=1e5))
+        self._surface = SurfacePlane(tuple(point), tuple(normal))
+        self._predictor = ModelMediatedPredictor(cfg, auto_refit=False)
+        self._pc = PassivityController(max_damping, enabled=bool(passivity))
+        self._step_s = 1.0 / rate
+        self._lock = threading.Lock()
+        self._master_pos: float | None = None
+        self._prev_pos: float | None = None
+        self._direct_N = 0.0
+        self._pending: dict[int, list] = collections.OrderedDict()  # stamp ns -> [position, force]
+        self._fit_thread: threading.Thread | None = None
+        self._new_estimate = None
+        self._frame = ""
+        self._out = WrenchStamped()
+        self._pub = self.create_publisher(WrenchStamped, "/master/feedback_wrench", qos_profile_sensor_data)
+        self._energy_pub = self.create_publisher(Float64MultiArray, "~/passivity", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(PoseStamped, "/master/pose", self._on_master_pose, qos_profile_sensor_data)
+        self.create_subscription(WrenchStamped, "/master/wrench", self._on_slave_wrench, qos_profile_sensor_data)
+        self.create_subscription(PointStamped, "/master/slave_point", self._on_slave_point, qos_profile_sensor_data)
+        self.create_timer(self._step_s, self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._energy = Float64MultiArray()
+        self._energy.layout.dim = [MultiArrayDimension(label="energy_J, damping_ns_per_m, dissipated_J", size=3,
+                                                       stride=3)]
+        self.get_logger().info(f"mode {self._mode}, passivity {'on' if passivity else 'off'}; /master/pose + "
+                               "/master/wrench + /master/slave_point -> /master/feedback_wrench")
+
+    # --------------------------------------------------------------- inputs
+    def _along_normal(self, x: float, y: float, z: float) -> float:
+        """Position along the outward normal relative to the believed surface point (m)."""
+        return -self._surface.depth_m((x, y, z))
+
+    def _on_master_pose(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
+            self.get_logger().warning("rejected master pose with a non-finite value", throttle_duration_sec=1.0)
+            return
+        with self._lock:
+            self._master_pos = self._along_normal(p.x, p.y, p.z)
+            self._frame = msg.header.frame_id
+
+    def _on_slave_wrench(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force
+        n = self._surface.normal
+        force = f.x * n[0] + f.y * n[1] + f.z * n[2]
+        if not math.isfinite(force):
+            return
+        with self._lock:
+            self._direct_N = max(force, 0.0)
+            self._pair(stamp_to_ns(msg.header.stamp), force=force)
+
+    def _on_slave_point(self, msg: PointStamped) -> None:
+        p = msg.point
+        with self._lock:
+            self._pair(stamp_to_ns(msg.header.stamp), position=self._along_normal(p.x, p.y, p.z))
+
+    def _pair(self, stamp_ns: int, force: float | None = None, position: float | None = None) -> None:
+        """Join wrench and point of one slave step by stamp; feed complete pairs to the estimator."""
+        slot = self._pending.setdefault(stamp_ns, [None, None])
+        if position is not None:
+            slot[0] = position
+        if force is not None:
+            slot[1] = force
+        if slot[0] is not None and slot[1] is not None:
+            del self._pending[stamp_ns]
+            self._predictor.on_slave_sample(stamp_ns * 1e-9, slot[0], slot[1])
+        while len(self._pending) > 2000:  # a partner lost on its link: forget the oldest
+            self._pending.popitem(last=False)
+
+    # ----------------------------------------------------------------- loop
+    def _on_tick(self) -> None:
+        with self._lock:
+            if self._new_estimate is not None:
+                was = self._predictor.using_model
+                self._predictor.apply(self._new_estimate)
+                self._new_estimate = None
+                if was and not self._predictor.using_model:
+                    self.get_logger().warning(self._predictor.warnings[-1])
+            pos = self._master_pos
+            if pos is None:
+                return
+            if self._mode == "predictor":
+                self._predictor.on_direct_force(self._direct_N)
+                wanted = self._predictor.step(pos)
+                self._maybe_refit()
+            else:
+                wanted = self._direct_N
+            rate = 0.0 if self._prev_pos is None else -(pos - self._prev_pos) / self._step_s  # depth rate
+            self._prev_pos = pos
+            r = self._pc.step(wanted, rate, self._step_s)
+            n = self._surface.normal
+            w = self._out
+            w.header.stamp = self.get_clock().now().to_msg()
+            w.header.frame_id = self._frame
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
+                                                                    r.force_N * n[2])
+            self._energy.data = [r.energy_J, r.damping_ns_per_m, self._pc.dissipated_J]
+        self._pub.publish(w)
+        self._energy_pub.publish(self._energy)
+
+    def _maybe_refit(self) -> None:
+        if self._fit_thread is not None and self._fit_thread.is_alive():
+            return
+        if not self._predictor.estimator.due():
+            return
+
+        def work():
+            try:
+                est = self._predictor.estimator.refit()
+            except Exception as exc:  # a failed fit must not stop the loop; the current model stays
+                self.get_logger().error(f"refit failed: {exc}; keeping the current estimate")
+                return
+            with self._lock:
+                self._new_estimate = est
+
+        self._fit_thread = threading.Thread(target=work, name="predictor_refit", daemon=True)
+        self._fit_thread.start()
+
+    # --------------------------------------------------------- diagnostics
+    def status(self) -> dict:
+        with self._lock:
+            st = self._predictor.status()
+            st.update(energy_J=self._pc.energy_J, passivity_active_steps=self._pc.active_steps,
+                      passivity_limited_steps=self._pc.limited_steps, slave_samples=len(self._predictor.estimator._t))
+            if self._mode == "direct":
+                st["mode"] = "direct"
+        return st
+
+    def _publish_diagnostics(self) -> None:
+        st = self.status()
+        d = DiagnosticStatus(name=f"{self.get_name()}: feedback", hardware_id="tissue_sim_ros")
+        fallback = self._mode == "predictor" and st["mode"] == "direct" and st["fits"] > 0
+        d.level = DiagnosticStatus.WARN if fallback else DiagnosticStatus.OK
+        d.message = ("model does not explain the slave data: direct feedback" if fallback else
+                     f"{st['mode']} feedback")
+        values = {k: v for k, v in st.items() if k != "params"}
+        values.update({f"param.{k}": v for k, v in st["params"].items()})
+        d.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+        arr = DiagnosticArray(status=[d])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+
+def main(args=None) -> int:
+    return run_node(PredictorNode, NODE_NAME, (ValueError, KeyError), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
