@@ -44,3 +44,56 @@ def test_readme_diagnosis_commands_run_as_written(tmp_path):
     doc = json.loads((tmp_path / "d.json").read_text())
     assert doc["recommended"] == "lateral_tension" and (tmp_path / "report" / "index.html").is_file()
     assert json.loads((tmp_path / "fit.json").read_text())["rmse_N"] < 1.3 * 0.004
+
+
+def _block_after(heading: str, lang: str = "bash") -> str:
+    return README.split(heading, 1)[1].split(f"```{lang}\n", 1)[1].split("```")[0]
+
+
+def _commands(block: str) -> list[str]:
+    """Shell lines of a block with backslash continuations joined and comments removed."""
+    joined = block.replace("\\\n", " ")
+    return [ln.split("  #")[0].split(" # ")[0].strip() for ln in joined.splitlines()
+            if ln.strip() and not ln.lstrip().startswith("#")]
+
+
+def test_readme_simulate_command_runs_as_written(tmp_path):
+    import shlex
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    (cmd,) = _commands(_block_after("### Command line"))
+    t = np.linspace(0.0, 2.0, 201)
+    np.savetxt(tmp_path / "IN.csv", np.column_stack([t, 2e-3 * t]), delimiter=",", header="time_s,depth_m",
+               comments="")
+    args = shlex.split(cmd)
+    assert args[0] == "tissue-sim"
+    r = subprocess.run([sys.executable, "-m", "tissue_sim_ros.cli", *args[1:]], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = np.genfromtxt(tmp_path / "OUT.csv", delimiter=",", names=True)
+    assert out.dtype.names == ("time_s", "depth_m", "force_N") and out["force_N"][-1] > 0.1
+
+
+def test_readme_teleop_bench_command_runs_as_written_and_matches_its_table(tmp_path):
+    import json
+    import shlex
+    import subprocess
+    import sys
+
+    (cmd,) = _commands(_block_after("## Model-mediated teleoperation"))
+    args = shlex.split(cmd)
+    r = subprocess.run([sys.executable, "-m", "tissue_sim_ros.cli", *args[1:], "--quiet"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "tb200.json").read_text())
+    assert (tmp_path / "teleop" / "index.html").is_file()
+    # the README's 200 ms row is what this command produces (simulated time: exactly repeatable)
+    row = next(ln for ln in README.splitlines() if ln.startswith("| 200 ms |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == f"{doc['schemes']['direct']['rms_N'] * 1e3:.1f} / {doc['schemes']['direct']['peak_N'] * 1e3:.0f}"
+    assert cells[3] == f"{doc['schemes']['predictor']['rms_N'] * 1e3:.1f}"
+    assert cells[5] == f"**{doc['predictor_vs_direct_rms_ratio']:.2f}×**"
+    assert doc["predictor_vs_direct_rms_ratio"] >= 5.0

@@ -106,20 +106,8 @@ def test_bad_parameter_exits_with_clear_error():
     assert r.returncode == 2 and "unknown model preset 'wiechert'" in r.stderr
 
 
-def test_colcon_build_installs_executables_and_ament_index(tmp_path):
-    colcon = shutil.which("colcon")
-    assert colcon, "colcon not installed (test extra: colcon-core, colcon-ros)"
-    src = tmp_path / "src" / "tissue_sim_ros"
-    src.mkdir(parents=True)
-    for item in ("package.xml", "setup.py", "setup.cfg", "resource", "config", "tissue_sim_ros", "LICENSE"):
-        s = ROOT / item
-        (shutil.copytree(s, src / item, ignore=shutil.ignore_patterns("__pycache__")) if s.is_dir()
-         else shutil.copy(s, src / item))
-    r = subprocess.run([colcon, "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(tmp_path / "src"),
-                        "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
-                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    prefix = tmp_path / "install" / "tissue_sim_ros"
+def test_colcon_build_installs_executables_and_ament_index(colcon_install, tmp_path):
+    prefix = colcon_install
     for name in ("tissue_force_node", "delay_node", "predictor_node"):
         assert (prefix / "lib" / "tissue_sim_ros" / name).is_file()
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "tissue_sim_ros").is_file()
