@@ -1,5 +1,5 @@
-"""Closed-loop teleoperation sweep (reported, never asserted): every scheme at one-way
-delays 0, 50, 200, 1000 and 2000 ms with the jitter and loss presets. Run:
+"""Closed-loop teleoperation sweep (reported, never asserted): every scheme (and the
+recursive-estimator baseline) at one-way delays 0, 50, 200, 1000 and 2000 ms with the jitter and loss presets. Run:
 
     .venv/bin/python bench/bench_teleop.py [--duration-s 60] [--out bench/teleop] [--delays-ms 0 50 200 1000 2000]
 
@@ -14,7 +14,7 @@ import json
 import time
 from pathlib import Path
 
-from tissue_sim_ros.core.teleop import TeleopConfig, teleop_bench
+from tissue_sim_ros.core.teleop import EXTRA_SCHEMES, SCHEMES, TeleopConfig, teleop_bench
 from tissue_sim_ros.core.teleop_report import result_to_json, sweep_png, write_teleop_report
 
 
@@ -30,12 +30,15 @@ def main() -> None:
           f"{'peak felt [N]':>13} {'wall [s]':>8}")
     for d in args.delays_ms:
         t0 = time.perf_counter()
-        r = teleop_bench(TeleopConfig(delay_s=d / 1e3, duration_s=args.duration_s))
+        r = teleop_bench(TeleopConfig(delay_s=d / 1e3, duration_s=args.duration_s), SCHEMES + EXTRA_SCHEMES)
         wall = time.perf_counter() - t0
         write_teleop_report(out / f"{d:g}ms", r)
         for s, m in r["schemes"].items():
             print(f"{d:7g} {s:<18} {m['rms_N'] * 1e3:9.2f} {m['peak_N'] * 1e3:9.1f} {m['energy_J'] * 1e3:13.4f} "
                   f"{m['observed_energy_min_J'] * 1e3:10.4f} {m['peak_felt_N']:13.3f} {m['wall_s']:8.1f}")
+        rec = r["schemes"]["predictor_recursive"]
+        print(f"{'':7} after convergence: windowed Wiechert refits {r['schemes']['predictor']['rms_after_convergence_N'] * 1e3:.2f} mN, "
+              f"recursive (RLS polynomial) {rec['rms_after_convergence_N'] * 1e3:.2f} mN")
         print(f"{'':7} predictor vs direct RMS ratio {r.get('predictor_vs_direct_rms_ratio', float('nan')):.2f}x; "
               f"predictor model in use {r['schemes']['predictor'].get('converged_after_contact_s', float('nan')):.2f} s "
               f"after first contact; whole delay {wall:.0f} s", flush=True)

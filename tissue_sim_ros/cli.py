@@ -322,8 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("--jitter-ms", type=float, help="jitter sd (ms); default min(10 %% of delay, 20 ms)")
     tb.add_argument("--loss", type=float, default=0.01, help="loss probability of each link (correlated 0.5)")
     tb.add_argument("--max-damping", type=float, default=200.0, help="passivity controller damping bound (N*s/m)")
-    tb.add_argument("--scheme", action="append", choices=("direct", "direct_passive", "predictor", "predictor_passive"),
-                    help="scheme to run (repeatable); default all four")
+    tb.add_argument("--scheme", action="append", choices=("direct", "direct_passive", "predictor", "predictor_passive",
+                                                          "predictor_recursive"),
+                    help="scheme to run (repeatable); default the four of the JSON; predictor_recursive: the RLS "
+                         "polynomial baseline, for comparison")
     tb.add_argument("--seed", type=int, default=1, help="link seed (same seed, same network)")
     tb.add_argument("--json", help="write the figures as JSON")
     tb.add_argument("--report", help="directory for PNG figures and index.html")

@@ -157,3 +157,53 @@ def test_config_rejects_bad_values_by_name():
         PredictorConfig(fallback_nrmse=-1.0)
     with pytest.raises(ValueError, match="max_update_rate_n_per_s"):
         PredictorConfig(max_update_rate_n_per_s=math.inf)
+
+
+# ----------------------------------------------------------------- recursive baseline
+from tissue_sim_ros.core.recursive import RecursivePredictor  # noqa: E402
+
+
+def test_recursive_estimator_recovers_a_polynomial_contact_law():
+    """Slave data from f = 0.02 + 300 d + 4e4 d^2 + 2 d' (d below a surface at +0.5 mm): RLS
+    finds the law (up to the onset offset its intercept absorbs) and predicts new depths."""
+    p = RecursivePredictor(PredictorConfig(contact_force_n=1e-4), forgetting=1.0)
+    t = np.arange(0.0, 6.0, 1e-3)
+    depth = np.clip(3e-3 * np.sin(2 * np.pi * 0.4 * t) ** 2 - 2e-4, -2e-4, None)
+    rate = np.gradient(depth, 1e-3)
+    f = np.where(depth > 0, 0.02 + 300 * depth + 4e4 * depth**2 + 2.0 * rate, 0.0)
+    f = np.clip(f, 0.0, None)
+    surface = 5e-4
+    for k in range(t.size):
+        p.on_slave_sample(t[k], surface - depth[k], f[k])
+    e = p.estimate
+    assert e.nrmse < 0.02 and abs(e.surface_m - surface) < 5e-5
+    d = surface - e.surface_m  # prediction at a new depth, at rest
+    probe = 2.5e-3
+    theta = np.array(e.theta)
+    x = probe + d
+    want = 0.02 + 300 * probe + 4e4 * probe**2
+    got = theta[0] + theta[1] * x + theta[2] * x * x
+    assert got == pytest.approx(want, rel=0.03)
+
+
+def test_recursive_parameter_changes_reach_the_output_rate_limited():
+    """The master holds still while the slave tissue turns 3x stiffer: the estimate jumps,
+    the displayed force may move by at most max_update_rate_n_per_s x step per step."""
+    rate = 2.0
+    p = RecursivePredictor(PredictorConfig(max_update_rate_n_per_s=rate, fallback_nrmse=10.0),
+                           min_contact_samples=10)
+    prev, steps_in_model, moved = None, 0, 0.0
+    for k in range(8000):
+        t = k * 1e-3
+        stiff = 300.0 if t < 1.5 else 900.0
+        d = 1e-3 + 1e-3 * np.sin(2 * np.pi * 2.0 * t) ** 2
+        p.on_slave_sample(t, -d, stiff * d)
+        out = p.step(-2e-3)
+        if prev is not None and p.using_model and prev[1]:
+            assert abs(out - prev[0]) <= rate * 1e-3 + 1e-12
+            steps_in_model += 1
+            moved += abs(out - prev[0])
+        prev = (out, p.using_model)
+    assert steps_in_model > 7500
+    assert out == pytest.approx(900.0 * 2e-3, rel=0.05)    # and it gets there
+    assert moved > 0.9 * (900.0 - 300.0) * 2e-3

@@ -38,12 +38,15 @@ from .force_loop import ForceLoop, SurfacePlane
 from .latency import LatencyConfig, LatencyProcess
 from .passivity import PassivityController
 from .predictor import ModelMediatedPredictor, PredictorConfig
+from .recursive import RecursivePredictor
 from .simulate import Stepper
 from .synth import SYNTH_BASE_VALUES, TRUE_EFFECT_VALUES
 
-__all__ = ["HandModel", "TeleopConfig", "SCHEMES", "run_scheme", "teleop_bench", "real_tissue"]
+__all__ = ["HandModel", "TeleopConfig", "SCHEMES", "EXTRA_SCHEMES", "run_scheme", "teleop_bench", "real_tissue"]
 
 SCHEMES = ("direct", "direct_passive", "predictor", "predictor_passive")
+#: Extra scheme for comparison (not in the default set): the RLS polynomial baseline.
+EXTRA_SCHEMES = ("predictor_recursive",)
 
 
 @dataclass(frozen=True)
@@ -129,8 +132,8 @@ def reference_depth(duration_s: float, t_s: np.ndarray) -> np.ndarray:
 
 def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None = None) -> dict:
     """One closed-loop run; returns metrics and the time series (arrays)."""
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
+    if scheme not in SCHEMES + EXTRA_SCHEMES:
+        raise ValueError(f"scheme {scheme!r}; expected one of {', '.join(SCHEMES + EXTRA_SCHEMES)}")
     h = cfg.step_s
     n = int(round(cfg.duration_s / h))
     t = np.arange(n) * h
@@ -144,7 +147,8 @@ def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] |
     forward, back = LatencyProcess(cfg.link(cfg.seed)), LatencyProcess(cfg.link(cfg.seed + 1))
     fwd_q: list = []
     ret_q: list = []
-    predictor = ModelMediatedPredictor(PredictorConfig(**{**asdict(cfg.predictor), "step_s": h})) \
+    pcfg = PredictorConfig(**{**asdict(cfg.predictor), "step_s": h})
+    predictor = (RecursivePredictor(pcfg) if scheme == "predictor_recursive" else ModelMediatedPredictor(pcfg)) \
         if scheme.startswith("predictor") else None
     pc = PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith("passive"))
     hand = cfg.hand

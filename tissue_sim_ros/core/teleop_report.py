@@ -13,7 +13,7 @@ from .plots import _pyplot, save_png
 __all__ = ["write_teleop_report", "sweep_png"]
 
 LABELS = {"direct": "delayed direct", "direct_passive": "direct + passivity", "predictor": "predictor",
-          "predictor_passive": "predictor + passivity"}
+          "predictor_passive": "predictor + passivity", "predictor_recursive": "recursive (RLS) predictor"}
 
 
 def _fig_forces(path: Path, result: dict) -> Path:
