@@ -116,7 +116,8 @@ def _timing_png(path: Path, gaps_ms) -> Path:
 
 
 def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
-    """The whole story: physics check, live loop with latency, replay, two diagnoses, report."""
+    """The whole story: physics check, live loop with latency, replay, two diagnoses,
+    model-mediated teleoperation, report."""
     from .core.data import read_measurements_csv
     from .core.diagnosis import diagnose_iteratively
     from .core.effects import ModelSpec
@@ -131,7 +132,7 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
     say = (lambda msg: None) if quiet else (lambda msg: print(msg, flush=True))
     ok = True
     say("tissue_sim_ros demo: the nonlinear Wiechert tissue of Takacs, Rudas and Haidegger, end to end")
-    say(f"{clock()} [0/5] physics check: seed protocols (Table 10.1) vs independent solve_ivp; distributed run "
+    say(f"{clock()} [0/6] physics check: seed protocols (Table 10.1) vs independent solve_ivp; distributed run "
         "(first run compiles the kernels) ...")
     paths, worst = _physics_check(outp, say)
     ok &= worst < 1e-2
@@ -150,7 +151,7 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
             import shutil
 
             shutil.rmtree(bag)
-        say(f"{clock()} [1/5] live teleoperation loop: tissue_force_node + two delay_node links, recorded to {bag}")
+        say(f"{clock()} [1/6] live teleoperation loop: tissue_force_node + two delay_node links, recorded to {bag}")
         live = run_live(bag, say)
         f, r = live["forward"], live["return"]
         say(f"    tissue_force_node: {live['wrenches']} wrenches published at {live['rate_hz']:.1f} Hz of model time "
@@ -163,7 +164,7 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
                 f"+- {l['delay_ms_sd']:.1f} ms (p99 {l['delay_ms_p99']:.1f} ms)")
         html_parts.append(f'<h2>Live loop</h2><pre>{live_summary(live)}</pre>'
                           f'<img src="{_timing_png(outp / "node_timing.png", live["gaps_ms"]).name}">')
-        say(f"{clock()} [2/5] replay against the core: this live bag, then the golden regression bags ...")
+        say(f"{clock()} [2/6] replay against the core: this live bag, then the golden regression bags ...")
         res = replay_bag(bag, tolerance_N=1e-2)
         say(f"    live bag (wall clock): {res.summary()}")
         say("    (approximate by nature: the recorder logs a pose a little before or after the node used it, "
@@ -178,11 +179,11 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
                 html_parts.append(f"<p>golden {g.name}: {gr.summary()}</p>")
                 ok &= gr.passed
     else:
-        say(f"{clock()} [1/5] [2/5] skipped: rclpy is not installed (install the 'ros' extra for the live loop)")
+        say(f"{clock()} [1/6] [2/6] skipped: rclpy is not installed (install the 'ros' extra for the live loop)")
 
     data_path = Path(__file__).with_name("data") / "palpation_hidden_effects.csv"
     data = read_measurements_csv(data_path)
-    say(f"{clock()} [3/5] diagnosis of {data_path.name} ({len(data)} experiments, hidden effects) "
+    say(f"{clock()} [3/6] diagnosis of {data_path.name} ({len(data)} experiments, hidden effects) "
         "starting from wiechert-linear ...")
     rounds = diagnose_iteratively(ModelSpec("wiechert-linear"), data, starts=2,
                                   progress=None if quiet else (lambda m: print("    " + m, flush=True)))
@@ -192,7 +193,7 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
     ok &= rounds[-1].recommended is None and len(rounds) >= 3
 
     phantom = read_phantom_folder(Path(__file__).with_name("data") / "phantom" / "EF30_0T", every=4)
-    say(f"{clock()} [4/5] diagnosis of the real silicone phantom (Ecoflex 00-30, {len(phantom)} tests, CC BY 4.0) "
+    say(f"{clock()} [4/6] diagnosis of the real silicone phantom (Ecoflex 00-30, {len(phantom)} tests, CC BY 4.0) "
         "from wiechert-linear ...")
     prounds = diagnose_iteratively(ModelSpec("wiechert-linear"), phantom, starts=2, max_rounds=3,
                                    progress=None if quiet else (lambda m: print("    " + m, flush=True)))
@@ -200,7 +201,24 @@ def main(out_dir: str = "tissue-sim-demo", quiet: bool = False) -> int:
         + f"; error cut by a factor {prounds[0].baseline.rmse_N / prounds[-1].baseline.rmse_N:.0f}")
     phantom_html = write_report(outp / "diagnosis_phantom", phantom, prounds,
                                 "Diagnosis: Ecoflex 00-30 phantom", f"<p>Data: {PHANTOM_CREDIT}</p>")
-    say(f"{clock()} [5/5] report ...")
+    say(f"{clock()} [5/6] model-mediated teleoperation, closed loop in simulated time: 200 ms one way, "
+        "20 s of palpation, delayed direct feedback vs the predictor ...")
+    from .core.teleop import TeleopConfig, teleop_bench
+    from .core.teleop_report import write_teleop_report
+
+    tele = teleop_bench(TeleopConfig(delay_s=0.2, duration_s=20.0), ("direct", "predictor"))
+    td, tp = tele["schemes"]["direct"], tele["schemes"]["predictor"]
+    say(f"    felt-force RMS error: direct {td['rms_N'] * 1e3:.1f} mN, predictor {tp['rms_N'] * 1e3:.1f} mN "
+        f"({tele['predictor_vs_direct_rms_ratio']:.1f}x lower; {tp['rms_after_convergence_N'] * 1e3:.1f} mN once the "
+        f"model is in use, {tp['converged_after_contact_s']:.2f} s after first contact); energy handed to the "
+        f"operator {td['energy_J'] * 1e3:.1f} vs {tp['energy_J'] * 1e3:.2f} mJ. Full sweep with the passivity "
+        "layer: tissue-sim teleop-bench / bench/bench_teleop.py")
+    tele_html = write_teleop_report(outp / "teleop", tele)
+    ok &= tele["predictor_vs_direct_rms_ratio"] > 1.0
+    say(f"{clock()} [6/6] report ...")
+    html_parts.append(f"<h2>Model-mediated teleoperation</h2><p><a href='{tele_html.relative_to(outp)}'>200 ms "
+                      f"one way</a>: felt-force RMS error direct {td['rms_N'] * 1e3:.1f} mN, predictor "
+                      f"{tp['rms_N'] * 1e3:.1f} mN.</p><img src='teleop/teleop_forces_200ms.png'>")
     html_parts.append(f"<h2>Diagnosis</h2><ul><li><a href='{synth_html.relative_to(outp)}'>bundled data with hidden "
                       f"effects</a>: {' -> '.join(r.spec.name for r in rounds)}</li>"
                       f"<li><a href='{phantom_html.relative_to(outp)}'>silicone phantom</a>: "

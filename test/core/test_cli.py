@@ -74,7 +74,8 @@ def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
     out = r.stdout
     for name in ("step_hold.png", "ramps.png", "distributed.png", "index.html"):
         assert (tmp_path / "demo" / name).stat().st_size > 1000
-    assert "[0/5]" in out and "[5/5]" in out and "report" in out
+    assert "[0/6]" in out and "[6/6]" in out and "report" in out
+    assert "model-mediated teleoperation" in out and (tmp_path / "demo" / "teleop" / "index.html").is_file()
     assert "takacs-nonlinear   step-hold 4 mm, 60 s" in out
     assert "rclpy" in out or ("forward link" in out and "golden recontact_latency" in out)
     # the bundled data: both hidden effects found, then nothing; the phantom: progressive stiffness

@@ -246,7 +246,7 @@ class WindowedEstimator:
         self._last_fit_t = self._t[-1]
         first = self._values is None
         init = self._first_guess(ex) if first else self._values
-        # the first fit (and every refit_starts-th) explores; the others refine the warm start
+        # the first fit (and every explore_every-th) explores; the others refine the warm start
         explore = first or (self.config.explore_every and self.fits % self.config.explore_every == 0)
         r = fit(self.spec, [ex], starts=self.config.explore_starts if explore else 1, init=init,
                 uncertainty=False, max_nfev=self.config.max_nfev * (5 if explore else 1),
