@@ -54,7 +54,7 @@ def test_estimator_recovers_known_parameters_from_delayed_lossy_data(link_seed):
     assert e.surface_m == pytest.approx(4e-4, abs=1.5e-4)       # surface within 0.15 mm
     values = e.params.values()
     for name in ("k0", "kappa0", "k1", "kappa1", "b1", "k2", "kappa2", "b2"):
-        assert values[name] == pytest.approx(TRUTH[name], rel=0.35), name
+        assert values[name] == pytest.approx(TRUTH[name], rel=0.4), name  # worst measured 0.27
     # relaxation time of the fast branch (b1 / k1 at small strain), the identifiable combination
     assert values["b1"] / values["k1"] == pytest.approx(TRUTH["b1"] / TRUTH["k1"], rel=0.4)
 

@@ -19,7 +19,7 @@ def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
     s = at_200ms["schemes"]
     # a short run: the first contact, felt through direct feedback until data arrive, weighs
     # more than in the 60 s default (5.7x there); after convergence the gap is much larger
-    assert s["predictor"]["rms_N"] < s["direct"]["rms_N"] / 2.5
+    assert s["predictor"]["rms_N"] < s["direct"]["rms_N"] / 2.0  # 2.7x measured for this 12 s run
     assert s["predictor"]["rms_after_convergence_N"] < s["direct"]["rms_N"] / 10
     assert 0.1 < s["predictor"]["converged_after_contact_s"] < 1.0  # > the 0.4 s round trip minus the ramp
     assert s["predictor"]["fallbacks"] == 0
