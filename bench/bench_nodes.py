@@ -15,10 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -26,24 +24,15 @@ import numpy as np
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
+from proc_stats import exe, cpu_s  # noqa: E402  (bench/, next to this script)
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, qos_profile_sensor_data  # noqa: E402
 
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def _exe(name: str, module: str) -> list[str]:
-    path = shutil.which(name)
-    return [path] if path else [sys.executable, "-m", module]
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
 def _stamp_ns(stamp) -> int:
@@ -58,7 +47,7 @@ def _spin_until(ex, cond, timeout_s):
 
 
 def bench_force_node(duration_s: float) -> dict:
-    proc = subprocess.Popen(_exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
+    proc = subprocess.Popen(exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     node = rclpy.create_node("bench_force_probe")
     ex = SingleThreadedExecutor()
@@ -75,7 +64,7 @@ def bench_force_node(duration_s: float) -> dict:
             raise RuntimeError("tissue_force_node published nothing")
         wrenches.clear()
         diags.clear()
-        cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
+        cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
         sends = []
         pose = PoseStamped()
         t_next = time.monotonic()
@@ -91,7 +80,7 @@ def bench_force_node(duration_s: float) -> dict:
                 sends.append(t_ns)
                 t_next += 1e-3
             ex.spin_once(timeout_sec=0.0002)
-        cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
+        cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
         _spin_until(ex, lambda: len(diags) > 0, 3.0)
     finally:
         proc.send_signal(signal.SIGINT)
@@ -127,7 +116,7 @@ def bench_force_node(duration_s: float) -> dict:
 
 
 def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
-    proc = subprocess.Popen(_exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
+    proc = subprocess.Popen(exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
         "--ros-args", "-p", "input_topic:=/bench/in", "-p", "output_topic:=/bench/out",
         "-p", "message_type:=geometry_msgs/msg/PoseStamped", "-p", f"delay_s:={delay_s}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -147,7 +136,7 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
             raise RuntimeError("delay_node did not come up")
         time.sleep(0.5)
         msg = PoseStamped()
-        cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
+        cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
         t_next = time.monotonic()
         sent = 0
         print(f"  running delay_node at 1 kHz, {delay_s * 1e3:g} ms for {duration_s:g} s ...", flush=True)
@@ -158,7 +147,7 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
                 sent += 1
                 t_next += 1e-3
             ex.spin_once(timeout_sec=0.0002)
-        cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
+        cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
         _spin_until(ex, lambda: len(got) >= sent, 2 * delay_s + 1.0)
         diags.clear()
         _spin_until(ex, lambda: any("release_lateness_p99_us" in d for d in diags), 3.0)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -28,6 +27,7 @@ import numpy as np
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 
+from proc_stats import exe, cpu_s, rss_mb  # noqa: E402  (bench/, next to this script)
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
@@ -63,29 +63,13 @@ SUBSCRIBER = textwrap.dedent("""
 """)
 
 
-def _exe(name: str, module: str) -> list[str]:
-    path = shutil.which(name)
-    return [path] if path else [sys.executable, "-m", module]
 
-
-def _rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status", encoding="ascii") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def start_processes(preset: str) -> dict[str, subprocess.Popen]:
-    link = _exe("delay_node", "tissue_sim_ros.nodes.delay_node")
+    link = exe("delay_node", "tissue_sim_ros.nodes.delay_node")
     procs = {
-        "tissue_force_node": subprocess.Popen(_exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
+        "tissue_force_node": subprocess.Popen(exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
                                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
         "forward_link": subprocess.Popen(link + [
             "--ros-args", "-r", "__node:=forward_link", "-p", "input_topic:=/master/pose", "-p",
@@ -170,8 +154,8 @@ def soak(duration_s: float, preset: str, warmup_s: float = 10.0, sample_s: float
                 sent += 1
                 k = int(el * 1e3) + 1
             if now >= t_sample:
-                s = {"t_s": el, "wall_s": time.time(), "rss_mb": {n: _rss_mb(p.pid) for n, p in procs.items()},
-                     "cpu_s": {n: _cpu_s(p.pid) for n, p in procs.items()},
+                s = {"t_s": el, "wall_s": time.time(), "rss_mb": {n: rss_mb(p.pid) for n, p in procs.items()},
+                     "cpu_s": {n: cpu_s(p.pid) for n, p in procs.items()},
                      "node": dict(diags.get("tissue_force_node", {})), "sent": sent,
                      "master_wrenches": master_wrenches[0]}
                 samples.append(s)
@@ -188,8 +172,8 @@ def soak(duration_s: float, preset: str, warmup_s: float = 10.0, sample_s: float
         t_end = time.monotonic() + 3.0
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.01)
-        last = {"t_s": time.monotonic() - t0, "wall_s": time.time(), "rss_mb": {n: _rss_mb(p.pid) for n, p in procs.items()},
-                "cpu_s": {n: _cpu_s(p.pid) for n, p in procs.items()},
+        last = {"t_s": time.monotonic() - t0, "wall_s": time.time(), "rss_mb": {n: rss_mb(p.pid) for n, p in procs.items()},
+                "cpu_s": {n: cpu_s(p.pid) for n, p in procs.items()},
                 "node": dict(diags.get("tissue_force_node", {})), "links": {
                     n: dict(diags.get(n, {})) for n in ("forward_link", "return_link")},
                 "sent": sent, "master_wrenches": master_wrenches[0]}
