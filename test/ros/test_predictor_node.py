@@ -40,9 +40,12 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
     end = t0 + 12.0
     while time.monotonic() < end:
         t = time.monotonic() - t0
-        # above the surface, then press-and-hold cycles of 3 mm at 6 mm/s
-        phase = t % 2.5
-        depth = -1e-3 if t < 0.5 else min(max(-1e-3 + 6e-3 * phase, -1e-3), 3e-3) if phase < 1.5 else -1e-3
+        # above the surface, then press-and-hold cycles of 3 mm: in at 6 mm/s, out at 20 mm/s
+        # (no steps: a stepped pose makes the node's extrapolation overshoot, and the fit of
+        # such a record is slow)
+        phase = (t - 0.5) % 2.5
+        depth = -1e-3 if t < 0.5 else min(-1e-3 + 6e-3 * phase, 3e-3, 3e-3 - 20e-3 * (phase - 1.5))
+        depth = max(depth, -1e-3)
         msg.pose.position.z = -depth
         ns = time.time_ns()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -52,7 +55,7 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
         if pred.status()["updates"] >= 2 and t > 8.0:
             break
     st = pred.status()
-    assert st["fits"] >= 2 and st["updates"] >= 1, st
+    assert st["fits"] >= 2 and st["updates"] >= 1, repr(st)
     assert st["mode"] == "model", st
     assert st["nrmse"] < 0.2
     f = np.array([x[1] for x in felt])

@@ -36,7 +36,8 @@ from .params import ParameterSet
 from .presets import default_parameters, preset
 from .simulate import Stepper
 
-__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "PredictorConfig", "canonical_branch_order"]
+__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "PredictorConfig", "canonical_branch_order",
+           "handover_output", "RefitJob", "run_refit_job"]
 
 
 @dataclass(frozen=True)
@@ -159,6 +160,28 @@ class PredictorConfig:
             raise ValueError(f"max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1")
 
 
+@dataclass(frozen=True)
+class RefitJob:
+    """Everything one refit needs (picklable)."""
+
+    spec: ModelSpec
+    experiment: Experiment
+    init: dict
+    starts: int
+    max_nfev: int
+    max_step_s: float
+    seed: int
+
+
+def run_refit_job(job: RefitJob) -> dict:
+    """Run one refit (a module-level function, so a process pool can run it: a fit in a
+    thread next to a 1 kHz Python loop is slowed 10-40x by the GIL). Returns the fitted
+    values plus ``_elapsed_s``."""
+    r = fit(job.spec, [job.experiment], starts=job.starts, init=job.init, uncertainty=False, max_nfev=job.max_nfev,
+            max_step_s=job.max_step_s, seed=job.seed)
+    return dict(r.params.values(), _elapsed_s=r.elapsed_s)
+
+
 def canonical_branch_order(values: dict) -> dict:
     """Maxwell branches renumbered by relaxation time b_i / k_i, fastest first.
 
@@ -242,26 +265,41 @@ class WindowedEstimator:
 
     def refit(self) -> Estimate:
         """Fit now (warm start from the previous estimate)."""
+        job = self.prepare()
+        return self.accept(job, run_refit_job(job))
+
+    def prepare(self) -> "RefitJob":
+        """The next fit as a self-contained job (picklable: it may run in another process,
+        see :func:`run_refit_job`); counts as the fit of the record up to now."""
         ex = self.experiment()
         self._last_fit_t = self._t[-1]
         first = self._values is None
         init = self._first_guess(ex) if first else self._values
         # the first fit (and every explore_every-th) explores; the others refine the warm start
-        explore = first or (self.config.explore_every and self.fits % self.config.explore_every == 0)
-        r = fit(self.spec, [ex], starts=self.config.explore_starts if explore else 1, init=init,
-                uncertainty=False, max_nfev=self.config.max_nfev * (5 if explore else 1),
-                max_step_s=self.config.fit_step_s, seed=self.fits)
-        values = canonical_branch_order(r.params.values())
+        explore = bool(first or (self.config.explore_every and self.fits % self.config.explore_every == 0))
+        return RefitJob(self.spec, ex, dict(init), self.config.explore_starts if explore else 1,
+                        self.config.max_nfev * (5 if explore else 1), self.config.fit_step_s, self.fits)
+
+    def accept(self, job: "RefitJob", values: dict) -> Estimate:
+        """Take the fitted values of ``job`` (from :func:`run_refit_job`) as the new estimate."""
+        values = canonical_branch_order(values)
         self._values = values
         self.fits += 1
-        tree, wrap = self._built.split(r.params.with_values(values))
-        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], self._recent_nrmse(ex, r.residuals[0]),
-                       r.rmse_N, int(ex.time_s.size), float(ex.time_s[-1]), r.elapsed_s)
+        params = self._built_parameters(values)
+        ex = job.experiment
+        residual = ex.force_N - self._built.simulate(params, [ex], job.max_step_s)[0]
+        rmse = float(np.sqrt(np.mean(residual**2)))
+        tree, wrap = self._built.split(params)
+        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], self._recent_nrmse(ex, residual),
+                       rmse, int(ex.time_s.size), float(ex.time_s[-1]), values.pop("_elapsed_s", 0.0))
         self.latest = est
         good = est.nrmse < 0.5 * self.config.fallback_nrmse
         self.period_s = min(2.0 * self.period_s, self.config.max_refit_period_s) if good else \
             self.config.refit_period_s
         return est
+
+    def _built_parameters(self, values: dict) -> ParameterSet:
+        return parameters_for(self._built, {k: v for k, v in values.items() if not k.startswith("_")})
 
     def _recent_nrmse(self, ex: Experiment, residual: np.ndarray) -> float:
         """RMS residual over the RMS measured force, in contact, over the last
@@ -286,6 +324,21 @@ class WindowedEstimator:
 
     def parameters_for(self, values: dict) -> ParameterSet:
         return parameters_for(self._built, values)
+
+
+def handover_output(source_N: float, offset_N: float, config: PredictorConfig) -> tuple[float, float]:
+    """Displayed force after a handover: ``source + offset``, the offset (displayed minus
+    source, set when the source changed discontinuously) first decaying by one rate-limit
+    step ``max_update_rate_n_per_s * step_s``; limited to [0, max_force_n], 0 if not finite.
+
+    Returns
+    -------
+    (force_N, new offset_N)
+    """
+    lim = config.max_update_rate_n_per_s * config.step_s
+    offset_N = 0.0 if abs(offset_N) <= lim else offset_N - math.copysign(lim, offset_N)
+    out = source_N + offset_N
+    return min(max(out if math.isfinite(out) else 0.0, 0.0), config.max_force_n), offset_N
 
 
 class ModelMediatedPredictor:
@@ -385,13 +438,7 @@ class ModelMediatedPredictor:
         else:
             source = self._direct_N
         self.source_N = source
-        # the handover offset decays by at most one rate-limit step per step
-        lim = self.config.max_update_rate_n_per_s * self.config.step_s
-        self._offset_N = 0.0 if abs(self._offset_N) <= lim else self._offset_N - math.copysign(lim, self._offset_N)
-        out = source + self._offset_N
-        if not math.isfinite(out):
-            out = 0.0
-        self.force_N = min(max(out, 0.0), self.config.max_force_n)
+        self.force_N, self._offset_N = handover_output(source, self._offset_N, self.config)
         return self.force_N
 
     def status(self) -> dict:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .predictor import PredictorConfig
+from .predictor import PredictorConfig, handover_output
 
 __all__ = ["RecursivePredictor", "RecursiveEstimate"]
 
@@ -161,10 +161,7 @@ class RecursivePredictor:
             self.using_model = want_model
         source = self._model_force(self._theta, depth, rate) if self.using_model else self._direct_N
         self.source_N = source
-        lim = self.config.max_update_rate_n_per_s * self.config.step_s
-        self._offset_N = 0.0 if abs(self._offset_N) <= lim else self._offset_N - math.copysign(lim, self._offset_N)
-        out = source + self._offset_N
-        self.force_N = min(max(out if math.isfinite(out) else 0.0, 0.0), self.config.max_force_n)
+        self.force_N, self._offset_N = handover_output(source, self._offset_N, self.config)
         return self.force_N
 
     def status(self) -> dict:

@@ -8,13 +8,15 @@ return delay_node) -> /master/feedback_wrench (WrenchStamped, rate_hz);
 /diagnostics. ``mode``: ``predictor`` (model-mediated, falls back to direct feedback with a
 warning when the model does not explain the slave data) or ``direct``; ``passivity``: the
 time-domain passivity controller on the output. All physics is in tissue_sim_ros.core
-(ModelMediatedPredictor, PassivityController); refits run in a worker thread.
+(ModelMediatedPredictor, PassivityController); refits run in a worker process.
 """
 
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import math
+import multiprocessing
 import sys
 import threading
 
@@ -26,7 +28,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.force_loop import SurfacePlane
 from ..core.passivity import PassivityController
-from ..core.predictor import ModelMediatedPredictor, PredictorConfig
+from ..core.predictor import ModelMediatedPredictor, PredictorConfig, run_refit_job
 from .ros_params import declare, run_node, stamp_to_ns
 
 NODE_NAME = "predictor_node"
@@ -69,7 +71,8 @@ class PredictorNode(Node):
         self._prev_pos: float | None = None
         self._direct_N = 0.0
         self._pending: dict[int, list] = collections.OrderedDict()  # stamp ns -> [position, force]
-        self._fit_thread: threading.Thread | None = None
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self._fit: tuple | None = None  # (job, future) of the fit in the worker process
         self._new_estimate = None
         self._frame = ""
         self._out = WrenchStamped()
@@ -161,22 +164,31 @@ class PredictorNode(Node):
         self._energy_pub.publish(self._energy)
 
     def _maybe_refit(self) -> None:
-        if self._fit_thread is not None and self._fit_thread.is_alive():
+        """Start the next fit in the worker process when due; take a finished one."""
+        if self._fit is not None:
+            job, future = self._fit
+            if not future.done():
+                return
+            self._fit = None
+            try:
+                self._new_estimate = self._predictor.estimator.accept(job, future.result())
+            except Exception as exc:  # a failed fit must not stop the loop; the current model stays
+                self.get_logger().error(f"refit failed: {exc}; keeping the current estimate")
             return
         if not self._predictor.estimator.due():
             return
+        if self._pool is None:
+            # a process, not a thread: next to this 1 kHz Python loop a thread's fit is slowed
+            # 10-40x by the GIL; spawn, because forking a process with DDS threads is unsafe
+            self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=1,
+                                                                mp_context=multiprocessing.get_context("spawn"))
+        job = self._predictor.estimator.prepare()
+        self._fit = (job, self._pool.submit(run_refit_job, job))
 
-        def work():
-            try:
-                est = self._predictor.estimator.refit()
-            except Exception as exc:  # a failed fit must not stop the loop; the current model stays
-                self.get_logger().error(f"refit failed: {exc}; keeping the current estimate")
-                return
-            with self._lock:
-                self._new_estimate = est
-
-        self._fit_thread = threading.Thread(target=work, name="predictor_refit", daemon=True)
-        self._fit_thread.start()
+    def destroy_node(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        super().destroy_node()
 
     # --------------------------------------------------------- diagnostics
     def status(self) -> dict:

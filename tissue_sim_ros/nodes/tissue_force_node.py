@@ -2,7 +2,8 @@
 
 Topics: /tool/pose (PoseStamped), /tool/twist (TwistStamped, optional) ->
 /tissue/wrench (WrenchStamped) and /tissue/tool_point (PointStamped: the tool position the
-model used for that wrench, same stamp; what a slave robot reports with its force);
+model used for that wrench, same stamp; what a slave robot reports with its force; published
+while it has subscribers);
 /diagnostics (DiagnosticArray); service ~/reset (Trigger).
 All physics is in tissue_sim_ros.core (Stepper / DistributedModel behind a ForceLoop);
 this module converts messages and parameters.
@@ -112,6 +113,9 @@ class TissueForceNode(Node):
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
         self._point = PointStamped()
+        # /tissue/tool_point costs a second publish per tick (~10 % of a core at 1 kHz): only
+        # while someone subscribes, checked at 20 Hz
+        self._point_subscribed = False
         self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
 
         qos = _qos(reliability)
@@ -124,6 +128,7 @@ class TissueForceNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(step_s, self._on_tick)
         self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
+        self.create_timer(0.05, self._check_point_subscribers)
         self.get_logger().info(
             f"{model_name} with '{params.name}' ({contact} contact) at {rate:g} Hz; "
             f"/tool/pose -> /tissue/wrench, max {max_force:g} N")
@@ -217,13 +222,16 @@ class TissueForceNode(Node):
             w.header.frame_id = self._frame_id or self._pose_frame
             w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
                                                                     r.force_N * n[2])
-            # the tool position the last step used: surface point moved by -depth along the normal
-            depth = self._loop.depth_at(r.model_time_s)
-            q, sp = self._point, self._loop.surface.point_m
-            q.header.stamp, q.header.frame_id = w.header.stamp, w.header.frame_id
-            q.point.x, q.point.y, q.point.z = (sp[0] - depth * n[0], sp[1] - depth * n[1], sp[2] - depth * n[2])
+            point_wanted = self._point_subscribed
+            if point_wanted:
+                # the tool position the last step used: surface point moved by -depth along the normal
+                depth = self._loop.depth_at(r.model_time_s)
+                q, sp = self._point, self._loop.surface.point_m
+                q.header.stamp, q.header.frame_id = w.header.stamp, w.header.frame_id
+                q.point.x, q.point.y, q.point.z = (sp[0] - depth * n[0], sp[1] - depth * n[1], sp[2] - depth * n[2])
         self._pub.publish(w)
-        self._point_pub.publish(q)
+        if point_wanted:
+            self._point_pub.publish(q)
         self._tick_wall_ns.append(time.perf_counter_ns())
 
     # ------------------------------------------------------------ services
@@ -292,6 +300,9 @@ class TissueForceNode(Node):
         if problems:
             return DiagnosticStatus.WARN, "; ".join(problems)
         return DiagnosticStatus.OK, "running"
+
+    def _check_point_subscribers(self) -> None:
+        self._point_subscribed = self._point_pub.get_subscription_count() > 0
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
