@@ -113,7 +113,7 @@ class TissueForceNode(Node):
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
         self._point = PointStamped()
-        # /tissue/tool_point costs a second publish per tick (~10 % of a core at 1 kHz): only
+        # /tissue/tool_point is a second publish per tick, needed only by a predictor: only
         # while someone subscribes, checked at 20 Hz
         self._point_subscribed = False
         self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
