@@ -25,7 +25,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
     ],
-    package_data={PACKAGE: ["data/*.csv", "data/*.md", "data/phantom/*", "data/phantom/*/*.csv", "core/msgdefs.json"]},
+    package_data={PACKAGE: ["data/*.csv", "data/*.md", "data/phantom/*", "data/phantom/*/*.csv", "core/io/msgdefs.json"]},
     python_requires=">=3.10",
     install_requires=["setuptools", "numpy", "scipy", "numba", "pyyaml", "matplotlib", "mcap", "mcap-ros2-support",
                       "zstandard"],

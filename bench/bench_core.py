@@ -21,9 +21,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from tissue_sim_ros.core import Stepper, compile_model, parameter_set_named, preset, simulate
-from tissue_sim_ros.core import kernels
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.distributed import DistributedModel
+from tissue_sim_ros.core.mechanics import kernels
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.distributed import DistributedModel
 
 
 def bench_step(n: int = 200_000) -> dict:

@@ -17,11 +17,11 @@ import statistics
 import time
 from pathlib import Path
 
-from tissue_sim_ros.core.diagnosis import diagnose
-from tissue_sim_ros.core.effects import ModelSpec
-from tissue_sim_ros.core.fitting import fit
-from tissue_sim_ros.core.phantom import read_phantom_folder
-from tissue_sim_ros.core.synth import synthesize
+from tissue_sim_ros.core.identification.diagnosis import diagnose
+from tissue_sim_ros.core.identification.effects import ModelSpec
+from tissue_sim_ros.core.identification.fitting import fit
+from tissue_sim_ros.core.io.phantom import read_phantom_folder
+from tissue_sim_ros.core.identification.synth import synthesize
 
 PHANTOM = Path(__file__).resolve().parents[1] / "tissue_sim_ros" / "data" / "phantom" / "EF30_0T"
 

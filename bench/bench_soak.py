@@ -34,7 +34,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 
-from tissue_sim_ros.core import protocols as P  # noqa: E402
+from tissue_sim_ros.core.mechanics import trajectories as P  # noqa: E402
 
 SUBSCRIBER = textwrap.dedent("""
     import json, sys, time, rclpy

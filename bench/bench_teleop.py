@@ -14,8 +14,8 @@ import json
 import time
 from pathlib import Path
 
-from tissue_sim_ros.core.teleop import EXTRA_SCHEMES, SCHEMES, TeleopConfig, teleop_bench
-from tissue_sim_ros.core.teleop_report import result_to_json, sweep_png, write_teleop_report
+from tissue_sim_ros.core.teleop.bench import EXTRA_SCHEMES, SCHEMES, TeleopConfig, teleop_bench
+from tissue_sim_ros.core.teleop.report import result_to_json, sweep_png, write_teleop_report
 
 
 def main() -> None:

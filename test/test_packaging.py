@@ -18,16 +18,52 @@ def test_package_xml():
     assert root.find("export/build_type").text == "ament_python"
 
 
+def _setup_call() -> ast.Call:
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup"]
+    assert len(calls) == 1, "setup.py calls setup() once"
+    return calls[0]
+
+
+def _keyword(call: ast.Call, name: str):
+    node = next(k.value for k in call.keywords if k.arg == name)
+    namespace = {"PACKAGE": "tissue_sim_ros", "glob": lambda pattern: sorted(str(p.relative_to(ROOT))
+                                                                         for p in ROOT.glob(pattern))}
+    return eval(compile(ast.Expression(node), "setup.py", "eval"), namespace)  # literals, f-strings, glob
+
+
 def test_setup_installs_marker_package_xml_and_config():
-    src = (ROOT / "setup.py").read_text()
-    tree = ast.parse(src)
-    assert "share/ament_index/resource_index/packages" in src
-    assert (ROOT / "resource" / "tissue_sim_ros").exists()
-    assert "config/*.yaml" in src and list((ROOT / "config").glob("*.yaml"))
-    assert "tissue-sim = tissue_sim_ros.cli:main" in src
-    assert isinstance(tree, ast.Module)
+    call = _setup_call()
+    data_files = dict(_keyword(call, "data_files"))
+    assert data_files["share/ament_index/resource_index/packages"] == ["resource/tissue_sim_ros"]
+    assert (ROOT / "resource" / "tissue_sim_ros").is_file()
+    assert data_files["share/tissue_sim_ros"] == ["package.xml"]
+    configs = data_files["share/tissue_sim_ros/config"]
+    assert configs and sorted(configs) == sorted(str(p.relative_to(ROOT)) for p in (ROOT / "config").glob("*.yaml"))
     cfg = (ROOT / "setup.cfg").read_text()
     assert "script_dir=$base/lib/tissue_sim_ros" in cfg and "install_scripts=$base/lib/tissue_sim_ros" in cfg
+
+
+def test_every_console_script_names_an_existing_main():
+    import importlib.util
+
+    scripts = _keyword(_setup_call(), "entry_points")["console_scripts"]
+    names = {line.split("=")[0].strip() for line in scripts}
+    assert names == {"tissue-sim", "tissue_force_node", "delay_node", "predictor_node"}
+    for line in scripts:
+        module, func = line.split("=")[1].strip().split(":")
+        if module.startswith("tissue_sim_ros.nodes."):
+            spec = importlib.util.find_spec(module)  # importing a node needs rclpy: check the source
+            assert spec is not None, line
+            assert f"def {func}(" in Path(spec.origin).read_text(), line
+        else:
+            assert callable(getattr(importlib.import_module(module), func)), line
+
+
+def test_package_data_globs_match_files():
+    patterns = _keyword(_setup_call(), "package_data")["tissue_sim_ros"]
+    for pattern in patterns:
+        assert list((ROOT / "tissue_sim_ros").glob(pattern)), f"package_data {pattern!r} matches no file"
 
 
 def test_ci_runs_readme_test_command():

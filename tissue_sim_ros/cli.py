@@ -6,12 +6,20 @@ import argparse
 import math
 import sys
 
-from .core.bag_read import BagError
-from .core.data import DataError, read_trajectory_csv, write_csv
-from .core.params import ParameterError
-from .core.simulate import DEFAULT_STEP_S, InputError
+from tissue_sim_ros.core.io.data import read_trajectory_csv, write_csv
+from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S
+from tissue_sim_ros.errors import ConfigurationError, OutputError, TissueSimError
 
-USER_ERRORS = (DataError, ParameterError, InputError, BagError, KeyError, ValueError, OSError)
+
+def _write_json(path: str, doc: dict, **options) -> None:
+    """Write ``doc`` to ``path``; OutputError when it cannot be written."""
+    import json
+
+    try:
+        with open(path, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=2, **options)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def _is_bag(path: str) -> bool:
@@ -22,14 +30,14 @@ def _is_bag(path: str) -> bool:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .core import default_parameters, preset, simulate
-    from .core.paramfile import load_parameters
+    from tissue_sim_ros.core import default_parameters, preset, simulate
+    from tissue_sim_ros.core.io.paramfile import load_parameters
 
     model = preset(args.model)
     params = load_parameters(args.params, model) if args.params else default_parameters(model)
     columns = {}
     if _is_bag(args.input):  # a measurement bag: tool pose + measured wrench, like a measurement CSV
-        from .core.replay import read_measurement_bag
+        from tissue_sim_ros.core.io.replay import read_measurement_bag
 
         t, depth, measured = read_measurement_bag(args.input)
         columns["measured_force_N"] = measured
@@ -46,17 +54,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     import json
 
-    from .core.replay import plot_replay, replay_bag
+    from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
     res = replay_bag(args.bag, tolerance_N=args.tolerance_n)
     print(f"{args.bag}: {res.summary()}")
     if args.plot:
         print(f"plot: {plot_replay(res, args.plot)}")
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"bag": str(args.bag), "passed": res.passed, "max_abs_N": res.max_abs_N, "rms_N": res.rms_N,
-                       "first_divergence_s": res.first_divergence_s, "tolerance_N": res.tolerance_N,
-                       "wrenches": int(res.time_s.size)}, fh, indent=2)
+        _write_json(args.json, {"bag": str(args.bag), "passed": res.passed, "max_abs_N": res.max_abs_N,
+                                "rms_N": res.rms_N, "first_divergence_s": res.first_divergence_s,
+                                "tolerance_N": res.tolerance_N, "wrenches": int(res.time_s.size)})
     return 0 if res.passed else 1
 
 
@@ -67,8 +74,8 @@ def _cmd_record(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from .core.bag_write import BagWriter
-    from .recorder import DEFAULT_TOPICS, Recorder, fetch_node_config
+    from tissue_sim_ros.core.io.bag_write import BagWriter
+    from tissue_sim_ros.nodes.recorder import DEFAULT_TOPICS, Recorder, fetch_node_config
 
     rclpy.init()
     writer = BagWriter(args.out)
@@ -100,7 +107,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_golden(args: argparse.Namespace) -> int:
-    from .golden import generate
+    from tissue_sim_ros.demo.golden import generate
 
     if not args.quiet:
         print(f"recording golden bags from tissue_force_node (sim time) into {args.out}")
@@ -111,23 +118,23 @@ def _cmd_golden(args: argparse.Namespace) -> int:
 def _load_data(path: str):
     from pathlib import Path
 
-    from .core.data import read_measurements_csv
-    from .core.effects import Experiment
+    from tissue_sim_ros.core.io.data import read_measurements_csv
+    from tissue_sim_ros.core.io.experiment import Experiment
 
     if _is_bag(path):
-        from .core.replay import read_measurement_bag
+        from tissue_sim_ros.core.io.replay import read_measurement_bag
 
         t, d, f = read_measurement_bag(path)
         return [Experiment(Path(path).name, "bag", 0, t, d, f, str(path))]
     if Path(path).is_dir():
-        from .core.phantom import read_phantom_folder
+        from tissue_sim_ros.core.io.phantom import read_phantom_folder
 
         return read_phantom_folder(path)
     return read_measurements_csv(path)
 
 
 def _spec(args):
-    from .core.effects import ModelSpec
+    from tissue_sim_ros.core.identification.effects import ModelSpec
 
     spec = ModelSpec.from_yaml(args.spec) if args.spec else ModelSpec(args.model)
     for e in args.add or ():
@@ -142,7 +149,7 @@ def _progress(args):
 def _cmd_fit(args: argparse.Namespace) -> int:
     import json
 
-    from .core.fitting import fit
+    from tissue_sim_ros.core.identification.fitting import fit
 
     data = _load_data(args.data)
     spec = _spec(args)
@@ -154,11 +161,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         for f in res.flags:
             print(f"  ! {f}")
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(res.to_json(), fh, indent=2)
+        _write_json(args.json, res.to_json())
     if args.report:
-        from .core.diagnosis import Diagnosis
-        from .core.report import write_report
+        from tissue_sim_ros.core.identification.diagnosis import Diagnosis
+        from tissue_sim_ros.core.identification.report import write_report
 
         d = Diagnosis(spec, res, float("nan"), [], [], {}, [], None, f"fit of {spec.name}")
         print(f"report: {write_report(args.report, data, [d])}")
@@ -168,7 +174,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 def _cmd_diagnose(args: argparse.Namespace) -> int:
     import json
 
-    from .core.diagnosis import diagnose, diagnose_iteratively
+    from tissue_sim_ros.core.identification.diagnosis import diagnose, diagnose_iteratively
 
     data = _load_data(args.data)
     spec = _spec(args)
@@ -184,10 +190,9 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
         doc = rounds[0].to_json()
         if args.iterate:
             doc["rounds"] = [r.to_json() for r in rounds]
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=2, default=float)
+        _write_json(args.json, doc, default=float)
     if args.report:
-        from .core.report import write_report
+        from tissue_sim_ros.core.identification.report import write_report
 
         print(f"report: {write_report(args.report, data, rounds)}")
     del d
@@ -195,9 +200,9 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .core.data import write_measurements_csv
-    from .core.effects import ModelSpec
-    from .core.synth import synthesize
+    from tissue_sim_ros.core.io.data import write_measurements_csv
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.synth import synthesize
 
     spec = ModelSpec(args.model, tuple(args.hidden_effect or ()))
     data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed)
@@ -211,11 +216,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 def _cmd_teleop_bench(args: argparse.Namespace) -> int:
     import json
 
-    from .core.teleop import SCHEMES, TeleopConfig, teleop_bench
-    from .core.teleop_report import result_to_json, write_teleop_report
+    from tissue_sim_ros.core.teleop.bench import SCHEMES, TeleopConfig, teleop_bench
+    from tissue_sim_ros.core.teleop.report import result_to_json, write_teleop_report
 
     if args.delay_ms < 0 or not math.isfinite(args.delay_ms):
-        raise ValueError(f"--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms")
+        raise ConfigurationError(f"--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms")
     schemes = tuple(args.scheme or SCHEMES)
     cfg = TeleopConfig(delay_s=args.delay_ms / 1e3, duration_s=args.duration_s,
                        jitter_s=None if args.jitter_ms is None else args.jitter_ms / 1e3,
@@ -224,8 +229,7 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
     result = teleop_bench(cfg, schemes, progress=say)
     doc = result_to_json(result)
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=2)
+        _write_json(args.json, doc)
     if not args.quiet:
         print(f"{'scheme':<20} {'RMS [mN]':>9} {'peak [mN]':>9} {'injected [mJ]':>13}  notes")
         for s, m in result["schemes"].items():
@@ -248,13 +252,13 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from . import demo
+    from tissue_sim_ros.demo import story
 
-    return demo.main(args.out_dir, quiet=args.quiet)
+    return story.main(args.out_dir, quiet=args.quiet)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .core.presets import PARAMETER_SET_NAMES, PRESET_NAMES
+    from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
 
     p = argparse.ArgumentParser(prog="tissue-sim", description="Soft-tissue force models: simulate, demo.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -288,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--only", action="append", help="scenario name (repeatable)")
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(func=_cmd_golden)
-    from .core.effects import EFFECT_IDS
+    from tissue_sim_ros.core.identification.effects import EFFECT_IDS
 
     for name, func, helptext in (("fit", _cmd_fit, "fit a model (+ effects) to measurements"),
                                  ("diagnose", _cmd_diagnose, "find what physics the model lacks")):
@@ -342,9 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except USER_ERRORS as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"tissue-sim {args.command}: error: {msg}", file=sys.stderr)
+    except TissueSimError as exc:  # bad input; anything else is a bug and shows its traceback
+        print(f"tissue-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
 

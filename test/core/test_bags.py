@@ -15,10 +15,10 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from tissue_sim_ros.core.bag_read import BagError, BagReader
-from tissue_sim_ros.core.bag_write import BagWriter
-from tissue_sim_ros.core.force_loop import SurfacePlane
-from tissue_sim_ros.core.replay import read_measurement_bag
+from tissue_sim_ros.core.io.bag_read import BagError, BagReader
+from tissue_sim_ros.core.io.bag_write import BagWriter
+from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
+from tissue_sim_ros.core.io.replay import read_measurement_bag
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "test" / "data" / "rosbag2"
@@ -158,7 +158,7 @@ def test_layout_matches_a_real_rosbag2_bag(tmp_path):
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from tissue_sim_ros.core.bag_write import BagWriter
+    from tissue_sim_ros.core.io.bag_write import BagWriter
     w = BagWriter(sys.argv[1], chunk_size=4096)
     w.add_topic("/tissue/wrench", "geometry_msgs/msg/WrenchStamped")
     i = 0
@@ -198,3 +198,29 @@ def test_measurement_bag_gives_depth_and_force(tmp_path):
     assert t[0] == 0.0 and np.all(np.diff(t) > 0)
     np.testing.assert_allclose(depth, np.arange(t.size) * 1e-5, atol=1e-12)
     np.testing.assert_allclose(force, 0.001 * np.arange(t.size), atol=1e-12)
+
+
+def _offered(profile_yaml: str) -> dict:
+    import yaml
+
+    return yaml.safe_load(profile_yaml)[0]  # one profile per publisher; ours record one
+
+
+def test_written_qos_says_best_effort_by_default_and_what_it_is_told_otherwise(tmp_path):
+    """offered_qos_profiles as rosbag2 reads them: reliability 2 = best effort, 1 = reliable;
+    durability 2 = volatile, 1 = transient local; the same keys as rosbag2's own bags."""
+    from tissue_sim_ros.core.io.bag_write import qos_yaml
+
+    w = BagWriter(tmp_path / "q")
+    w.add_topic("/tool/pose", "geometry_msgs/msg/PoseStamped")
+    w.add_topic("/latched", "std_msgs/msg/String", qos_yaml(1, 1))
+    w.write("/latched", 1, {"data": "x"})
+    bag = w.close()
+    topics = BagReader(bag).topics
+    default, latched = _offered(topics["/tool/pose"].offered_qos_profiles), _offered(
+        topics["/latched"].offered_qos_profiles)
+    assert (default["reliability"], default["durability"]) == (2, 2)
+    assert (latched["reliability"], latched["durability"]) == (1, 1)
+    real = next(t for t in BagReader(DATA / "cpp_bags" / "only_topics.mcap").topics.values()
+                if t.offered_qos_profiles)
+    assert set(_offered(real.offered_qos_profiles)) == set(default)

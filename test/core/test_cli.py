@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core import parameter_set_named, preset, simulate
-from tissue_sim_ros.core.data import read_csv_columns
+from tissue_sim_ros.core.io.data import read_csv_columns
 
 
 def _tissue_sim():
@@ -77,7 +77,15 @@ def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
     assert "[0/6]" in out and "[6/6]" in out and "report" in out
     assert "model-mediated teleoperation" in out and (tmp_path / "demo" / "teleop" / "index.html").is_file()
     assert "takacs-nonlinear   step-hold 4 mm, 60 s" in out
-    assert "rclpy" in out or ("forward link" in out and "golden recontact_latency" in out)
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is not None:  # the live loop ran and its sim-time bag replayed exactly
+        assert "forward link /master/pose -> /tool/pose" in out and "return link" in out
+        assert "sim-time bag (retract, re-contact, through a delay_node)" in out
+        assert "tolerance 1e-06 N): OK" in out
+        assert (tmp_path / "demo" / "palpation_bag" / "metadata.yaml").is_file()
+    else:
+        assert "skipped: rclpy is not installed" in out
     # the bundled data: both hidden effects found, then nothing; the phantom: progressive stiffness
     assert "wiechert-linear+lateral_tension+sensor_lag" in out or "wiechert-linear+sensor_lag+lateral_tension" in out
     assert "wiechert-linear+progressive_stiffness" in out

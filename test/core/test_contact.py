@@ -6,8 +6,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tissue_sim_ros.core import Stepper, compile_model, default_parameters, parameter_set_named, preset, simulate
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.reference import reference_parallel
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.reference import reference_parallel
 
 NONLIN = parameter_set_named("takacs-nonlinear")
 WN = preset("wiechert-nonlinear")

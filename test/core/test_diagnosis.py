@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tissue_sim_ros.core.diagnosis import diagnose, diagnose_iteratively, estimate_noise
-from tissue_sim_ros.core.effects import EFFECT_IDS, EFFECTS, ModelSpec
-from tissue_sim_ros.core.synth import TRUE_EFFECT_VALUES, seed_experiment_protocols, synthesize, true_parameters
+from tissue_sim_ros.core.identification.diagnosis import diagnose, diagnose_iteratively, estimate_noise
+from tissue_sim_ros.core.identification.effects import EFFECT_IDS, EFFECTS, ModelSpec
+from tissue_sim_ros.core.identification.synth import TRUE_EFFECT_VALUES, seed_experiment_protocols, synthesize, true_parameters
 
 PHANTOM = Path(__file__).resolve().parents[2] / "tissue_sim_ros" / "data" / "phantom"
 
@@ -73,7 +73,7 @@ def test_noise_estimate_ignores_smooth_signal():
 
 
 def test_phantom_linear_model_fails_with_convex_residual_and_the_fix_cuts_the_error():
-    from tissue_sim_ros.core.phantom import read_phantom_folder
+    from tissue_sim_ros.core.io.phantom import read_phantom_folder
 
     data = read_phantom_folder(PHANTOM / "EF30_0T", every=4)[:2]
     d = diagnose(ModelSpec("wiechert-linear"), data, starts=2)
@@ -113,3 +113,23 @@ def test_cli_contract(tmp_path):
     assert {"effect", "rmse_N", "cv_rmse_N", "delta_bic"} <= set(doc["candidates"][0])
     assert (tmp_path / "rep" / "index.html").is_file() and (tmp_path / "rep" / "round0_fit.png").is_file()
     assert "fitting wiechert-linear" in r.stdout  # progress shown unless --quiet
+
+
+def _candidate(cv_rmse_N):
+    return {"effect": "contact_offset", "rmse_N": 0.0044, "cv_rmse_N": cv_rmse_N, "delta_bic": -4854.2,
+            "systematic_removed": 0.94, "regions_cleared": 12, "regions_cleared_where": ["a loading"]}
+
+
+def test_held_out_gate_refuses_strong_evidence_that_predicts_left_out_data_worse():
+    """The gate on its own: a candidate with a huge dBIC but a worse held-out error is not
+    recommended, and the verdict says which check failed (no "not significant" beside dBIC -4854)."""
+    from types import SimpleNamespace
+
+    from tissue_sim_ros.core.identification.diagnosis import _recommend
+
+    base, spec, failures = SimpleNamespace(rmse_N=0.031), ModelSpec("wiechert-linear"), [{}] * 12
+    recommended, why = _recommend(spec, base, 0.0041, failures, [_candidate(0.035)], 0.020)
+    assert recommended is None
+    assert "held-out" in why and "-4854.2" in why and "significantly" not in why
+    recommended, why = _recommend(spec, base, 0.0041, failures, [_candidate(0.010)], 0.020)
+    assert recommended == "contact_offset" and "held-out prediction error 0.01 N vs 0.02 N" in why

@@ -5,10 +5,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from tissue_sim_ros.core import ParameterError, parameter_set_named, preset, simulate
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.distributed import DistributedModel, LineIndenter
-from tissue_sim_ros.core.models import template_parameter
-from tissue_sim_ros.core.params import parameter_set
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+from tissue_sim_ros.core.mechanics.models import template_parameter
+from tissue_sim_ros.core.mechanics.params import parameter_set
 
 SPEC = parameter_set_named("takacs-specific")
 WN = preset("wiechert-nonlinear")

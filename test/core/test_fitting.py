@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from tissue_sim_ros.core.data import DataError, read_measurements_csv, write_measurements_csv
-from tissue_sim_ros.core.effects import ModelSpec
-from tissue_sim_ros.core.fitting import contribution_flags, element_contributions, fit
-from tissue_sim_ros.core.presets import parameter_set_named
-from tissue_sim_ros.core.synth import synthesize
+from tissue_sim_ros.core.io.data import DataError, read_measurements_csv, write_measurements_csv
+from tissue_sim_ros.core.identification.effects import ModelSpec
+from tissue_sim_ros.core.identification.fitting import contribution_flags, element_contributions, fit
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+from tissue_sim_ros.core.identification.synth import synthesize
 
 
 def test_fit_recovers_truth_with_standard_errors():

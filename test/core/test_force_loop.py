@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core import Stepper, parameter_set_named, preset, simulate
-from tissue_sim_ros.core.force_loop import ForceLoop, SurfacePlane
+from tissue_sim_ros.core.runtime.force_loop import ForceLoop, SurfacePlane
 
 NONLIN = parameter_set_named("takacs-nonlinear")
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tissue_sim_ros.core.bag_read import BagError, BagReader
-from tissue_sim_ros.core.data import DataError, read_measurements_csv, read_trajectory_csv
+from tissue_sim_ros.core.io.bag_read import BagError, BagReader
+from tissue_sim_ros.core.io.data import DataError, read_measurements_csv, read_trajectory_csv
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden" / "sine" / "sine_0.mcap"
 ORIGINAL = GOLDEN.read_bytes()
@@ -54,14 +54,26 @@ def test_corrupted_bag(tmp_path, pos, data):
         assert all(m.message is not None for m in msgs)
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
 @FUZZ
-@given(data=st.binary(max_size=2048))
-def test_random_bytes_bag(tmp_path, data):
+@given(data=st.binary(max_size=2048), with_magic=st.booleans())
+def test_random_bytes_bag(tmp_path, data, with_magic):
+    """Random bytes (behind the MCAP magic or not) give no message and a reported problem
+    naming the file; without the magic, the problem says so."""
     p = tmp_path / "r.mcap"
-    p.write_bytes(data)
-    out = _read_all(p)
-    if out is not None:
-        assert out[0].problems or not out[1]
+    p.write_bytes((MCAP_MAGIC if with_magic else b"") + data)
+    try:
+        r = BagReader(p)
+        msgs = list(r.messages(decode=True))
+    except BagError as exc:
+        assert str(p) in str(exc)
+        return
+    assert not msgs
+    assert r.problems and all(str(p) in problem for problem in r.problems)
+    if not with_magic and len(data) >= 8 and data[:8] != MCAP_MAGIC:
+        assert any("InvalidMagic" in problem for problem in r.problems), r.problems
 
 
 @FUZZ

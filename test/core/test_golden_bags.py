@@ -5,9 +5,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from tissue_sim_ros.core.replay import replay_bag
+from tissue_sim_ros.core.io.replay import replay_bag
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
 BAGS = sorted(p for p in GOLDEN.iterdir() if p.is_dir())
@@ -46,3 +47,16 @@ def test_replay_cli_exit_codes(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "tissue_sim_ros.cli", "replay", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "no .mcap files" in bad.stderr
+
+
+def test_the_tolerance_decides_the_verdict_and_locates_the_first_divergence():
+    bag = GOLDEN / "ramp"
+    cfg = replay_bag(bag).config
+    cfg = cfg.with_params({"k0": cfg.params.value("k0") * 1.01})
+    worst = replay_bag(bag, config=cfg).max_abs_N
+    assert worst > 1e-4
+    assert replay_bag(bag, tolerance_N=1.01 * worst, config=cfg).passed
+    strict = replay_bag(bag, tolerance_N=0.5 * worst, config=cfg)
+    assert not strict.passed and strict.tolerance_N == 0.5 * worst
+    beyond = np.abs(strict.replayed_N - strict.recorded_N) > 0.5 * worst
+    assert strict.first_divergence_s == strict.time_s[np.argmax(beyond)]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from tissue_sim_ros.core.latency import LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
+from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
 
 N = 4000
 

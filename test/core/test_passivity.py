@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tissue_sim_ros.core.passivity import PassivityController
+from tissue_sim_ros.core.teleop.passivity import PassivityController
 
 
 @settings(max_examples=200, deadline=None)

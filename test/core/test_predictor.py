@@ -9,13 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tissue_sim_ros.core.effects import Experiment, ModelSpec, parameters_for
-from tissue_sim_ros.core.latency import LatencyConfig, LatencyProcess
-from tissue_sim_ros.core.predictor import (Estimate, ModelMediatedPredictor, PredictorConfig, WindowedEstimator,
-                                           canonical_branch_order)
-from tissue_sim_ros.core.presets import parameter_set_named
-from tissue_sim_ros.core.synth import SYNTH_BASE_VALUES
-from tissue_sim_ros.core.teleop import reference_depth
+from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyProcess
+from tissue_sim_ros.core.teleop.interface import PredictorConfig
+from tissue_sim_ros.core.teleop.predictor import (Estimate, ModelMediatedPredictor, WindowedEstimator,
+                                                  canonical_branch_order)
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
+from tissue_sim_ros.core.teleop.bench import reference_depth
 
 SPEC = ModelSpec("wiechert-nonlinear", ("contact_offset",))
 TRUTH = dict(SYNTH_BASE_VALUES["wiechert-nonlinear"], offset=-4e-4)  # true surface 0.4 mm above nominal
@@ -25,7 +27,7 @@ def slave_record(duration_s=24.0, values=TRUTH, spec=SPEC, noise_n=0.002, seed=0
     """Slave (time, tool position, force) at 1 kHz for the bench's palpation cycles."""
     built = spec.build()
     t = np.arange(0.0, duration_s, 1e-3)
-    depth = reference_depth(duration_s, t)
+    depth = reference_depth(t)
     ex = Experiment("", "", 0, t, depth, np.zeros_like(t))
     f = built.simulate(parameters_for(built, values), [ex], 1e-3)[0]
     f = f + np.random.default_rng(seed).normal(0.0, noise_n, f.size)
@@ -100,14 +102,23 @@ def test_parameter_updates_never_move_the_force_faster_than_the_rate(scale, surf
     p.apply(_estimate({k: (v * scale if k.startswith("k") and not k.startswith("kappa") else v)
                        for k, v in base.items()}, surface_mm * 1e-3))
     assert p.force_N == before  # the switch itself changes nothing
+    offset0 = p.status()["handover_offset_N"]
+    assert offset0 == pytest.approx(before - p.source_N, abs=1e-12)
+    lim = rate * 1e-3  # one step of the rate limit (N)
+    offset = offset0
     prev_out, prev_src = before, None
     for _ in range(3000):
         out = p.step(-3e-3)
-        if prev_src is not None:
-            # output change = source change + at most one rate step of the handover
-            assert abs((out - prev_out) - (p.source_N - prev_src)) <= rate * 1e-3 + 1e-12 or out in (0.0, 50.0)
+        # the contract: the offset shrinks by exactly one rate step per step until it is gone,
+        # and the output is the source plus that offset, clipped to [0, max_force_n]
+        offset = 0.0 if abs(offset) <= lim else offset - math.copysign(lim, offset)
+        assert p.status()["handover_offset_N"] == pytest.approx(offset, abs=1e-12)
+        assert out == pytest.approx(min(max(p.source_N + offset, 0.0), 50.0), abs=1e-12)
+        if prev_src is not None and 0.0 < out < 50.0 and 0.0 < prev_out < 50.0:
+            # unclipped: output change = source change + at most one rate step
+            assert abs((out - prev_out) - (p.source_N - prev_src)) <= lim + 1e-12
         prev_out, prev_src = out, p.source_N
-    assert p.status()["handover_offset_N"] == 0.0 or 3000 * rate * 1e-3 < abs(before - p.source_N)
+    assert abs(offset) == pytest.approx(max(0.0, abs(offset0) - 3000 * lim), abs=lim + 1e-12)
 
 
 def test_fallback_triggers_when_the_tissue_has_an_effect_the_model_cannot_fit():
@@ -120,7 +131,7 @@ def test_fallback_triggers_when_the_tissue_has_an_effect_the_model_cannot_fit():
     rows_t, rows_pos, rows_f = [], [], []
     for n in range(5):  # five loadings of one specimen, each from rest
         t = np.arange(0.0, period, 1e-3)
-        depth = reference_depth(period, t)
+        depth = reference_depth(t)
         ex = Experiment("s", f"l{n}", n, t, depth, np.zeros_like(t))
         rows_t.append(t + n * period)
         rows_pos.append(-depth)
@@ -160,7 +171,7 @@ def test_config_rejects_bad_values_by_name():
 
 
 # ----------------------------------------------------------------- recursive baseline
-from tissue_sim_ros.core.recursive import RecursivePredictor  # noqa: E402
+from tissue_sim_ros.core.teleop.recursive import RecursivePredictor  # noqa: E402
 
 
 def test_recursive_estimator_recovers_a_polynomial_contact_law():

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core import compile_model, default_parameters, parameter_set_named, preset, simulate
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.reference import reference_maxwell_kelvin, reference_parallel
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.reference import reference_maxwell_kelvin, reference_parallel
 
 PRESETS = ["kelvin-voigt", "maxwell", "sls", "maxwell-kelvin", "wiechert-linear", "wiechert-nonlinear",
            "generalized-maxwell", "generalized-maxwell-5"]
@@ -66,9 +66,9 @@ def test_nonlinear_stepper_error_is_stated():
 @pytest.mark.parametrize("n_rate", [0.5, 1.0, 1.6])
 def test_onset_spring_and_power_law_dashpots_match_reference(n_rate):
     """The effect elements: gated quadratic stiffening and power-law dashpots, vs solve_ivp."""
-    from tissue_sim_ros.core.elements import Damper, OnsetSpring, Parallel, Series, Spring
-    from tissue_sim_ros.core.models import Model, template_parameter
-    from tissue_sim_ros.core.params import parameter_set
+    from tissue_sim_ros.core.mechanics.elements import Damper, OnsetSpring, Parallel, Series, Spring
+    from tissue_sim_ros.core.mechanics.models import Model, template_parameter
+    from tissue_sim_ros.core.mechanics.params import parameter_set
 
     model = Model("test", Parallel(Spring("k0", "kappa0"), OnsetSpring("klat", "xlat"),
                                    Series(Spring("k1", "kappa1"), Damper("b1", "nrate")),

@@ -15,9 +15,9 @@ from tissue_sim_ros.core import (
     preset,
     simulate,
 )
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.models import linear_foster
-from tissue_sim_ros.core.transfer import ramp_response
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.models import linear_foster
+from tissue_sim_ros.core.mechanics.transfer import ramp_response
 
 NONLIN = parameter_set_named("takacs-nonlinear")
 

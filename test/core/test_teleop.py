@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.cli import main as cli
-from tissue_sim_ros.core.teleop import SCHEMES, TeleopConfig, run_scheme, teleop_bench
+from tissue_sim_ros.core.teleop.bench import SCHEMES, TeleopConfig, run_scheme, teleop_bench
 
 
 @pytest.fixture(scope="module")

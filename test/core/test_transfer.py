@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core import compile_model, default_parameters, parameter_set_named, preset
-from tissue_sim_ros.core import protocols as P
-from tissue_sim_ros.core.models import linear_foster
-from tissue_sim_ros.core.reference import reference_maxwell_kelvin, reference_parallel
-from tissue_sim_ros.core.transfer import (
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.models import linear_foster
+from tissue_sim_ros.core.mechanics.reference import reference_maxwell_kelvin, reference_parallel
+from tissue_sim_ros.core.mechanics.transfer import (
     foster_form,
     impedance,
     ramp_response,

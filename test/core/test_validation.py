@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core import InputError, ParameterError, parameter_set_named, preset, simulate
-from tissue_sim_ros.core.data import DataError, read_csv_columns, read_trajectory_csv
-from tissue_sim_ros.core.paramfile import load_parameters, save_parameters
+from tissue_sim_ros.core.io.data import DataError, read_csv_columns, read_trajectory_csv
+from tissue_sim_ros.core.io.paramfile import load_parameters, save_parameters
 
 NONLIN = parameter_set_named("takacs-nonlinear")
 WN = preset("wiechert-nonlinear")

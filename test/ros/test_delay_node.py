@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray
 
-from tissue_sim_ros.core.latency import LatencyConfig, LatencyProcess
+from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyProcess
 from tissue_sim_ros.nodes.delay_node import EVENT_FIELDS, DelayNode
 
 

@@ -123,6 +123,6 @@ def test_colcon_build_installs_executables_and_ament_index(colcon_install, tmp_p
     probe = subprocess.run([sys.executable, "-c", "import tissue_sim_ros, sys; print(tissue_sim_ros.__file__)"],
                            capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
     assert str(site) in probe.stdout
-    cfg = subprocess.run([sys.executable, "-c", "from tissue_sim_ros.core.config_files import config_dir; "
+    cfg = subprocess.run([sys.executable, "-c", "from tissue_sim_ros.core.io.config_files import config_dir; "
                           "print(config_dir())"], capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
     assert str(prefix / "share" / "tissue_sim_ros" / "config") in cfg.stdout, cfg.stderr

@@ -99,4 +99,15 @@ def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_
         logs = {line: p.communicate(timeout=15)[0] for line, p in procs}
     for (line, p) in procs:
         assert p.returncode == 0, f"{line}\n{logs[line]}"
-    assert any("relaying" in log or "->" in log for log in logs.values())
+    by_exe = {}
+    for line, log in logs.items():
+        by_exe.setdefault(shlex.split(line)[3], []).append((line, log))
+    force_log = by_exe["tissue_force_node"][0][1]
+    assert "wiechert-nonlinear with 'takacs-nonlinear' (point contact) at 1000 Hz" in force_log, force_log
+    # every link found its input topic on the graph (published by tissue_force_node, or
+    # subscribed by predictor_node), learnt its type and relays it
+    relays = {line.split("input_topic:=")[1].split()[0]: log for line, log in by_exe["delay_node"]}
+    assert "relaying geometry_msgs/msg/WrenchStamped /tissue/wrench -> /master/wrench" in relays["/tissue/wrench"]
+    assert ("relaying geometry_msgs/msg/PointStamped /tissue/tool_point -> /master/slave_point"
+            in relays["/tissue/tool_point"])
+    assert "relaying geometry_msgs/msg/PoseStamped /master/pose -> /tool/pose" in relays["/master/pose"]

@@ -12,8 +12,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import qos_profile_sensor_data
 
-from tissue_sim_ros.core.bag_read import BagReader
-from tissue_sim_ros.core.replay import replay_bag
+from tissue_sim_ros.core.io.bag_read import BagReader
+from tissue_sim_ros.core.io.replay import replay_bag
 
 
 def _exe(name, module):

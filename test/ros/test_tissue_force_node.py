@@ -69,7 +69,7 @@ def test_live_parameters_validated_and_applied(ros):
     ok = node.set_parameters([Parameter("tissue.k0", value=4.06), Parameter("max_force_n", value=5.0)])[0]
     assert ok.successful
     ros.spin_for(0.05)  # applied between steps, on the next tick
-    assert node._params.value("k0") == 4.06 and node._loop.max_force_n == 5.0
+    assert node.config.params.value("k0") == 4.06 and node._loop.max_force_n == 5.0
     unrelated = node.set_parameters([Parameter("use_sim_time", value=False)])[0]
     assert unrelated.successful
 
@@ -116,6 +116,6 @@ def test_distributed_contact_node(ros):
         return node._loop.force_N > 0.05
 
     assert ros.spin_until(press, 5.0)
-    assert node._params.per_area and node._loop.engine.n_cells == 50
+    assert node.config.params.per_area and node._loop.engine.n_cells == 50
     bad = node.set_parameters([Parameter("tissue.k0", value=-5.0)])[0]
     assert not bad.successful

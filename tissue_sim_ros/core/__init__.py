@@ -6,11 +6,11 @@ Typical use::
     res = simulate(preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear"), t, depth)
 """
 
-from .elements import Damper, Parallel, Series, Spring
-from .models import CompiledModel, Model, compile_model
-from .params import Parameter, ParameterError, ParameterSet
-from .presets import PARAMETER_SET_NAMES, PRESET_NAMES, default_parameters, parameter_set_named, preset
-from .simulate import DEFAULT_STEP_S, InputError, SimulationResult, Stepper, simulate
+from tissue_sim_ros.core.mechanics.elements import Damper, Parallel, Series, Spring
+from tissue_sim_ros.core.mechanics.models import CompiledModel, Model, compile_model
+from tissue_sim_ros.core.mechanics.params import Parameter, ParameterError, ParameterSet
+from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES, default_parameters, parameter_set_named, preset
+from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S, InputError, SimulationResult, Stepper, simulate
 
 __all__ = [
     "Damper", "Parallel", "Series", "Spring",

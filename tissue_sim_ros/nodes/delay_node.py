@@ -1,7 +1,7 @@
 """delay_node: emulate a master-slave link on one topic (any message type).
 
 Serialized pass-through: messages are never deserialized. The link decisions (delay,
-jitter, loss, duplication, order) come from tissue_sim_ros.core.latency; this module
+jitter, loss, duplication, order) come from tissue_sim_ros.core.runtime.latency; this module
 receives bytes, asks the core what to do and publishes the bytes at the release time.
 
 Per-message record on ``~/events`` (std_msgs/Float64MultiArray, labels in its layout):
@@ -11,8 +11,6 @@ Per-message record on ``~/events`` (std_msgs/Float64MultiArray, labels in its la
 from __future__ import annotations
 
 import collections
-import heapq
-import importlib
 import math
 import sys
 import threading
@@ -21,15 +19,19 @@ import time
 import numpy as np
 import rclpy
 import rclpy.executors
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from ..core.config_files import config_dir, load_ros_parameters
-from ..core.latency import JITTER_DISTRIBUTIONS, LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
-from .ros_params import declare, run_node
+from tissue_sim_ros.core.io.config_files import config_dir, load_ros_parameters
+from tissue_sim_ros.core.runtime.latency import JITTER_DISTRIBUTIONS, LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
+from tissue_sim_ros.core.runtime.release_queue import ReleaseQueue
+from tissue_sim_ros.nodes.common.diagnostics import OK, diagnostic_array
+from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class, topic_type
+from tissue_sim_ros.nodes.common.params import declare, run_node
+from tissue_sim_ros.errors import ConfigurationError
 
 NODE_NAME = "delay_node"
 EVENT_FIELDS = ("seq", "arrival_s", "delay_s", "dropped", "duplicated", "overflow")
@@ -50,23 +52,10 @@ _FLOAT_PARAMS = {  # name: (default, description, lo, hi)
 }
 
 
-def message_class(type_name: str):
-    """``pkg/msg/Name`` (or ``pkg/Name``) -> the Python message class."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"message_type = {type_name!r}; expected 'package/msg/Name'")
-    try:
-        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError):
-        raise ValueError(f"message type {type_name!r} is not installed (no module {parts[0]}.{parts[1]})") from None
-
-
 def preset_values(name: str) -> dict:
     """Parameter values of a link preset from config/delay_<name>.yaml."""
     if name not in LINK_PRESETS:
-        raise ValueError(f"link preset {name!r}; expected one of {', '.join(LINK_PRESETS)}")
+        raise ConfigurationError(f"link preset {name!r}; expected one of {', '.join(LINK_PRESETS)}")
     return load_ros_parameters(config_dir() / f"delay_{name}.yaml")
 
 
@@ -105,8 +94,7 @@ class DelayNode(Node):
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
         self._lock = threading.Condition()
-        self._heap: list = []
-        self._order = 0
+        self._queue: ReleaseQueue[bytes] = ReleaseQueue()
         self._lateness_s: collections.deque = collections.deque(maxlen=20000)
         self.overflow = 0
         self.published = 0
@@ -135,11 +123,10 @@ class DelayNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _discover(self) -> None:
-        for name, types in self.get_topic_names_and_types():
-            if name == self._in and types:
-                self._discover_timer.cancel()
-                self._connect(types[0])
-                return
+        type_name = topic_type(self, self._in)
+        if type_name:
+            self._discover_timer.cancel()
+            self._connect(type_name)
 
     def _connect(self, type_name: str) -> None:
         msg_type = message_class(type_name)
@@ -159,23 +146,22 @@ class DelayNode(Node):
     def _qos_pair(self) -> tuple[QoSProfile, QoSProfile]:
         """(subscription, publication) QoS.
 
-        ``auto``: copy the input publisher's reliability and durability when one is on the
-        graph (like topic_tools); with none yet, subscribe best-effort (matches any
-        publisher) and publish reliable (matches any subscriber).
+        ``auto``: the reliability and durability every input publisher on the graph can
+        serve (like topic_tools), for both sides; with none yet, subscribe best-effort
+        (matches any publisher) and publish reliable (matches any subscriber).
         """
         depth = max(10, min(self._queue_limit, 1000))
         sub, pub = QoSProfile(depth=depth), QoSProfile(depth=depth)
         mode = self._qos_mode
-        infos = self.get_publishers_info_by_topic(self._in) if mode == "auto" else []
+        adapted, infos = adapted_qos(self, self._in, depth) if mode == "auto" else (None, [])
         if infos:
-            src = infos[0].qos_profile
             for q in (sub, pub):
-                q.reliability, q.durability = src.reliability, src.durability
+                q.reliability, q.durability = adapted.reliability, adapted.durability
         elif mode in ("auto", "best_effort"):
             sub.reliability = ReliabilityPolicy.BEST_EFFORT
             pub.reliability = ReliabilityPolicy.BEST_EFFORT if mode == "best_effort" else ReliabilityPolicy.RELIABLE
         elif mode != "reliable":
-            raise ValueError(f"qos_reliability = {mode!r}; expected auto, reliable or best_effort")
+            raise ConfigurationError(f"qos_reliability = {mode!r}; expected auto, reliable or best_effort")
         return sub, pub
 
     # ----------------------------------------------------------- messages
@@ -185,13 +171,12 @@ class DelayNode(Node):
             d = self._process.on_message(arrival)
             overflow = False
             if not d.dropped:
-                if len(self._heap) + len(d.release_s) > self._queue_limit:
+                if len(self._queue) + len(d.release_s) > self._queue_limit:
                     overflow = True
                     self.overflow += 1
                 else:
                     for r in d.release_s:
-                        heapq.heappush(self._heap, (r, self._order, data))
-                        self._order += 1
+                        self._queue.push(r, data)
                     self._lock.notify()
         ev = self._event_msg
         ev.data = [float(d.seq), arrival, d.delay_s if not overflow else math.nan,
@@ -201,8 +186,7 @@ class DelayNode(Node):
     def _pop_due(self, now: float) -> list:
         """Messages whose release time has come; records how late each is released."""
         out = []
-        while self._heap and self._heap[0][0] <= now:
-            release, _, data = heapq.heappop(self._heap)
+        for release, data in self._queue.pop_due(now):
             self._lateness_s.append(now - release)
             out.append(data)
         return out
@@ -222,16 +206,17 @@ class DelayNode(Node):
         """
         while rclpy.ok(context=self.context) and not self._closing:
             with self._lock:
-                if not self._heap:
+                if not self._queue:
                     self._lock.wait(timeout=0.1)
                     continue
-                wait = self._heap[0][0] - self._now_s()
+                wait = self._queue.next_release_s() - self._now_s()
                 if wait > RELEASE_SPIN_S:
                     self._lock.wait(timeout=min(wait - RELEASE_SPIN_S, 0.1))
                     continue
             while wait > 0.0:
                 time.sleep(min(wait, 5e-5))
-                wait = self._heap[0][0] - self._now_s() if self._heap else 0.0
+                head = self._queue.next_release_s()
+                wait = head - self._now_s() if head is not None else 0.0
             with self._lock:
                 due = self._pop_due(self._now_s())
             for data in due:
@@ -243,7 +228,7 @@ class DelayNode(Node):
 
     def in_flight(self) -> int:
         with self._lock:
-            return len(self._heap)
+            return len(self._queue)
 
     # --------------------------------------------------------- parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -279,17 +264,13 @@ class DelayNode(Node):
             p = self._process
             values = {"type": self._type_name or "(waiting for publisher)", "received": p.received,
                       "dropped": p.dropped, "duplicated": p.duplicated, "overflow": self.overflow,
-                      "in_flight": len(self._heap), "published": self.published}
+                      "in_flight": len(self._queue), "published": self.published}
             late = np.array(self._lateness_s) * 1e6
         if late.size:
             values["release_lateness_p50_us"] = f"{np.percentile(late, 50):.1f}"
             values["release_lateness_p99_us"] = f"{np.percentile(late, 99):.1f}"
-        st = DiagnosticStatus(name=f"{self.get_name()}: {self._in} -> {self._out}", hardware_id="tissue_sim_ros",
-                              level=DiagnosticStatus.OK, message="relaying" if self._pub else "waiting")
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag.publish(arr)
+        self._diag.publish(diagnostic_array(self, f"{self.get_name()}: {self._in} -> {self._out}", OK,
+                                            "relaying" if self._pub else "waiting", values))
 
     def destroy_node(self) -> None:
         self._closing = True
@@ -299,7 +280,7 @@ class DelayNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(DelayNode, NODE_NAME, (LatencyError, ValueError), args)
+    return run_node(DelayNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

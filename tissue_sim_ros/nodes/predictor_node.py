@@ -20,16 +20,20 @@ import multiprocessing
 import sys
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from ..core.force_loop import SurfacePlane
-from ..core.passivity import PassivityController
-from ..core.predictor import ModelMediatedPredictor, PredictorConfig, run_refit_job
-from .ros_params import declare, run_node, stamp_to_ns
+from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
+from tissue_sim_ros.core.teleop.passivity import PassivityController
+from tissue_sim_ros.core.teleop.interface import PredictorConfig
+from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor, run_refit_job
+from tissue_sim_ros.nodes.common.diagnostics import OK, WARN, diagnostic_array
+from tissue_sim_ros.nodes.common.params import declare, run_node
+from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
+from tissue_sim_ros.errors import ConfigurationError
 
 NODE_NAME = "predictor_node"
 MODES = ("predictor", "direct")
@@ -43,7 +47,7 @@ class PredictorNode(Node):
         rate = declare(self, "rate_hz", 1000.0, "output rate (Hz)", read_only=True, lo=1.0, hi=20000.0)
         self._mode = declare(self, "mode", "predictor", "predictor (model-mediated) | direct", read_only=True)
         if self._mode not in MODES:
-            raise ValueError(f"parameter mode = {self._mode!r}; expected one of {', '.join(MODES)}")
+            raise ConfigurationError(f"parameter mode = {self._mode!r}; expected one of {', '.join(MODES)}")
         passivity = declare(self, "passivity", True, "time-domain passivity controller on the output",
                             read_only=True)
         max_damping = declare(self, "max_damping_ns_per_m", 200.0, "passivity damping bound (N*s/m)",
@@ -155,7 +159,7 @@ class PredictorNode(Node):
             r = self._pc.step(wanted, rate, self._step_s)
             n = self._surface.normal
             w = self._out
-            w.header.stamp = self.get_clock().now().to_msg()
+            ns_to_stamp(self.get_clock().now().nanoseconds, w.header.stamp)
             w.header.frame_id = self._frame
             w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
                                                                     r.force_N * n[2])
@@ -202,21 +206,16 @@ class PredictorNode(Node):
 
     def _publish_diagnostics(self) -> None:
         st = self.status()
-        d = DiagnosticStatus(name=f"{self.get_name()}: feedback", hardware_id="tissue_sim_ros")
         fallback = self._mode == "predictor" and st["mode"] == "direct" and st["fits"] > 0
-        d.level = DiagnosticStatus.WARN if fallback else DiagnosticStatus.OK
-        d.message = ("model does not explain the slave data: direct feedback" if fallback else
-                     f"{st['mode']} feedback")
+        message = "model does not explain the slave data: direct feedback" if fallback else f"{st['mode']} feedback"
         values = {k: v for k, v in st.items() if k != "params"}
         values.update({f"param.{k}": v for k, v in st["params"].items()})
-        d.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
-        arr = DiagnosticArray(status=[d])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
+        self._diag_pub.publish(diagnostic_array(self, f"{self.get_name()}: feedback", WARN if fallback else OK,
+                                                message, values))
 
 
 def main(args=None) -> int:
-    return run_node(PredictorNode, NODE_NAME, (ValueError, KeyError), args)
+    return run_node(PredictorNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -13,23 +13,28 @@ from __future__ import annotations
 
 import collections
 import math
+from dataclasses import replace
 import sys
 import threading
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
-from ..core import ParameterError, Stepper, compile_model, default_parameters, preset
-from ..core.distributed import DistributedModel, LineIndenter
-from ..core.force_loop import ForceLoop, SurfacePlane
-from ..core.paramfile import load_parameters
-from .ros_params import declare, ns_to_stamp, run_node, stamp_to_ns
+from tissue_sim_ros.core import ParameterError, Stepper, compile_model, default_parameters, preset
+from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+from tissue_sim_ros.core.runtime.force_loop import ForceLoop, SurfacePlane
+from tissue_sim_ros.core.io.paramfile import load_parameters
+from tissue_sim_ros.core.io.node_config import NodeConfig
+from tissue_sim_ros.nodes.common.diagnostics import OK, WARN, diagnostic_array
+from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
+from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
+from tissue_sim_ros.errors import ConfigurationError
 
 NODE_NAME = "tissue_force_node"
 LIVE_GEOMETRY = ("surface_point_m", "surface_normal")
@@ -42,7 +47,49 @@ def _qos(reliability: str) -> QoSProfile:
         return q
     if reliability == "best_effort":
         return qos_profile_sensor_data
-    raise ValueError(f"qos_reliability = {reliability!r}; expected 'best_effort' or 'reliable'")
+    raise ConfigurationError(f"qos_reliability = {reliability!r}; expected 'best_effort' or 'reliable'")
+
+
+# name: (default, description, read_only, lo, hi); the loop's settings, see NodeConfig
+_PARAMETERS = {
+    "rate_hz": (1000.0, "loop and model step rate (Hz)", True, 1.0, 20000.0),
+    "model": ("wiechert-nonlinear", "model preset", True, None, None),
+    "params": ("takacs-nonlinear", "parameter set name or YAML file; '' = the preset's defaults", True, None, None),
+    "contact": ("point", "point | distributed (line indenter, Eq. 10.19-10.20)", True, None, None),
+    "distributed_params": ("takacs-specific", "per-m^2 parameter set or YAML file for contact = distributed",
+                           True, None, None),
+    "indenter_radius_m": (0.01, "reach rho of the surface deformation (m)", True, 1e-5, 1.0),
+    "indenter_width_m": (0.025, "contact length along the indenter (m)", True, 1e-5, 1.0),
+    "indenter_cell_m": (1e-4, "surface cell edge (m)", True, 1e-6, 1e-2),
+    "surface_point_m": ([0.0, 0.0, 0.0], "a point of the undeformed surface (m, pose frame)", False, None, None),
+    "surface_normal": ([0.0, 0.0, 1.0], "outward surface normal, towards the tool", False, None, None),
+    "frame_id": ("", "frame of the wrench; '' = the pose's frame", False, None, None),
+    "max_force_n": (50.0, "output force saturation (N)", False, 1e-6, 1e5),
+    "extrapolate_max_s": (0.02, "longest depth extrapolation past the last pose (s)", False, 0.0, 1.0),
+    "twist_fresh_s": (0.05, "a twist older than this is not used (s)", False, 0.0, 10.0),
+    "max_catchup_steps": (1000, "most model steps one late tick may run", True, 1, 1_000_000),
+    "input_timeout_s": (0.1, "no valid pose for this long: fade the force out (s)", True, 1e-3, 60.0),
+    "fade_s": (0.5, "fade-out / fade-in time of the force (s)", True, 1e-3, 60.0),
+    "max_force_rate_n_per_s": (1000.0, "largest change of the output force (N/s)", True, 1e-3, 1e9),
+    "max_jump_m": (0.01, "a pose farther than this from the previous one is rejected (m)", True, 1e-6, 10.0),
+    "expected_frame_id": ("", "reject poses in another frame ('' = accept any)", True, None, None),
+    "diagnostics_rate_hz": (1.0, "diagnostics publish rate (Hz)", True, 0.01, 100.0),
+    "qos_reliability": ("best_effort", "best_effort (sensor data) | reliable", True, None, None),
+}
+
+
+def _engine(model, values: dict, step_s: float):
+    """The model engine the parameters ask for: a point Stepper or the distributed line indenter."""
+    contact = values["contact"]
+    if contact == "point":
+        spec = values["params"]
+        params = load_parameters(spec, model) if spec else default_parameters(model)
+        return Stepper(model, params, step_s=step_s), params
+    if contact == "distributed":
+        params = load_parameters(values["distributed_params"], model)
+        indenter = LineIndenter(values["indenter_radius_m"], values["indenter_width_m"], values["indenter_cell_m"])
+        return DistributedModel(model, params, indenter, step_s=step_s), params
+    raise ConfigurationError(f"parameter contact = {contact!r}; expected 'point' or 'distributed'")
 
 
 class TissueForceNode(Node):
@@ -50,60 +97,19 @@ class TissueForceNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        rate = declare(self, "rate_hz", 1000.0, "loop and model step rate (Hz)", read_only=True, lo=1.0, hi=20000.0)
-        model_name = declare(self, "model", "wiechert-nonlinear", "model preset", read_only=True)
-        params_spec = declare(self, "params", "takacs-nonlinear",
-                              "parameter set name or YAML file; '' = the preset's defaults", read_only=True)
-        contact = declare(self, "contact", "point", "point | distributed (line indenter, Eq. 10.19-10.20)",
-                          read_only=True)
-        dist_spec = declare(self, "distributed_params", "takacs-specific",
-                            "per-m^2 parameter set or YAML file for contact = distributed", read_only=True)
-        radius = declare(self, "indenter_radius_m", 0.01, "reach rho of the surface deformation (m)",
-                         read_only=True, lo=1e-5, hi=1.0)
-        width = declare(self, "indenter_width_m", 0.025, "contact length along the indenter (m)",
-                        read_only=True, lo=1e-5, hi=1.0)
-        cell = declare(self, "indenter_cell_m", 1e-4, "surface cell edge (m)", read_only=True, lo=1e-6, hi=1e-2)
-        point = declare(self, "surface_point_m", [0.0, 0.0, 0.0], "a point of the undeformed surface (m, pose frame)")
-        normal = declare(self, "surface_normal", [0.0, 0.0, 1.0], "outward surface normal, towards the tool")
-        self._frame_id = declare(self, "frame_id", "", "frame of the wrench; '' = the pose's frame")
-        max_force = declare(self, "max_force_n", 50.0, "output force saturation (N)", lo=1e-6, hi=1e5)
-        extrap = declare(self, "extrapolate_max_s", 0.02, "longest depth extrapolation past the last pose (s)",
-                         lo=0.0, hi=1.0)
-        fresh = declare(self, "twist_fresh_s", 0.05, "a twist older than this is not used (s)", lo=0.0, hi=10.0)
-        catchup = declare(self, "max_catchup_steps", 1000, "most model steps one late tick may run",
-                          read_only=True, lo=1, hi=1_000_000)
-        timeout = declare(self, "input_timeout_s", 0.1, "no valid pose for this long: fade the force out (s)",
-                          read_only=True, lo=1e-3, hi=60.0)
-        fade = declare(self, "fade_s", 0.5, "fade-out / fade-in time of the force (s)", read_only=True,
-                       lo=1e-3, hi=60.0)
-        rate_limit = declare(self, "max_force_rate_n_per_s", 1000.0, "largest change of the output force (N/s)",
-                             read_only=True, lo=1e-3, hi=1e9)
-        jump = declare(self, "max_jump_m", 0.01, "a pose farther than this from the previous one is rejected (m)",
-                       read_only=True, lo=1e-6, hi=10.0)
-        self._expected_frame = declare(self, "expected_frame_id", "",
-                                       "reject poses in another frame ('' = accept any)", read_only=True)
-        diag_rate = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics publish rate (Hz)", read_only=True,
-                            lo=0.01, hi=100.0)
-        reliability = declare(self, "qos_reliability", "best_effort", "best_effort (sensor data) | reliable",
-                              read_only=True)
-
-        self._model = preset(model_name)
-        step_s = 1.0 / rate
-        if contact == "point":
-            params = load_parameters(params_spec, self._model) if params_spec else default_parameters(self._model)
-            engine = Stepper(self._model, params, step_s=step_s)
-        elif contact == "distributed":
-            params = load_parameters(dist_spec, self._model)
-            engine = DistributedModel(self._model, params, LineIndenter(radius, width, cell), step_s=step_s)
-        else:
-            raise ValueError(f"parameter contact = {contact!r}; expected 'point' or 'distributed'")
-        self._params = params
-        for p in params:
-            declare(self, f"tissue.{p.name}", float(p.value), f"{p.description} [{p.unit}] (live)",
-                    lo=p.lower, hi=p.upper)
-        self._loop = ForceLoop(engine, step_s, SurfacePlane(tuple(point), tuple(normal)), max_force_n=max_force,
-                               max_catchup_steps=catchup, extrapolate_max_s=extrap, twist_fresh_s=fresh,
-                               input_timeout_s=timeout, fade_s=fade, max_rate_n_per_s=rate_limit, max_jump_m=jump)
+        values = declare_all(self, _PARAMETERS)
+        self._frame_id = values["frame_id"]
+        self._expected_frame = values["expected_frame_id"]
+        self._model = preset(values["model"])
+        step_s = 1.0 / values["rate_hz"]
+        engine, params = _engine(self._model, values, step_s)
+        live = {p.name: float(declare(self, f"tissue.{p.name}", float(p.value), f"{p.description} [{p.unit}] (live)",
+                                      lo=p.lower, hi=p.upper)) for p in params}
+        if live != params.values():  # start-up overrides of tissue.<name>
+            params = params.with_values(live)
+            engine.set_parameters(params)
+        self.config = NodeConfig.from_ros_parameters(values, params)
+        self._loop = self.config.build_loop(engine)
         self._lock = threading.Lock()
         self._pending: dict = {}
         self._start_ns: int | None = None
@@ -118,7 +124,7 @@ class TissueForceNode(Node):
         self._point_subscribed = False
         self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
 
-        qos = _qos(reliability)
+        qos = _qos(values["qos_reliability"])
         self._pub = self.create_publisher(WrenchStamped, "/tissue/wrench", qos)
         self._point_pub = self.create_publisher(PointStamped, "/tissue/tool_point", qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -127,11 +133,11 @@ class TissueForceNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(step_s, self._on_tick)
-        self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
+        self.create_timer(1.0 / values["diagnostics_rate_hz"], self._publish_diagnostics)
         self.create_timer(0.05, self._check_point_subscribers)
         self.get_logger().info(
-            f"{model_name} with '{params.name}' ({contact} contact) at {rate:g} Hz; "
-            f"/tool/pose -> /tissue/wrench, max {max_force:g} N")
+            f"{self._model.name} with '{params.name}' ({values['contact']} contact) at {values['rate_hz']:g} Hz; "
+            f"/tool/pose -> /tissue/wrench, max {values['max_force_n']:g} N")
 
     # ----------------------------------------------------------------- time
     def _rel_s(self, ns: int) -> float:
@@ -186,12 +192,15 @@ class TissueForceNode(Node):
         pending, self._pending = self._pending, {}
         if "params" in pending:
             self._loop.engine.set_parameters(pending["params"])
-            self._params = pending["params"]
+            self.config = replace(self.config, params=pending["params"])
         if "surface" in pending:
             self._loop.surface = pending["surface"]
+            self.config = replace(self.config, surface_point_m=pending["surface"].point_m,
+                                  surface_normal=pending["surface"].normal)
         for name in ("max_force_n", "extrapolate_max_s", "twist_fresh_s"):
             if name in pending:
                 setattr(self._loop, name, float(pending[name]))
+                self.config = replace(self.config, **{name: float(pending[name])})
         if "frame_id" in pending:
             self._frame_id = pending["frame_id"]
         if pending.get("reset"):
@@ -247,7 +256,7 @@ class TissueForceNode(Node):
         staged: dict = {}
         try:
             if tissue:
-                candidate = self._params.with_values({k: float(v) for k, v in tissue.items()})
+                candidate = self.config.params.with_values({k: float(v) for k, v in tissue.items()})
                 # validates values and the model/parameter match; the swap happens between steps
                 compile_model(self._model, candidate, allow_per_area=candidate.per_area)
                 staged["params"] = candidate
@@ -298,8 +307,8 @@ class TissueForceNode(Node):
         if not math.isfinite(input_age_s) or input_age_s > 0.5:
             problems.append("no recent tool pose")
         if problems:
-            return DiagnosticStatus.WARN, "; ".join(problems)
-        return DiagnosticStatus.OK, "running"
+            return WARN, "; ".join(problems)
+        return OK, "running"
 
     def _check_point_subscribers(self) -> None:
         self._point_subscribed = self._point_pub.get_subscription_count() > 0
@@ -312,18 +321,14 @@ class TissueForceNode(Node):
             contact = bool(getattr(self._loop.engine, "in_contact", self._loop.force_N > 0.0))
             force = self._loop.force_N
             lag_ms = self._loop.lag_s(now_s) * 1e3 if self._start_ns is not None else 0.0
-        st = DiagnosticStatus(name=f"{self.get_name()}: loop", hardware_id="tissue_sim_ros")
-        st.level, st.message = self._health(stats, age)
+        level, message = self._health(stats, age)
         values = dict(stats, input_age_s=age, in_contact=contact, force_N=force, model=self._model.name,
-                      params=self._params.name, model_lag_ms=lag_ms)
-        st.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(arr)
+                      params=self.config.params.name, model_lag_ms=lag_ms)
+        self._diag_pub.publish(diagnostic_array(self, f"{self.get_name()}: loop", level, message, values))
 
 
 def main(args=None) -> int:
-    return run_node(TissueForceNode, NODE_NAME, (ParameterError, ValueError, KeyError), args)
+    return run_node(TissueForceNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,285 @@
+"""Compare a model with measurements, localise where it fails, find the missing effect.
+
+1. Fit the model; estimate the measurement noise from the data alone (second differences).
+2. Localise: per experiment and phase (loading / hold / unloading) RMSE, max error, bias;
+   failure regions where the residual is systematic rather than noise (a moving mean beyond
+   4 standard errors of the noise, plus a runs test), with time span, depth range, rate and
+   sign (model too stiff / too soft).
+3. For every applicable effect of the catalog: fit model + effect (warm start), score by
+   BIC and, for the best few, by leave-one-experiment-out prediction error; measure how much
+   of the systematic residual it removes and where.
+4. Recommend the best effect only when the evidence is significant against the noise;
+   otherwise say the residual is consistent with noise and recommend nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
+from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.identification.fitting import (FIT_MAX_STEP_S, FitResult, contribution_flags,
+                                                       element_contributions, fit)
+
+__all__ = ["estimate_noise", "phase_labels", "failure_regions", "diagnose", "Diagnosis", "diagnose_iteratively"]
+
+log = logging.getLogger(__name__)
+
+WINDOW = 25              # samples of the moving mean (0.4 s at 62.5 Hz)
+REGION_SIGMAS = 4.0      # moving mean beyond this many standard errors is systematic
+BIC_SIGNIFICANT = -10.0  # "very strong" evidence on the Kass-Raftery scale
+NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
+CV_TOP = 3               # candidates that get the leave-one-experiment-out check
+
+
+def estimate_noise(experiments: list[Experiment]) -> float:
+    """Noise standard deviation (N) from second differences (robust MAD), median over experiments."""
+    vals = []
+    for e in experiments:
+        d2 = np.diff(e.force_N, 2)
+        if d2.size >= 5:
+            vals.append(1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0))
+    return float(np.median(vals)) if vals else math.nan
+
+
+def phase_labels(e: Experiment) -> np.ndarray:
+    """'loading', 'hold' or 'unloading' per sample, from the depth rate."""
+    rate = np.gradient(e.depth_m, e.time_s)
+    thr = max(1e-6, 0.02 * float(np.max(np.abs(rate))))
+    lab = np.full(e.time_s.size, "hold", dtype=object)
+    lab[rate > thr] = "loading"
+    lab[rate < -thr] = "unloading"
+    return lab
+
+
+def _moving_mean(r: np.ndarray, w: int) -> np.ndarray:
+    w = max(1, min(w, r.size))
+    c = np.cumsum(np.concatenate([[0.0], r]))
+    mm = (c[w:] - c[:-w]) / w
+    pad = w // 2
+    return np.concatenate([np.full(pad, mm[0]), mm, np.full(r.size - mm.size - pad, mm[-1])])
+
+
+def runs_test_z(r: np.ndarray) -> float:
+    """Wald-Wolfowitz runs test on residual signs: large negative z = systematic (too few runs)."""
+    s = r > 0
+    n1, n2 = int(s.sum()), int((~s).sum())
+    if n1 == 0 or n2 == 0:
+        return -math.inf
+    runs = 1 + int(np.sum(s[1:] != s[:-1]))
+    mu = 2.0 * n1 * n2 / (n1 + n2) + 1.0
+    var = 2.0 * n1 * n2 * (2.0 * n1 * n2 - n1 - n2) / ((n1 + n2) ** 2 * (n1 + n2 - 1))
+    return (runs - mu) / math.sqrt(var) if var > 0 else 0.0
+
+
+def failure_regions(e: Experiment, residual: np.ndarray, noise_N: float, window: int = WINDOW) -> list[dict]:
+    """Spans where the residual (measured - model) is systematic."""
+    mm = _moving_mean(residual, window)
+    thr = REGION_SIGMAS * noise_N / math.sqrt(window)
+    bad = np.abs(mm) > thr
+    out = []
+    i = 0
+    rate = np.gradient(e.depth_m, e.time_s)
+    phases = phase_labels(e)
+    while i < bad.size:
+        if not bad[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < bad.size and bad[j + 1] and np.sign(mm[j + 1]) == np.sign(mm[i]):
+            j += 1
+        if j - i + 1 >= max(3, window // 2):
+            sl = slice(i, j + 1)
+            mean = float(np.mean(residual[sl]))
+            ph, counts = np.unique(phases[sl], return_counts=True)
+            out.append({
+                "experiment": e.label, "t_start_s": float(e.time_s[i]), "t_end_s": float(e.time_s[j]),
+                "depth_min_m": float(np.min(e.depth_m[sl])), "depth_max_m": float(np.max(e.depth_m[sl])),
+                "rate_m_per_s": float(np.median(rate[sl])), "phase": str(ph[np.argmax(counts)]),
+                "mean_residual_N": mean, "sign": "model too soft" if mean > 0 else "model too stiff",
+            })
+        i = j + 1
+    return out
+
+
+def phase_table(experiments: list[Experiment], residuals: list[np.ndarray]) -> list[dict]:
+    """RMSE, max |error| and bias per experiment and phase."""
+    rows = []
+    for e, r in zip(experiments, residuals):
+        lab = phase_labels(e)
+        for ph in ("loading", "hold", "unloading"):
+            m = lab == ph
+            if m.sum() >= 3:
+                rows.append({"experiment": e.label, "phase": ph, "n": int(m.sum()),
+                             "rmse_N": float(np.sqrt(np.mean(r[m] ** 2))), "max_abs_N": float(np.max(np.abs(r[m]))),
+                             "bias_N": float(np.mean(r[m]))})
+    return rows
+
+
+def systematic_rms(experiments: list[Experiment], residuals: list[np.ndarray]) -> float:
+    """RMS of the moving-mean residual: the part that is not noise (N)."""
+    sq = [np.mean(_moving_mean(r, WINDOW) ** 2) for r in residuals]
+    return float(math.sqrt(np.mean(sq)))
+
+
+def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
+    """Catalog effects that can extend ``spec`` for these data."""
+    out = []
+    for eid, eff in EFFECTS.items():
+        if eid in spec.effects or not eff.applicable(spec):
+            continue
+        if eid == "damage_softening" and not any(e.index_in_specimen > 0 for e in experiments):
+            continue  # needs repeated loadings of a specimen
+        out.append(eid)
+    return out
+
+
+@dataclass
+class Diagnosis:
+    """Everything the diagnosis found (see ``to_json`` for the CLI contract)."""
+
+    spec: ModelSpec
+    baseline: FitResult
+    noise_N: float
+    phases: list
+    failures: list
+    runs_z: dict
+    candidates: list
+    recommended: str | None
+    explanation: str
+    fits: dict = field(default_factory=dict, repr=False)
+    elapsed_s: float = 0.0
+
+    def to_json(self) -> dict:
+        return {
+            "model": self.spec.base, "effects": list(self.spec.effects),
+            "baseline": {"rmse_N": self.baseline.rmse_N, "bic": self.baseline.bic,
+                         "per_experiment": self.baseline.per_experiment, "flags": self.baseline.flags,
+                         "params": {p.name: p.value for p in self.baseline.params}},
+            "noise_N": self.noise_N, "phases": self.phases, "failures": self.failures, "runs_test_z": self.runs_z,
+            "candidates": self.candidates, "recommended": self.recommended, "explanation": self.explanation,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+def _loo_cv(spec: ModelSpec, experiments: list[Experiment], init: dict, max_nfev: int) -> float:
+    """Leave-one-experiment-out prediction RMSE (mean over held-out experiments, N)."""
+    if len(experiments) < 2:
+        return math.nan
+    errs = []
+    for i in range(len(experiments)):
+        train = experiments[:i] + experiments[i + 1:]
+        f = fit(spec, train, starts=1, init=init, max_nfev=max_nfev, uncertainty=False)
+        pred = spec.build().simulate(f.params, [experiments[i]], FIT_MAX_STEP_S)[0]  # as the fit steps
+        errs.append(float(np.sqrt(np.mean((experiments[i].force_N - pred) ** 2))))
+    return float(np.mean(errs))
+
+
+def diagnose(spec: ModelSpec, experiments: list[Experiment], effects: list[str] | None = None, starts: int = 3,
+             progress: Callable[[str], None] | None = None, workers: int = 2) -> Diagnosis:
+    """Diagnose ``spec`` on ``experiments`` against the effect catalog (or ``effects``)."""
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    noise = estimate_noise(experiments)
+    say(f"fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, "
+        f"{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N")
+    base = fit(spec, experiments, starts=starts)
+    contrib = element_contributions(spec, base.params, experiments)
+    base.flags.extend(contribution_flags(contrib))
+    failures = [f for e, r in zip(experiments, base.residuals) for f in failure_regions(e, r, noise)]
+    runs = {e.label: runs_test_z(r) for e, r in zip(experiments, base.residuals)}
+    phases = phase_table(experiments, base.residuals)
+    base_sys = systematic_rms(experiments, base.residuals)
+    candidates_ids = [e for e in (effects or applicable_effects(spec, experiments)) if e not in spec.effects]
+    say(f"baseline RMSE {base.rmse_N:.4g} N ({base.rmse_N / noise:.2f}x noise), {len(failures)} failure regions; "
+        f"trying {len(candidates_ids)} effects")
+
+    def try_effect(eid: str):
+        cspec = spec.plus(eid)
+        f = fit(cspec, experiments, starts=max(1, starts - 1), init=base.params.values(), uncertainty=False)
+        return eid, cspec, f
+
+    fits = {}
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        for eid, cspec, f in pool.map(try_effect, candidates_ids):
+            fits[eid] = f
+            say(f"  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {f.bic - base.bic:+.1f}")
+    cands = []
+    for eid, f in fits.items():
+        remaining = systematic_rms(experiments, f.residuals)
+        removed = 1.0 - (remaining / base_sys) ** 2 if base_sys > 0 else 0.0
+        cleared = [reg for reg in failures
+                   if not any(r2["experiment"] == reg["experiment"] and r2["t_start_s"] <= reg["t_end_s"]
+                              and r2["t_end_s"] >= reg["t_start_s"]
+                              for e, r in zip(experiments, f.residuals) if e.label == reg["experiment"]
+                              for r2 in failure_regions(e, r, noise))]
+        cands.append({"effect": eid, "rmse_N": f.rmse_N, "cv_rmse_N": math.nan, "delta_bic": f.bic - base.bic,
+                      "systematic_removed": removed, "regions_cleared": len(cleared),
+                      "regions_cleared_where": sorted({c["experiment"] + " " + c["phase"] for c in cleared}),
+                      "params": {p.name: p.value for p in f.params}})
+    cands.sort(key=lambda c: c["delta_bic"])
+    base_cv = math.nan
+    if cands and len(experiments) >= 2:
+        say(f"leave-one-experiment-out check of the best {min(CV_TOP, len(cands))}")
+        jobs = [(spec, base.params.values())] + [(spec.plus(c["effect"]), c["params"]) for c in cands[:CV_TOP]]
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            cvs = list(pool.map(lambda j: _loo_cv(j[0], experiments, j[1], 10 * (len(j[1]) + 1)), jobs))
+        base_cv = cvs[0]
+        for c, cv in zip(cands[:CV_TOP], cvs[1:]):
+            c["cv_rmse_N"] = cv
+    recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
+    say(why)
+    return Diagnosis(spec, base, noise, phases, failures, runs, cands, recommended, why, fits,
+                     time.perf_counter() - t0)
+
+
+def _recommend(spec, base, noise, failures, cands, base_cv):
+    ratio = base.rmse_N / noise if noise > 0 else math.inf
+    best = cands[0] if cands else None
+    significant = best is not None and best["delta_bic"] < BIC_SIGNIFICANT
+    if not significant and (ratio <= NOISE_CONSISTENT and not failures or best is None):
+        return None, (f"The residual of {spec.name} is consistent with noise (RMSE {base.rmse_N:.3g} N = "
+                      f"{ratio:.2f}x the estimated noise {noise:.3g} N, no systematic region, no effect with "
+                      f"significant evidence): nothing to add.")
+    # held-out experiments must be predicted better too (guards against fitting noise)
+    cv_ok = math.isnan(best["cv_rmse_N"]) or math.isnan(base_cv) or best["cv_rmse_N"] < base_cv
+    if significant and cv_ok:
+        eff = EFFECTS[best["effect"]]
+        where = ", ".join(best["regions_cleared_where"][:4]) or "throughout"
+        cv = (f"; held-out prediction error {best['cv_rmse_N']:.3g} N vs {base_cv:.3g} N"
+              if not math.isnan(best["cv_rmse_N"]) else "")
+        return best["effect"], (
+            f"Missing effect: {best['effect']} ({eff.title}). Adding it lowers RMSE from {base.rmse_N:.3g} N to "
+            f"{best['rmse_N']:.3g} N (noise {noise:.3g} N), BIC by {-best['delta_bic']:.0f}{cv}, removes "
+            f"{best['systematic_removed'] * 100:.0f} % of the systematic residual and clears "
+            f"{best['regions_cleared']} of {len(failures)} failure regions ({where}). Why: {eff.physics} "
+            f"Signature: {eff.signature}")
+    if significant:  # the evidence disagrees: say which check failed
+        return None, (f"{best['effect']} has strong evidence on the fitted data (dBIC {best['delta_bic']:+.1f}, RMSE "
+                      f"{base.rmse_N:.3g} -> {best['rmse_N']:.3g} N) but fails the held-out check: it predicts "
+                      f"left-out experiments worse ({best['cv_rmse_N']:.3g} N) than {spec.name} does "
+                      f"({base_cv:.3g} N), so it is not recommended. Either it fits noise or specimen "
+                      "variation, or the base parameters are not determined by these experiments.")
+    return None, (f"{spec.name} leaves RMSE {base.rmse_N:.3g} N ({ratio:.2f}x noise) but no catalog effect improves "
+                  f"it significantly (best {best['effect']}: dBIC {best['delta_bic']:+.1f}); the residual may need "
+                  "an effect that is not in the catalog.")
+
+
+def diagnose_iteratively(spec: ModelSpec, experiments: list[Experiment], max_rounds: int = 4, starts: int = 3,
+                         progress: Callable[[str], None] | None = None) -> list[Diagnosis]:
+    """Diagnose, add the recommended effect, repeat until nothing is recommended."""
+    rounds = []
+    for _ in range(max_rounds):
+        d = diagnose(spec, experiments, starts=starts, progress=progress)
+        rounds.append(d)
+        if d.recommended is None:
+            break
+        spec = spec.plus(d.recommended)
+    return rounds

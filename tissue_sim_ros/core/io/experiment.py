@@ -1,0 +1,34 @@
+"""The measurement record every reader produces and every fit consumes: one experiment."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One indentation experiment, starting from rest.
+
+    Attributes
+    ----------
+    specimen, name : str
+    index_in_specimen : int
+        0 for the first loading of the specimen, 1 for the second, ...
+    time_s, depth_m, force_N : ndarray, shape (n,)
+    source : str
+        File (and line) it came from, for messages.
+    """
+
+    specimen: str
+    name: str
+    index_in_specimen: int
+    time_s: np.ndarray
+    depth_m: np.ndarray
+    force_N: np.ndarray
+    source: str = ""
+
+    @property
+    def label(self) -> str:
+        return f"{self.specimen}/{self.name}" if self.specimen else self.name

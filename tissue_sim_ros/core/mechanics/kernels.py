@@ -1,0 +1,403 @@
+"""Compiled time-stepping kernels: the one physics behind simulate(), the Stepper and
+the distributed model.
+
+Model (parallel form, see models.py): tissue surface deformation ``x0`` (m), equilibrium
+springs ``g_e(x0)``, an equilibrium damper ``c``, and Maxwell branches whose spring
+deformation ``d_i`` obeys ``dd_i/dt = dx0/dt - g_i(d_i)/b_i`` (seed Eq. 10.17 written
+in spring deformations ``d_i = x0 - x_i``). Force (Eq. 10.18 generalised)::
+
+    F = sum_e g_e(x0) + c dx0/dt + sum_i g_i(d_i),   g(x) = k x exp(kappa |x|).
+
+Time discretisation (fixed step h, depth linear within a step):
+
+* A branch step is an exponential Rosenbrock-Euler step: with ``lam = g'(d)/b`` and
+  ``r = v - g(d)/b``, ``d+ = d + h phi1(-h lam) r``, ``phi1(z) = (e^z - 1)/z``. For a
+  linear spring this is the exact solution (so linear models are exact for
+  piecewise-linear input), and it is unconditionally stable: as ``b/k -> 0`` it tends
+  to the quasi-static branch instead of blowing up. For exponential springs the step
+  is split so that ``kappa |dd| <= DELTA_MAX`` per sub-step (accuracy, not stability).
+* Unilateral contact: the force is monotone in the end-of-step surface position X.
+  If the tool position gives F >= 0 the tissue follows the tool; otherwise the surface
+  is free and X solves F(X) = 0 (a scalar, bracketed root), i.e. the surface moves on
+  the tissue's own dynamics and the force is exactly 0.
+
+Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), onset_e(ne), k_i(nb), kappa_i(nb),
+b_i(nb), n_i(nb)]``; ``bonded = 1`` glues the tool to the surface (bilateral: the tissue may
+pull); ``onset_e >= 0`` makes an equilibrium element a gated quadratic spring (eq_force);
+``n_i != 1`` makes a branch dashpot a power law (force b v_ref (|u|/v_ref)^n).
+State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
+with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Beyond kappa*|x| = EXP_ARG_MAX an exponential spring continues along its tangent, so
+# forces stay finite for any input (e^40 ~ 2e17: far beyond any physical force).
+EXP_ARG_MAX = 40.0
+# Largest kappa*|dd| per sub-step of an exponential branch, and the cap on sub-steps.
+DELTA_MAX = 0.02
+SUBSTEPS_MAX = 4096
+ROOT_ITER_MAX = 200
+# Free-surface probe below the last surface position (m): more than a surface moves in a step.
+FREE_PROBE_M = 1e-5
+
+P_HEAD = 4  # ne, nb, c, bonded
+# Power-law dashpots: reference velocity at which b is the linear damping (m/s), and the
+# force below which the damper law is regularised (its slope is singular at 0 for n > 1).
+V_REF_M_PER_S = 1e-3
+POWER_FORCE_FLOOR_N = 1e-12
+POWER_DELTA_MAX = 0.05
+POWER_D_FLOOR_M = 1e-4
+POWER_SUBSTEPS_MAX = 256
+STATE_X0 = 0
+STATE_CONTACT = 1
+STATE_D = 2
+STATE_SIZE_BASE = 2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def spring_force(k, kappa, x):
+    """Force (N) of a spring with stiffness k (N/m), exponent kappa (1/m) at deformation x (m)."""
+    ax = abs(x)
+    z = kappa * ax
+    if z <= EXP_ARG_MAX:
+        return k * x * math.exp(z)
+    xc = EXP_ARG_MAX / kappa
+    fc = k * xc * math.exp(EXP_ARG_MAX)
+    slope = k * math.exp(EXP_ARG_MAX) * (1.0 + EXP_ARG_MAX)
+    f = fc + slope * (ax - xc)
+    return f if x >= 0.0 else -f
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def spring_slope(k, kappa, x):
+    """Tangent stiffness dF/dx (N/m) of the same spring."""
+    z = min(kappa * abs(x), EXP_ARG_MAX)
+    return k * math.exp(z) * (1.0 + z)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def eq_force(k, kappa, onset, x):
+    """Equilibrium element: a spring, or (onset >= 0) a gated quadratic spring
+    ``k (x - onset)^2`` for x > onset, 0 below (stiffening that sets in at a depth)."""
+    if onset >= 0.0:
+        s = x - onset
+        return k * s * s if s > 0.0 else 0.0
+    return spring_force(k, kappa, x)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _phi1_neg(z):
+    """(1 - exp(-z))/z for z >= 0; a series below 1e-4 (relative error < 1e-14), where
+    slow branches (tau >> h) spend nearly all their steps."""
+    if z < 1e-4:
+        return 1.0 - z * (0.5 - z / 6.0)
+    return -math.expm1(-z) / z
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _exp_of(kappa, d):
+    return math.exp(min(kappa * abs(d), EXP_ARG_MAX))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _force_e(k, kappa, d, e):
+    """Spring force from a precomputed e = exp(min(kappa |d|, EXP_ARG_MAX))."""
+    if kappa * abs(d) <= EXP_ARG_MAX:
+        return k * d * e
+    return spring_force(k, kappa, d)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rosenbrock(d, e, v, h, k, kappa, b):
+    """Increment of d over h: one exponential Rosenbrock-Euler step, e = exp(kappa |d|)."""
+    z = min(kappa * abs(d), EXP_ARG_MAX)
+    g = _force_e(k, kappa, d, e)
+    lam = k * e * (1.0 + z) / b
+    return h * _phi1_neg(h * lam) * (v - g / b)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _power_rate(d, v, k, kappa, b, n):
+    """(r, lam) of a branch whose damper force is b v_ref (|u|/v_ref)^n sign(u):
+    damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d)."""
+    g = spring_force(k, kappa, d)
+    ag = max(abs(g), POWER_FORCE_FLOOR_N)
+    q = ag / (b * V_REF_M_PER_S)
+    u = V_REF_M_PER_S * q ** (1.0 / n)
+    if g < 0.0:
+        u = -u
+    elif g == 0.0:
+        u = 0.0
+    du_dg = (1.0 / n) * q ** (1.0 / n - 1.0) / b
+    return v - u, du_dg * spring_slope(k, kappa, d)
+
+
+@njit(cache=True, error_model="numpy")
+def _power_branch(d, v, h, k, kappa, b, n):
+    """Power-law dashpot branch: exponential Rosenbrock sub-steps sized so the spring force
+    changes by at most DELTA_MAX relative (the law is nonlinear even for a linear spring)."""
+    r, lam = _power_rate(d, v, k, kappa, b, n)
+    dd = h * _phi1_neg(h * lam) * r
+    # relative change of the spring deformation per sub-step <= POWER_DELTA_MAX (deformations
+    # below POWER_D_FLOOR_M count as that floor, so a sign change does not explode the count)
+    scale = max(kappa, 1.0 / max(abs(d), POWER_D_FLOOR_M))
+    m = int(scale * abs(dd) / POWER_DELTA_MAX) + 1
+    if m > POWER_SUBSTEPS_MAX:
+        m = POWER_SUBSTEPS_MAX
+    hs = h / m
+    for _ in range(m):
+        r, lam = _power_rate(d, v, k, kappa, b, n)
+        d = d + hs * _phi1_neg(hs * lam) * r
+    return d, _exp_of(kappa, d)
+
+
+@njit(cache=True, error_model="numpy")
+def branch_advance(d, e, v, h, k, kappa, b, n=1.0):
+    """One Maxwell branch over a step h (s) at surface rate v (m/s).
+
+    Returns the new spring deformation (m) and its exp(kappa |d|), which the caller
+    keeps so the next step needs no second exponential.
+    """
+    if k == 0.0:
+        return d + v * h, 1.0
+    if n != 1.0:
+        return _power_branch(d, v, h, k, kappa, b, n)
+    if kappa == 0.0:
+        # exact solution for a linear branch, time constant b/k
+        tau = b / k
+        return d + (v * tau - d) * -math.expm1(-h / tau), 1.0
+    dd = _rosenbrock(d, e, v, h, k, kappa, b)
+    n = int(kappa * abs(dd) / DELTA_MAX) + 1
+    if n == 1:
+        d = d + dd
+        return d, _exp_of(kappa, d)
+    if n > SUBSTEPS_MAX:
+        n = SUBSTEPS_MAX
+    hs = h / n
+    for _ in range(n):
+        d = d + _rosenbrock(d, e, v, hs, k, kappa, b)
+        e = _exp_of(kappa, d)
+    return d, e
+
+
+@njit(cache=True, error_model="numpy")
+def _trial_force(p, s, x_end, h):
+    """Force (N) if the surface moves linearly from s[x0] to x_end over h; the branch
+    deformations (and their exponentials) at the end go to the scratch part of s."""
+    ne = int(p[0])
+    nb = int(p[1])
+    c = p[2]
+    v = (x_end - s[STATE_X0]) / h
+    f = c * v
+    for e in range(ne):
+        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x_end)
+    base = P_HEAD + 3 * ne
+    for i in range(nb):
+        k = p[base + i]
+        kappa = p[base + nb + i]
+        b = p[base + 2 * nb + i]
+        di, ei = branch_advance(s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b, p[base + 3 * nb + i])
+        s[STATE_D + nb + i] = di
+        s[STATE_D + 3 * nb + i] = ei
+        f += _force_e(k, kappa, di, ei)
+    return f
+
+
+@njit(cache=True, error_model="numpy")
+def _commit(s, nb, x_end, contact):
+    s[STATE_X0] = x_end
+    s[STATE_CONTACT] = contact
+    for i in range(nb):
+        s[STATE_D + i] = s[STATE_D + nb + i]
+        s[STATE_D + 2 * nb + i] = s[STATE_D + 3 * nb + i]
+
+
+@njit(cache=True, error_model="numpy")
+def step(p, s, depth_m, h):
+    """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
+    nb = int(p[1])
+    x_prev = s[STATE_X0]
+    have_hi = False
+    hi, f_hi = x_prev, 0.0
+    if p[3] != 0.0 or depth_m >= x_prev - FREE_PROBE_M:
+        f = _trial_force(p, s, depth_m, h)
+        if f >= 0.0 or p[3] != 0.0:
+            _commit(s, nb, depth_m, 1.0)
+            return f
+        lo, f_lo = depth_m, f
+    else:
+        # Tool well above the last surface: probe just below the surface, not at the tool,
+        # so no trial runs at an absurd surface speed. F increases with X, hence
+        # F(probe) < 0 already proves the tool is off the surface.
+        lo = x_prev - FREE_PROBE_M
+        f_lo = _trial_force(p, s, lo, h)
+        span = FREE_PROBE_M
+        while f_lo >= 0.0:  # the surface sank faster than the probe: walk down towards the tool
+            have_hi, hi, f_hi = True, lo, f_lo
+            span *= 2.0
+            lo = max(depth_m, lo - span)
+            f_lo = _trial_force(p, s, lo, h)
+            if lo == depth_m and f_lo >= 0.0:
+                _commit(s, nb, depth_m, 1.0)
+                return f_lo
+    # Free surface: bracket the root of F(X) = 0 above lo, then Illinois false position.
+    if not have_hi:
+        hi = max(x_prev, lo)
+        f_hi = _trial_force(p, s, hi, h)
+        span = max(abs(hi - lo), 1e-9)
+        it = 0
+        while f_hi < 0.0 and it < ROOT_ITER_MAX:
+            lo, f_lo = hi, f_hi
+            hi = hi + span
+            span *= 2.0
+            f_hi = _trial_force(p, s, hi, h)
+            it += 1
+    side = 0
+    for _ in range(ROOT_ITER_MAX):
+        if f_hi == 0.0 or hi - lo <= 1e-15 + 1e-13 * abs(hi):
+            break
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not (lo < x < hi):
+            x = 0.5 * (lo + hi)
+        fx = _trial_force(p, s, x, h)
+        if fx < 0.0:
+            lo, f_lo = x, fx
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = x, fx
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+    _trial_force(p, s, hi, h)
+    _commit(s, nb, hi, 0.0)
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_through(p, s, depths_m, h):
+    """``step`` once per depth in depths_m (m); return the last force (N), 0 for none."""
+    f = 0.0
+    for i in range(depths_m.size):
+        f = step(p, s, depths_m[i], h)
+    return f
+
+
+@njit(cache=True, error_model="numpy")
+def rest(p, s, depth_m):
+    """Put s at rest (every element undeformed) and apply depth_m instantly; return force (N).
+
+    An instantaneous indentation deforms the springs only (dampers cannot move in zero
+    time), so every branch spring takes the whole depth.
+    """
+    ne = int(p[0])
+    nb = int(p[1])
+    x0 = depth_m if p[3] != 0.0 else max(depth_m, 0.0)
+    s[STATE_X0] = x0
+    s[STATE_CONTACT] = 1.0 if (depth_m > 0.0 or p[3] != 0.0) else 0.0
+    f = 0.0
+    for e in range(ne):
+        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x0)
+    base = P_HEAD + 3 * ne
+    for i in range(nb):
+        e = _exp_of(p[base + nb + i], x0)
+        s[STATE_D + i] = x0
+        s[STATE_D + nb + i] = x0
+        s[STATE_D + 2 * nb + i] = e
+        s[STATE_D + 3 * nb + i] = e
+        f += spring_force(p[base + i], p[base + nb + i], x0)
+    return f
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _substeps(dt, max_step_s):
+    """(m, h): a sample interval dt (s) split into m >= 1 equal steps h <= max_step_s."""
+    m = int(math.ceil(dt / max_step_s - 1e-9))
+    if m < 1:
+        m = 1
+    return m, dt / m
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def simulate_history(p, t, depth, max_step_s, force, surface, contact):
+    """Force (N) for a depth history; fills force, surface (m) and contact (0/1) arrays.
+
+    Each sample interval is split into equal steps of at most max_step_s, with depth
+    interpolated linearly.
+    """
+    nb = int(p[1])
+    s = np.zeros(STATE_SIZE_BASE + 4 * nb)
+    force[0] = rest(p, s, depth[0])
+    surface[0] = s[STATE_X0]
+    contact[0] = s[STATE_CONTACT]
+    for j in range(1, t.size):
+        m, h = _substeps(t[j] - t[j - 1], max_step_s)
+        u0, du = depth[j - 1], depth[j] - depth[j - 1]
+        for i in range(1, m):
+            step(p, s, u0 + du * (i / m), h)
+        f = step(p, s, depth[j], h)  # exactly the sample, not u0 + du rounded
+        force[j] = f
+        surface[j] = s[STATE_X0]
+        contact[j] = s[STATE_CONTACT]
+
+
+@njit(cache=True, error_model="numpy")
+def distributed_step(p, states, weights, areas, depth_m, h):
+    """One step of independent surface cells; return total force (N).
+
+    states: (ncell, 2 + 2 nb) per-cell states; weights: cell depth / tool depth (-);
+    areas: cell area times multiplicity (m^2); p is per m^2 of surface.
+    """
+    total = 0.0
+    for c in range(weights.size):
+        total += areas[c] * step(p, states[c], depth_m * weights[c], h)
+    return total
+
+
+@njit(cache=True, error_model="numpy")
+def rest_cells(p, states, weights, areas, depth_m):
+    """Put every cell at rest and apply depth_m instantly; return total force (N)."""
+    f = 0.0
+    for c in range(weights.size):
+        f += areas[c] * rest(p, states[c], depth_m * weights[c])
+    return f
+
+
+@njit(cache=True, error_model="numpy")
+def distributed_history(p, t, depth, weights, areas, max_step_s, force):
+    """Total force (N) of independent cells for a tool depth history."""
+    nb = int(p[1])
+    ncell = weights.size
+    states = np.zeros((ncell, STATE_SIZE_BASE + 4 * nb))
+    force[0] = rest_cells(p, states, weights, areas, depth[0])
+    for j in range(1, t.size):
+        m, h = _substeps(t[j] - t[j - 1], max_step_s)
+        u0, du = depth[j - 1], depth[j] - depth[j - 1]
+        for i in range(1, m):
+            distributed_step(p, states, weights, areas, u0 + du * (i / m), h)
+        f = distributed_step(p, states, weights, areas, depth[j], h)
+        force[j] = f
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def first_order_lag(t, u, tau):
+    """Output (same unit as u) of tau dy/dt = u - y, y(t0) = u(t0), u linear between samples.
+
+    Exact for piecewise-linear input: with slope s over a step of length dt,
+    y1 = u1 - tau s + (y0 - u0 + tau s) exp(-dt / tau).
+    """
+    y = np.empty(u.size)
+    y[0] = u[0]
+    for j in range(1, u.size):
+        dt = t[j] - t[j - 1]
+        s = (u[j] - u[j - 1]) / dt
+        a = math.exp(-dt / tau)
+        y[j] = u[j] - tau * s + (y[j - 1] - u[j - 1] + tau * s) * a
+    return y

@@ -1,0 +1,277 @@
+"""Master-slave link emulation: delay, jitter, loss, duplication, ordering (ROS-free).
+
+One :class:`LatencyProcess` decides, message by message, whether a message is dropped
+and when each copy is released. It is seeded, so a run is repeatable exactly; delay_node
+only moves bytes and calls it.
+
+Semantics (compared with Linux netem, which this mirrors where netem is well defined):
+
+* delay: ``delay_s`` plus jitter, or a measured trace ``(time_s, delay_s)`` interpolated
+  at the message's arrival time (time since the first message), plus jitter.
+* jitter distributions: ``uniform`` on [-j, j]; ``normal`` (sd j); ``pareto``
+  (shape 3, shifted to mean 0 and scaled to sd j: heavy right tail); ``paretonormal``
+  (netem's mix: 1/4 normal + 3/4 pareto, sd j). ``jitter_correlation`` rho makes the
+  jitter an AR(1) process ``z_n = rho z_{n-1} + sqrt(1 - rho^2) e_n`` that keeps the
+  variance (netem's correlation shrinks it).
+* loss: Bernoulli with stationary probability p and lag-1 correlation rho (a two-state
+  Markov chain: P(loss | loss) = p + rho (1 - p), P(loss | kept) = p (1 - rho)), or
+  Gilbert-Elliott bursts (``ge_p`` good->bad, ``ge_r`` bad->good, loss probability
+  ``ge_loss_good`` / ``ge_loss_bad`` in each state). Both may be on: either drops.
+* duplication with probability ``duplicate_probability`` (the copy follows at once).
+* order: ``preserve_order`` (default) releases no message before an earlier one (a
+  late message holds back the ones behind it, like a TCP-ish link); otherwise jitter may
+  reorder messages, as netem does.
+* a negative total delay is clipped to 0.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+from tissue_sim_ros.errors import TissueSimError
+
+__all__ = ["LatencyConfig", "LatencyProcess", "Decision", "LatencyError", "load_delay_trace", "JITTER_DISTRIBUTIONS"]
+
+JITTER_DISTRIBUTIONS = ("uniform", "normal", "pareto", "paretonormal")
+_PARETO_SHAPE = 3.0
+_PARETO_MEAN = _PARETO_SHAPE / (_PARETO_SHAPE - 1.0)
+_PARETO_SD = math.sqrt(_PARETO_SHAPE / ((_PARETO_SHAPE - 1.0) ** 2 * (_PARETO_SHAPE - 2.0)))
+
+
+class LatencyError(TissueSimError, ValueError):
+    """Invalid link configuration or delay trace."""
+
+
+@dataclass(frozen=True)
+class LatencyConfig:
+    """Link parameters (seconds, probabilities in [0, 1]).
+
+    Attributes
+    ----------
+    delay_s : float
+        Constant one-way delay (s), added to the trace if one is given.
+    jitter_s : float
+        Jitter scale (s): half-width for uniform, standard deviation otherwise.
+    jitter_distribution : str
+        One of ``uniform``, ``normal``, ``pareto``, ``paretonormal``.
+    jitter_correlation : float
+        AR(1) coefficient of successive jitter values, in [0, 1).
+    loss_probability, loss_correlation : float
+        Correlated Bernoulli loss.
+    ge_p, ge_r, ge_loss_good, ge_loss_bad : float
+        Gilbert-Elliott burst loss (off while ``ge_p`` is 0).
+    duplicate_probability : float
+    preserve_order : bool
+    trace_times_s, trace_delays_s : tuple of float
+        A measured delay trace (s); empty for none.
+    seed : int
+    """
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    jitter_distribution: str = "uniform"
+    jitter_correlation: float = 0.0
+    loss_probability: float = 0.0
+    loss_correlation: float = 0.0
+    ge_p: float = 0.0
+    ge_r: float = 1.0
+    ge_loss_good: float = 0.0
+    ge_loss_bad: float = 1.0
+    duplicate_probability: float = 0.0
+    preserve_order: bool = True
+    trace_times_s: tuple = field(default=())
+    trace_delays_s: tuple = field(default=())
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def check(name, lo, hi, hi_open=False):
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and lo <= v and (v < hi if hi_open else v <= hi)
+            if not ok:
+                raise LatencyError(f"{name} = {v!r} is out of range [{lo:g}, {hi:g}{')' if hi_open else ']'}")
+
+        check("delay_s", 0.0, 3600.0)
+        check("jitter_s", 0.0, 3600.0)
+        check("jitter_correlation", 0.0, 1.0, hi_open=True)
+        for name in ("loss_probability", "loss_correlation", "ge_p", "ge_r", "ge_loss_good", "ge_loss_bad",
+                     "duplicate_probability"):
+            check(name, 0.0, 1.0)
+        if self.loss_correlation >= 1.0 and 0.0 < self.loss_probability < 1.0:
+            raise LatencyError("loss_correlation = 1 with 0 < loss_probability < 1 never changes state; use < 1")
+        if self.jitter_distribution not in JITTER_DISTRIBUTIONS:
+            raise LatencyError(
+                f"jitter_distribution = {self.jitter_distribution!r}; expected one of {', '.join(JITTER_DISTRIBUTIONS)}"
+            )
+        if len(self.trace_times_s) != len(self.trace_delays_s):
+            raise LatencyError("trace_times_s and trace_delays_s differ in length")
+        if self.trace_times_s:
+            t = np.asarray(self.trace_times_s, dtype=float)
+            d = np.asarray(self.trace_delays_s, dtype=float)
+            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(d)) and np.all(np.diff(t) > 0) and np.all(d >= 0)):
+                raise LatencyError("delay trace needs finite, strictly increasing time_s and delay_s >= 0")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise LatencyError(f"seed = {self.seed!r} must be an integer >= 0")
+
+    @classmethod
+    def from_mapping(cls, values: dict) -> "LatencyConfig":
+        """Build from a plain mapping (e.g. node parameters), rejecting unknown keys."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(values) - names
+        if unknown:
+            raise LatencyError(f"unknown link parameter(s) {sorted(unknown)}; known: {sorted(names)}")
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What happens to one message.
+
+    Attributes
+    ----------
+    seq : int
+        Arrival index (0-based).
+    dropped : bool
+    release_s : tuple of float
+        Release times (s, same clock as the arrival) of each copy; empty when dropped.
+    delay_s : float
+        Applied delay of the first copy (s), NaN when dropped.
+    duplicated : bool
+    """
+
+    seq: int
+    dropped: bool
+    release_s: tuple
+    delay_s: float
+    duplicated: bool
+
+
+def load_delay_trace(path: str | Path) -> tuple[tuple, tuple]:
+    """Read a measured link trace: CSV with header ``time_s,delay_s``.
+
+    Raises
+    ------
+    LatencyError
+        Naming file and line.
+    """
+    path = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), [])
+    except OSError as exc:
+        raise LatencyError(f"{path}: cannot open delay trace: {exc.strerror}") from None
+    if [h.strip() for h in header][:2] != ["time_s", "delay_s"]:
+        raise LatencyError(f"{path}:1: delay trace header must be 'time_s,delay_s', got {','.join(header)!r}")
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        next(reader)
+        for row in reader:
+            if not row:
+                continue
+            try:
+                t, d = float(row[0]), float(row[1])
+            except (ValueError, IndexError):
+                raise LatencyError(f"{path}:{reader.line_num}: expected two numbers time_s,delay_s, got {row}")
+            if not (math.isfinite(t) and math.isfinite(d) and d >= 0.0):
+                raise LatencyError(f"{path}:{reader.line_num}: values must be finite and delay_s >= 0, got {row}")
+            if rows and t <= rows[-1][0]:
+                raise LatencyError(f"{path}:{reader.line_num}: time_s {t} does not increase")
+            rows.append((t, d))
+    if not rows:
+        raise LatencyError(f"{path}: delay trace has no rows")
+    return tuple(r[0] for r in rows), tuple(r[1] for r in rows)
+
+
+class LatencyProcess:
+    """Seeded per-message decisions for one link direction."""
+
+    def __init__(self, config: LatencyConfig) -> None:
+        self.config = config
+        self._rng = np.random.Generator(np.random.PCG64(config.seed))
+        self._z = 0.0  # AR(1) state of the standardised jitter
+        self._lost_last = False
+        self._ge_bad = False
+        self._last_release = -math.inf
+        self._t_first: float | None = None
+        self.seq = 0
+        self.received = 0
+        self.dropped = 0
+        self.duplicated = 0
+        self.released = 0
+
+    def _standard_jitter(self) -> float:
+        """A zero-mean, unit-scale draw of the configured distribution."""
+        dist = self.config.jitter_distribution
+        rng = self._rng
+        if dist == "uniform":
+            return rng.uniform(-1.0, 1.0)
+        if dist == "normal":
+            return rng.standard_normal()
+        pareto = ((rng.pareto(_PARETO_SHAPE) + 1.0) - _PARETO_MEAN) / _PARETO_SD
+        if dist == "pareto":
+            return pareto
+        mix = 0.25 * rng.standard_normal() + 0.75 * pareto  # paretonormal
+        return mix / math.sqrt(0.25**2 + 0.75**2)
+
+    def _jitter(self) -> float:
+        c = self.config
+        if c.jitter_s == 0.0:
+            return 0.0
+        e = self._standard_jitter()
+        rho = c.jitter_correlation
+        self._z = rho * self._z + math.sqrt(1.0 - rho * rho) * e if rho > 0.0 else e
+        return c.jitter_s * self._z
+
+    def _lost(self) -> bool:
+        c = self.config
+        lost = False
+        if c.loss_probability > 0.0:
+            p, rho = c.loss_probability, c.loss_correlation
+            q = p + rho * (1.0 - p) if self._lost_last else p * (1.0 - rho)
+            lost = self._rng.random() < q
+            self._lost_last = lost
+        if c.ge_p > 0.0:
+            # state transition first, then loss in the new state (netem gemodel order)
+            if self._ge_bad:
+                self._ge_bad = not (self._rng.random() < c.ge_r)
+            else:
+                self._ge_bad = self._rng.random() < c.ge_p
+            loss = c.ge_loss_bad if self._ge_bad else c.ge_loss_good
+            lost = (self._rng.random() < loss) or lost
+        return lost
+
+    def base_delay_s(self, arrival_s: float) -> float:
+        """Delay before jitter (s) at an arrival time."""
+        c = self.config
+        d = c.delay_s
+        if c.trace_times_s:
+            if self._t_first is None:
+                self._t_first = arrival_s
+            d += float(np.interp(arrival_s - self._t_first, c.trace_times_s, c.trace_delays_s))
+        return d
+
+    def on_message(self, arrival_s: float) -> Decision:
+        """Decide the fate of the message arriving at ``arrival_s`` (s)."""
+        seq = self.seq
+        self.seq += 1
+        self.received += 1
+        base = self.base_delay_s(arrival_s)
+        # Draw everything in a fixed order so one seed gives one sequence.
+        jitter = self._jitter()
+        lost = self._lost()
+        dup = self.config.duplicate_probability > 0.0 and self._rng.random() < self.config.duplicate_probability
+        if lost:
+            self.dropped += 1
+            return Decision(seq, True, (), math.nan, False)
+        release = arrival_s + max(0.0, base + jitter)
+        if self.config.preserve_order:
+            release = max(release, self._last_release)
+        self._last_release = max(self._last_release, release)
+        copies = (release, release) if dup else (release,)
+        self.duplicated += int(dup)
+        self.released += len(copies)
+        return Decision(seq, False, copies, release - arrival_s, dup)

@@ -1,0 +1,4 @@
+"""Teleoperation: model-mediated predictors, the passivity layer and the closed-loop bench.
+
+Uses every core layer before it.
+"""

@@ -1,0 +1,1 @@
+"""What the three nodes share: parameters, graph discovery and QoS, stamps, diagnostics."""
