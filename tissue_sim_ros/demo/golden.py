@@ -47,91 +47,109 @@ def _stamp(ns: int):
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
-def record_scenario(out_dir: Path, name: str, protocol: P.Protocol, link: dict | None) -> Path:
-    """Run one scenario in-process and write its bag to ``out_dir / name``."""
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from rclpy.qos import QoSProfile, qos_profile_sensor_data
-    from rosgraph_msgs.msg import Clock
+class _Graph:
+    """The in-process sim-time graph of one scenario: node, optional link, driver, recorder."""
 
-    from tissue_sim_ros.nodes.delay_node import DelayNode
-    from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
-    from tissue_sim_ros.nodes.common.spin import spin_until
-    from tissue_sim_ros.nodes.recorder import Recorder
+    def __init__(self, ctx, out_dir: Path, name: str, link: dict | None) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from rclpy.qos import QoSProfile, qos_profile_sensor_data
+        from rosgraph_msgs.msg import Clock
+
+        from tissue_sim_ros.nodes.delay_node import DelayNode
+        from tissue_sim_ros.nodes.recorder import Recorder
+        from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
+
+        self.name, self.link = name, link
+        self.executor = SingleThreadedExecutor(context=ctx)
+        sim = [Parameter("use_sim_time", value=True)]
+        self.nodes = []
+        # defaults, except a 20 ms fade-in so the start-up fade is over before the tool touches
+        self.force = self._add(TissueForceNode(context=ctx, parameter_overrides=sim + [Parameter("fade_s", value=0.02)]))
+        self.delay = None
+        if link is not None:
+            self.delay = self._add(DelayNode(context=ctx, parameter_overrides=sim + [
+                Parameter("input_topic", value="/master/pose"), Parameter("output_topic", value="/tool/pose"),
+                Parameter("message_type", value="geometry_msgs/msg/PoseStamped")]
+                + [Parameter(k, value=v) for k, v in link.items()]))
+        driver = self._add(rclpy.create_node("golden_driver", context=ctx))
+        self.clock_pub, self.Clock = driver.create_publisher(Clock, "/clock", 10), Clock
+        qos = qos_profile_sensor_data if link is None else QoSProfile(depth=100)
+        self.pose_pub = driver.create_publisher(PoseStamped, "/tool/pose" if link is None else "/master/pose", qos)
+        self.writer = BagWriter(out_dir / name, compression="zstd", chunk_size=1024 * 1024)  # one chunk
+        topics = ["/tool/pose", "/tissue/wrench"] + (["/master/pose"] if link else [])  # <= 200 kB a bag
+        self.recorder = self._add(Recorder(self.writer, topics, context=ctx, parameter_overrides=sim))
+        self.pose = PoseStamped()
+        self.pose.header.frame_id = "tissue"
+        self.pose.pose.orientation.w = 1.0
+
+    def _add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def wait(self, condition) -> None:
+        from tissue_sim_ros.nodes.common.spin import spin_until
+
+        spin_until(self.executor, condition, 5.0, what=f"the graph of golden scenario {self.name}")
+
+    def set_clock(self, ns: int) -> None:
+        self.clock_pub.publish(self.Clock(clock=_stamp(ns)))
+
+    def step(self, tk: int, depth_m: float) -> None:
+        """Publish the pose of step k (stamp tk), let it reach the node, tick the node at tk."""
+        force, rec = self.force, self.recorder
+        self.pose.header.stamp = _stamp(tk)
+        self.pose.pose.position.z = -depth_m
+        if self.delay is None:
+            want_node, want_rec = force._loop.poses + 1, rec.counts["/tool/pose"] + 1
+            self.pose_pub.publish(self.pose)
+        else:
+            got = self.delay._process.received
+            self.pose_pub.publish(self.pose)
+            self.wait(lambda: self.delay._process.received > got)
+            half = tk - STEP_NS // 2
+            due = self.delay._queue.count_due(half * 1e-9)
+            want_node, want_rec = force._loop.poses + due, rec.counts["/tool/pose"] + due
+            self.set_clock(half)  # releases what is due before step k
+        self.wait(lambda: force._loop.poses >= want_node and rec.counts["/tool/pose"] >= want_rec)
+        wrenches = rec.counts["/tissue/wrench"]
+        self.set_clock(tk)
+        self.wait(lambda: rec.counts["/tissue/wrench"] > wrenches)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for n in self.nodes:
+            n.destroy_node()
+
+
+def record_scenario(out_dir: Path, name: str, protocol: P.Protocol, link: dict | None) -> Path:
+    """Run one scenario in-process in sim time and write its bag to ``out_dir / name``."""
+    import rclpy
+    from rclpy.context import Context
 
     ctx = Context()
     rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    sim = [Parameter("use_sim_time", value=True)]
-    nodes = []
+    graph = None
     try:
-        # defaults, except a 20 ms fade-in so the start-up fade is over before the tool touches
-        force = TissueForceNode(context=ctx, parameter_overrides=sim + [Parameter("fade_s", value=0.02)])
-        nodes.append(force)
-        pose_topic = "/tool/pose"
-        delay = None
-        if link is not None:
-            pose_topic = "/master/pose"
-            delay = DelayNode(context=ctx, parameter_overrides=sim + [
-                Parameter("input_topic", value="/master/pose"), Parameter("output_topic", value="/tool/pose"),
-                Parameter("message_type", value="geometry_msgs/msg/PoseStamped")]
-                + [Parameter(k, value=v) for k, v in link.items()])
-            nodes.append(delay)
-        driver = rclpy.create_node("golden_driver", context=ctx)
-        nodes.append(driver)
-        clock = driver.create_publisher(Clock, "/clock", 10)
-        qos = qos_profile_sensor_data if link is None else QoSProfile(depth=100)
-        pose_pub = driver.create_publisher(PoseStamped, pose_topic, qos)
-        writer = BagWriter(out_dir / name, compression="zstd", chunk_size=1024 * 1024)  # small files: one chunk
-        topics = ["/tool/pose", "/tissue/wrench"] + (["/master/pose"] if link else [])  # <= 200 kB a bag
-        rec = Recorder(writer, topics, context=ctx, parameter_overrides=sim)
-        nodes.append(rec)
-        for n in nodes:
-            ex.add_node(n)
-
-        def wait(cond):
-            spin_until(ex, cond, 5.0, what=f"the graph of golden scenario {name}")
-
-        wait(lambda: all(t in rec._subscribed for t in ("/tool/pose", "/tissue/wrench"))
-                   and pose_pub.get_subscription_count() > 0)
+        graph = _Graph(ctx, out_dir, name, link)
+        graph.wait(lambda: all(t in graph.recorder._subscribed for t in ("/tool/pose", "/tissue/wrench"))
+                   and graph.pose_pub.get_subscription_count() > 0)
         t0 = 1000 * NS
-        clock.publish(Clock(clock=_stamp(t0)))
-        wait(lambda: force._start_ns == t0)
-        n_steps = int(round(protocol.duration_s * 1000))
-        pose = PoseStamped()
-        pose.header.frame_id = "tissue"
-        pose.pose.orientation.w = 1.0
-        for k in range(1, n_steps + 1):
-            tk = t0 + k * STEP_NS
-            pose.header.stamp = _stamp(tk)
-            pose.pose.position.z = -float(protocol.depth(k * 1e-3))
-            if link is None:
-                want_node, want_rec = force._loop.poses + 1, rec.counts["/tool/pose"] + 1
-                pose_pub.publish(pose)
-            else:
-                got = delay._process.received
-                pose_pub.publish(pose)
-                wait(lambda: delay._process.received > got)
-                half = tk - STEP_NS // 2
-                due = delay._queue.count_due(half * 1e-9)
-                want_node, want_rec = force._loop.poses + due, rec.counts["/tool/pose"] + due
-                clock.publish(Clock(clock=_stamp(half)))  # releases what is due before step k
-            wait(lambda: force._loop.poses >= want_node and rec.counts["/tool/pose"] >= want_rec)
-            wrenches = rec.counts["/tissue/wrench"]
-            clock.publish(Clock(clock=_stamp(tk)))
-            wait(lambda: rec.counts["/tissue/wrench"] > wrenches)
-        cfg = replace(force.config, start_ns=force._start_ns)
-        writer.custom_data = cfg.custom_data() | {"tissue_sim_ros.scenario": name,
-                                                  "tissue_sim_ros.link": repr(link)}
-        writer.close()
+        graph.set_clock(t0)
+        graph.wait(lambda: graph.force._start_ns == t0)
+        for k in range(1, int(round(protocol.duration_s * 1000)) + 1):
+            graph.step(t0 + k * STEP_NS, float(protocol.depth(k * 1e-3)))
+        cfg = replace(graph.force.config, start_ns=graph.force._start_ns)
+        graph.writer.custom_data = cfg.custom_data() | {"tissue_sim_ros.scenario": name,
+                                                        "tissue_sim_ros.link": repr(link)}
+        graph.writer.close()
         return out_dir / name
     finally:
-        ex.shutdown()
-        for n in nodes:
-            n.destroy_node()
+        if graph is not None:
+            graph.close()
         rclpy.try_shutdown(context=ctx)
 
 

@@ -135,10 +135,20 @@ def reference_depth(t_s: np.ndarray) -> np.ndarray:
                     cycle.depth(np.array([cycle.duration_s]))[0])
 
 
-def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None = None) -> dict:
-    """One closed-loop run; returns metrics and the time series (arrays)."""
-    if scheme not in SCHEMES + EXTRA_SCHEMES:
-        raise ConfigurationError(f"scheme {scheme!r}; expected one of {', '.join(SCHEMES + EXTRA_SCHEMES)}")
+@dataclass
+class _Loop:
+    """One closed-loop run: the time series and the parts whose counters the metrics read."""
+
+    series: dict
+    forward: LatencyProcess
+    back: LatencyProcess
+    passivity: PassivityController
+    predictor: Predictor | None
+    wall_s: float
+
+
+def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None) -> _Loop:
+    """Operator, master, forward link, slave ForceLoop on the real tissue, return link, feedback."""
     h = cfg.step_s
     n = int(round(cfg.duration_s / h))
     t = np.arange(n) * h
@@ -190,6 +200,13 @@ def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] |
         out["mode"][k] = 1.0 if (predictor is not None and predictor.using_model) else 0.0
         if progress and k and k % 5000 == 0:
             progress(f"    {scheme}: {tk:.0f} of {cfg.duration_s:g} s simulated")
+    series = dict(out, time_s=t, reference_depth_m=d_ref)
+    return _Loop(series, forward, back, pc, predictor, time.perf_counter() - t_wall)
+
+
+def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
+    """Felt-force error against the real tissue at the operator's pose, energy, link and predictor counters."""
+    out, t, pc, predictor = run.series, run.series["time_s"], run.passivity, run.predictor
     err = out["felt_N"] - out["true_N"]
     contact = np.flatnonzero(out["true_N"] > 0.02)
     t_contact = float(t[contact[0]]) if contact.size else math.nan
@@ -201,9 +218,9 @@ def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] |
                "peak_felt_N": float(np.max(out["felt_N"])), "finite": bool(np.all(np.isfinite(out["felt_N"]))),
                "passivity_active_steps": pc.active_steps, "passivity_limited_steps": pc.limited_steps,
                "passivity_dissipated_J": pc.dissipated_J, "first_contact_s": t_contact,
-               "link_forward": {"received": forward.received, "dropped": forward.dropped},
-               "link_return": {"received": back.received, "dropped": back.dropped},
-               "wall_s": time.perf_counter() - t_wall}
+               "link_forward": {"received": run.forward.received, "dropped": run.forward.dropped},
+               "link_return": {"received": run.back.received, "dropped": run.back.dropped},
+               "wall_s": run.wall_s}
     if predictor is not None:
         model_on = np.flatnonzero(out["mode"] > 0)
         t_model = float(t[model_on[0]]) if model_on.size else math.nan
@@ -215,7 +232,15 @@ def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] |
             "fallbacks": st["fallbacks"], "final_nrmse": st["nrmse"],
             "surface_error_m": st["surface_m"] - cfg.surface_m if predictor.estimate else math.nan,
             "warnings": predictor.warnings[:5]})
-    return {"metrics": metrics, "series": dict(out, time_s=t, reference_depth_m=d_ref)}
+    return metrics
+
+
+def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None = None) -> dict:
+    """One closed-loop run; returns ``{"metrics": ..., "series": time series (arrays)}``."""
+    if scheme not in SCHEMES + EXTRA_SCHEMES:
+        raise ConfigurationError(f"scheme {scheme!r}; expected one of {', '.join(SCHEMES + EXTRA_SCHEMES)}")
+    run = _closed_loop(scheme, cfg, progress)
+    return {"metrics": _metrics(cfg, run), "series": run.series}
 
 
 def teleop_bench(cfg: TeleopConfig, schemes=SCHEMES, progress: Callable[[str], None] | None = None) -> dict:
