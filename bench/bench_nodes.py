@@ -1,4 +1,6 @@
-"""Node performance figures (reported, never asserted). Run with the venv active:
+"""Node performance figures (reported, never asserted).
+
+Run with the venv active:
 
     .venv/bin/python bench/bench_nodes.py [--duration-s 60] [--json bench/results-nodes.json]
 
@@ -19,20 +21,16 @@ import signal
 import subprocess
 import time
 
-import numpy as np
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-
-from proc_stats import exe, cpu_s  # noqa: E402  (bench/, next to this script)
-import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+import numpy as np  # noqa: E402
+from proc_stats import cpu_s, exe  # noqa: E402  (bench/, next to this script)
+import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, qos_profile_sensor_data  # noqa: E402
-
-
-
+from rclpy.qos import qos_profile_sensor_data, QoSProfile  # noqa: E402
 
 
 def _stamp_ns(stamp) -> int:
@@ -47,28 +45,38 @@ def _spin_until(ex, cond, timeout_s):
 
 
 def bench_force_node(duration_s: float) -> dict:
-    proc = subprocess.Popen(exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    node = rclpy.create_node("bench_force_probe")
+    proc = subprocess.Popen(
+        exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node'),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    node = rclpy.create_node('bench_force_probe')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     wrenches, diags = [], []
-    node.create_subscription(WrenchStamped, "/tissue/wrench",
-                             lambda m: wrenches.append((time.time_ns(), _stamp_ns(m.header.stamp))),
-                             qos_profile_sensor_data)
-    node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}), 10)
-    pub = node.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    node.create_subscription(
+        WrenchStamped,
+        '/tissue/wrench',
+        lambda m: wrenches.append((time.time_ns(), _stamp_ns(m.header.stamp))),
+        qos_profile_sensor_data,
+    )
+    node.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}),
+        10,
+    )
+    pub = node.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
     try:
         if not _spin_until(ex, lambda: len(wrenches) > 100, 30.0):
-            raise RuntimeError("tissue_force_node published nothing")
+            raise RuntimeError('tissue_force_node published nothing')
         wrenches.clear()
         diags.clear()
         cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
         sends = []
         pose = PoseStamped()
         t_next = time.monotonic()
-        print(f"  running tissue_force_node for {duration_s:g} s ...", flush=True)
+        print(f'  running tissue_force_node for {duration_s:g} s ...', flush=True)
         while time.monotonic() - wall0 < duration_s:
             now = time.monotonic()
             if now >= t_next:  # poses at 1 kHz, a slow palpation
@@ -97,52 +105,87 @@ def bench_force_node(duration_s: float) -> dict:
     latency_ms = (recv[idx[ok]] - sends[ok]) / 1e6
     d = diags[-1] if diags else {}
     return {
-        "duration_s": wall1 - wall0,
-        "received": int(recv.size),
-        "rate_hz": float((recv.size - 1) / ((recv[-1] - recv[0]) * 1e-9)),
-        "arrival_period_error_us": {"p50": float(np.percentile(err_us, 50)), "p99": float(np.percentile(err_us, 99)),
-                                    "max": float(err_us.max())},
-        "node_period_error_us": {"p50": float(d.get("period_error_p50_us", "nan")),
-                                 "p99": float(d.get("period_error_p99_us", "nan"))},
-        "node_rate_hz": float(d.get("rate_hz", "nan")),
-        "caught_up_steps": int(d.get("caught_up_steps", -1)),
-        "late_ticks": int(d.get("late_ticks", -1)),
-        "resynced_steps": int(d.get("resynced_steps", -1)),
-        "cpu_percent": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
-        "pose_to_wrench_latency_ms": {"p50": float(np.percentile(latency_ms, 50)),
-                                      "p99": float(np.percentile(latency_ms, 99))},
-        "goals": {"period_error_p99_us": 100.0, "latency_p99_ms": 1.5},
+        'duration_s': wall1 - wall0,
+        'received': int(recv.size),
+        'rate_hz': float((recv.size - 1) / ((recv[-1] - recv[0]) * 1e-9)),
+        'arrival_period_error_us': {
+            'p50': float(np.percentile(err_us, 50)),
+            'p99': float(np.percentile(err_us, 99)),
+            'max': float(err_us.max()),
+        },
+        'node_period_error_us': {
+            'p50': float(d.get('period_error_p50_us', 'nan')),
+            'p99': float(d.get('period_error_p99_us', 'nan')),
+        },
+        'node_rate_hz': float(d.get('rate_hz', 'nan')),
+        'caught_up_steps': int(d.get('caught_up_steps', -1)),
+        'late_ticks': int(d.get('late_ticks', -1)),
+        'resynced_steps': int(d.get('resynced_steps', -1)),
+        'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+        'pose_to_wrench_latency_ms': {
+            'p50': float(np.percentile(latency_ms, 50)),
+            'p99': float(np.percentile(latency_ms, 99)),
+        },
+        'goals': {'period_error_p99_us': 100.0, 'latency_p99_ms': 1.5},
     }
 
 
 def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
-    proc = subprocess.Popen(exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
-        "--ros-args", "-p", "input_topic:=/bench/in", "-p", "output_topic:=/bench/out",
-        "-p", "message_type:=geometry_msgs/msg/PoseStamped", "-p", f"delay_s:={delay_s}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    node = rclpy.create_node("bench_delay_probe")
+    proc = subprocess.Popen(
+        exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
+        + [
+            '--ros-args',
+            '-p',
+            'input_topic:=/bench/in',
+            '-p',
+            'output_topic:=/bench/out',
+            '-p',
+            'message_type:=geometry_msgs/msg/PoseStamped',
+            '-p',
+            f'delay_s:={delay_s}',
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    node = rclpy.create_node('bench_delay_probe')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     q = QoSProfile(depth=1000)
-    pub = node.create_publisher(PoseStamped, "/bench/in", q)
+    pub = node.create_publisher(PoseStamped, '/bench/in', q)
     got, diags = [], []
-    node.create_subscription(PoseStamped, "/bench/out", lambda m: got.append((time.time_ns(),
-                                                                              _stamp_ns(m.header.stamp))), q)
-    node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}), 10)
+    node.create_subscription(
+        PoseStamped,
+        '/bench/out',
+        lambda m: got.append((time.time_ns(), _stamp_ns(m.header.stamp))),
+        q,
+    )
+    node.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}),
+        10,
+    )
     try:
-        if not _spin_until(ex, lambda: pub.get_subscription_count() > 0 and node.count_publishers("/bench/out") > 0,
-                           30.0):
-            raise RuntimeError("delay_node did not come up")
+        if not _spin_until(
+            ex,
+            lambda: pub.get_subscription_count() > 0 and node.count_publishers('/bench/out') > 0,
+            30.0,
+        ):
+            raise RuntimeError('delay_node did not come up')
         time.sleep(0.5)
         msg = PoseStamped()
         cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
         t_next = time.monotonic()
         sent = 0
-        print(f"  running delay_node at 1 kHz, {delay_s * 1e3:g} ms for {duration_s:g} s ...", flush=True)
+        print(
+            f'  running delay_node at 1 kHz, {delay_s * 1e3:g} ms for {duration_s:g} s ...',
+            flush=True,
+        )
         while time.monotonic() - wall0 < duration_s:
             if time.monotonic() >= t_next:
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+                    time.time_ns(), 1_000_000_000
+                )
                 pub.publish(msg)
                 sent += 1
                 t_next += 1e-3
@@ -150,57 +193,80 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
         cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
         _spin_until(ex, lambda: len(got) >= sent, 2 * delay_s + 1.0)
         diags.clear()
-        _spin_until(ex, lambda: any("release_lateness_p99_us" in d for d in diags), 3.0)
+        _spin_until(ex, lambda: any('release_lateness_p99_us' in d for d in diags), 3.0)
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=10)
         node.destroy_node()
     lat = np.array([(r - s) / 1e9 for r, s in got])
     err_ms = np.abs(lat - delay_s) * 1e3
-    d = next((d for d in reversed(diags) if "release_lateness_p99_us" in d), {})
-    return {"sent": sent, "received": len(got), "requested_delay_ms": delay_s * 1e3,
-            "node_release_lateness_us": {"p50": float(d.get("release_lateness_p50_us", "nan")),
-                                         "p99": float(d.get("release_lateness_p99_us", "nan"))},
-            "abs_error_ms": {"p50": float(np.percentile(err_ms, 50)), "p99": float(np.percentile(err_ms, 99)),
-                             "max": float(err_ms.max())},
-            "cpu_percent": 100.0 * (cpu1 - cpu0) / (wall1 - wall0), "goal_p99_ms": 0.3,
-            "note": "abs_error is end to end at the receiver (both DDS hops and this probe's executor); "
-                    "node_release_lateness is the node's own |applied - requested| (release time vs schedule)"}
+    d = next((d for d in reversed(diags) if 'release_lateness_p99_us' in d), {})
+    return {
+        'sent': sent,
+        'received': len(got),
+        'requested_delay_ms': delay_s * 1e3,
+        'node_release_lateness_us': {
+            'p50': float(d.get('release_lateness_p50_us', 'nan')),
+            'p99': float(d.get('release_lateness_p99_us', 'nan')),
+        },
+        'abs_error_ms': {
+            'p50': float(np.percentile(err_ms, 50)),
+            'p99': float(np.percentile(err_ms, 99)),
+            'max': float(err_ms.max()),
+        },
+        'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+        'goal_p99_ms': 0.3,
+        'note': (
+            "abs_error is end to end at the receiver (both DDS hops and this probe's executor);"
+            " node_release_lateness is the node's own |applied - requested| (release time vs"
+            ' schedule)'
+        ),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration-s", type=float, default=60.0)
-    ap.add_argument("--json")
-    ap.add_argument("--only", choices=("force", "delay"), help="run one of the two benchmarks")
+    ap.add_argument('--duration-s', type=float, default=60.0)
+    ap.add_argument('--json')
+    ap.add_argument('--only', choices=('force', 'delay'), help='run one of the two benchmarks')
     args = ap.parse_args()
     rclpy.init()
     try:
-        res = {"ros_domain_id": os.environ["ROS_DOMAIN_ID"]}
-        if args.only != "delay":
-            print("tissue_force_node, cross-process:")
-            f = res["tissue_force_node"] = bench_force_node(args.duration_s)
-            print(f"  rate {f['rate_hz']:.1f} Hz (node {f['node_rate_hz']:.1f} Hz); period error at the node "
-                  f"p50 {f['node_period_error_us']['p50']:.0f} us p99 {f['node_period_error_us']['p99']:.0f} us "
-                  f"(goal p99 <= 100 us); at the subscriber p50 {f['arrival_period_error_us']['p50']:.0f} us "
-                  f"p99 {f['arrival_period_error_us']['p99']:.0f} us max {f['arrival_period_error_us']['max']:.0f} us")
-            print(f"  late ticks {f['late_ticks']}, caught-up steps {f['caught_up_steps']}, resynced {f['resynced_steps']}; "
-                  f"CPU {f['cpu_percent']:.0f} %; pose->wrench latency p50 {f['pose_to_wrench_latency_ms']['p50']:.2f} ms "
-                  f"p99 {f['pose_to_wrench_latency_ms']['p99']:.2f} ms (goal p99 <= 1.5 ms)")
-        if args.only != "force":
-            print("delay_node, 1 kHz input, 50 ms:")
-            d = res["delay_node"] = bench_delay_node(min(args.duration_s, 30.0))
-            print(f"  received {d['received']}/{d['sent']}; at the node |applied - requested| p50 "
-                  f"{d['node_release_lateness_us']['p50']:.0f} us p99 {d['node_release_lateness_us']['p99']:.0f} us "
-                  f"(goal p99 <= 300 us); end to end p50 {d['abs_error_ms']['p50']:.3f} ms p99 {d['abs_error_ms']['p99']:.3f} ms "
-                  f"max {d['abs_error_ms']['max']:.3f} ms; CPU {d['cpu_percent']:.0f} %")
+        res = {'ros_domain_id': os.environ['ROS_DOMAIN_ID']}
+        if args.only != 'delay':
+            print('tissue_force_node, cross-process:')
+            f = res['tissue_force_node'] = bench_force_node(args.duration_s)
+            print(
+                f'  rate {f["rate_hz"]:.1f} Hz (node {f["node_rate_hz"]:.1f} Hz); period error at'
+                f' the node p50 {f["node_period_error_us"]["p50"]:.0f} us p99'
+                f' {f["node_period_error_us"]["p99"]:.0f} us (goal p99 <= 100 us); at the'
+                f' subscriber p50 {f["arrival_period_error_us"]["p50"]:.0f} us p99'
+                f' {f["arrival_period_error_us"]["p99"]:.0f} us max'
+                f' {f["arrival_period_error_us"]["max"]:.0f} us'
+            )
+            print(
+                f'  late ticks {f["late_ticks"]}, caught-up steps {f["caught_up_steps"]}, resynced'
+                f' {f["resynced_steps"]}; CPU {f["cpu_percent"]:.0f} %; pose->wrench latency p50'
+                f' {f["pose_to_wrench_latency_ms"]["p50"]:.2f} ms p99'
+                f' {f["pose_to_wrench_latency_ms"]["p99"]:.2f} ms (goal p99 <= 1.5 ms)'
+            )
+        if args.only != 'force':
+            print('delay_node, 1 kHz input, 50 ms:')
+            d = res['delay_node'] = bench_delay_node(min(args.duration_s, 30.0))
+            print(
+                f'  received {d["received"]}/{d["sent"]}; at the node |applied - requested| p50'
+                f' {d["node_release_lateness_us"]["p50"]:.0f} us p99'
+                f' {d["node_release_lateness_us"]["p99"]:.0f} us (goal p99 <= 300 us); end to end'
+                f' p50 {d["abs_error_ms"]["p50"]:.3f} ms p99 {d["abs_error_ms"]["p99"]:.3f} ms max'
+                f' {d["abs_error_ms"]["max"]:.3f} ms; CPU {d["cpu_percent"]:.0f} %'
+            )
     finally:
         rclpy.try_shutdown()
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
+        with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(res, fh, indent=2)
-        print(f"wrote {args.json}")
+        print(f'wrote {args.json}')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

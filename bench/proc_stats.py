@@ -1,4 +1,7 @@
-"""Helpers of the node benchmarks: where an executable is, and what a process uses (Linux /proc)."""
+"""Helpers of the node benchmarks.
+
+Where an executable is, and what a process uses (Linux /proc).
+"""
 
 from __future__ import annotations
 
@@ -6,26 +9,27 @@ import os
 import shutil
 import sys
 
-CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
 def exe(name: str, module: str) -> list[str]:
     """Command for a console script, or ``python -m module`` when it is not on PATH."""
     path = shutil.which(name)
-    return [path] if path else [sys.executable, "-m", module]
+    return [path] if path else [sys.executable, '-m', module]
 
 
 def cpu_s(pid: int) -> float:
     """User + system CPU time (s) the process has used."""
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
+    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
+        fields = fh.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
 def rss_mb(pid: int) -> float:
     """Resident set size (MB)."""
-    with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+    with open(f'/proc/{pid}/status', encoding='ascii') as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith('VmRSS:'):
                 return int(line.split()[1]) / 1024.0
-    return float("nan")
+    return float('nan')

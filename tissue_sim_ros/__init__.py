@@ -3,4 +3,4 @@
 The physics lives in the ROS-free :mod:`tissue_sim_ros.core`; nodes and the CLI are thin edges.
 """
 
-__version__ = "0.1.0"
+__version__ = '0.1.0'

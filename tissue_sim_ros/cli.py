@@ -1,4 +1,7 @@
-"""``tissue-sim`` command line: simulate | fit | diagnose | synth | replay | record | golden | demo."""
+"""``tissue-sim`` command line.
+
+Simulate | fit | diagnose | synth | replay | record | golden | demo.
+"""
 
 from __future__ import annotations
 
@@ -16,17 +19,19 @@ def _write_json(path: str, doc: dict, **options) -> None:
     import json
 
     try:
-        with open(path, "w", encoding="utf-8") as fh:
+        with open(path, 'w', encoding='utf-8') as fh:
             json.dump(doc, fh, indent=2, **options)
     except OSError as exc:
-        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        raise OutputError(f'{path}: cannot write: {exc.strerror or exc}') from None
 
 
 def _is_bag(path: str) -> bool:
     from pathlib import Path
 
     p = Path(path)
-    return p.suffix == ".mcap" or (p.is_dir() and (any(p.glob("*.mcap")) or (p / "metadata.yaml").exists()))
+    return p.suffix == '.mcap' or (
+        p.is_dir() and (any(p.glob('*.mcap')) or (p / 'metadata.yaml').exists())
+    )
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -36,34 +41,46 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     model = preset(args.model)
     params = load_parameters(args.params, model) if args.params else default_parameters(model)
     columns = {}
-    if _is_bag(args.input):  # a measurement bag: tool pose + measured wrench, like a measurement CSV
+    if _is_bag(
+        args.input
+    ):  # a measurement bag: tool pose + measured wrench, like a measurement CSV
         from tissue_sim_ros.core.io.replay import read_measurement_bag
 
         t, depth, measured = read_measurement_bag(args.input)
-        columns["measured_force_N"] = measured
+        columns['measured_force_N'] = measured
     else:
         t, depth, _ = read_trajectory_csv(args.input)
     res = simulate(model, params, t, depth, max_step_s=args.max_step_s)
-    write_csv(args.out, {"time_s": t, "depth_m": depth, "force_N": res.force_N, **columns})
+    write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': res.force_N, **columns})
     if not args.quiet:
-        print(f"{args.out}: {t.size} samples, {model.name} with '{params.name}', peak force "
-              f"{res.force_N.max():.6g} N")
+        print(
+            f"{args.out}: {t.size} samples, {model.name} with '{params.name}', peak force "
+            f'{res.force_N.max():.6g} N'
+        )
     return 0
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    import json
 
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
     res = replay_bag(args.bag, tolerance_N=args.tolerance_n)
-    print(f"{args.bag}: {res.summary()}")
+    print(f'{args.bag}: {res.summary()}')
     if args.plot:
-        print(f"plot: {plot_replay(res, args.plot)}")
+        print(f'plot: {plot_replay(res, args.plot)}')
     if args.json:
-        _write_json(args.json, {"bag": str(args.bag), "passed": res.passed, "max_abs_N": res.max_abs_N,
-                                "rms_N": res.rms_N, "first_divergence_s": res.first_divergence_s,
-                                "tolerance_N": res.tolerance_N, "wrenches": int(res.time_s.size)})
+        _write_json(
+            args.json,
+            {
+                'bag': str(args.bag),
+                'passed': res.passed,
+                'max_abs_N': res.max_abs_N,
+                'rms_N': res.rms_N,
+                'first_divergence_s': res.first_divergence_s,
+                'tolerance_N': res.tolerance_N,
+                'wrenches': int(res.time_s.size),
+            },
+        )
     return 0 if res.passed else 1
 
 
@@ -75,7 +92,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     from tissue_sim_ros.core.io.bag_write import BagWriter
-    from tissue_sim_ros.nodes.recorder import DEFAULT_TOPICS, Recorder, fetch_node_config
+    from tissue_sim_ros.nodes.recorder import DEFAULT_TOPICS, fetch_node_config, Recorder
 
     rclpy.init()
     writer = BagWriter(args.out)
@@ -89,10 +106,17 @@ def _cmd_record(args: argparse.Namespace) -> int:
         if cfg is not None:
             writer.custom_data = cfg.custom_data()
         elif not args.quiet:
-            print(f"tissue-sim record: {args.node} not found: no model in the bag (replay needs it)", flush=True)
+            print(
+                f'tissue-sim record: {args.node} not found: no model in the bag (replay needs it)',
+                flush=True,
+            )
         if not args.quiet:
-            print(f"recording {', '.join(args.topic or DEFAULT_TOPICS)} -> {args.out} (Ctrl-C to stop)", flush=True)
-        end = time.monotonic() + args.duration_s if args.duration_s else float("inf")
+            print(
+                f'recording {", ".join(args.topic or DEFAULT_TOPICS)} -> {args.out} (Ctrl-C to'
+                ' stop)',
+                flush=True,
+            )
+        end = time.monotonic() + args.duration_s if args.duration_s else float('inf')
         while not stop and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
     except KeyboardInterrupt:
@@ -102,7 +126,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     if not args.quiet:
-        print(f"{args.out}: {sum(node.counts.values())} messages ({node.counts})")
+        print(f'{args.out}: {sum(node.counts.values())} messages ({node.counts})')
     return 0
 
 
@@ -110,7 +134,7 @@ def _cmd_golden(args: argparse.Namespace) -> int:
     from tissue_sim_ros.demo.golden import generate
 
     if not args.quiet:
-        print(f"recording golden bags from tissue_force_node (sim time) into {args.out}")
+        print(f'recording golden bags from tissue_force_node (sim time) into {args.out}')
     generate(args.out, args.only or None, quiet=args.quiet)
     return 0
 
@@ -125,7 +149,7 @@ def _load_data(path: str):
         from tissue_sim_ros.core.io.replay import read_measurement_bag
 
         t, d, f = read_measurement_bag(path)
-        return [Experiment(Path(path).name, "bag", 0, t, d, f, str(path))]
+        return [Experiment(Path(path).name, 'bag', 0, t, d, f, str(path))]
     if Path(path).is_dir():
         from tissue_sim_ros.core.io.phantom import read_phantom_folder
 
@@ -147,7 +171,6 @@ def _progress(args):
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    import json
 
     from tissue_sim_ros.core.identification.fitting import fit
 
@@ -155,24 +178,29 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     spec = _spec(args)
     res = fit(spec, data, cost=args.cost, starts=args.starts, progress=_progress(args))
     if not args.quiet:
-        print(f"{spec.name}: RMSE {res.rmse_N:.4g} N (mean of per-experiment RMSE) in {res.elapsed_s:.1f} s")
+        print(
+            f'{spec.name}: RMSE {res.rmse_N:.4g} N (mean of per-experiment RMSE) in'
+            f' {res.elapsed_s:.1f} s'
+        )
         for p in res.params:
-            print(f"  {p.name:<10} {p.value:12.5g} {p.unit:<8} +- {res.std_error.get(p.name, float('nan')):.3g}")
+            print(
+                f'  {p.name:<10} {p.value:12.5g} {p.unit:<8} +-'
+                f' {res.std_error.get(p.name, float("nan")):.3g}'
+            )
         for f in res.flags:
-            print(f"  ! {f}")
+            print(f'  ! {f}')
     if args.json:
         _write_json(args.json, res.to_json())
     if args.report:
         from tissue_sim_ros.core.identification.diagnosis import Diagnosis
         from tissue_sim_ros.core.identification.report import write_report
 
-        d = Diagnosis(spec, res, float("nan"), [], [], {}, [], None, f"fit of {spec.name}")
-        print(f"report: {write_report(args.report, data, [d])}")
+        d = Diagnosis(spec, res, float('nan'), [], [], {}, [], None, f'fit of {spec.name}')
+        print(f'report: {write_report(args.report, data, [d])}')
     return 0
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    import json
 
     from tissue_sim_ros.core.identification.diagnosis import diagnose, diagnose_iteratively
 
@@ -185,69 +213,86 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     d = rounds[-1] if args.iterate else rounds[0]
     if not args.quiet:
         for i, r in enumerate(rounds):
-            print(f"round {i}: {r.spec.name}: RMSE {r.baseline.rmse_N:.4g} N -> recommended {r.recommended}")
+            print(
+                f'round {i}: {r.spec.name}: RMSE {r.baseline.rmse_N:.4g} N -> recommended'
+                f' {r.recommended}'
+            )
     if args.json:
         doc = rounds[0].to_json()
         if args.iterate:
-            doc["rounds"] = [r.to_json() for r in rounds]
+            doc['rounds'] = [r.to_json() for r in rounds]
         _write_json(args.json, doc, default=float)
     if args.report:
         from tissue_sim_ros.core.identification.report import write_report
 
-        print(f"report: {write_report(args.report, data, rounds)}")
+        print(f'report: {write_report(args.report, data, rounds)}')
     del d
     return 0
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from tissue_sim_ros.core.io.data import write_measurements_csv
     from tissue_sim_ros.core.identification.effects import ModelSpec
     from tissue_sim_ros.core.identification.synth import synthesize
+    from tissue_sim_ros.core.io.data import write_measurements_csv
 
     spec = ModelSpec(args.model, tuple(args.hidden_effect or ()))
     data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed)
     write_measurements_csv(args.out, data)
     if not args.quiet:
-        print(f"{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples of {spec.name} "
-              f"+ noise {args.noise:g} N (hidden: {', '.join(spec.effects) or 'none'})")
+        print(
+            f'{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples of'
+            f' {spec.name} + noise {args.noise:g} N (hidden: {", ".join(spec.effects) or "none"})'
+        )
     return 0
 
 
 def _cmd_teleop_bench(args: argparse.Namespace) -> int:
-    import json
 
-    from tissue_sim_ros.core.teleop.bench import SCHEMES, TeleopConfig, teleop_bench
+    from tissue_sim_ros.core.teleop.bench import SCHEMES, teleop_bench, TeleopConfig
     from tissue_sim_ros.core.teleop.report import result_to_json, write_teleop_report
 
     if args.delay_ms < 0 or not math.isfinite(args.delay_ms):
-        raise ConfigurationError(f"--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms")
+        raise ConfigurationError(f'--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms')
     schemes = tuple(args.scheme or SCHEMES)
-    cfg = TeleopConfig(delay_s=args.delay_ms / 1e3, duration_s=args.duration_s,
-                       jitter_s=None if args.jitter_ms is None else args.jitter_ms / 1e3,
-                       loss_probability=args.loss, max_damping_ns_per_m=args.max_damping, seed=args.seed)
+    cfg = TeleopConfig(
+        delay_s=args.delay_ms / 1e3,
+        duration_s=args.duration_s,
+        jitter_s=None if args.jitter_ms is None else args.jitter_ms / 1e3,
+        loss_probability=args.loss,
+        max_damping_ns_per_m=args.max_damping,
+        seed=args.seed,
+    )
     say = (lambda m: None) if args.quiet else (lambda m: print(m, flush=True))
     result = teleop_bench(cfg, schemes, progress=say)
     doc = result_to_json(result)
     if args.json:
         _write_json(args.json, doc)
     if not args.quiet:
-        print(f"{'scheme':<20} {'RMS [mN]':>9} {'peak [mN]':>9} {'injected [mJ]':>13}  notes")
-        for s, m in result["schemes"].items():
-            note = ""
-            if "converged_after_contact_s" in m:
-                note = (f"model in use {m['converged_after_contact_s']:.2f} s after contact, then RMS "
-                        f"{m['rms_after_convergence_N'] * 1e3:.2f} mN; {m['fallbacks']} fallbacks")
-            if s.endswith("passive"):
-                note += f"{'; ' if note else ''}PC active {m['passivity_active_steps']} steps"
-            print(f"{s:<20} {m['rms_N'] * 1e3:9.2f} {m['peak_N'] * 1e3:9.1f} {m['energy_J'] * 1e3:13.4f}  {note}")
-        if "predictor_vs_direct_rms_ratio" in result:
-            print(f"predictor vs delayed direct feedback: {result['predictor_vs_direct_rms_ratio']:.2f}x lower RMS error")
+        print(f'{"scheme":<20} {"RMS [mN]":>9} {"peak [mN]":>9} {"injected [mJ]":>13}  notes')
+        for s, m in result['schemes'].items():
+            note = ''
+            if 'converged_after_contact_s' in m:
+                note = (
+                    f'model in use {m["converged_after_contact_s"]:.2f} s after contact, then RMS '
+                    f'{m["rms_after_convergence_N"] * 1e3:.2f} mN; {m["fallbacks"]} fallbacks'
+                )
+            if s.endswith('passive'):
+                note += f'{"; " if note else ""}PC active {m["passivity_active_steps"]} steps'
+            print(
+                f'{s:<20} {m["rms_N"] * 1e3:9.2f} {m["peak_N"] * 1e3:9.1f}'
+                f' {m["energy_J"] * 1e3:13.4f}  {note}'
+            )
+        if 'predictor_vs_direct_rms_ratio' in result:
+            print(
+                'predictor vs delayed direct feedback:'
+                f' {result["predictor_vs_direct_rms_ratio"]:.2f}x lower RMS error'
+            )
         if args.json:
-            print(f"wrote {args.json}")
+            print(f'wrote {args.json}')
     if args.report:
         index = write_teleop_report(args.report, result)
         if not args.quiet:
-            print(f"report: {index}")
+            print(f'report: {index}')
     return 0
 
 
@@ -260,84 +305,157 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
 
-    p = argparse.ArgumentParser(prog="tissue-sim", description="Soft-tissue force models: simulate, demo.")
-    sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("simulate", help="force for a depth history (CSV time_s,depth_m -> + force_N)")
-    s.add_argument("--model", default="wiechert-nonlinear", help=f"preset: {', '.join(PRESET_NAMES)}")
-    s.add_argument("--params", help=f"parameter set ({', '.join(PARAMETER_SET_NAMES)}) or YAML file")
-    s.add_argument("--input", required=True,
-                   help="CSV with columns time_s,depth_m (or time_ms, depth_mm), or a measurement bag "
-                        "(/tool/pose + /tissue/wrench)")
-    s.add_argument("--out", required=True, help="output CSV: time_s,depth_m,force_N")
-    s.add_argument("--max-step-s", type=float, default=DEFAULT_STEP_S, help="largest model step (s)")
-    s.add_argument("--quiet", action="store_true")
+    p = argparse.ArgumentParser(
+        prog='tissue-sim', description='Soft-tissue force models: simulate, demo.'
+    )
+    sub = p.add_subparsers(dest='command', required=True)
+    s = sub.add_parser(
+        'simulate', help='force for a depth history (CSV time_s,depth_m -> + force_N)'
+    )
+    s.add_argument(
+        '--model', default='wiechert-nonlinear', help=f'preset: {", ".join(PRESET_NAMES)}'
+    )
+    s.add_argument(
+        '--params', help=f'parameter set ({", ".join(PARAMETER_SET_NAMES)}) or YAML file'
+    )
+    s.add_argument(
+        '--input',
+        required=True,
+        help=(
+            'CSV with columns time_s,depth_m (or time_ms, depth_mm), or a measurement bag '
+            '(/tool/pose + /tissue/wrench)'
+        ),
+    )
+    s.add_argument('--out', required=True, help='output CSV: time_s,depth_m,force_N')
+    s.add_argument(
+        '--max-step-s', type=float, default=DEFAULT_STEP_S, help='largest model step (s)'
+    )
+    s.add_argument('--quiet', action='store_true')
     s.set_defaults(func=_cmd_simulate)
-    r = sub.add_parser("replay", help="replay a bag against the core; exit 1 beyond tolerance")
-    r.add_argument("bag", help="bag directory or .mcap file recorded by tissue-sim record / golden")
-    r.add_argument("--tolerance-n", type=float, default=1e-6, help="largest |replayed - recorded| force (N)")
-    r.add_argument("--plot", help="write a PNG of recorded vs replayed force")
-    r.add_argument("--json", help="write the comparison as JSON")
+    r = sub.add_parser('replay', help='replay a bag against the core; exit 1 beyond tolerance')
+    r.add_argument(
+        'bag', help='bag directory or .mcap file recorded by tissue-sim record / golden'
+    )
+    r.add_argument(
+        '--tolerance-n', type=float, default=1e-6, help='largest |replayed - recorded| force (N)'
+    )
+    r.add_argument('--plot', help='write a PNG of recorded vs replayed force')
+    r.add_argument('--json', help='write the comparison as JSON')
     r.set_defaults(func=_cmd_replay)
-    rc = sub.add_parser("record", help="record the live tool/wrench/link topics into a rosbag2 MCAP bag")
-    rc.add_argument("--out", required=True, help="bag directory to create")
-    rc.add_argument("--topic", action="append", help="topic to record (repeatable); default: tool, wrench, links")
-    rc.add_argument("--duration-s", type=float, default=0.0, help="stop after this long (0: until Ctrl-C)")
-    rc.add_argument("--node", default="/tissue_force_node", help="node whose configuration goes into the bag")
-    rc.add_argument("--wait-node-s", type=float, default=2.0)
-    rc.add_argument("--flush-period-s", type=float, default=0.25, help="chunk flush period (s)")
-    rc.add_argument("--quiet", action="store_true")
+    rc = sub.add_parser(
+        'record', help='record the live tool/wrench/link topics into a rosbag2 MCAP bag'
+    )
+    rc.add_argument('--out', required=True, help='bag directory to create')
+    rc.add_argument(
+        '--topic',
+        action='append',
+        help='topic to record (repeatable); default: tool, wrench, links',
+    )
+    rc.add_argument(
+        '--duration-s', type=float, default=0.0, help='stop after this long (0: until Ctrl-C)'
+    )
+    rc.add_argument(
+        '--node', default='/tissue_force_node', help='node whose configuration goes into the bag'
+    )
+    rc.add_argument('--wait-node-s', type=float, default=2.0)
+    rc.add_argument('--flush-period-s', type=float, default=0.25, help='chunk flush period (s)')
+    rc.add_argument('--quiet', action='store_true')
     rc.set_defaults(func=_cmd_record)
-    g = sub.add_parser("golden", help="(re)generate the golden regression bags from the real node")
-    g.add_argument("--out", default="test/data/golden")
-    g.add_argument("--only", action="append", help="scenario name (repeatable)")
-    g.add_argument("--quiet", action="store_true")
+    g = sub.add_parser('golden', help='(re)generate the golden regression bags from the real node')
+    g.add_argument('--out', default='test/data/golden')
+    g.add_argument('--only', action='append', help='scenario name (repeatable)')
+    g.add_argument('--quiet', action='store_true')
     g.set_defaults(func=_cmd_golden)
     from tissue_sim_ros.core.identification.effects import EFFECT_IDS
 
-    for name, func, helptext in (("fit", _cmd_fit, "fit a model (+ effects) to measurements"),
-                                 ("diagnose", _cmd_diagnose, "find what physics the model lacks")):
+    for name, func, helptext in (
+        ('fit', _cmd_fit, 'fit a model (+ effects) to measurements'),
+        ('diagnose', _cmd_diagnose, 'find what physics the model lacks'),
+    ):
         q = sub.add_parser(name, help=helptext)
-        q.add_argument("data", help="measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement "
-                                    "bag, or a phantom folder")
-        q.add_argument("--model", default="wiechert-linear", help="base preset")
-        q.add_argument("--add", action="append", choices=EFFECT_IDS, help="effect to add (repeatable)")
-        q.add_argument("--spec", help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)")
-        q.add_argument("--starts", type=int, default=3, help="optimiser starts")
-        q.add_argument("--json", help="write the result as JSON")
-        q.add_argument("--report", help="directory for PNG figures and index.html")
-        q.add_argument("--quiet", action="store_true")
-        if name == "fit":
-            q.add_argument("--cost", choices=("lsq", "rmse_sum"), default="lsq",
-                           help="normalised least squares, or the seed's sum of per-experiment RMSE")
+        q.add_argument(
+            'data',
+            help=(
+                'measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement '
+                'bag, or a phantom folder'
+            ),
+        )
+        q.add_argument('--model', default='wiechert-linear', help='base preset')
+        q.add_argument(
+            '--add', action='append', choices=EFFECT_IDS, help='effect to add (repeatable)'
+        )
+        q.add_argument(
+            '--spec',
+            help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)",
+        )
+        q.add_argument('--starts', type=int, default=3, help='optimiser starts')
+        q.add_argument('--json', help='write the result as JSON')
+        q.add_argument('--report', help='directory for PNG figures and index.html')
+        q.add_argument('--quiet', action='store_true')
+        if name == 'fit':
+            q.add_argument(
+                '--cost',
+                choices=('lsq', 'rmse_sum'),
+                default='lsq',
+                help="normalised least squares, or the seed's sum of per-experiment RMSE",
+            )
         else:
-            q.add_argument("--iterate", action="store_true", help="add the recommended effect and repeat")
+            q.add_argument(
+                '--iterate', action='store_true', help='add the recommended effect and repeat'
+            )
         q.set_defaults(func=func)
-    y = sub.add_parser("synth", help="measurement-like data with hidden effects")
-    y.add_argument("--model", default="wiechert-linear")
-    y.add_argument("--hidden-effect", action="append", choices=EFFECT_IDS)
-    y.add_argument("--noise", type=float, default=0.005, help="noise standard deviation (N)")
-    y.add_argument("--seed", type=int, default=0)
-    y.add_argument("--out", required=True)
-    y.add_argument("--quiet", action="store_true")
+    y = sub.add_parser('synth', help='measurement-like data with hidden effects')
+    y.add_argument('--model', default='wiechert-linear')
+    y.add_argument('--hidden-effect', action='append', choices=EFFECT_IDS)
+    y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
+    y.add_argument('--seed', type=int, default=0)
+    y.add_argument('--out', required=True)
+    y.add_argument('--quiet', action='store_true')
     y.set_defaults(func=_cmd_synth)
-    tb = sub.add_parser("teleop-bench", help="closed-loop teleoperation benchmark (headless, simulated time)")
-    tb.add_argument("--delay-ms", type=float, required=True, help="one-way delay of both links (ms)")
-    tb.add_argument("--duration-s", type=float, default=60.0, help="length of the run (s of palpation cycles)")
-    tb.add_argument("--jitter-ms", type=float, help="jitter sd (ms); default min(10 %% of delay, 20 ms)")
-    tb.add_argument("--loss", type=float, default=0.01, help="loss probability of each link (correlated 0.5)")
-    tb.add_argument("--max-damping", type=float, default=200.0, help="passivity controller damping bound (N*s/m)")
-    tb.add_argument("--scheme", action="append", choices=("direct", "direct_passive", "predictor", "predictor_passive",
-                                                          "predictor_recursive"),
-                    help="scheme to run (repeatable); default the four of the JSON; predictor_recursive: the RLS "
-                         "polynomial baseline, for comparison")
-    tb.add_argument("--seed", type=int, default=1, help="link seed (same seed, same network)")
-    tb.add_argument("--json", help="write the figures as JSON")
-    tb.add_argument("--report", help="directory for PNG figures and index.html")
-    tb.add_argument("--quiet", action="store_true")
+    tb = sub.add_parser(
+        'teleop-bench', help='closed-loop teleoperation benchmark (headless, simulated time)'
+    )
+    tb.add_argument(
+        '--delay-ms', type=float, required=True, help='one-way delay of both links (ms)'
+    )
+    tb.add_argument(
+        '--duration-s', type=float, default=60.0, help='length of the run (s of palpation cycles)'
+    )
+    tb.add_argument(
+        '--jitter-ms', type=float, help='jitter sd (ms); default min(10 %% of delay, 20 ms)'
+    )
+    tb.add_argument(
+        '--loss', type=float, default=0.01, help='loss probability of each link (correlated 0.5)'
+    )
+    tb.add_argument(
+        '--max-damping',
+        type=float,
+        default=200.0,
+        help='passivity controller damping bound (N*s/m)',
+    )
+    tb.add_argument(
+        '--scheme',
+        action='append',
+        choices=(
+            'direct',
+            'direct_passive',
+            'predictor',
+            'predictor_passive',
+            'predictor_recursive',
+        ),
+        help=(
+            'scheme to run (repeatable); default the four of the JSON; predictor_recursive: the'
+            ' RLS polynomial baseline, for comparison'
+        ),
+    )
+    tb.add_argument('--seed', type=int, default=1, help='link seed (same seed, same network)')
+    tb.add_argument('--json', help='write the figures as JSON')
+    tb.add_argument('--report', help='directory for PNG figures and index.html')
+    tb.add_argument('--quiet', action='store_true')
     tb.set_defaults(func=_cmd_teleop_bench)
-    d = sub.add_parser("demo", help="the main job on an embedded default (no arguments needed)")
-    d.add_argument("--out-dir", default="tissue-sim-demo", help="where plots go")
-    d.add_argument("--quiet", action="store_true")
+    d = sub.add_parser('demo', help='the main job on an embedded default (no arguments needed)')
+    d.add_argument('--out-dir', default='tissue-sim-demo', help='where plots go')
+    d.add_argument('--quiet', action='store_true')
     d.set_defaults(func=_cmd_demo)
     return p
 
@@ -347,9 +465,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except TissueSimError as exc:  # bad input; anything else is a bug and shows its traceback
-        print(f"tissue-sim {args.command}: error: {exc}", file=sys.stderr)
+        print(f'tissue-sim {args.command}: error: {exc}', file=sys.stderr)
         return 2
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -9,7 +9,10 @@ shows its traceback.
 
 
 class TissueSimError(Exception):
-    """Bad input: the message names the file, line, parameter or option, the value and what was expected."""
+    """Bad input: the message names the file.
+
+    Line, parameter or option, the value and what was expected.
+    """
 
 
 class ConfigurationError(TissueSimError, ValueError):

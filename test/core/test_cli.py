@@ -12,93 +12,125 @@ from tissue_sim_ros.core.io.data import read_csv_columns
 
 
 def _tissue_sim():
-    exe = shutil.which("tissue-sim")
-    return [exe] if exe else [sys.executable, "-m", "tissue_sim_ros.cli"]
+    exe = shutil.which('tissue-sim')
+    return [exe] if exe else [sys.executable, '-m', 'tissue_sim_ros.cli']
 
 
 def run(args, cwd=None):
-    return subprocess.run(_tissue_sim() + args, capture_output=True, text=True, timeout=600, cwd=cwd)
+    return subprocess.run(
+        _tissue_sim() + args, capture_output=True, text=True, timeout=600, cwd=cwd
+    )
 
 
 def test_simulate_cli_roundtrip(tmp_path):
     t = np.linspace(0.0, 2.0, 126)
     depth = np.minimum(t * 2e-3, 3e-3)
-    inp = tmp_path / "in.csv"
-    inp.write_text("time_s,depth_m\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, depth)))
-    out = tmp_path / "out.csv"
-    r = run(["simulate", "--model", "wiechert-nonlinear", "--params", "takacs-nonlinear",
-             "--input", str(inp), "--out", str(out)])
+    inp = tmp_path / 'in.csv'
+    inp.write_text(
+        'time_s,depth_m\n' + ''.join(f'{float(a)!r},{float(b)!r}\n' for a, b in zip(t, depth))
+    )
+    out = tmp_path / 'out.csv'
+    r = run(
+        [
+            'simulate',
+            '--model',
+            'wiechert-nonlinear',
+            '--params',
+            'takacs-nonlinear',
+            '--input',
+            str(inp),
+            '--out',
+            str(out),
+        ]
+    )
     assert r.returncode == 0, r.stderr
-    tab = read_csv_columns(out, ("time", "depth", "force"))
-    np.testing.assert_array_equal(tab.columns["time"], t)
-    np.testing.assert_array_equal(tab.columns["depth"], depth)
-    expect = simulate(preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear"), t, depth).force_N
-    np.testing.assert_allclose(tab.columns["force"], expect, rtol=1e-15)
+    tab = read_csv_columns(out, ('time', 'depth', 'force'))
+    np.testing.assert_array_equal(tab.columns['time'], t)
+    np.testing.assert_array_equal(tab.columns['depth'], depth)
+    expect = simulate(
+        preset('wiechert-nonlinear'), parameter_set_named('takacs-nonlinear'), t, depth
+    ).force_N
+    np.testing.assert_allclose(tab.columns['force'], expect, rtol=1e-15)
 
 
 def test_simulate_cli_yaml_params_and_mm_units(tmp_path):
-    inp = tmp_path / "in.csv"
-    inp.write_text("time_ms,depth_mm\n0,0\n1000,2\n2000,2\n")
-    p = tmp_path / "sls.yaml"
-    p.write_text("model: sls\nparameters:\n  k0: 10\n  k1: 40\n  b1: 20\n")
-    out = tmp_path / "o.csv"
-    r = run(["simulate", "--model", "sls", "--params", str(p), "--input", str(inp), "--out", str(out)])
+    inp = tmp_path / 'in.csv'
+    inp.write_text('time_ms,depth_mm\n0,0\n1000,2\n2000,2\n')
+    p = tmp_path / 'sls.yaml'
+    p.write_text('model: sls\nparameters:\n  k0: 10\n  k1: 40\n  b1: 20\n')
+    out = tmp_path / 'o.csv'
+    r = run(
+        ['simulate', '--model', 'sls', '--params', str(p), '--input', str(inp), '--out', str(out)]
+    )
     assert r.returncode == 0, r.stderr
-    f = read_csv_columns(out, ("force",)).columns["force"]
-    assert f[-1] == pytest.approx(10 * 2e-3 + 40 * 20 / 40 * 2e-3 * (1 - np.exp(-2.0)) * np.exp(-2.0), rel=1e-9)
+    f = read_csv_columns(out, ('force',)).columns['force']
+    assert f[-1] == pytest.approx(
+        10 * 2e-3 + 40 * 20 / 40 * 2e-3 * (1 - np.exp(-2.0)) * np.exp(-2.0), rel=1e-9
+    )
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--params", "takacs-linear"], "model 'wiechert-nonlinear' needs parameter(s) ['kappa0'"),
-    (["--model", "wiechert"], "unknown model preset 'wiechert'"),
-    (["--params", "nope"], "neither a parameter set"),
-])
+@pytest.mark.parametrize(
+    'args,needle',
+    [
+        (['--params', 'takacs-linear'], "model 'wiechert-nonlinear' needs parameter(s) ['kappa0'"),
+        (['--model', 'wiechert'], "unknown model preset 'wiechert'"),
+        (['--params', 'nope'], 'neither a parameter set'),
+    ],
+)
 def test_simulate_cli_errors(tmp_path, args, needle):
-    inp = tmp_path / "in.csv"
-    inp.write_text("time_s,depth_m\n0,0\n1,0.001\n")
-    r = run(["simulate", "--input", str(inp), "--out", str(tmp_path / "o.csv")] + args)
+    inp = tmp_path / 'in.csv'
+    inp.write_text('time_s,depth_m\n0,0\n1,0.001\n')
+    r = run(['simulate', '--input', str(inp), '--out', str(tmp_path / 'o.csv')] + args)
     assert r.returncode == 2
-    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert needle in r.stderr and 'Traceback' not in r.stderr
 
 
 def test_simulate_cli_bad_csv_names_line(tmp_path):
-    inp = tmp_path / "in.csv"
-    inp.write_text("time_s,depth_m\n0,0\n1,x\n")
-    r = run(["simulate", "--input", str(inp), "--out", str(tmp_path / "o.csv")])
+    inp = tmp_path / 'in.csv'
+    inp.write_text('time_s,depth_m\n0,0\n1,x\n')
+    r = run(['simulate', '--input', str(inp), '--out', str(tmp_path / 'o.csv')])
     assert r.returncode == 2 and "in.csv:3: column 'depth_m' = 'x' is not a number" in r.stderr
 
 
 def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
-    r = run(["demo", "--out-dir", str(tmp_path / "demo")])
+    r = run(['demo', '--out-dir', str(tmp_path / 'demo')])
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout
-    for name in ("step_hold.png", "ramps.png", "distributed.png", "index.html"):
-        assert (tmp_path / "demo" / name).stat().st_size > 1000
-    assert "[0/6]" in out and "[6/6]" in out and "report" in out
-    assert "model-mediated teleoperation" in out and (tmp_path / "demo" / "teleop" / "index.html").is_file()
-    assert "takacs-nonlinear   step-hold 4 mm, 60 s" in out
+    for name in ('step_hold.png', 'ramps.png', 'distributed.png', 'index.html'):
+        assert (tmp_path / 'demo' / name).stat().st_size > 1000
+    assert '[0/6]' in out and '[6/6]' in out and 'report' in out
+    assert (
+        'model-mediated teleoperation' in out
+        and (tmp_path / 'demo' / 'teleop' / 'index.html').is_file()
+    )
+    assert 'takacs-nonlinear   step-hold 4 mm, 60 s' in out
     import importlib.util
 
-    if importlib.util.find_spec("rclpy") is not None:  # the live loop ran and its sim-time bag replayed exactly
-        assert "forward link /master/pose -> /tool/pose" in out and "return link" in out
-        assert "sim-time bag (retract, re-contact, through a delay_node)" in out
-        assert "tolerance 1e-06 N): OK" in out
-        assert (tmp_path / "demo" / "palpation_bag" / "metadata.yaml").is_file()
+    if (
+        importlib.util.find_spec('rclpy') is not None
+    ):  # the live loop ran and its sim-time bag replayed exactly
+        assert 'forward link /master/pose -> /tool/pose' in out and 'return link' in out
+        assert 'sim-time bag (retract, re-contact, through a delay_node)' in out
+        assert 'tolerance 1e-06 N): OK' in out
+        assert (tmp_path / 'demo' / 'palpation_bag' / 'metadata.yaml').is_file()
     else:
-        assert "skipped: rclpy is not installed" in out
+        assert 'skipped: rclpy is not installed' in out
     # the bundled data: both hidden effects found, then nothing; the phantom: progressive stiffness
-    assert "wiechert-linear+lateral_tension+sensor_lag" in out or "wiechert-linear+sensor_lag+lateral_tension" in out
-    assert "wiechert-linear+progressive_stiffness" in out
-    assert (tmp_path / "demo" / "diagnosis_synthetic" / "index.html").is_file()
+    assert (
+        'wiechert-linear+lateral_tension+sensor_lag' in out
+        or 'wiechert-linear+sensor_lag+lateral_tension' in out
+    )
+    assert 'wiechert-linear+progressive_stiffness' in out
+    assert (tmp_path / 'demo' / 'diagnosis_synthetic' / 'index.html').is_file()
 
 
 def test_simulate_accepts_a_measurement_bag(tmp_path):
     from pathlib import Path
 
-    bag = Path(__file__).resolve().parents[1] / "data" / "golden" / "ramp"
-    out = tmp_path / "o.csv"
-    r = run(["simulate", "--input", str(bag), "--out", str(out)])
+    bag = Path(__file__).resolve().parents[1] / 'data' / 'golden' / 'ramp'
+    out = tmp_path / 'o.csv'
+    r = run(['simulate', '--input', str(bag), '--out', str(out)])
     assert r.returncode == 0, r.stderr
-    tab = read_csv_columns(out, ("time", "depth", "force"))
-    assert tab.columns["depth"].max() > 4e-3 and tab.columns["force"].max() > 1.0
-    assert "measured_force_N" in out.read_text().splitlines()[0]
+    tab = read_csv_columns(out, ('time', 'depth', 'force'))
+    assert tab.columns['depth'].max() > 4e-3 and tab.columns['force'].max() > 1.0
+    assert 'measured_force_N' in out.read_text().splitlines()[0]

@@ -1,16 +1,24 @@
 """Unilateral contact: the tissue pushes, never pulls; a free surface recovers on its own."""
 
-import numpy as np
-import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
-from tissue_sim_ros.core import Stepper, compile_model, default_parameters, parameter_set_named, preset, simulate
+from tissue_sim_ros.core import (
+    compile_model,
+    default_parameters,
+    parameter_set_named,
+    preset,
+    simulate,
+    Stepper,
+)
 from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.reference import reference_parallel
 
-NONLIN = parameter_set_named("takacs-nonlinear")
-WN = preset("wiechert-nonlinear")
+
+NONLIN = parameter_set_named('takacs-nonlinear')
+WN = preset('wiechert-nonlinear')
 
 
 def test_load_hold_fast_retract_recontact_against_reference():
@@ -45,10 +53,14 @@ def test_load_hold_fast_retract_recontact_against_reference():
 
 
 def test_slow_retract_keeps_contact():
-    proto = P.Protocol("slow", 30.0, np.array([0.0, 1.0, 30.0]), np.array([0.0, 3e-3, 0.0]))
+    proto = P.Protocol('slow', 30.0, np.array([0.0, 1.0, 30.0]), np.array([0.0, 3e-3, 0.0]))
     t, depth = proto.sample(100.0)
-    res = simulate(preset("kelvin-voigt"), default_parameters(preset("kelvin-voigt")).with_values({"b0": 1.0}),
-                   t, depth)
+    res = simulate(
+        preset('kelvin-voigt'),
+        default_parameters(preset('kelvin-voigt')).with_values({'b0': 1.0}),
+        t,
+        depth,
+    )
     # k x + b v >= 0 holds while x > b |v| / k (~5 um here): contact until then, free after
     v = 3e-3 / 29.0
     assert np.all(res.in_contact[1:][depth[1:] > 1.0 * v / 20.0 * 1.01])
@@ -57,8 +69,8 @@ def test_slow_retract_keeps_contact():
 
 def test_kelvin_voigt_free_surface_recovers_exponentially():
     """Retracting faster than k/b: the KV surface creeps back as x0(t) = x0(t1) exp(-k t / b)."""
-    params = default_parameters(preset("kelvin-voigt")).with_values({"k0": 20.0, "b0": 10.0})
-    st = Stepper(preset("kelvin-voigt"), params)
+    params = default_parameters(preset('kelvin-voigt')).with_values({'k0': 20.0, 'b0': 10.0})
+    st = Stepper(preset('kelvin-voigt'), params)
     for d in np.linspace(1e-5, 2e-3, 200):
         st.step(d)
     for _ in range(2):  # jump away: two steps to leave
@@ -72,7 +84,7 @@ def test_kelvin_voigt_free_surface_recovers_exponentially():
 
 def test_maxwell_surface_stays_where_it_was_left():
     """Maxwell has no restoring spring to ground: after release the dent is permanent (creep)."""
-    st = Stepper(preset("maxwell"), default_parameters(preset("maxwell")))
+    st = Stepper(preset('maxwell'), default_parameters(preset('maxwell')))
     for d in np.linspace(0, 2e-3, 1000):
         st.step(d)
     for _ in range(100):
@@ -87,11 +99,16 @@ def test_maxwell_surface_stays_where_it_was_left():
 depths = st.lists(st.floats(-3e-3, 6e-3, allow_nan=False), min_size=2, max_size=40)
 
 
-@given(knots=depths, dt=st.floats(1e-3, 0.5), name=st.sampled_from(["wiechert-nonlinear", "sls", "kelvin-voigt",
-                                                                       "maxwell-kelvin", "generalized-maxwell"]))
+@given(
+    knots=depths,
+    dt=st.floats(1e-3, 0.5),
+    name=st.sampled_from(
+        ['wiechert-nonlinear', 'sls', 'kelvin-voigt', 'maxwell-kelvin', 'generalized-maxwell']
+    ),
+)
 def test_force_is_finite_nonnegative_and_zero_off_contact(knots, dt, name):
     model = preset(name)
-    params = NONLIN if name == "wiechert-nonlinear" else default_parameters(model)
+    params = NONLIN if name == 'wiechert-nonlinear' else default_parameters(model)
     t = np.arange(len(knots)) * dt
     res = simulate(model, params, t, np.array(knots))
     assert np.all(np.isfinite(res.force_N))

@@ -1,135 +1,230 @@
-"""Diagnosis on data with hidden effects: each effect is found first and brings the error
+"""Diagnosis on data with hidden effects.
+
+Diagnosis on data with hidden effects: each effect is found first and brings the error
 to the noise; clean data gets no recommendation; two effects are found in turn; real
-phantom data shows the convex failure of the linear model."""
+phantom data shows the convex failure of the linear model.
+"""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tissue_sim_ros.core.identification.diagnosis import diagnose, diagnose_iteratively, estimate_noise
+from tissue_sim_ros.core.identification.diagnosis import (
+    diagnose,
+    diagnose_iteratively,
+    estimate_noise,
+)
 from tissue_sim_ros.core.identification.effects import EFFECT_IDS, EFFECTS, ModelSpec
-from tissue_sim_ros.core.identification.synth import TRUE_EFFECT_VALUES, seed_experiment_protocols, synthesize, true_parameters
+from tissue_sim_ros.core.identification.synth import (
+    seed_experiment_protocols,
+    synthesize,
+    TRUE_EFFECT_VALUES,
+    true_parameters,
+)
 
-PHANTOM = Path(__file__).resolve().parents[2] / "tissue_sim_ros" / "data" / "phantom"
+
+PHANTOM = Path(__file__).resolve().parents[2] / 'tissue_sim_ros' / 'data' / 'phantom'
 
 # Varied cases: noise, protocol depth and the size of the hidden effect differ per effect.
-CASES = {eid: (noise, depth, scale) for eid, noise, depth, scale in zip(
-    EFFECT_IDS, [0.003, 0.005, 0.004, 0.006, 0.003, 0.004, 0.005, 0.003, 0.004],
-    [1.0, 0.9, 1.1, 1.0, 0.95, 1.05, 1.0, 0.9, 1.1], [1.0, 1.2, 0.8, 1.1, 0.9, 1.2, 0.8, 1.1, 0.9])}
+CASES = {
+    eid: (noise, depth, scale)
+    for eid, noise, depth, scale in zip(
+        EFFECT_IDS,
+        [0.003, 0.005, 0.004, 0.006, 0.003, 0.004, 0.005, 0.003, 0.004],
+        [1.0, 0.9, 1.1, 1.0, 0.95, 1.05, 1.0, 0.9, 1.1],
+        [1.0, 1.2, 0.8, 1.1, 0.9, 1.2, 0.8, 1.1, 0.9],
+    )
+}
 
 
 def _base_for(effect):
-    return ModelSpec("maxwell" if effect == "residual_stress" else "wiechert-linear")
+    return ModelSpec('maxwell' if effect == 'residual_stress' else 'wiechert-linear')
 
 
-@pytest.mark.parametrize("effect", EFFECT_IDS)
+@pytest.mark.parametrize('effect', EFFECT_IDS)
 def test_hidden_effect_is_recommended_first_and_closes_the_gap(effect):
     noise, depth_scale, scale = CASES[effect]
     base = _base_for(effect)
     truth_spec = base.plus(effect)
-    sizes = {k: scale for k in TRUE_EFFECT_VALUES[effect] if k not in ("kappa3",)}
-    truth = true_parameters(truth_spec, scale={k: v for k, v in sizes.items()
-                                               if k in truth_spec.build().parameter_names})
-    data, _ = synthesize(truth_spec, noise_N=noise, seed=EFFECT_IDS.index(effect), params=truth,
-                         protocols=seed_experiment_protocols(depth_scale))
+    sizes = {k: scale for k in TRUE_EFFECT_VALUES[effect] if k not in ('kappa3',)}
+    truth = true_parameters(
+        truth_spec,
+        scale={k: v for k, v in sizes.items() if k in truth_spec.build().parameter_names},
+    )
+    data, _ = synthesize(
+        truth_spec,
+        noise_N=noise,
+        seed=EFFECT_IDS.index(effect),
+        params=truth,
+        protocols=seed_experiment_protocols(depth_scale),
+    )
     d = diagnose(base, data, starts=2)
     assert d.noise_N == pytest.approx(noise, rel=0.15)
     assert d.recommended == effect, d.explanation
-    assert d.candidates[0]["effect"] == effect
-    assert d.candidates[0]["rmse_N"] <= 1.3 * noise
+    assert d.candidates[0]['effect'] == effect
+    assert d.candidates[0]['rmse_N'] <= 1.3 * noise
     assert effect in d.explanation and EFFECTS[effect].title in d.explanation
 
 
-@pytest.mark.parametrize("base_name,noise,seed", [("wiechert-linear", 0.004, 21), ("wiechert-nonlinear", 0.008, 22)])
+@pytest.mark.parametrize(
+    'base_name,noise,seed', [('wiechert-linear', 0.004, 21), ('wiechert-nonlinear', 0.008, 22)]
+)
 def test_clean_data_gets_no_recommendation(base_name, noise, seed):
     base = ModelSpec(base_name)
     data, _ = synthesize(base, noise_N=noise, seed=seed)
     d = diagnose(base, data, starts=2)
     assert d.recommended is None, d.explanation
-    assert "consistent with noise" in d.explanation
+    assert 'consistent with noise' in d.explanation
     assert d.baseline.rmse_N <= 1.1 * noise
 
 
 def test_two_hidden_effects_are_found_one_after_the_other():
-    base = ModelSpec("wiechert-linear")
-    data, _ = synthesize(base.plus("progressive_stiffness").plus("sensor_lag"), noise_N=0.004, seed=8)
+    base = ModelSpec('wiechert-linear')
+    data, _ = synthesize(
+        base.plus('progressive_stiffness').plus('sensor_lag'), noise_N=0.004, seed=8
+    )
     rounds = diagnose_iteratively(base, data, starts=2)
     found = [r.recommended for r in rounds]
-    assert found[:2] in (["progressive_stiffness", "sensor_lag"], ["sensor_lag", "progressive_stiffness"])
+    assert found[:2] in (
+        ['progressive_stiffness', 'sensor_lag'],
+        ['sensor_lag', 'progressive_stiffness'],
+    )
     assert found[-1] is None
     rmse = [r.baseline.rmse_N for r in rounds]
     assert rmse[0] > rmse[1] > rmse[2] and rmse[2] <= 1.3 * 0.004
 
 
 def test_noise_estimate_ignores_smooth_signal():
-    base = ModelSpec("wiechert-linear")
+    base = ModelSpec('wiechert-linear')
     for noise in (0.001, 0.01):
-        data, _ = synthesize(base.plus("progressive_stiffness"), noise_N=noise, seed=3)
+        data, _ = synthesize(base.plus('progressive_stiffness'), noise_N=noise, seed=3)
         assert estimate_noise(data) == pytest.approx(noise, rel=0.1)
 
 
 def test_phantom_linear_model_fails_with_convex_residual_and_the_fix_cuts_the_error():
     from tissue_sim_ros.core.io.phantom import read_phantom_folder
 
-    data = read_phantom_folder(PHANTOM / "EF30_0T", every=4)[:2]
-    d = diagnose(ModelSpec("wiechert-linear"), data, starts=2)
+    data = read_phantom_folder(PHANTOM / 'EF30_0T', every=4)[:2]
+    d = diagnose(ModelSpec('wiechert-linear'), data, starts=2)
     # convex: residual vs depth curves upward (model too stiff mid-range, too soft at depth)
     for e, r in zip(data, d.baseline.residuals):
         curvature = np.polyfit(e.depth_m / e.depth_m.max(), r, 2)[0]
         assert curvature > 0.0
     assert d.recommended is not None
     best = d.candidates[0]
-    factor = d.baseline.rmse_N / best["rmse_N"]
-    print(f"\nphantom EF30_0T: wiechert-linear RMSE {d.baseline.rmse_N:.2f} N -> +{best['effect']} "
-          f"{best['rmse_N']:.2f} N (factor {factor:.1f})")
+    factor = d.baseline.rmse_N / best['rmse_N']
+    print(
+        f'\nphantom EF30_0T: wiechert-linear RMSE {d.baseline.rmse_N:.2f} N -> +{best["effect"]} '
+        f'{best["rmse_N"]:.2f} N (factor {factor:.1f})'
+    )
     assert factor > 3.0
 
 
 def test_cli_contract(tmp_path):
-    csv = tmp_path / "d.csv"
-    cli = [sys.executable, "-m", "tissue_sim_ros.cli"]
-    r = subprocess.run(cli + ["synth", "--model", "wiechert-linear", "--hidden-effect", "force_bias", "--noise",
-                              "0.004", "--out", str(csv)], capture_output=True, text=True, timeout=300)
+    csv = tmp_path / 'd.csv'
+    cli = [sys.executable, '-m', 'tissue_sim_ros.cli']
+    r = subprocess.run(
+        cli
+        + [
+            'synth',
+            '--model',
+            'wiechert-linear',
+            '--hidden-effect',
+            'force_bias',
+            '--noise',
+            '0.004',
+            '--out',
+            str(csv),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
-    assert csv.read_text().splitlines()[0] == "specimen,experiment,time_s,depth_m,force_N"
-    out = tmp_path / "fit.json"
-    r = subprocess.run(cli + ["fit", str(csv), "--model", "wiechert-linear", "--add", "force_bias", "--json",
-                              str(out), "--quiet", "--starts", "1"], capture_output=True, text=True, timeout=300)
+    assert csv.read_text().splitlines()[0] == 'specimen,experiment,time_s,depth_m,force_N'
+    out = tmp_path / 'fit.json'
+    r = subprocess.run(
+        cli
+        + [
+            'fit',
+            str(csv),
+            '--model',
+            'wiechert-linear',
+            '--add',
+            'force_bias',
+            '--json',
+            str(out),
+            '--quiet',
+            '--starts',
+            '1',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
-    assert {"rmse_N", "per_experiment", "params"} <= set(doc) and "bias" in doc["params"]
-    assert doc["rmse_N"] < 0.0052
-    out = tmp_path / "diag.json"
-    r = subprocess.run(cli + ["diagnose", str(csv), "--model", "wiechert-linear", "--json", str(out), "--report",
-                              str(tmp_path / "rep"), "--starts", "2"], capture_output=True, text=True, timeout=600)
+    assert {'rmse_N', 'per_experiment', 'params'} <= set(doc) and 'bias' in doc['params']
+    assert doc['rmse_N'] < 0.0052
+    out = tmp_path / 'diag.json'
+    r = subprocess.run(
+        cli
+        + [
+            'diagnose',
+            str(csv),
+            '--model',
+            'wiechert-linear',
+            '--json',
+            str(out),
+            '--report',
+            str(tmp_path / 'rep'),
+            '--starts',
+            '2',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
-    assert {"baseline", "noise_N", "failures", "candidates", "recommended"} <= set(doc)
-    assert "rmse_N" in doc["baseline"] and doc["recommended"] == "force_bias"
-    assert {"effect", "rmse_N", "cv_rmse_N", "delta_bic"} <= set(doc["candidates"][0])
-    assert (tmp_path / "rep" / "index.html").is_file() and (tmp_path / "rep" / "round0_fit.png").is_file()
-    assert "fitting wiechert-linear" in r.stdout  # progress shown unless --quiet
+    assert {'baseline', 'noise_N', 'failures', 'candidates', 'recommended'} <= set(doc)
+    assert 'rmse_N' in doc['baseline'] and doc['recommended'] == 'force_bias'
+    assert {'effect', 'rmse_N', 'cv_rmse_N', 'delta_bic'} <= set(doc['candidates'][0])
+    assert (tmp_path / 'rep' / 'index.html').is_file() and (
+        tmp_path / 'rep' / 'round0_fit.png'
+    ).is_file()
+    assert 'fitting wiechert-linear' in r.stdout  # progress shown unless --quiet
 
 
 def _candidate(cv_rmse_N):
-    return {"effect": "contact_offset", "rmse_N": 0.0044, "cv_rmse_N": cv_rmse_N, "delta_bic": -4854.2,
-            "systematic_removed": 0.94, "regions_cleared": 12, "regions_cleared_where": ["a loading"]}
+    return {
+        'effect': 'contact_offset',
+        'rmse_N': 0.0044,
+        'cv_rmse_N': cv_rmse_N,
+        'delta_bic': -4854.2,
+        'systematic_removed': 0.94,
+        'regions_cleared': 12,
+        'regions_cleared_where': ['a loading'],
+    }
 
 
 def test_held_out_gate_refuses_strong_evidence_that_predicts_left_out_data_worse():
-    """The gate on its own: a candidate with a huge dBIC but a worse held-out error is not
-    recommended, and the verdict says which check failed (no "not significant" beside dBIC -4854)."""
+    """The held-out gate refuses strong dBIC evidence that predicts left-out data worse.
+
+    The gate on its own: a candidate with a huge dBIC but a worse held-out error is not
+    recommended, and the verdict says which check failed (no "not significant" beside dBIC -4854).
+    """
     from types import SimpleNamespace
 
     from tissue_sim_ros.core.identification.diagnosis import _recommend
 
-    base, spec, failures = SimpleNamespace(rmse_N=0.031), ModelSpec("wiechert-linear"), [{}] * 12
+    base, spec, failures = SimpleNamespace(rmse_N=0.031), ModelSpec('wiechert-linear'), [{}] * 12
     recommended, why = _recommend(spec, base, 0.0041, failures, [_candidate(0.035)], 0.020)
     assert recommended is None
-    assert "held-out" in why and "-4854.2" in why and "significantly" not in why
+    assert 'held-out' in why and '-4854.2' in why and 'significantly' not in why
     recommended, why = _recommend(spec, base, 0.0041, failures, [_candidate(0.010)], 0.020)
-    assert recommended == "contact_offset" and "held-out prediction error 0.01 N vs 0.02 N" in why
+    assert recommended == 'contact_offset' and 'held-out prediction error 0.01 N vs 0.02 N' in why

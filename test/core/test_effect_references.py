@@ -14,28 +14,39 @@ from scipy.integrate import solve_ivp
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
 from tissue_sim_ros.core.io.experiment import Experiment
 
+
 TAU_S = 0.2
-VALUES = {"k0": 500.0, "b0": 1.0}
+VALUES = {'k0': 500.0, 'b0': 1.0}
 
 
 def _ramp_hold():
     t = np.linspace(0.0, 2.0, 2001)
     depth = np.where(t < 0.01, t / 0.01 * 1e-3, 1e-3)  # 1 mm in 10 ms, then held
-    return Experiment("s", "ramp-hold", 0, t, depth, np.zeros_like(t))
+    return Experiment('s', 'ramp-hold', 0, t, depth, np.zeros_like(t))
 
 
 def _force(effects, values, experiments):
-    built = ModelSpec("kelvin-voigt", effects).build()
+    built = ModelSpec('kelvin-voigt', effects).build()
     return built.simulate(parameters_for(built, values), experiments, 1e-3)
 
 
 def test_sensor_lag_is_the_first_order_ode_it_states():
-    """tau dy/dt = F - y: against solve_ivp, and the step response 1 - exp(-t/tau) during the hold."""
+    """Tau dy/dt = F - y.
+
+    Against solve_ivp, and the step response 1 - exp(-t/tau) during the hold.
+    """
     ex = _ramp_hold()
     (f_true,) = _force((), VALUES, [ex])
-    (f_lag,) = _force(("sensor_lag",), dict(VALUES, tau_sensor=TAU_S), [ex])
-    ref = solve_ivp(lambda s, y: (np.interp(s, ex.time_s, f_true) - y) / TAU_S, (0.0, 2.0), [f_true[0]],
-                    t_eval=ex.time_s, rtol=1e-10, atol=1e-12, max_step=1e-3)
+    (f_lag,) = _force(('sensor_lag',), dict(VALUES, tau_sensor=TAU_S), [ex])
+    ref = solve_ivp(
+        lambda s, y: (np.interp(s, ex.time_s, f_true) - y) / TAU_S,
+        (0.0, 2.0),
+        [f_true[0]],
+        t_eval=ex.time_s,
+        rtol=1e-10,
+        atol=1e-12,
+        max_step=1e-3,
+    )
     assert np.max(np.abs(f_lag - ref.y[0])) < 1e-6 * f_true.max()
     hold = ex.time_s >= 0.011  # from the first sample after the damper force has gone: F constant
     t1 = ex.time_s[hold][0]
@@ -49,26 +60,29 @@ def test_sensor_lag_is_the_first_order_ode_it_states():
 def test_force_bias_adds_a_constant_also_out_of_contact():
     ex = _ramp_hold()
     (f0,) = _force((), VALUES, [ex])
-    (fb,) = _force(("force_bias",), dict(VALUES, bias=0.07), [ex])
+    (fb,) = _force(('force_bias',), dict(VALUES, bias=0.07), [ex])
     assert fb - f0 == pytest.approx(np.full_like(f0, 0.07), abs=1e-12)
 
 
 def test_contact_offset_shifts_the_depth_where_contact_starts():
     """offset: contact starts at depth = offset, i.e. the model sees depth - offset."""
     ex = _ramp_hold()
-    shifted = Experiment("s", "shifted", 0, ex.time_s, ex.depth_m - 0.3e-3, ex.force_N)
+    shifted = Experiment('s', 'shifted', 0, ex.time_s, ex.depth_m - 0.3e-3, ex.force_N)
     (f_ref,) = _force((), VALUES, [shifted])
-    (f_off,) = _force(("contact_offset",), dict(VALUES, offset=0.3e-3), [ex])
+    (f_off,) = _force(('contact_offset',), dict(VALUES, offset=0.3e-3), [ex])
     assert f_off == pytest.approx(f_ref, abs=1e-12)
     assert np.all(f_off[ex.depth_m <= 0.3e-3] == 0.0)
 
 
 def test_damage_softening_scales_each_later_loading_by_its_stated_factor():
-    """Stiffness lost per earlier loading of the same specimen: in loading n every stiffness
-    is (1 - damage)^n of the first's; dampers keep theirs."""
+    """Damage softening scales every stiffness of loading n by (1 - damage)^n.
+
+    Stiffness lost per earlier loading of the same specimen: in loading n every stiffness
+    is (1 - damage)^n of the first's; dampers keep theirs.
+    """
     ex = _ramp_hold()
-    loadings = [Experiment("s", f"l{n}", n, ex.time_s, ex.depth_m, ex.force_N) for n in range(3)]
-    out = _force(("damage_softening",), dict(VALUES, damage=0.2), loadings)
+    loadings = [Experiment('s', f'l{n}', n, ex.time_s, ex.depth_m, ex.force_N) for n in range(3)]
+    out = _force(('damage_softening',), dict(VALUES, damage=0.2), loadings)
     for n, f in enumerate(out):
-        (softer,) = _force((), dict(VALUES, k0=VALUES["k0"] * 0.8**n), [ex])
+        (softer,) = _force((), dict(VALUES, k0=VALUES['k0'] * 0.8**n), [ex])
         assert f == pytest.approx(softer, rel=1e-12, abs=1e-15)

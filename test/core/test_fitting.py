@@ -1,17 +1,24 @@
-"""Fitting: recovers known parameters, reports uncertainty, flags what the data cannot determine."""
+"""Fitting: recovers known parameters.
+
+Reports uncertainty, flags what the data cannot determine.
+"""
 
 import numpy as np
 import pytest
 
-from tissue_sim_ros.core.io.data import DataError, read_measurements_csv, write_measurements_csv
 from tissue_sim_ros.core.identification.effects import ModelSpec
-from tissue_sim_ros.core.identification.fitting import contribution_flags, element_contributions, fit
-from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+from tissue_sim_ros.core.identification.fitting import (
+    contribution_flags,
+    element_contributions,
+    fit,
+)
 from tissue_sim_ros.core.identification.synth import synthesize
+from tissue_sim_ros.core.io.data import DataError, read_measurements_csv, write_measurements_csv
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 
 
 def test_fit_recovers_truth_with_standard_errors():
-    spec = ModelSpec("sls")
+    spec = ModelSpec('sls')
     data, truth = synthesize(spec, noise_N=0.002, seed=4)
     res = fit(spec, data, starts=2)
     assert res.rmse_N == pytest.approx(0.002, rel=0.1)
@@ -22,56 +29,72 @@ def test_fit_recovers_truth_with_standard_errors():
 
 
 def test_rmse_sum_cost_works_too():
-    spec = ModelSpec("sls")
+    spec = ModelSpec('sls')
     data, truth = synthesize(spec, noise_N=0.002, seed=5)
-    res = fit(spec, data, starts=1, cost="rmse_sum")
+    res = fit(spec, data, starts=1, cost='rmse_sum')
     assert res.rmse_N < 0.003
 
 
 def test_seed_table_10_1_second_branch_is_flagged():
     """Table 10.1 (nonlinear): the k2 branch carries < 1 % of the force on the seed protocols."""
-    spec = ModelSpec("wiechert-nonlinear")
-    data, _ = synthesize(spec, noise_N=0.001, seed=1, params=parameter_set_named("takacs-nonlinear"))
-    share = element_contributions(spec, parameter_set_named("takacs-nonlinear"), data)
-    assert share["k2"] < 0.01 < share["k1"]
+    spec = ModelSpec('wiechert-nonlinear')
+    data, _ = synthesize(
+        spec, noise_N=0.001, seed=1, params=parameter_set_named('takacs-nonlinear')
+    )
+    share = element_contributions(spec, parameter_set_named('takacs-nonlinear'), data)
+    assert share['k2'] < 0.01 < share['k1']
     flags = contribution_flags(share)
-    assert any(f.startswith("k2:") for f in flags) and not any(f.startswith("k1:") for f in flags)
+    assert any(f.startswith('k2:') for f in flags) and not any(f.startswith('k1:') for f in flags)
 
 
 def test_measurement_csv_roundtrip_and_errors(tmp_path):
-    data, _ = synthesize(ModelSpec("sls"), noise_N=0.001, seed=2)
-    p = tmp_path / "m.csv"
+    data, _ = synthesize(ModelSpec('sls'), noise_N=0.001, seed=2)
+    p = tmp_path / 'm.csv'
     write_measurements_csv(p, data)
     back = read_measurements_csv(p)
     assert [e.name for e in back] == [e.name for e in data]
     assert [e.index_in_specimen for e in back] == [0, 1, 2, 3]
     np.testing.assert_allclose(back[2].force_N, data[2].force_N)
-    p.write_text("specimen,experiment,time_s,depth_m,force_N\nA,1,0,0,0\nA,1,0.1,0,0\nA,1,0.05,0,0\n")
-    with pytest.raises(DataError, match=r"m.csv:4: time 0.05 s does not increase within experiment '1'"):
+    p.write_text(
+        'specimen,experiment,time_s,depth_m,force_N\nA,1,0,0,0\nA,1,0.1,0,0\nA,1,0.05,0,0\n'
+    )
+    with pytest.raises(
+        DataError, match=r"m.csv:4: time 0.05 s does not increase within experiment '1'"
+    ):
         read_measurements_csv(p)
-    p.write_text("time_ms,depth_mm,force_mN\n0,0,0\n10,0.1,5\n20,0.2,9\n")
+    p.write_text('time_ms,depth_mm,force_mN\n0,0,0\n10,0.1,5\n20,0.2,9\n')
     e = read_measurements_csv(p)[0]
     assert e.force_N[-1] == pytest.approx(0.009) and e.depth_m[-1] == pytest.approx(2e-4)
 
 
 def test_unreliable_covariance_falls_back_to_bootstrap():
     """A branch the data cannot see: the covariance is flagged and the bootstrap gives errors."""
-    spec = ModelSpec("wiechert-nonlinear")
-    data, _ = synthesize(ModelSpec("wiechert-nonlinear"), noise_N=0.001, seed=1,
-                         params=parameter_set_named("takacs-nonlinear"))
-    res = fit(spec, data[:2], starts=1, init=parameter_set_named("takacs-nonlinear").values(), bootstrap=6)
+    spec = ModelSpec('wiechert-nonlinear')
+    data, _ = synthesize(
+        ModelSpec('wiechert-nonlinear'),
+        noise_N=0.001,
+        seed=1,
+        params=parameter_set_named('takacs-nonlinear'),
+    )
+    res = fit(
+        spec,
+        data[:2],
+        starts=1,
+        init=parameter_set_named('takacs-nonlinear').values(),
+        bootstrap=6,
+    )
     if res.correlation is None:
-        assert any("bootstrap" in f for f in res.flags)
+        assert any('bootstrap' in f for f in res.flags)
         assert all(np.isfinite(v) for v in res.std_error.values())
     else:  # covariance usable: then the weak branch must show a huge relative error instead
-        assert any(f.startswith(("k2", "kappa2", "b2")) for f in res.flags), res.flags
+        assert any(f.startswith(('k2', 'kappa2', 'b2')) for f in res.flags), res.flags
 
 
 def test_model_spec_from_yaml(tmp_path):
-    p = tmp_path / "m.yaml"
-    p.write_text("model: wiechert-linear\neffects:\n  - progressive_stiffness\n  - sensor_lag\n")
+    p = tmp_path / 'm.yaml'
+    p.write_text('model: wiechert-linear\neffects:\n  - progressive_stiffness\n  - sensor_lag\n')
     spec = ModelSpec.from_yaml(p)
-    assert spec.effects == ("progressive_stiffness", "sensor_lag")
-    p.write_text("model: wiechert-linear\neffects: [warp_drive]\n")
-    with pytest.raises(KeyError, match="unknown effect"):
+    assert spec.effects == ('progressive_stiffness', 'sensor_lag')
+    p.write_text('model: wiechert-linear\neffects: [warp_drive]\n')
+    with pytest.raises(KeyError, match='unknown effect'):
         ModelSpec.from_yaml(p)

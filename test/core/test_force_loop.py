@@ -2,17 +2,20 @@
 
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from tissue_sim_ros.core import Stepper, parameter_set_named, preset, simulate
+from tissue_sim_ros.core import parameter_set_named, preset, simulate, Stepper
 from tissue_sim_ros.core.runtime.force_loop import ForceLoop, SurfacePlane
 
-NONLIN = parameter_set_named("takacs-nonlinear")
+
+NONLIN = parameter_set_named('takacs-nonlinear')
 
 
 def make_loop(**kw):
-    return ForceLoop(Stepper(preset("wiechert-nonlinear"), NONLIN, 1e-3), 1e-3, **kw)
+    return ForceLoop(Stepper(preset('wiechert-nonlinear'), NONLIN, 1e-3), 1e-3, **kw)
 
 
 def test_surface_plane_depth():
@@ -22,10 +25,10 @@ def test_surface_plane_depth():
     tilted = SurfacePlane((0, 0, 0), (1, 0, 1))
     assert tilted.depth_m((-1e-3, 0, -1e-3)) == pytest.approx(math.sqrt(2) * 1e-3)
     assert tilted.depth_rate((0.0, 0.0, -1.0)) == pytest.approx(1 / math.sqrt(2))
-    with pytest.raises(ValueError, match="normal"):
+    with pytest.raises(ValueError, match='normal'):
         SurfacePlane((0, 0, 0), (0, 0, 0))
-    with pytest.raises(ValueError, match="point_m"):
-        SurfacePlane((0, float("nan"), 0))
+    with pytest.raises(ValueError, match='point_m'):
+        SurfacePlane((0, float('nan'), 0))
 
 
 def test_loop_with_pose_every_step_equals_simulate():
@@ -37,7 +40,7 @@ def test_loop_with_pose_every_step_equals_simulate():
     for k in range(1, t.size):
         loop.on_pose(t[k], (0.0, 0.0, -depth[k]))
         forces.append(loop.tick(t[k]).force_N)
-    ref = simulate(preset("wiechert-nonlinear"), NONLIN, t, depth).force_N[1:]
+    ref = simulate(preset('wiechert-nonlinear'), NONLIN, t, depth).force_N[1:]
     np.testing.assert_allclose(forces, ref, rtol=1e-9, atol=1e-12)
 
 
@@ -52,7 +55,9 @@ def test_late_tick_catches_up_without_drift():
     assert r.steps == 1 and loop.model_time_s == pytest.approx(0.011)
     assert loop.lag_s(0.0111) == pytest.approx(1e-4)
     hist = loop.late_tick_histogram()
-    assert hist["1"] == 1 and hist["6-10"] == 1 and sum(hist.values()) == 2  # the early tick ran nothing
+    assert (
+        hist['1'] == 1 and hist['6-10'] == 1 and sum(hist.values()) == 2
+    )  # the early tick ran nothing
 
 
 def test_late_tick_histogram_bins_every_tick_once():
@@ -63,7 +68,18 @@ def test_late_tick_histogram_bins_every_tick_once():
         now += d * 1e-3
         assert loop.tick(now + 1e-7).steps == d
     hist = loop.late_tick_histogram()
-    assert list(hist) == ["1", "2", "3", "4-5", "6-10", "11-20", "21-50", "51-100", "101-1000", ">1000"]
+    assert list(hist) == [
+        '1',
+        '2',
+        '3',
+        '4-5',
+        '6-10',
+        '11-20',
+        '21-50',
+        '51-100',
+        '101-1000',
+        '>1000',
+    ]
     assert list(hist.values()) == [1, 1, 1, 2, 2, 1, 0, 1, 2, 2]
 
 
@@ -94,8 +110,8 @@ def test_output_limits():
         loop.on_pose(k * 1e-3, (0, 0, -min(k * 1e-5, 6e-3)))
         forces.append(loop.tick(k * 1e-3).force_N)
     assert max(forces) == 0.3 and min(forces) >= 0.0
-    assert loop.limit(float("nan")) == 0.0 and loop.limit(-1.0) == 0.0
-    assert loop.limit(float("inf")) == 0.3
+    assert loop.limit(float('nan')) == 0.0 and loop.limit(-1.0) == 0.0
+    assert loop.limit(float('inf')) == 0.3
 
 
 def test_reset():
@@ -107,17 +123,16 @@ def test_reset():
     assert loop.force_N > 0
     loop.reset()
     assert loop.force_N == 0.0
-    fresh = Stepper(preset("wiechert-nonlinear"), NONLIN, 1e-3)
+    fresh = Stepper(preset('wiechert-nonlinear'), NONLIN, 1e-3)
     np.testing.assert_array_equal(loop.engine.state(), fresh.state())
 
 
 # ----------------------------------------------------------------------------- safety
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 
 def safe_loop(**kw):
-    opts = dict(max_force_n=2.0, input_timeout_s=0.1, fade_s=0.5, max_rate_n_per_s=500.0, max_jump_m=0.01)
+    opts = {'max_force_n': 2.0, 'input_timeout_s': 0.1, 'fade_s': 0.5, 'max_rate_n_per_s': 500.0,
+            'max_jump_m': 0.01}
     opts.update(kw)
     return make_loop(**opts)
 
@@ -137,24 +152,31 @@ def test_input_loss_fades_out_without_a_step_and_back_in():
         t = k * 1e-3
         out.append(loop.tick(t).force_N)
     out = np.array(out)
-    assert np.all(out[:95] > 0.95 * pressed * 0.99)          # within the 100 ms timeout: unchanged
-    assert np.max(np.abs(np.diff(out))) <= 1.2 * pressed * 1e-3 / 0.5  # a ramp (plus relaxation), never a step
-    assert out[-1] == 0.0 and loop.gain == 0.0               # faded out after timeout + fade
+    assert np.all(out[:95] > 0.95 * pressed * 0.99)  # within the 100 ms timeout: unchanged
+    assert (
+        np.max(np.abs(np.diff(out))) <= 1.2 * pressed * 1e-3 / 0.5
+    )  # a ramp (plus relaxation), never a step
+    assert out[-1] == 0.0 and loop.gain == 0.0  # faded out after timeout + fade
     back = []
     for k in range(2400, 3200):  # input returns
         t = k * 1e-3
         loop.on_pose(t, (0, 0, -3e-3), t)
         back.append(loop.tick(t).force_N)
-    assert np.max(np.diff(back)) <= 0.5 + 1e-9 and back[-1] > 0.9 * back[-2] > 0 and loop.gain == 1.0
+    assert (
+        np.max(np.diff(back)) <= 0.5 + 1e-9 and back[-1] > 0.9 * back[-2] > 0 and loop.gain == 1.0
+    )
 
 
-@pytest.mark.parametrize("stamp,pos,reason", [
-    (float("nan"), (0, 0, -1e-3), "non-finite value"),
-    (0.5, (0, 0, float("inf")), "non-finite value"),
-    (0.0005, (0, 0, -1e-3), "stamp older than the previous pose"),
-    (5.0, (0, 0, -1e-3), "stamp in the future"),
-    (0.0015, (0, 0, -0.5), "jump larger than max_jump_m"),
-])
+@pytest.mark.parametrize(
+    'stamp,pos,reason',
+    [
+        (float('nan'), (0, 0, -1e-3), 'non-finite value'),
+        (0.5, (0, 0, float('inf')), 'non-finite value'),
+        (0.0005, (0, 0, -1e-3), 'stamp older than the previous pose'),
+        (5.0, (0, 0, -1e-3), 'stamp in the future'),
+        (0.0015, (0, 0, -0.5), 'jump larger than max_jump_m'),
+    ],
+)
 def test_bad_poses_are_rejected_and_state_kept(stamp, pos, reason):
     loop = safe_loop()
     loop.start(0.0)
@@ -168,15 +190,32 @@ def test_bad_poses_are_rejected_and_state_kept(stamp, pos, reason):
 
 
 @settings(max_examples=30, deadline=None)
-@given(depths=st.lists(st.floats(-0.02, 0.02, allow_nan=False), min_size=1, max_size=60),
-       gaps=st.lists(st.floats(0.0, 0.05), min_size=1, max_size=60),
-       max_force=st.floats(0.01, 10.0), rate=st.floats(1.0, 1e4), k0=st.floats(0.1, 1e3),
-       kappa0=st.floats(0.0, 5e3), drop=st.lists(st.booleans(), min_size=1, max_size=60))
-def test_output_invariants_for_arbitrary_input_and_timing(depths, gaps, max_force, rate, k0, kappa0, drop):
-    """Finite, >= 0, <= max_force_n, change per tick <= rate limit x step, whatever the trajectory, timing and parameters."""
-    params = NONLIN.with_values({"k0": k0, "kappa0": kappa0})
-    loop = ForceLoop(Stepper(preset("wiechert-nonlinear"), params, 1e-3), 1e-3, max_force_n=max_force,
-                     input_timeout_s=0.1, fade_s=0.2, max_rate_n_per_s=rate, max_jump_m=0.05)
+@given(
+    depths=st.lists(st.floats(-0.02, 0.02, allow_nan=False), min_size=1, max_size=60),
+    gaps=st.lists(st.floats(0.0, 0.05), min_size=1, max_size=60),
+    max_force=st.floats(0.01, 10.0),
+    rate=st.floats(1.0, 1e4),
+    k0=st.floats(0.1, 1e3),
+    kappa0=st.floats(0.0, 5e3),
+    drop=st.lists(st.booleans(), min_size=1, max_size=60),
+)
+def test_output_invariants_for_arbitrary_input_and_timing(
+    depths, gaps, max_force, rate, k0, kappa0, drop
+):
+    """Output invariants for any trajectory, timing and parameters.
+
+    Finite, >= 0, <= max_force_n, and a change per tick <= rate limit x step.
+    """
+    params = NONLIN.with_values({'k0': k0, 'kappa0': kappa0})
+    loop = ForceLoop(
+        Stepper(preset('wiechert-nonlinear'), params, 1e-3),
+        1e-3,
+        max_force_n=max_force,
+        input_timeout_s=0.1,
+        fade_s=0.2,
+        max_rate_n_per_s=rate,
+        max_jump_m=0.05,
+    )
     loop.start(0.0)
     t, prev = 0.0, 0.0
     for i, d in enumerate(depths):
@@ -192,8 +231,11 @@ def test_output_invariants_for_arbitrary_input_and_timing(depths, gaps, max_forc
 
 
 def test_stall_reaches_the_output_as_a_bounded_ramp_not_a_jump():
-    """300 ms without a tick while the tool presses in: the model catches up at once, the
-    published force follows at max_force_rate_n_per_s per message."""
+    """A stall while the force changes reaches the output as a bounded ramp.
+
+    300 ms without a tick while the tool presses in: the model catches up at once, the
+    published force follows at max_force_rate_n_per_s per message.
+    """
     loop = safe_loop(max_force_n=50.0, max_rate_n_per_s=200.0)
     loop.start(0.0)
     t = 0.0
@@ -206,6 +248,6 @@ def test_stall_reaches_the_output_as_a_bounded_ramp_not_a_jump():
     r = loop.tick(t)
     assert r.steps == 301 and loop.caught_up_steps == 300 and r.resynced_steps == 0
     assert loop.lag_s(t) == pytest.approx(0.0, abs=1e-9)
-    assert r.force_N == pytest.approx(200.0 * 1e-3)   # one message's worth of slew
+    assert r.force_N == pytest.approx(200.0 * 1e-3)  # one message's worth of slew
     target = loop.limit(loop.engine.step(6e-3))
-    assert target > 1.0                                  # the model itself is far ahead
+    assert target > 1.0  # the model itself is far ahead

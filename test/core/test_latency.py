@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
+from tissue_sim_ros.core.runtime.latency import (
+    LatencyConfig,
+    LatencyError,
+    LatencyProcess,
+    load_delay_trace,
+)
+
 
 N = 4000
 
@@ -18,26 +24,34 @@ def delays(cfg, n=N, spacing_s=1e-3):
 
 
 def jitter_values(dist, j=0.01, seed=3, n=N):
-    cfg = LatencyConfig(delay_s=1.0, jitter_s=j, jitter_distribution=dist, preserve_order=False, seed=seed)
+    cfg = LatencyConfig(
+        delay_s=1.0, jitter_s=j, jitter_distribution=dist, preserve_order=False, seed=seed
+    )
     _, out = delays(cfg, n)
     return np.array([d.delay_s for d in out]) - 1.0
 
 
-@pytest.mark.parametrize("dist,frozen", [
-    ("uniform", stats.uniform(loc=-0.01, scale=0.02)),
-    ("normal", stats.norm(loc=0.0, scale=0.01)),
-    ("pareto", stats.pareto(b=3.0, loc=-1.5 * 0.01 / math.sqrt(0.75), scale=0.01 / math.sqrt(0.75))),
-])
+@pytest.mark.parametrize(
+    'dist,frozen',
+    [
+        ('uniform', stats.uniform(loc=-0.01, scale=0.02)),
+        ('normal', stats.norm(loc=0.0, scale=0.01)),
+        (
+            'pareto',
+            stats.pareto(b=3.0, loc=-1.5 * 0.01 / math.sqrt(0.75), scale=0.01 / math.sqrt(0.75)),
+        ),
+    ],
+)
 def test_jitter_matches_requested_distribution(dist, frozen):
     x = jitter_values(dist)
     assert stats.kstest(x, frozen.cdf).pvalue > 1e-3
     # and is *not* one of the other distributions (the test can fail)
-    other = stats.norm(0, 0.01) if dist != "normal" else stats.uniform(-0.01, 0.02)
+    other = stats.norm(0, 0.01) if dist != 'normal' else stats.uniform(-0.01, 0.02)
     assert stats.kstest(x, other.cdf).pvalue < 1e-6
 
 
 def test_paretonormal_is_the_documented_mixture():
-    x = jitter_values("paretonormal", seed=11)
+    x = jitter_values('paretonormal', seed=11)
     rng = np.random.default_rng(0)
     par = ((rng.pareto(3.0, 50000) + 1.0) - 1.5) / math.sqrt(0.75)
     ref = 0.01 * (0.25 * rng.standard_normal(50000) + 0.75 * par) / math.sqrt(0.25**2 + 0.75**2)
@@ -47,8 +61,14 @@ def test_paretonormal_is_the_documented_mixture():
 
 
 def test_jitter_correlation_is_ar1_and_keeps_variance():
-    cfg = LatencyConfig(delay_s=1.0, jitter_s=0.01, jitter_distribution="normal", jitter_correlation=0.8,
-                        preserve_order=False, seed=5)
+    cfg = LatencyConfig(
+        delay_s=1.0,
+        jitter_s=0.01,
+        jitter_distribution='normal',
+        jitter_correlation=0.8,
+        preserve_order=False,
+        seed=5,
+    )
     _, out = delays(cfg, 20000)
     x = np.array([d.delay_s for d in out]) - 1.0
     assert np.corrcoef(x[:-1], x[1:])[0, 1] == pytest.approx(0.8, abs=0.03)
@@ -56,17 +76,26 @@ def test_jitter_correlation_is_ar1_and_keeps_variance():
 
 
 def test_seed_reproduces_exact_sequence():
-    cfg = LatencyConfig(delay_s=0.15, jitter_s=0.02, jitter_distribution="paretonormal", jitter_correlation=0.5,
-                        ge_p=0.01, ge_r=0.2, ge_loss_bad=0.8, duplicate_probability=0.01, seed=42)
+    cfg = LatencyConfig(
+        delay_s=0.15,
+        jitter_s=0.02,
+        jitter_distribution='paretonormal',
+        jitter_correlation=0.5,
+        ge_p=0.01,
+        ge_r=0.2,
+        ge_loss_bad=0.8,
+        duplicate_probability=0.01,
+        seed=42,
+    )
     _, a = delays(cfg, 2000)
     _, b = delays(cfg, 2000)
     assert a == b
-    _, c = delays(LatencyConfig(**{**cfg.__dict__, "seed": 43}), 2000)
+    _, c = delays(LatencyConfig(**{**cfg.__dict__, 'seed': 43}), 2000)
     assert a != c
 
 
 def test_preserve_order_never_overtakes_and_reorder_does():
-    base = dict(delay_s=0.05, jitter_s=0.02, jitter_distribution="normal", seed=1)
+    base = {'delay_s': 0.05, 'jitter_s': 0.02, 'jitter_distribution': 'normal', 'seed': 1}
     _, kept = delays(LatencyConfig(**base, preserve_order=True))
     rel = [d.release_s[0] for d in kept]
     assert all(b >= a for a, b in zip(rel, rel[1:]))
@@ -107,35 +136,44 @@ def test_all_or_nothing_loss_and_duplication():
 
 
 def test_delay_trace(tmp_path):
-    p = tmp_path / "trace.csv"
-    p.write_text("time_s,delay_s\n0,0.1\n1,0.3\n2,0.3\n")
+    p = tmp_path / 'trace.csv'
+    p.write_text('time_s,delay_s\n0,0.1\n1,0.3\n2,0.3\n')
     times, values = load_delay_trace(p)
     proc = LatencyProcess(LatencyConfig(delay_s=0.01, trace_times_s=times, trace_delays_s=values))
     d = [proc.on_message(10.0 + t).delay_s for t in (0.0, 0.5, 1.0, 5.0)]
     np.testing.assert_allclose(d, [0.11, 0.21, 0.31, 0.31])
 
 
-@pytest.mark.parametrize("text,needle", [
-    ("t,d\n0,1\n", "header must be 'time_s,delay_s'"),
-    ("time_s,delay_s\n0,0.1\n0,0.2\n", "trace.csv:3: time_s 0.0 does not increase"),
-    ("time_s,delay_s\n0,-1\n", "trace.csv:2: values must be finite and delay_s >= 0"),
-    ("time_s,delay_s\n0,x\n", "trace.csv:2: expected two numbers"),
-])
+@pytest.mark.parametrize(
+    'text,needle',
+    [
+        ('t,d\n0,1\n', "header must be 'time_s,delay_s'"),
+        ('time_s,delay_s\n0,0.1\n0,0.2\n', 'trace.csv:3: time_s 0.0 does not increase'),
+        ('time_s,delay_s\n0,-1\n', 'trace.csv:2: values must be finite and delay_s >= 0'),
+        ('time_s,delay_s\n0,x\n', 'trace.csv:2: expected two numbers'),
+    ],
+)
 def test_bad_trace(tmp_path, text, needle):
-    p = tmp_path / "trace.csv"
+    p = tmp_path / 'trace.csv'
     p.write_text(text)
     with pytest.raises(LatencyError, match=needle):
         load_delay_trace(p)
 
 
-@pytest.mark.parametrize("kw,needle", [
-    ({"delay_s": -1.0}, "delay_s = -1.0 is out of range"),
-    ({"loss_probability": 1.5}, "loss_probability = 1.5"),
-    ({"jitter_distribution": "cauchy"}, "expected one of uniform, normal, pareto, paretonormal"),
-    ({"jitter_correlation": 1.0}, "jitter_correlation = 1.0 is out of range"),
-])
+@pytest.mark.parametrize(
+    'kw,needle',
+    [
+        ({'delay_s': -1.0}, 'delay_s = -1.0 is out of range'),
+        ({'loss_probability': 1.5}, 'loss_probability = 1.5'),
+        (
+            {'jitter_distribution': 'cauchy'},
+            'expected one of uniform, normal, pareto, paretonormal',
+        ),
+        ({'jitter_correlation': 1.0}, 'jitter_correlation = 1.0 is out of range'),
+    ],
+)
 def test_bad_config(kw, needle):
     with pytest.raises(LatencyError, match=needle):
         LatencyConfig(**kw)
-    with pytest.raises(LatencyError, match="unknown link parameter"):
-        LatencyConfig.from_mapping({"dealy_s": 1.0})
+    with pytest.raises(LatencyError, match='unknown link parameter'):
+        LatencyConfig.from_mapping({'dealy_s': 1.0})

@@ -6,18 +6,36 @@ imports (top level and inside functions) from its source, so a lazy import canno
 """
 
 import ast
+from pathlib import Path
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
+
 PACKAGE_DIR = Path(__file__).resolve().parents[2] / 'tissue_sim_ros'
-LAYERS = ('core.mechanics', 'core.runtime', 'core.io', 'core.identification', 'core.teleop',
-          'nodes', 'demo', 'cli')
-ROS_MODULES = ('rclpy', 'rosidl_runtime_py', 'rcl_interfaces', 'geometry_msgs', 'std_msgs',
-               'std_srvs', 'diagnostic_msgs', 'visualization_msgs', 'builtin_interfaces')
+LAYERS = (
+    'core.mechanics',
+    'core.runtime',
+    'core.io',
+    'core.identification',
+    'core.teleop',
+    'nodes',
+    'demo',
+    'cli',
+)
+ROS_MODULES = (
+    'rclpy',
+    'rosidl_runtime_py',
+    'rcl_interfaces',
+    'geometry_msgs',
+    'std_msgs',
+    'std_srvs',
+    'diagnostic_msgs',
+    'visualization_msgs',
+    'builtin_interfaces',
+)
 
 
 def _module_name(path: Path) -> str:
@@ -62,8 +80,11 @@ MODULES = sorted(PACKAGE_DIR.rglob('*.py'))
 
 def test_every_module_belongs_to_a_layer():
     roots = {'tissue_sim_ros', 'tissue_sim_ros.core', 'tissue_sim_ros.errors'}
-    homeless = [_module_name(p) for p in MODULES
-                if _layer(_module_name(p)) is None and _module_name(p) not in roots]
+    homeless = [
+        _module_name(p)
+        for p in MODULES
+        if _layer(_module_name(p)) is None and _module_name(p) not in roots
+    ]
     assert not homeless, f'modules outside every layer {LAYERS}: {homeless}'
     flat = [p.name for p in (PACKAGE_DIR / 'core').glob('*.py') if p.name != '__init__.py']
     assert not flat, f'core/ holds only layer subpackages; found {flat}'
@@ -84,22 +105,25 @@ def test_imports_point_only_to_earlier_layers(path):
         if mod == 'tissue_sim_ros.core':
             target = LAYERS.index('core.mechanics')
         if target is not None and target > own:
-            wrong.append(f'{path.name}:{line} imports {mod} (layer {LAYERS[target]} '
-                         f'stands after {LAYERS[own] if own >= 0 else "the package root"})')
+            wrong.append(
+                f'{path.name}:{line} imports {mod} (layer {LAYERS[target]} '
+                f'stands after {LAYERS[own] if own >= 0 else "the package root"})'
+            )
     assert not wrong, '\n'.join(wrong)
 
 
 def test_the_checker_sees_a_wrong_import():
     """A mechanics module importing identification (relatively) or rclpy is caught."""
     probe = PACKAGE_DIR / 'core' / 'mechanics' / 'probe.py'
-    imports = {m for _, m in _imports(probe, 'import rclpy\nfrom ..identification import fitting\n')}
+    imports = {
+        m for _, m in _imports(probe, 'import rclpy\nfrom ..identification import fitting\n')
+    }
     assert {'rclpy', 'tissue_sim_ros.core.identification.fitting'} <= imports
     assert _layer('tissue_sim_ros.core.identification.fitting') > _layer(_module_name(probe))
 
 
 def test_core_runs_with_rclpy_blocked():
-    code = textwrap.dedent(
-        f"""
+    code = textwrap.dedent(f"""
         import importlib, pkgutil, sys
         for name in {ROS_MODULES!r}:
             sys.modules[name] = None  # import of these now raises ImportError
@@ -114,8 +138,7 @@ def test_core_runs_with_rclpy_blocked():
         assert not any(m == 'rclpy' or m.startswith('rclpy.') for m in sys.modules
                        if sys.modules[m] is not None)
         print('ok')
-        """
-    )
+        """)
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith('ok')

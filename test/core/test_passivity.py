@@ -1,20 +1,26 @@
-"""Passivity observer/controller: observed energy never below zero, and it is the real sum
-of displayed power (no hidden clamping); observe-only mode changes nothing."""
+"""Passivity observer/controller: the observed energy never goes below zero.
+
+Passivity observer/controller: observed energy never below zero, and it is the real sum
+of displayed power (no hidden clamping); observe-only mode changes nothing.
+"""
 
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 from tissue_sim_ros.core.teleop.passivity import PassivityController
 
 
 @settings(max_examples=200, deadline=None)
-@given(forces=st.lists(st.floats(0.0, 20.0), min_size=1, max_size=200),
-       rates=st.lists(st.floats(-0.5, 0.5), min_size=1, max_size=200),
-       dt=st.sampled_from([1e-4, 1e-3, 1e-2]), max_damping=st.floats(0.1, 1e4))
+@given(
+    forces=st.lists(st.floats(0.0, 20.0), min_size=1, max_size=200),
+    rates=st.lists(st.floats(-0.5, 0.5), min_size=1, max_size=200),
+    dt=st.sampled_from([1e-4, 1e-3, 1e-2]),
+    max_damping=st.floats(0.1, 1e4),
+)
 def test_energy_is_never_negative_and_is_the_displayed_energy(forces, rates, dt, max_damping):
     pc = PassivityController(max_damping)
     total = 0.0
@@ -41,7 +47,7 @@ def test_observer_only_passes_force_and_sees_the_delayed_spring_go_active():
     out_obs = [obs.step(f, vi, dt).force_N for f, vi in zip(delayed, v)]
     out_pc = [pc.step(f, vi, dt).force_N for f, vi in zip(delayed, v)]
     np.testing.assert_array_equal(out_obs, delayed)
-    assert obs.min_energy_J < -1e-4          # the delayed spring hands back energy it never got
+    assert obs.min_energy_J < -1e-4  # the delayed spring hands back energy it never got
     assert pc.min_energy_J >= 0.0 and pc.active_steps > 0 and pc.dissipated_J > 1e-4
     # the controller only ever lowers the force, and only while retracting
     diff = np.array(out_pc) - delayed
@@ -49,7 +55,7 @@ def test_observer_only_passes_force_and_sees_the_delayed_spring_go_active():
 
 
 def test_bad_settings_are_rejected():
-    with pytest.raises(ValueError, match="max_damping_ns_per_m"):
+    with pytest.raises(ValueError, match='max_damping_ns_per_m'):
         PassivityController(0.0)
-    with pytest.raises(ValueError, match="dt_s"):
+    with pytest.raises(ValueError, match='dt_s'):
         PassivityController().step(1.0, 0.1, 0.0)

@@ -7,66 +7,89 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.cli import main as cli
-from tissue_sim_ros.core.teleop.bench import SCHEMES, TeleopConfig, run_scheme, teleop_bench
+from tissue_sim_ros.core.teleop.bench import run_scheme, SCHEMES, teleop_bench, TeleopConfig
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def at_200ms():
     return teleop_bench(TeleopConfig(delay_s=0.2, duration_s=12.0))
 
 
 def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
-    s = at_200ms["schemes"]
+    s = at_200ms['schemes']
     # a short run: the first contact, felt through direct feedback until data arrive, weighs
     # more than in the 60 s default (5.7x there); after convergence the gap is much larger
-    assert s["predictor"]["rms_N"] < s["direct"]["rms_N"] / 2.0  # 2.7x measured for this 12 s run
-    assert s["predictor"]["rms_after_convergence_N"] < s["direct"]["rms_N"] / 10
-    assert 0.1 < s["predictor"]["converged_after_contact_s"] < 1.0  # > the 0.4 s round trip minus the ramp
-    assert s["predictor"]["fallbacks"] == 0
+    assert s['predictor']['rms_N'] < s['direct']['rms_N'] / 2.0  # 2.7x measured for this 12 s run
+    assert s['predictor']['rms_after_convergence_N'] < s['direct']['rms_N'] / 10
+    assert (
+        0.1 < s['predictor']['converged_after_contact_s'] < 1.0
+    )  # > the 0.4 s round trip minus the ramp
+    assert s['predictor']['fallbacks'] == 0
 
 
 def test_passivity_layer_keeps_energy_nonnegative_and_direct_goes_active(at_200ms):
-    s = at_200ms["schemes"]
-    assert s["direct"]["observed_energy_min_J"] < -1e-3   # delayed feedback hands energy back
-    for name in ("direct_passive", "predictor_passive"):
-        assert s[name]["observed_energy_min_J"] >= 0.0 and s[name]["energy_J"] == 0.0
-        assert s[name]["passivity_active_steps"] > 0
+    s = at_200ms['schemes']
+    assert s['direct']['observed_energy_min_J'] < -1e-3  # delayed feedback hands energy back
+    for name in ('direct_passive', 'predictor_passive'):
+        assert s[name]['observed_energy_min_J'] >= 0.0 and s[name]['energy_J'] == 0.0
+        assert s[name]['passivity_active_steps'] > 0
     for name in SCHEMES:
-        assert s[name]["finite"] and s[name]["peak_felt_N"] <= 50.0
+        assert s[name]['finite'] and s[name]['peak_felt_N'] <= 50.0
 
 
 def test_two_second_delay_stays_bounded_and_passive():
     cfg = TeleopConfig(delay_s=2.0, duration_s=14.0)
-    for scheme in ("predictor", "predictor_passive"):
+    for scheme in ('predictor', 'predictor_passive'):
         r = run_scheme(scheme, cfg)
-        m, felt = r["metrics"], r["series"]["felt_N"]
-        assert m["finite"] and np.all(felt >= 0.0)
-        assert m["peak_felt_N"] < 2.0 * np.max(r["series"]["true_N"])   # bounded: no runaway
-        assert m["updates"] >= 1 and m["converged_after_contact_s"] > 4.0  # data need the 4 s round trip
-        if scheme == "predictor_passive":
-            assert m["observed_energy_min_J"] >= 0.0
+        m, felt = r['metrics'], r['series']['felt_N']
+        assert m['finite'] and np.all(felt >= 0.0)
+        assert m['peak_felt_N'] < 2.0 * np.max(r['series']['true_N'])  # bounded: no runaway
+        assert (
+            m['updates'] >= 1 and m['converged_after_contact_s'] > 4.0
+        )  # data need the 4 s round trip
+        if scheme == 'predictor_passive':
+            assert m['observed_energy_min_J'] >= 0.0
 
 
 def test_same_seed_same_run():
-    a = run_scheme("direct", TeleopConfig(delay_s=0.05, duration_s=3.0))
-    b = run_scheme("direct", TeleopConfig(delay_s=0.05, duration_s=3.0))
-    np.testing.assert_array_equal(a["series"]["felt_N"], b["series"]["felt_N"])
+    a = run_scheme('direct', TeleopConfig(delay_s=0.05, duration_s=3.0))
+    b = run_scheme('direct', TeleopConfig(delay_s=0.05, duration_s=3.0))
+    np.testing.assert_array_equal(a['series']['felt_N'], b['series']['felt_N'])
 
 
 def test_cli_teleop_bench_writes_the_documented_json(tmp_path, capsys):
-    out = tmp_path / "tb.json"
-    assert cli(["teleop-bench", "--delay-ms", "50", "--duration-s", "4", "--json", str(out),
-                "--report", str(tmp_path / "rep")]) == 0
+    out = tmp_path / 'tb.json'
+    assert (
+        cli(
+            [
+                'teleop-bench',
+                '--delay-ms',
+                '50',
+                '--duration-s',
+                '4',
+                '--json',
+                str(out),
+                '--report',
+                str(tmp_path / 'rep'),
+            ]
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
-    assert doc["delay_ms"] == 50.0
-    assert set(doc["schemes"]) == set(SCHEMES)
-    for m in doc["schemes"].values():
-        assert {"rms_N", "peak_N", "energy_J"} <= set(m)
-        assert all(isinstance(m[k], float) and math.isfinite(m[k]) for k in ("rms_N", "peak_N", "energy_J"))
-    assert (tmp_path / "rep" / "index.html").exists() and (tmp_path / "rep" / "teleop_forces_50ms.png").exists()
-    assert "predictor vs delayed direct feedback" in capsys.readouterr().out
+    assert doc['delay_ms'] == 50.0
+    assert set(doc['schemes']) == set(SCHEMES)
+    for m in doc['schemes'].values():
+        assert {'rms_N', 'peak_N', 'energy_J'} <= set(m)
+        assert all(
+            isinstance(m[k], float) and math.isfinite(m[k])
+            for k in ('rms_N', 'peak_N', 'energy_J')
+        )
+    assert (tmp_path / 'rep' / 'index.html').exists() and (
+        tmp_path / 'rep' / 'teleop_forces_50ms.png'
+    ).exists()
+    assert 'predictor vs delayed direct feedback' in capsys.readouterr().out
 
 
 def test_cli_rejects_a_negative_delay(capsys):
-    assert cli(["teleop-bench", "--delay-ms", "-5"]) == 2
-    assert "--delay-ms" in capsys.readouterr().err
+    assert cli(['teleop-bench', '--delay-ms', '-5']) == 2
+    assert '--delay-ms' in capsys.readouterr().err

@@ -1,20 +1,21 @@
 """Launch-free ROS 2 test helpers: in-process contexts and spinning until a condition holds."""
 
+from pathlib import Path
 import shutil
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy", reason="ROS 2 tests need rclpy (the ros extra, Python 3.11)")
+
+rclpy = pytest.importorskip('rclpy', reason='ROS 2 tests need rclpy (the ros extra, Python 3.11)')
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 
 @pytest.fixture
 def ros():
-    """A fresh rclpy Context with an executor; nodes added with ``ros.add(node)``."""
+    """Return a fresh rclpy Context with an executor; nodes added with ``ros.add(node)``."""
 
     class Ros:
         def __init__(self):
@@ -52,21 +53,50 @@ def ros():
     rclpy.try_shutdown(context=r.context)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def colcon_install(tmp_path_factory):
-    """The package built with colcon into a temporary workspace; the install prefix of tissue_sim_ros."""
-    colcon = shutil.which("colcon")
-    assert colcon, "colcon not installed (test extra: colcon-core, colcon-ros)"
+    """Return the package built with colcon into a temporary workspace.
+
+    The install prefix of tissue_sim_ros.
+    """
+    colcon = shutil.which('colcon')
+    assert colcon, 'colcon not installed (test extra: colcon-core, colcon-ros)'
     root = Path(__file__).resolve().parents[2]
-    ws = tmp_path_factory.mktemp("ws")
-    src = ws / "src" / "tissue_sim_ros"
+    ws = tmp_path_factory.mktemp('ws')
+    src = ws / 'src' / 'tissue_sim_ros'
     src.mkdir(parents=True)
-    for item in ("package.xml", "setup.py", "setup.cfg", "resource", "config", "tissue_sim_ros", "LICENSE"):
+    for item in (
+        'package.xml',
+        'setup.py',
+        'setup.cfg',
+        'resource',
+        'config',
+        'tissue_sim_ros',
+        'LICENSE',
+    ):
         s = root / item
-        (shutil.copytree(s, src / item, ignore=shutil.ignore_patterns("__pycache__")) if s.is_dir()
-         else shutil.copy(s, src / item))
-    r = subprocess.run([colcon, "--log-base", str(ws / "log"), "build", "--base-paths", str(ws / "src"),
-                        "--build-base", str(ws / "build"), "--install-base", str(ws / "install")],
-                       capture_output=True, text=True, timeout=600, cwd=ws)
+        (
+            shutil.copytree(s, src / item, ignore=shutil.ignore_patterns('__pycache__'))
+            if s.is_dir()
+            else shutil.copy(s, src / item)
+        )
+    r = subprocess.run(
+        [
+            colcon,
+            '--log-base',
+            str(ws / 'log'),
+            'build',
+            '--base-paths',
+            str(ws / 'src'),
+            '--build-base',
+            str(ws / 'build'),
+            '--install-base',
+            str(ws / 'install'),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ws,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
-    return ws / "install" / "tissue_sim_ros"
+    return ws / 'install' / 'tissue_sim_ros'

@@ -1,38 +1,54 @@
-"""delay_node in-process: serialized pass-through, applied delays = the core's seeded sequence,
-order policy, loss 0 % / 100 %, type discovery from the graph."""
+"""delay_node in-process.
+
+delay_node in-process: serialized pass-through, applied delays = the core's seeded sequence,
+order policy, loss 0 % / 100 %, type discovery from the graph.
+"""
 
 import time
 
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray
 
 from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyProcess
-from tissue_sim_ros.nodes.delay_node import EVENT_FIELDS, DelayNode
+from tissue_sim_ros.nodes.delay_node import DelayNode, EVENT_FIELDS
 
 
 def run_link(ros, params, n=200, rate_hz=200.0, settle_s=0.4, type_given=True):
-    overrides = [Parameter("input_topic", value="/master/pose"), Parameter("output_topic", value="/slave/pose")]
+    overrides = [
+        Parameter('input_topic', value='/master/pose'),
+        Parameter('output_topic', value='/slave/pose'),
+    ]
     if type_given:
-        overrides.append(Parameter("message_type", value="geometry_msgs/msg/PoseStamped"))
+        overrides.append(Parameter('message_type', value='geometry_msgs/msg/PoseStamped'))
     overrides += [Parameter(k, value=v) for k, v in params.items()]
-    probe = ros.node("probe")
+    probe = ros.node('probe')
     reliable = QoSProfile(depth=1000)
-    pub = probe.create_publisher(PoseStamped, "/master/pose", reliable)
+    pub = probe.create_publisher(PoseStamped, '/master/pose', reliable)
     node = ros.add(DelayNode(context=ros.context, parameter_overrides=overrides))
     out, events = [], []
-    probe.create_subscription(PoseStamped, "/slave/pose", lambda m: out.append((time.monotonic(), m)), reliable)
-    probe.create_subscription(Float64MultiArray, "/delay_node/events", lambda m: events.append(list(m.data)), 1000)
-    assert ros.spin_until(lambda: node._pub is not None and node._pub.get_subscription_count() > 0
-                          and pub.get_subscription_count() > 0, 5.0)
+    probe.create_subscription(
+        PoseStamped, '/slave/pose', lambda m: out.append((time.monotonic(), m)), reliable
+    )
+    probe.create_subscription(
+        Float64MultiArray, '/delay_node/events', lambda m: events.append(list(m.data)), 1000
+    )
+    assert ros.spin_until(
+        lambda: (
+            node._pub is not None
+            and node._pub.get_subscription_count() > 0
+            and pub.get_subscription_count() > 0
+        ),
+        5.0,
+    )
     ros.spin_for(0.2)
     sent = []
     for i in range(n):
         m = PoseStamped()
-        m.header.frame_id = f"seq{i}"
+        m.header.frame_id = f'seq{i}'
         m.pose.position.x = float(i)
         m.pose.orientation.w = 1.0
         pub.publish(m)
@@ -43,11 +59,12 @@ def run_link(ros, params, n=200, rate_hz=200.0, settle_s=0.4, type_given=True):
 
 
 def test_delays_are_the_seeded_core_sequence_and_messages_pass_unchanged(ros):
-    params = dict(delay_s=0.05, jitter_s=0.005, jitter_distribution="normal", preserve_order=False, seed=7)
+    params = {'delay_s': 0.05, 'jitter_s': 0.005, 'jitter_distribution': 'normal',
+              'preserve_order': False, 'seed': 7}
     node, sent, out, events = run_link(ros, params)
     assert len(events) == len(sent) and len(out) == len(sent)
     ev = np.array(events)
-    assert EVENT_FIELDS[2] == "delay_s"
+    assert EVENT_FIELDS[2] == 'delay_s'
     ref = LatencyProcess(LatencyConfig(**params))
     expected = [ref.on_message(a).delay_s for a in ev[:, 1]]
     np.testing.assert_allclose(ev[:, 2], expected, rtol=0, atol=1e-12)
@@ -64,15 +81,21 @@ def test_delays_are_the_seeded_core_sequence_and_messages_pass_unchanged(ros):
 
 
 def test_preserve_order_with_large_jitter(ros):
-    _, sent, out, events = run_link(ros, dict(delay_s=0.03, jitter_s=0.02, jitter_distribution="uniform", seed=3),
-                                    n=150, type_given=False)
+    _, sent, out, events = run_link(
+        ros,
+        {'delay_s': 0.03, 'jitter_s': 0.02, 'jitter_distribution': 'uniform', 'seed': 3},
+        n=150,
+        type_given=False,
+    )
     seqs = [int(m.pose.position.x) for _, m in out]
     assert seqs == sorted(seqs) and len(seqs) == len(sent)
 
 
-@pytest.mark.parametrize("loss", [0.0, 1.0])
+@pytest.mark.parametrize('loss', [0.0, 1.0])
 def test_loss_zero_and_total(ros, loss):
-    node, sent, out, events = run_link(ros, dict(delay_s=0.01, loss_probability=loss), n=100, settle_s=0.2)
+    node, sent, out, events = run_link(
+        ros, {'delay_s': 0.01, 'loss_probability': loss}, n=100, settle_s=0.2
+    )
     assert len(events) == 100
     dropped = sum(e[3] for e in events)
     assert dropped == (100 if loss == 1.0 else 0)
@@ -85,19 +108,30 @@ def test_sim_time_release_and_trace(ros, tmp_path):
     from builtin_interfaces.msg import Time
     from rosgraph_msgs.msg import Clock
 
-    trace = tmp_path / "link.csv"
-    trace.write_text("time_s,delay_s\n0,0.2\n100,0.2\n")
-    node = ros.add(DelayNode(context=ros.context, parameter_overrides=[
-        Parameter("use_sim_time", value=True), Parameter("input_topic", value="/a"), Parameter("output_topic", value="/b"),
-        Parameter("message_type", value="geometry_msgs/msg/PoseStamped"), Parameter("delay_s", value=0.1),
-        Parameter("delay_trace_csv", value=str(trace))]))
-    probe = ros.node("probe")
+    trace = tmp_path / 'link.csv'
+    trace.write_text('time_s,delay_s\n0,0.2\n100,0.2\n')
+    node = ros.add(
+        DelayNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('input_topic', value='/a'),
+                Parameter('output_topic', value='/b'),
+                Parameter('message_type', value='geometry_msgs/msg/PoseStamped'),
+                Parameter('delay_s', value=0.1),
+                Parameter('delay_trace_csv', value=str(trace)),
+            ],
+        )
+    )
+    probe = ros.node('probe')
     q = QoSProfile(depth=10)
-    clock = probe.create_publisher(Clock, "/clock", 10)
-    pub = probe.create_publisher(PoseStamped, "/a", q)
+    clock = probe.create_publisher(Clock, '/clock', 10)
+    pub = probe.create_publisher(PoseStamped, '/a', q)
     out = []
-    probe.create_subscription(PoseStamped, "/b", out.append, q)
-    assert ros.spin_until(lambda: node._pub.get_subscription_count() > 0 and pub.get_subscription_count() > 0, 5.0)
+    probe.create_subscription(PoseStamped, '/b', out.append, q)
+    assert ros.spin_until(
+        lambda: node._pub.get_subscription_count() > 0 and pub.get_subscription_count() > 0, 5.0
+    )
     clock.publish(Clock(clock=Time(sec=10)))
     ros.spin_for(0.2)
     pub.publish(PoseStamped())
@@ -109,30 +143,40 @@ def test_sim_time_release_and_trace(ros, tmp_path):
     assert ros.spin_until(lambda: len(out) == 1, 2.0)
 
 
-@pytest.mark.parametrize("name", ["lan", "intercontinental", "space"])
+@pytest.mark.parametrize('name', ['lan', 'intercontinental', 'space'])
 def test_link_presets_are_valid(name):
     from tissue_sim_ros.nodes.delay_node import preset_values
 
     values = preset_values(name)
     cfg = LatencyConfig.from_mapping(values)
-    expect = {"lan": 0.001, "intercontinental": 0.150, "space": 2.0}[name]
+    expect = {'lan': 0.001, 'intercontinental': 0.150, 'space': 2.0}[name]
     assert cfg.delay_s == expect
 
 
-@pytest.mark.parametrize("loss", [0.0, 1.0])
+@pytest.mark.parametrize('loss', [0.0, 1.0])
 def test_burst_10khz_bounded_queue_and_exact_stats(ros, loss):
-    """10 kHz for 1 s into a 0.5 s link with a 300-message queue: tail drop beyond it, memory
-    bounded, and every message accounted for exactly once."""
-    overrides = [Parameter("input_topic", value="/burst/in"), Parameter("output_topic", value="/burst/out"),
-                 Parameter("message_type", value="geometry_msgs/msg/PoseStamped"), Parameter("delay_s", value=0.5),
-                 Parameter("queue_limit", value=300), Parameter("loss_probability", value=loss)]
+    """A 10 kHz burst into a bounded queue: tail drop, bounded memory, exact accounting.
+
+    10 kHz for 1 s into a 0.5 s link with a 300-message queue: tail drop beyond it, memory
+    bounded, and every message accounted for exactly once.
+    """
+    overrides = [
+        Parameter('input_topic', value='/burst/in'),
+        Parameter('output_topic', value='/burst/out'),
+        Parameter('message_type', value='geometry_msgs/msg/PoseStamped'),
+        Parameter('delay_s', value=0.5),
+        Parameter('queue_limit', value=300),
+        Parameter('loss_probability', value=loss),
+    ]
     node = ros.add(DelayNode(context=ros.context, parameter_overrides=overrides))
-    probe = ros.node("burst_probe")
+    probe = ros.node('burst_probe')
     q = QoSProfile(depth=1000)
-    pub = probe.create_publisher(PoseStamped, "/burst/in", q)
+    pub = probe.create_publisher(PoseStamped, '/burst/in', q)
     out = []
-    probe.create_subscription(PoseStamped, "/burst/out", out.append, q)
-    assert ros.spin_until(lambda: pub.get_subscription_count() > 0 and node._pub.get_subscription_count() > 0, 5.0)
+    probe.create_subscription(PoseStamped, '/burst/out', out.append, q)
+    assert ros.spin_until(
+        lambda: pub.get_subscription_count() > 0 and node._pub.get_subscription_count() > 0, 5.0
+    )
     msg = PoseStamped()
     peak = 0
     t0 = time.monotonic()

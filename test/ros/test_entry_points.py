@@ -1,25 +1,29 @@
-"""The real executables as subprocesses: 1 kHz for 5 s across processes, the delay node from
-a config preset, and a colcon build into a temp workspace."""
+"""The real executables as subprocesses.
+
+The real executables as subprocesses: 1 kHz for 5 s across processes, the delay node from
+a config preset, and a colcon build into a temp workspace.
+"""
 
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
+
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def exe(name, module):
     path = shutil.which(name)
-    return [path] if path else [sys.executable, "-m", module]
+    return [path] if path else [sys.executable, '-m', module]
 
 
 def start(cmd):
@@ -33,21 +37,29 @@ def stop(proc, timeout=10):
     except subprocess.TimeoutExpired:
         proc.kill()
         out, _ = proc.communicate()
-        pytest.fail(f"process did not stop on SIGINT:\n{out}")
+        pytest.fail(f'process did not stop on SIGINT:\n{out}')
     return proc.returncode, out
 
 
 def test_force_node_1khz_for_5s_cross_process(ros, capsys):
-    proc = start(exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"))
+    proc = start(exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node'))
     try:
-        probe = ros.node("rate_probe")
+        probe = ros.node('rate_probe')
         got = []
         probe.create_subscription(
-            WrenchStamped, "/tissue/wrench",
-            lambda m: got.append((time.perf_counter(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
-                                  m.wrench.force.z)), qos_profile_sensor_data)
-        pose_pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
-        assert ros.spin_until(lambda: len(got) > 50, 30.0), "no wrench from the node process"
+            WrenchStamped,
+            '/tissue/wrench',
+            lambda m: got.append(
+                (
+                    time.perf_counter(),
+                    m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                    m.wrench.force.z,
+                )
+            ),
+            qos_profile_sensor_data,
+        )
+        pose_pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
+        assert ros.spin_until(lambda: len(got) > 50, 30.0), 'no wrench from the node process'
         pose = PoseStamped()
         pose.pose.position.z = -3e-3
         got.clear()
@@ -67,9 +79,11 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys):
     rate = (len(got) - 1) / (recv[-1] - recv[0])
     gaps = np.diff(recv) * 1e3
     with capsys.disabled():
-        print(f"\n[tissue_force_node cross-process, 5 s] received {len(got)} wrenches, rate {rate:.1f} Hz, "
-              f"arrival gap p50 {np.percentile(gaps, 50):.3f} ms p99 {np.percentile(gaps, 99):.3f} ms "
-              f"max {gaps.max():.3f} ms")
+        print(
+            f'\n[tissue_force_node cross-process, 5 s] received {len(got)} wrenches, rate'
+            f' {rate:.1f} Hz, arrival gap p50 {np.percentile(gaps, 50):.3f} ms p99'
+            f' {np.percentile(gaps, 99):.3f} ms max {gaps.max():.3f} ms'
+        )
     # stamps are model time: 1 ms multiples, increasing, and tracking the wall clock (no drift)
     dstamp = np.diff(stamps)
     assert np.all(dstamp > 0)
@@ -80,49 +94,95 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys):
 
 
 def test_delay_node_from_config_preset(ros, tmp_path):
-    cfg = ROOT / "config" / "delay_lan.yaml"
-    proc = start(exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
-        "--ros-args", "-p", "input_topic:=/m/pose", "-p", "output_topic:=/s/pose", "--params-file", str(cfg)])
+    cfg = ROOT / 'config' / 'delay_lan.yaml'
+    proc = start(
+        exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
+        + [
+            '--ros-args',
+            '-p',
+            'input_topic:=/m/pose',
+            '-p',
+            'output_topic:=/s/pose',
+            '--params-file',
+            str(cfg),
+        ]
+    )
     try:
-        probe = ros.node("delay_probe")
+        probe = ros.node('delay_probe')
         q = QoSProfile(depth=100)
-        pub = probe.create_publisher(PoseStamped, "/m/pose", q)
+        pub = probe.create_publisher(PoseStamped, '/m/pose', q)
         out = []
-        probe.create_subscription(PoseStamped, "/s/pose", out.append, q)
+        probe.create_subscription(PoseStamped, '/s/pose', out.append, q)
         deadline = time.monotonic() + 30.0
         while not out and time.monotonic() < deadline:
             pub.publish(PoseStamped())
             ros.spin_for(0.05)
-        assert out, "delay_node relayed nothing"
+        assert out, 'delay_node relayed nothing'
     finally:
         rc, log = stop(proc)
     assert rc == 0, log
-    assert "delay 1 ms" in log and "relaying geometry_msgs/msg/PoseStamped /m/pose -> /s/pose" in log
+    assert (
+        'delay 1 ms' in log and 'relaying geometry_msgs/msg/PoseStamped /m/pose -> /s/pose' in log
+    )
 
 
 def test_bad_parameter_exits_with_clear_error():
-    r = subprocess.run(exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node") +
-                       ["--ros-args", "-p", "model:=wiechert"], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
+        + ['--ros-args', '-p', 'model:=wiechert'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "unknown model preset 'wiechert'" in r.stderr
 
 
 def test_colcon_build_installs_executables_and_ament_index(colcon_install, tmp_path):
     prefix = colcon_install
-    for name in ("tissue_force_node", "delay_node", "predictor_node"):
-        assert (prefix / "lib" / "tissue_sim_ros" / name).is_file()
-    assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "tissue_sim_ros").is_file()
-    assert (prefix / "share" / "tissue_sim_ros" / "config" / "delay_intercontinental.yaml").is_file()
+    for name in ('tissue_force_node', 'delay_node', 'predictor_node'):
+        assert (prefix / 'lib' / 'tissue_sim_ros' / name).is_file()
+    assert (
+        prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'tissue_sim_ros'
+    ).is_file()
+    assert (
+        prefix / 'share' / 'tissue_sim_ros' / 'config' / 'delay_intercontinental.yaml'
+    ).is_file()
     # what `ros2 run tissue_sim_ros tissue_force_node` executes, with the workspace environment
-    site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ, PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
-               AMENT_PREFIX_PATH=str(prefix))
-    script = prefix / "lib" / "tissue_sim_ros" / "tissue_force_node"
-    r = subprocess.run([sys.executable, str(script), "--ros-args", "-p", "model:=nope"], capture_output=True,
-                       text=True, timeout=60, env=env, cwd=tmp_path)
+    site = next((prefix / 'lib').glob('python3*/site-packages'))
+    env = dict(
+        os.environ,
+        PYTHONPATH=f'{site}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
+        AMENT_PREFIX_PATH=str(prefix),
+    )
+    script = prefix / 'lib' / 'tissue_sim_ros' / 'tissue_force_node'
+    r = subprocess.run(
+        [sys.executable, str(script), '--ros-args', '-p', 'model:=nope'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "unknown model preset 'nope'" in r.stderr
-    probe = subprocess.run([sys.executable, "-c", "import tissue_sim_ros, sys; print(tissue_sim_ros.__file__)"],
-                           capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
+    probe = subprocess.run(
+        [sys.executable, '-c', 'import tissue_sim_ros, sys; print(tissue_sim_ros.__file__)'],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=tmp_path,
+    )
     assert str(site) in probe.stdout
-    cfg = subprocess.run([sys.executable, "-c", "from tissue_sim_ros.core.io.config_files import config_dir; "
-                          "print(config_dir())"], capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
-    assert str(prefix / "share" / "tissue_sim_ros" / "config") in cfg.stdout, cfg.stderr
+    cfg = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            'from tissue_sim_ros.core.io.config_files import config_dir; print(config_dir())',
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=tmp_path,
+    )
+    assert str(prefix / 'share' / 'tissue_sim_ros' / 'config') in cfg.stdout, cfg.stderr

@@ -1,12 +1,15 @@
-"""predictor_node in a loop with tissue_force_node (in one process, no delay links): it
+"""predictor_node in a loop with tissue_force_node.
+
+predictor_node in a loop with tissue_force_node (in one process, no delay links): it
 pairs the slave's wrench and tool point, fits, switches to the model and then displays
-the model force on the master's pose; the passivity energy is published and >= 0."""
+the model force on the master's pose; the passivity energy is published and >= 0.
+"""
 
 import time
 
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray
 
@@ -18,23 +21,42 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
     from rclpy.parameter import Parameter
 
     ros.add(TissueForceNode(context=ros.context))
-    pred = ros.add(PredictorNode(context=ros.context, parameter_overrides=[
-        Parameter("refit_period_s", Parameter.Type.DOUBLE, 0.5)]))
-    probe = ros.node("master_probe")
+    pred = ros.add(
+        PredictorNode(
+            context=ros.context,
+            parameter_overrides=[Parameter('refit_period_s', Parameter.Type.DOUBLE, 0.5)],
+        )
+    )
+    probe = ros.node('master_probe')
     # no links here: the slave's topics feed the predictor's "delayed" inputs directly
-    relay_w = probe.create_publisher(WrenchStamped, "/master/wrench", qos_profile_sensor_data)
+    relay_w = probe.create_publisher(WrenchStamped, '/master/wrench', qos_profile_sensor_data)
     from geometry_msgs.msg import PointStamped
-    relay_p = probe.create_publisher(PointStamped, "/master/slave_point", qos_profile_sensor_data)
-    probe.create_subscription(WrenchStamped, "/tissue/wrench", relay_w.publish, qos_profile_sensor_data)
-    probe.create_subscription(PointStamped, "/tissue/tool_point", relay_p.publish, qos_profile_sensor_data)
+
+    relay_p = probe.create_publisher(PointStamped, '/master/slave_point', qos_profile_sensor_data)
+    probe.create_subscription(
+        WrenchStamped, '/tissue/wrench', relay_w.publish, qos_profile_sensor_data
+    )
+    probe.create_subscription(
+        PointStamped, '/tissue/tool_point', relay_p.publish, qos_profile_sensor_data
+    )
     felt, slave, energy = [], [], []
-    probe.create_subscription(WrenchStamped, "/master/feedback_wrench",
-                              lambda m: felt.append((time.monotonic(), m.wrench.force.z)), qos_profile_sensor_data)
-    probe.create_subscription(WrenchStamped, "/tissue/wrench",
-                              lambda m: slave.append((time.monotonic(), m.wrench.force.z)), qos_profile_sensor_data)
-    probe.create_subscription(Float64MultiArray, "/predictor_node/passivity", lambda m: energy.append(list(m.data)), 50)
-    tool = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
-    master = probe.create_publisher(PoseStamped, "/master/pose", qos_profile_sensor_data)
+    probe.create_subscription(
+        WrenchStamped,
+        '/master/feedback_wrench',
+        lambda m: felt.append((time.monotonic(), m.wrench.force.z)),
+        qos_profile_sensor_data,
+    )
+    probe.create_subscription(
+        WrenchStamped,
+        '/tissue/wrench',
+        lambda m: slave.append((time.monotonic(), m.wrench.force.z)),
+        qos_profile_sensor_data,
+    )
+    probe.create_subscription(
+        Float64MultiArray, '/predictor_node/passivity', lambda m: energy.append(list(m.data)), 50
+    )
+    tool = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
+    master = probe.create_publisher(PoseStamped, '/master/pose', qos_profile_sensor_data)
     msg = PoseStamped()
     t0 = time.monotonic()
     end = t0 + 12.0
@@ -52,12 +74,12 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
         tool.publish(msg)
         master.publish(msg)
         ros.spin_for(0.002)
-        if pred.status()["updates"] >= 2 and t > 8.0:
+        if pred.status()['updates'] >= 2 and t > 8.0:
             break
     st = pred.status()
-    assert st["fits"] >= 2 and st["updates"] >= 1, repr(st)
-    assert st["mode"] == "model", st
-    assert st["nrmse"] < 0.2
+    assert st['fits'] >= 2 and st['updates'] >= 1, repr(st)
+    assert st['mode'] == 'model', st
+    assert st['nrmse'] < 0.2
     f = np.array([x[1] for x in felt])
     assert f.size > 1000 and np.all(np.isfinite(f)) and np.all(f >= 0.0) and f.max() > 0.05
     e = np.array(energy)
@@ -67,5 +89,8 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
 def test_predictor_node_rejects_an_unknown_mode(ros):
     from rclpy.parameter import Parameter
 
-    with pytest.raises(ValueError, match="mode"):
-        PredictorNode(context=ros.context, parameter_overrides=[Parameter("mode", Parameter.Type.STRING, "magic")])
+    with pytest.raises(ValueError, match='mode'):
+        PredictorNode(
+            context=ros.context,
+            parameter_overrides=[Parameter('mode', Parameter.Type.STRING, 'magic')],
+        )

@@ -1,53 +1,72 @@
-"""The README's ROS examples, as written: the bag commands on a live node, and every
+"""The README's ROS examples, as written.
+
+The README's ROS examples, as written: the bag commands on a live node, and every
 `ros2 run` line of the workspace block against a colcon-built workspace (what `ros2 run`
 executes: the package's lib/tissue_sim_ros/<executable> with the workspace environment;
-the ros2 CLI itself is not part of the pip wheels)."""
+the ros2 CLI itself is not part of the pip wheels).
+"""
 
 import os
+from pathlib import Path
 import shlex
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-import numpy as np
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 
+
 ROOT = Path(__file__).resolve().parents[2]
-README = (ROOT / "README.md").read_text(encoding="utf-8")
+README = (ROOT / 'README.md').read_text(encoding='utf-8')
 
 
 def _block(heading):
-    return README.split(heading, 1)[1].split("```bash\n", 1)[1].split("```")[0]
+    return README.split(heading, 1)[1].split('```bash\n', 1)[1].split('```')[0]
 
 
 def _commands(block):
-    joined = block.replace("\\\n", " ")
-    return [ln.split("  #")[0].strip() for ln in joined.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    joined = block.replace('\\\n', ' ')
+    return [
+        ln.split('  #')[0].strip()
+        for ln in joined.splitlines()
+        if ln.strip() and not ln.lstrip().startswith('#')
+    ]
 
 
 def _cli(args, cwd, timeout=600):
-    exe = shutil.which("tissue-sim")
-    cmd = [exe] if exe else [sys.executable, "-m", "tissue_sim_ros.cli"]
+    exe = shutil.which('tissue-sim')
+    cmd = [exe] if exe else [sys.executable, '-m', 'tissue_sim_ros.cli']
     return subprocess.run(cmd + args, cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def test_readme_bag_commands_run_as_written(ros, tmp_path):
-    cmds = _commands(_block("## Bags (rosbag2 MCAP)"))
-    assert [shlex.split(c)[1] for c in cmds] == ["record", "replay", "golden"]
-    exe = shutil.which("tissue_force_node")
-    node = subprocess.Popen([exe] if exe else [sys.executable, "-m", "tissue_sim_ros.nodes.tissue_force_node"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    cli = shutil.which("tissue-sim")
-    rec = subprocess.Popen(([cli] if cli else [sys.executable, "-m", "tissue_sim_ros.cli"]) + shlex.split(cmds[0])[1:],
-                           cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    cmds = _commands(_block('## Bags (rosbag2 MCAP)'))
+    assert [shlex.split(c)[1] for c in cmds] == ['record', 'replay', 'golden']
+    exe = shutil.which('tissue_force_node')
+    node = subprocess.Popen(
+        [exe] if exe else [sys.executable, '-m', 'tissue_sim_ros.nodes.tissue_force_node'],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    cli = shutil.which('tissue-sim')
+    rec = subprocess.Popen(
+        ([cli] if cli else [sys.executable, '-m', 'tissue_sim_ros.cli'])
+        + shlex.split(cmds[0])[1:],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
-        probe = ros.node("readme_driver")
-        pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
-        assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 30.0), "node/recorder not matched"
+        probe = ros.node('readme_driver')
+        pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
+        assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 30.0), (
+            'node/recorder not matched'
+        )
         pose = PoseStamped()
         t0 = time.monotonic()
         while rec.poll() is None and time.monotonic() - t0 < 60:
@@ -65,49 +84,73 @@ def test_readme_bag_commands_run_as_written(ros, tmp_path):
         node.wait(timeout=10)
     r = _cli(shlex.split(cmds[1])[1:], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert (tmp_path / "r.png").is_file()
+    assert (tmp_path / 'r.png').is_file()
     r = _cli(shlex.split(cmds[2])[1:], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert len(list((tmp_path / "test" / "data" / "golden").glob("*/metadata.yaml"))) == 5
+    assert len(list((tmp_path / 'test' / 'data' / 'golden').glob('*/metadata.yaml'))) == 5
 
 
 def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_install, tmp_path):
-    block = _block("### In a ROS 2 workspace")
-    runs = [c for c in _commands(block) if c.startswith("ros2 run ")]
-    assert len(runs) == 5 and any("predictor_node" in c for c in runs)
+    block = _block('### In a ROS 2 workspace')
+    runs = [c for c in _commands(block) if c.startswith('ros2 run ')]
+    assert len(runs) == 5 and any('predictor_node' in c for c in runs)
     prefix = colcon_install
-    site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ, PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
-               AMENT_PREFIX_PATH=str(prefix))
-    cfg = str(prefix / "share" / "tissue_sim_ros" / "config")
+    site = next((prefix / 'lib').glob('python3*/site-packages'))
+    env = dict(
+        os.environ,
+        PYTHONPATH=f'{site}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
+        AMENT_PREFIX_PATH=str(prefix),
+    )
+    cfg = str(prefix / 'share' / 'tissue_sim_ros' / 'config')
     procs = []
     try:
         for line in runs:
-            args = shlex.split(line.replace("$cfg", cfg))
-            assert args[:3] == ["ros2", "run", "tissue_sim_ros"], line
-            script = prefix / "lib" / "tissue_sim_ros" / args[3]
-            assert script.is_file(), f"ros2 run would not find {args[3]}"
-            procs.append((line, subprocess.Popen([sys.executable, str(script), *args[4:]], env=env, cwd=tmp_path,
-                                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)))
+            args = shlex.split(line.replace('$cfg', cfg))
+            assert args[:3] == ['ros2', 'run', 'tissue_sim_ros'], line
+            script = prefix / 'lib' / 'tissue_sim_ros' / args[3]
+            assert script.is_file(), f'ros2 run would not find {args[3]}'
+            procs.append(
+                (
+                    line,
+                    subprocess.Popen(
+                        [sys.executable, str(script), *args[4:]],
+                        env=env,
+                        cwd=tmp_path,
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.STDOUT,
+                        text=True,
+                    ),
+                )
+            )
         time.sleep(6.0)
         for line, p in procs:
-            assert p.poll() is None, f"{line}\nexited {p.returncode}: {p.stdout.read()}"
+            assert p.poll() is None, f'{line}\nexited {p.returncode}: {p.stdout.read()}'
     finally:
         for _, p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
         logs = {line: p.communicate(timeout=15)[0] for line, p in procs}
-    for (line, p) in procs:
-        assert p.returncode == 0, f"{line}\n{logs[line]}"
+    for line, p in procs:
+        assert p.returncode == 0, f'{line}\n{logs[line]}'
     by_exe = {}
     for line, log in logs.items():
         by_exe.setdefault(shlex.split(line)[3], []).append((line, log))
-    force_log = by_exe["tissue_force_node"][0][1]
-    assert "wiechert-nonlinear with 'takacs-nonlinear' (point contact) at 1000 Hz" in force_log, force_log
+    force_log = by_exe['tissue_force_node'][0][1]
+    assert "wiechert-nonlinear with 'takacs-nonlinear' (point contact) at 1000 Hz" in force_log, (
+        force_log
+    )
     # every link found its input topic on the graph (published by tissue_force_node, or
     # subscribed by predictor_node), learnt its type and relays it
-    relays = {line.split("input_topic:=")[1].split()[0]: log for line, log in by_exe["delay_node"]}
-    assert "relaying geometry_msgs/msg/WrenchStamped /tissue/wrench -> /master/wrench" in relays["/tissue/wrench"]
-    assert ("relaying geometry_msgs/msg/PointStamped /tissue/tool_point -> /master/slave_point"
-            in relays["/tissue/tool_point"])
-    assert "relaying geometry_msgs/msg/PoseStamped /master/pose -> /tool/pose" in relays["/master/pose"]
+    relays = {line.split('input_topic:=')[1].split()[0]: log for line, log in by_exe['delay_node']}
+    assert (
+        'relaying geometry_msgs/msg/WrenchStamped /tissue/wrench -> /master/wrench'
+        in relays['/tissue/wrench']
+    )
+    assert (
+        'relaying geometry_msgs/msg/PointStamped /tissue/tool_point -> /master/slave_point'
+        in relays['/tissue/tool_point']
+    )
+    assert (
+        'relaying geometry_msgs/msg/PoseStamped /master/pose -> /tool/pose'
+        in relays['/master/pose']
+    )

@@ -1,5 +1,8 @@
-"""tissue-sim record on a live graph: SIGINT closes a complete bag that replays; SIGKILL leaves a
-file readable up to its last flushed chunk."""
+"""tissue-sim record on a live graph.
+
+tissue-sim record on a live graph: SIGINT closes a complete bag that replays; SIGKILL leaves a
+file readable up to its last flushed chunk.
+"""
 
 import shutil
 import signal
@@ -7,9 +10,9 @@ import subprocess
 import sys
 import time
 
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 from rclpy.qos import qos_profile_sensor_data
 
 from tissue_sim_ros.core.io.bag_read import BagReader
@@ -18,14 +21,16 @@ from tissue_sim_ros.core.io.replay import replay_bag
 
 def _exe(name, module):
     p = shutil.which(name)
-    return [p] if p else [sys.executable, "-m", module]
+    return [p] if p else [sys.executable, '-m', module]
 
 
 def _drive(ros, seconds):
-    probe = ros.node("record_driver")
-    pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    probe = ros.node('record_driver')
+    pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
     # both the node and the recorder must be matched, else one of them misses the first poses
-    assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 20.0), "node/recorder not matched"
+    assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 20.0), (
+        'node/recorder not matched'
+    )
     pose = PoseStamped()
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -39,17 +44,34 @@ def _drive(ros, seconds):
 
 @pytest.fixture
 def force_node():
-    proc = subprocess.Popen(_exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node"),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        _exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node'),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     yield proc
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=10)
 
 
 def _start_recorder(out):
-    return subprocess.Popen(_exe("tissue-sim", "tissue_sim_ros.cli") + ["record", "--out", str(out),
-                            "--topic", "/tool/pose", "--topic", "/tissue/wrench", "--flush-period-s", "0.1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        _exe('tissue-sim', 'tissue_sim_ros.cli')
+        + [
+            'record',
+            '--out',
+            str(out),
+            '--topic',
+            '/tool/pose',
+            '--topic',
+            '/tissue/wrench',
+            '--flush-period-s',
+            '0.1',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _wait_line(proc, needle, timeout_s=60):
@@ -60,38 +82,41 @@ def _wait_line(proc, needle, timeout_s=60):
         lines.append(line)
         if needle in line:
             return
-    pytest.fail("recorder did not start: " + "".join(lines))
+    pytest.fail('recorder did not start: ' + ''.join(lines))
 
 
 def test_sigint_gives_complete_bag_that_replays(ros, force_node, tmp_path):
-    rec = _start_recorder(tmp_path / "live")
-    _wait_line(rec, "recording")
+    rec = _start_recorder(tmp_path / 'live')
+    _wait_line(rec, 'recording')
     time.sleep(1.0)  # discovery of both topics
     _drive(ros, 2.0)
     rec.send_signal(signal.SIGINT)
     out, _ = rec.communicate(timeout=30)
     assert rec.returncode == 0, out
-    assert (tmp_path / "live" / "metadata.yaml").is_file()
-    r = BagReader(tmp_path / "live")
-    assert r.custom_data["tissue_sim_ros.model"] == "wiechert-nonlinear"
-    assert {"/tool/pose", "/tissue/wrench"} <= set(r.topics)
-    res = replay_bag(tmp_path / "live", tolerance_N=1e-3)
+    assert (tmp_path / 'live' / 'metadata.yaml').is_file()
+    r = BagReader(tmp_path / 'live')
+    assert r.custom_data['tissue_sim_ros.model'] == 'wiechert-nonlinear'
+    assert {'/tool/pose', '/tissue/wrench'} <= set(r.topics)
+    res = replay_bag(tmp_path / 'live', tolerance_N=1e-3)
     # a live, wall-clock recording: pose arrival at the node and at the recorder can differ by
     # a tick, so this is a loose check (golden bags, recorded in sim time, replay exactly)
     assert res.recorded_N.max() > 0.1 and res.rms_N < 0.01 * res.recorded_N.max(), res.summary()
 
 
 def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):
-    rec = _start_recorder(tmp_path / "killed")
-    _wait_line(rec, "recording")
+    rec = _start_recorder(tmp_path / 'killed')
+    _wait_line(rec, 'recording')
     time.sleep(1.0)
     _drive(ros, 1.5)
     rec.send_signal(signal.SIGKILL)
     rec.wait(timeout=10)
-    r = BagReader(tmp_path / "killed")
+    r = BagReader(tmp_path / 'killed')
     msgs = list(r.messages())
     assert len(msgs) > 200 and all(m.message is not None for m in msgs)
-    assert not (tmp_path / "killed" / "metadata.yaml").exists()
-    stamps = [m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec for m in msgs
-              if m.topic == "/tissue/wrench"]
+    assert not (tmp_path / 'killed' / 'metadata.yaml').exists()
+    stamps = [
+        m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec
+        for m in msgs
+        if m.topic == '/tissue/wrench'
+    ]
     assert stamps == sorted(stamps)

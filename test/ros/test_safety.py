@@ -1,5 +1,8 @@
-"""Killing the tool publisher: the force holds for input_timeout_s, then ramps to zero over
-fade_s (no step); diagnostics say the input is stale."""
+"""Killing the tool publisher fades the force out.
+
+Killing the tool publisher: the force holds for input_timeout_s, then ramps to zero over
+fade_s (no step); diagnostics say the input is stale.
+"""
 
 import signal
 import subprocess
@@ -7,11 +10,12 @@ import sys
 import textwrap
 import time
 
-import numpy as np
 from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
+
 
 PUBLISHER = textwrap.dedent("""
     import time, rclpy
@@ -28,13 +32,17 @@ PUBLISHER = textwrap.dedent("""
 
 def test_killed_publisher_fades_force_out(ros):
     node = ros.add(TissueForceNode(context=ros.context))
-    probe = ros.node("fade_probe")
+    probe = ros.node('fade_probe')
     got = []
-    probe.create_subscription(WrenchStamped, "/tissue/wrench",
-                              lambda m: got.append((time.monotonic(), m.wrench.force.z)), qos_profile_sensor_data)
-    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER], stdout=subprocess.PIPE, text=True)
+    probe.create_subscription(
+        WrenchStamped,
+        '/tissue/wrench',
+        lambda m: got.append((time.monotonic(), m.wrench.force.z)),
+        qos_profile_sensor_data,
+    )
+    pub = subprocess.Popen([sys.executable, '-c', PUBLISHER], stdout=subprocess.PIPE, text=True)
     try:
-        assert pub.stdout.readline().strip() == "up"
+        assert pub.stdout.readline().strip() == 'up'
         assert ros.spin_until(lambda: node._loop.gain == 1.0 and node._loop.force_N > 0.15, 20.0)
         pub.send_signal(signal.SIGKILL)
         pub.wait(timeout=10)
@@ -53,4 +61,4 @@ def test_killed_publisher_fades_force_out(ros):
     assert steps.max() < 0.05 * before  # ramps, never a step
     t_zero = t[after][np.argmax(f[after] == 0.0)]
     assert 0.4 < t_zero < 1.0  # 0.1 s timeout + 0.5 s fade (plus DDS and scheduling slack)
-    assert node.loop_stats()["output_gain"] == 0.0
+    assert node.loop_stats()['output_gain'] == 0.0

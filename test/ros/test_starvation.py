@@ -1,4 +1,6 @@
-"""CPU starvation of tissue_force_node: the loop catches up without drift and without a burst
+"""CPU starvation of tissue_force_node.
+
+CPU starvation of tissue_force_node: the loop catches up without drift and without a burst
 of stale messages, and the degradation shows in /diagnostics.
 
 Two ways to starve it: SIGSTOP of the node process (the worst case, deterministic: the
@@ -14,10 +16,11 @@ import sys
 import textwrap
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
 from rclpy.qos import qos_profile_sensor_data
+
 
 HOG = textwrap.dedent("""
     import time
@@ -28,11 +31,11 @@ HOG = textwrap.dedent("""
 
 
 def _node_cmd(*params):
-    exe = shutil.which("tissue_force_node")
-    cmd = [exe] if exe else [sys.executable, "-m", "tissue_sim_ros.nodes.tissue_force_node"]
-    args = ["--ros-args"]
-    for p in ("diagnostics_rate_hz:=20.0",) + params:
-        args += ["-p", p]
+    exe = shutil.which('tissue_force_node')
+    cmd = [exe] if exe else [sys.executable, '-m', 'tissue_sim_ros.nodes.tissue_force_node']
+    args = ['--ros-args']
+    for p in ('diagnostics_rate_hz:=20.0',) + params:
+        args += ['-p', p]
     return cmd + args
 
 
@@ -41,22 +44,27 @@ class Probe:
 
     def __init__(self, ros):
         self.ros = ros
-        self.node = ros.node("starvation_probe")
+        self.node = ros.node('starvation_probe')
         self.wrenches, self.diags = [], []
-        self.node.create_subscription(WrenchStamped, "/tissue/wrench", self._on_wrench, qos_profile_sensor_data)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-        self.pub = self.node.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+        self.node.create_subscription(
+            WrenchStamped, '/tissue/wrench', self._on_wrench, qos_profile_sensor_data
+        )
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.pub = self.node.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
         self.pose = PoseStamped()
         self.pose.pose.position.z = -3e-3
         self._next = 0.0
 
     def _on_wrench(self, m):
-        self.wrenches.append((time.time_ns(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
-                              m.wrench.force.z))
+        self.wrenches.append(
+            (time.time_ns(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.wrench.force.z)
+        )
 
     def _on_diag(self, m):
         st = m.status[0]
-        self.diags.append((time.time_ns(), st.level, st.message, {kv.key: kv.value for kv in st.values}))
+        self.diags.append(
+            (time.time_ns(), st.level, st.message, {kv.key: kv.value for kv in st.values})
+        )
 
     def run(self, seconds, during=None):
         """Spin and publish a pose every 2 ms for `seconds`; call during() once after 0.2 s."""
@@ -79,12 +87,16 @@ class Probe:
 
 
 def _start(ros, *params):
-    proc = subprocess.Popen(_node_cmd(*params), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        _node_cmd(*params), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     probe = Probe(ros)
     ok = ros.spin_until(lambda: len(probe.wrenches) > 50 and probe.diags, 40.0)
     if not ok:
         proc.kill()
-        raise AssertionError(f"tissue_force_node did not come up: {proc.stderr.read() if proc.poll() else ''}")
+        raise AssertionError(
+            f'tissue_force_node did not come up: {proc.stderr.read() if proc.poll() else ""}'
+        )
     probe.run(1.0)  # pressed in, force faded in
     return proc, probe
 
@@ -99,7 +111,7 @@ def _stop(proc):
 
 
 def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
-    proc, probe = _start(ros, "max_catchup_steps:=400", "max_force_rate_n_per_s:=1000.0")
+    proc, probe = _start(ros, 'max_catchup_steps:=400', 'max_force_rate_n_per_s:=1000.0')
     stalls = []
 
     def stall(seconds):
@@ -109,23 +121,24 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
             time.sleep(seconds)
             os.kill(proc.pid, signal.SIGCONT)
             stalls.append((t0, time.time_ns()))
+
         return do
 
     try:
-        before = float(probe.latest("caught_up_steps"))
-        probe.run(1.0, during=stall(0.25))   # 250 steps behind: caught up
-        caught = float(probe.latest("caught_up_steps")) - before
-        assert float(probe.latest("resynced_steps")) == 0
-        probe.run(1.2, during=stall(0.7))    # 700 steps > max_catchup_steps 400: resynchronised
-        resynced = float(probe.latest("resynced_steps"))
-        hist_big = float(probe.latest("ticks running 101-1000 steps"))
+        before = float(probe.latest('caught_up_steps'))
+        probe.run(1.0, during=stall(0.25))  # 250 steps behind: caught up
+        caught = float(probe.latest('caught_up_steps')) - before
+        assert float(probe.latest('resynced_steps')) == 0
+        probe.run(1.2, during=stall(0.7))  # 700 steps > max_catchup_steps 400: resynchronised
+        resynced = float(probe.latest('resynced_steps'))
+        hist_big = float(probe.latest('ticks running 101-1000 steps'))
     finally:
         stderr = _stop(proc)
     assert proc.returncode == 0, stderr
-    assert caught >= 200, caught                # the 250 ms stall (plus any ordinary late ticks)
-    assert 250 <= resynced <= 700, resynced     # ~700 - 400, plus scheduling slack
-    assert hist_big >= 2                        # both stalls are in the late-tick histogram
-    assert "skipped" in stderr and "model steps" in stderr  # the resync was warned about
+    assert caught >= 200, caught  # the 250 ms stall (plus any ordinary late ticks)
+    assert 250 <= resynced <= 700, resynced  # ~700 - 400, plus scheduling slack
+    assert hist_big >= 2  # both stalls are in the late-tick histogram
+    assert 'skipped' in stderr and 'model steps' in stderr  # the resync was warned about
 
     arrive = np.array([w[0] for w in probe.wrenches], dtype=np.int64)
     stamp = np.array([w[1] for w in probe.wrenches], dtype=np.int64)
@@ -148,8 +161,8 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
         assert abs(force[k] - force[k - 1]) <= 1000.0 * 1e-3 + 1e-9
     # degradation visible: WARN with the reason during the stalls' diagnostics periods
     warn = [msg for _, level, msg, _ in probe.diags if level == DiagnosticStatus.WARN]
-    assert any("catch-up" in m for m in warn), warn
-    assert any("skipped" in m for m in warn), warn
+    assert any('catch-up' in m for m in warn), warn
+    assert any('skipped' in m for m in warn), warn
     # and healthy again after the last stall
     recovered = [level for t, level, _, _ in probe.diags if t > stalls[-1][1] + 200_000_000]
     assert DiagnosticStatus.OK in recovered, [m for t, _, m, _ in probe.diags if t > stalls[-1][1]]
@@ -159,16 +172,19 @@ def test_cpu_hogs_on_every_core_do_not_make_the_model_drift(ros):
     proc, probe = _start(ros)
     hogs = []
     try:
-        steps0 = float(probe.latest("steps"))
+        steps0 = float(probe.latest('steps'))
         t0 = time.monotonic()
-        hogs = [subprocess.Popen([sys.executable, "-c", HOG, "2.0"]) for _ in range(2 * (os.cpu_count() or 2))]
+        hogs = [
+            subprocess.Popen([sys.executable, '-c', HOG, '2.0'])
+            for _ in range(2 * (os.cpu_count() or 2))
+        ]
         probe.run(2.5)
         for h in hogs:
             h.wait(timeout=10)
         probe.diags.clear()
         probe.run(0.3)
-        lag_ms = probe.latest("model_lag_ms")
-        steps = float(probe.latest("steps")) - steps0
+        lag_ms = probe.latest('model_lag_ms')
+        steps = float(probe.latest('steps')) - steps0
         elapsed = time.monotonic() - t0
     finally:
         for h in hogs:
@@ -176,7 +192,7 @@ def test_cpu_hogs_on_every_core_do_not_make_the_model_drift(ros):
                 h.kill()
         stderr = _stop(proc)
     assert proc.returncode == 0, stderr
-    assert float(probe.latest("resynced_steps")) == 0
+    assert float(probe.latest('resynced_steps')) == 0
     # model time follows the clock: steps ~ elapsed s x 1 kHz (diagnostics are <= 50 ms old)
     assert abs(steps - elapsed * 1000) < 120, (steps, elapsed)
     assert abs(lag_ms) < 50, lag_ms

@@ -1,9 +1,12 @@
-"""tissue_force_node in-process: pose -> wrench equals core simulate(); parameters; reset; diagnostics."""
+"""tissue_force_node in-process: pose -> wrench equals core simulate().
 
-import numpy as np
-import pytest
+Parameters; reset; diagnostics.
+"""
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -11,6 +14,7 @@ from std_srvs.srv import Trigger
 
 from tissue_sim_ros.core import parameter_set_named, preset, simulate
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
+
 
 NS = 1_000_000_000
 
@@ -23,20 +27,38 @@ def _stamp(ns):
 
 def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
     # fade-in over one step and no slew limit: the raw physics, comparable with simulate()
-    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
-        Parameter("use_sim_time", value=True), Parameter("fade_s", value=1e-3),
-        Parameter("max_force_rate_n_per_s", value=1e9)]))
-    probe = ros.node("probe")
-    clock_pub = probe.create_publisher(Clock, "/clock", 10)
-    pose_pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    node = ros.add(
+        TissueForceNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('fade_s', value=1e-3),
+                Parameter('max_force_rate_n_per_s', value=1e9),
+            ],
+        )
+    )
+    probe = ros.node('probe')
+    clock_pub = probe.create_publisher(Clock, '/clock', 10)
+    pose_pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
     got = {}
-    probe.create_subscription(WrenchStamped, "/tissue/wrench",
-                              lambda m: got.__setitem__(m.header.stamp.sec * NS + m.header.stamp.nanosec,
-                                                        m.wrench.force.z), qos_profile_sensor_data)
+    probe.create_subscription(
+        WrenchStamped,
+        '/tissue/wrench',
+        lambda m: got.__setitem__(
+            m.header.stamp.sec * NS + m.header.stamp.nanosec, m.wrench.force.z
+        ),
+        qos_profile_sensor_data,
+    )
     t0 = 100 * NS
-    ros.spin_until(lambda: pose_pub.get_subscription_count() > 0 and probe.count_publishers("/tissue/wrench") > 0)
+    ros.spin_until(
+        lambda: (
+            pose_pub.get_subscription_count() > 0 and probe.count_publishers('/tissue/wrench') > 0
+        )
+    )
     clock_pub.publish(Clock(clock=_stamp(t0)))
-    assert ros.spin_until(lambda: node._start_ns == t0, 5.0), "the first sim-time tick did not anchor model time"
+    assert ros.spin_until(lambda: node._start_ns == t0, 5.0), (
+        'the first sim-time tick did not anchor model time'
+    )
     n = 600
     t = np.arange(n + 1) * 1e-3
     depth = np.clip(4e-3 * np.sin(np.pi * t / 0.6), -1e-3, None) - 2e-4
@@ -44,16 +66,20 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
         ns = t0 + k * 1_000_000
         pose = PoseStamped()
         pose.header.stamp = _stamp(ns)
-        pose.header.frame_id = "tissue"
+        pose.header.frame_id = 'tissue'
         pose.pose.position.z = -depth[k]
         pose_pub.publish(pose)
         ros.executor.spin_once(timeout_sec=0.0)
         ros.spin_until(lambda: node._loop.poses >= k, 1.0, 0.0)
         clock_pub.publish(Clock(clock=_stamp(ns)))
-        assert ros.spin_until(lambda: ns in got, 2.0), f"no wrench stamped at step {k}"
+        assert ros.spin_until(lambda: ns in got, 2.0), f'no wrench stamped at step {k}'
     # the node starts at rest at t0 with no tool: the same as simulate() from a free start
-    ref = simulate(preset("wiechert-nonlinear"), parameter_set_named("takacs-nonlinear"),
-                   t, np.concatenate([[-1.0], depth[1:]])).force_N
+    ref = simulate(
+        preset('wiechert-nonlinear'),
+        parameter_set_named('takacs-nonlinear'),
+        t,
+        np.concatenate([[-1.0], depth[1:]]),
+    ).force_N
     out = np.array([got[t0 + k * 1_000_000] for k in range(1, n + 1)])
     assert out.max() > 0.3
     np.testing.assert_allclose(out, ref[1:], rtol=1e-9, atol=1e-12)
@@ -61,25 +87,27 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
 
 def test_live_parameters_validated_and_applied(ros):
     node = ros.add(TissueForceNode(context=ros.context))
-    bad = node.set_parameters([Parameter("tissue.k1", value=-1.0)])[0]
-    assert not bad.successful and "tissue.k1" in bad.reason and "-1.0" in bad.reason
-    assert node.get_parameter("tissue.k1").value == pytest.approx(0.438)
-    ro = node.set_parameters([Parameter("rate_hz", value=10.0)])[0]
+    bad = node.set_parameters([Parameter('tissue.k1', value=-1.0)])[0]
+    assert not bad.successful and 'tissue.k1' in bad.reason and '-1.0' in bad.reason
+    assert node.get_parameter('tissue.k1').value == pytest.approx(0.438)
+    ro = node.set_parameters([Parameter('rate_hz', value=10.0)])[0]
     assert not ro.successful  # read-only
-    ok = node.set_parameters([Parameter("tissue.k0", value=4.06), Parameter("max_force_n", value=5.0)])[0]
+    ok = node.set_parameters(
+        [Parameter('tissue.k0', value=4.06), Parameter('max_force_n', value=5.0)]
+    )[0]
     assert ok.successful
     ros.spin_for(0.05)  # applied between steps, on the next tick
-    assert node.config.params.value("k0") == 4.06 and node._loop.max_force_n == 5.0
-    unrelated = node.set_parameters([Parameter("use_sim_time", value=False)])[0]
+    assert node.config.params.value('k0') == 4.06 and node._loop.max_force_n == 5.0
+    unrelated = node.set_parameters([Parameter('use_sim_time', value=False)])[0]
     assert unrelated.successful
 
 
 def test_reset_service_and_diagnostics(ros):
     node = ros.add(TissueForceNode(context=ros.context))
-    probe = ros.node("probe")
-    pose_pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    probe = ros.node('probe')
+    pose_pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
     diags = []
-    probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     pose = PoseStamped()
     pose.pose.position.z = -3e-3
 
@@ -92,7 +120,7 @@ def test_reset_service_and_diagnostics(ros):
     assert ros.spin_until(lambda: pose_pub.publish(pose) or node._loop.force_N == 0.0, 2.0)
     ros.spin_for(0.05)
     assert node._loop.engine.surface_m > 0.0
-    client = probe.create_client(Trigger, "/tissue_force_node/reset")
+    client = probe.create_client(Trigger, '/tissue_force_node/reset')
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
     assert ros.spin_until(future.done, 5.0) and future.result().success
@@ -100,14 +128,21 @@ def test_reset_service_and_diagnostics(ros):
     assert node._loop.engine.surface_m == 0.0 and node._loop.force_N == 0.0
     assert ros.spin_until(lambda: len(diags) > 0, 3.0)
     keys = {kv.key for kv in diags[-1].status[0].values}
-    assert {"rate_hz", "late_ticks", "caught_up_steps", "input_age_s", "in_contact"} <= keys
+    assert {'rate_hz', 'late_ticks', 'caught_up_steps', 'input_age_s', 'in_contact'} <= keys
 
 
 def test_distributed_contact_node(ros):
-    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
-        Parameter("contact", value="distributed"), Parameter("indenter_radius_m", value=0.005)]))
-    probe = ros.node("probe")
-    pub = probe.create_publisher(PoseStamped, "/tool/pose", qos_profile_sensor_data)
+    node = ros.add(
+        TissueForceNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('contact', value='distributed'),
+                Parameter('indenter_radius_m', value=0.005),
+            ],
+        )
+    )
+    probe = ros.node('probe')
+    pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
     pose = PoseStamped()
     pose.pose.position.z = -4e-3
 
@@ -117,5 +152,5 @@ def test_distributed_contact_node(ros):
 
     assert ros.spin_until(press, 5.0)
     assert node.config.params.per_area and node._loop.engine.n_cells == 50
-    bad = node.set_parameters([Parameter("tissue.k0", value=-5.0)])[0]
+    bad = node.set_parameters([Parameter('tissue.k0', value=-5.0)])[0]
     assert not bad.successful

@@ -7,15 +7,43 @@ Typical use::
 """
 
 from tissue_sim_ros.core.mechanics.elements import Damper, Parallel, Series, Spring
-from tissue_sim_ros.core.mechanics.models import CompiledModel, Model, compile_model
+from tissue_sim_ros.core.mechanics.models import compile_model, CompiledModel, Model
 from tissue_sim_ros.core.mechanics.params import Parameter, ParameterError, ParameterSet
-from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES, default_parameters, parameter_set_named, preset
-from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S, InputError, SimulationResult, Stepper, simulate
+from tissue_sim_ros.core.mechanics.presets import (
+    default_parameters,
+    parameter_set_named,
+    PARAMETER_SET_NAMES,
+    preset,
+    PRESET_NAMES,
+)
+from tissue_sim_ros.core.mechanics.simulate import (
+    DEFAULT_STEP_S,
+    InputError,
+    simulate,
+    SimulationResult,
+    Stepper,
+)
+
 
 __all__ = [
-    "Damper", "Parallel", "Series", "Spring",
-    "CompiledModel", "Model", "compile_model",
-    "Parameter", "ParameterError", "ParameterSet",
-    "PARAMETER_SET_NAMES", "PRESET_NAMES", "default_parameters", "parameter_set_named", "preset",
-    "DEFAULT_STEP_S", "InputError", "SimulationResult", "Stepper", "simulate",
+    'Damper',
+    'Parallel',
+    'Series',
+    'Spring',
+    'CompiledModel',
+    'Model',
+    'compile_model',
+    'Parameter',
+    'ParameterError',
+    'ParameterSet',
+    'PARAMETER_SET_NAMES',
+    'PRESET_NAMES',
+    'default_parameters',
+    'parameter_set_named',
+    'preset',
+    'DEFAULT_STEP_S',
+    'InputError',
+    'SimulationResult',
+    'Stepper',
+    'simulate',
 ]

@@ -1,30 +1,34 @@
-"""The demo's live part: tissue_force_node and two delay_node links as real processes, a
+"""The demo's live part: the nodes as real processes, recorded to a bag.
+
+The demo's live part: tissue_force_node and two delay_node links as real processes, a
 scripted palpation at 1 kHz through the forward link, everything recorded into a rosbag2
-MCAP bag, then link and timing statistics read back from the bag."""
+MCAP bag, then link and timing statistics read back from the bag.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.io.bag_read import BagReader
 from tissue_sim_ros.core.io.bag_write import BagWriter
+from tissue_sim_ros.core.mechanics import trajectories as P
+
 
 # What the node saw and did, and what each link did (the master-side streams are left out:
 # at 1 kHz each they would load the recorder and delay its log times).
-LINK_TOPICS = ("/tool/pose", "/tissue/wrench", "/forward_link/events", "/return_link/events")
+LINK_TOPICS = ('/tool/pose', '/tissue/wrench', '/forward_link/events', '/return_link/events')
 
 
 def _exe(name: str, module: str) -> list[str]:
     path = shutil.which(name)
-    return [path] if path else [sys.executable, "-m", module]
+    return [path] if path else [sys.executable, '-m', module]
 
 
 def _start(cmd: list[str]) -> subprocess.Popen:
@@ -43,26 +47,54 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.communicate()
 
 
-def run_live(bag_dir: Path, say, preset: str = "intercontinental") -> dict:
+def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     """Run the loop, record ``bag_dir``; return timing and link statistics."""
-    import rclpy
     from geometry_msgs.msg import PoseStamped
+    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
 
-    from tissue_sim_ros.nodes.recorder import Recorder, fetch_node_config
+    from tissue_sim_ros.nodes.recorder import fetch_node_config, Recorder
 
     procs = [
-        _start(_exe("tissue_force_node", "tissue_sim_ros.nodes.tissue_force_node")),
-        _start(_exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
-            "--ros-args", "-r", "__node:=forward_link", "-p", "input_topic:=/master/pose",
-            "-p", "output_topic:=/tool/pose", "-p", "message_type:=geometry_msgs/msg/PoseStamped",
-            "-p", f"preset:={preset}", "-p", "seed:=1"]),
-        _start(_exe("delay_node", "tissue_sim_ros.nodes.delay_node") + [
-            "--ros-args", "-r", "__node:=return_link", "-p", "input_topic:=/tissue/wrench",
-            "-p", "output_topic:=/master/wrench", "-p", "message_type:=geometry_msgs/msg/WrenchStamped",
-            "-p", f"preset:={preset}", "-p", "seed:=2"]),
+        _start(_exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')),
+        _start(
+            _exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
+            + [
+                '--ros-args',
+                '-r',
+                '__node:=forward_link',
+                '-p',
+                'input_topic:=/master/pose',
+                '-p',
+                'output_topic:=/tool/pose',
+                '-p',
+                'message_type:=geometry_msgs/msg/PoseStamped',
+                '-p',
+                f'preset:={preset}',
+                '-p',
+                'seed:=1',
+            ]
+        ),
+        _start(
+            _exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
+            + [
+                '--ros-args',
+                '-r',
+                '__node:=return_link',
+                '-p',
+                'input_topic:=/tissue/wrench',
+                '-p',
+                'output_topic:=/master/wrench',
+                '-p',
+                'message_type:=geometry_msgs/msg/WrenchStamped',
+                '-p',
+                f'preset:={preset}',
+                '-p',
+                'seed:=2',
+            ]
+        ),
     ]
     ctx = Context()
     rclpy.init(context=ctx)
@@ -70,20 +102,27 @@ def run_live(bag_dir: Path, say, preset: str = "intercontinental") -> dict:
     writer = BagWriter(bag_dir)
     try:
         rec = Recorder(writer, LINK_TOPICS, context=ctx)
-        driver = rclpy.create_node("palpation_driver", context=ctx)
+        driver = rclpy.create_node('palpation_driver', context=ctx)
         ex.add_node(rec)
         ex.add_node(driver)
-        pub = driver.create_publisher(PoseStamped, "/master/pose", QoSProfile(depth=100))
-        say("  starting tissue_force_node and the forward/return delay links "
-            f"({preset} preset) as processes, waiting for discovery ...")
+        pub = driver.create_publisher(PoseStamped, '/master/pose', QoSProfile(depth=100))
+        say(
+            '  starting tissue_force_node and the forward/return delay links '
+            f'({preset} preset) as processes, waiting for discovery ...'
+        )
         end = time.monotonic() + 60.0
-        while time.monotonic() < end and not (pub.get_subscription_count() >= 1 and
-                                              {"/tool/pose", "/tissue/wrench"} <= rec._subscribed):
+        while time.monotonic() < end and not (
+            pub.get_subscription_count() >= 1
+            and {'/tool/pose', '/tissue/wrench'} <= rec._subscribed
+        ):
             ex.spin_once(timeout_sec=0.01)
             if any(p.poll() is not None for p in procs):
-                raise RuntimeError("a node exited: " + "".join(p.stdout.read() for p in procs if p.poll() is not None))
+                raise RuntimeError(
+                    'a node exited: '
+                    + ''.join(p.stdout.read() for p in procs if p.poll() is not None)
+                )
         if time.monotonic() >= end:
-            raise RuntimeError("nodes did not come up within 60 s")
+            raise RuntimeError('nodes did not come up within 60 s')
         cfg = None
         while cfg is None and time.monotonic() < end:
             cfg = fetch_node_config(driver, ex, timeout_s=2.0)
@@ -91,10 +130,12 @@ def run_live(bag_dir: Path, say, preset: str = "intercontinental") -> dict:
             raise RuntimeError("tissue_force_node's parameters could not be read")
         writer.custom_data = cfg.custom_data()
         proto = P.palpation()
-        say(f"  palpation (approach, ramp to 4 mm, hold, fast retract, re-contact) for {proto.duration_s:.1f} s "
-            "at 1 kHz through the forward link ...")
+        say(
+            '  palpation (approach, ramp to 4 mm, hold, fast retract, re-contact) for'
+            f' {proto.duration_s:.1f} s at 1 kHz through the forward link ...'
+        )
         pose = PoseStamped()
-        pose.header.frame_id = "tissue"
+        pose.header.frame_id = 'tissue'
         pose.pose.orientation.w = 1.0
         t0 = time.monotonic()
         k = 0
@@ -123,12 +164,17 @@ def link_statistics(bag_dir: Path, sent: int) -> dict:
     """Achieved rate and period jitter of the wrench stream, and the delays each link applied."""
     r = BagReader(bag_dir)
     wrench_t, stamps, fwd, ret = [], [], [], []
-    for m in r.messages([t for t in ("/tissue/wrench", "/forward_link/events", "/return_link/events")
-                         if t in r.topics]):
-        if m.topic == "/tissue/wrench":
+    for m in r.messages(
+        [
+            t
+            for t in ('/tissue/wrench', '/forward_link/events', '/return_link/events')
+            if t in r.topics
+        ]
+    ):
+        if m.topic == '/tissue/wrench':
             wrench_t.append(m.log_time_ns)
             stamps.append(m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec)
-        elif m.topic == "/forward_link/events":
+        elif m.topic == '/forward_link/events':
             fwd.append(list(m.message.data))
         else:
             ret.append(list(m.message.data))
@@ -139,15 +185,27 @@ def link_statistics(bag_dir: Path, sent: int) -> dict:
     def link(ev):
         a = np.array(ev) if ev else np.zeros((0, 6))
         kept = a[a[:, 3] == 0] if a.size else a
-        return {"messages": int(a.shape[0]), "dropped": int(a[:, 3].sum()) if a.size else 0,
-                "delay_ms_mean": float(np.mean(kept[:, 2]) * 1e3) if kept.size else float("nan"),
-                "delay_ms_sd": float(np.std(kept[:, 2]) * 1e3) if kept.size else float("nan"),
-                "delay_ms_p99": float(np.percentile(kept[:, 2], 99) * 1e3) if kept.size else float("nan")}
+        return {
+            'messages': int(a.shape[0]),
+            'dropped': int(a[:, 3].sum()) if a.size else 0,
+            'delay_ms_mean': float(np.mean(kept[:, 2]) * 1e3) if kept.size else float('nan'),
+            'delay_ms_sd': float(np.std(kept[:, 2]) * 1e3) if kept.size else float('nan'),
+            'delay_ms_p99': (
+                float(np.percentile(kept[:, 2], 99) * 1e3) if kept.size else float('nan')
+            ),
+        }
 
-    return {"poses_sent": sent, "wrenches": int(wt.size),
-            "rate_hz": float((st.size - 1) / ((st[-1] - st[0]) * 1e-9)) if st.size > 1 else 0.0,
-            "arrival_rate_hz": float((wt.size - 1) / ((wt[-1] - wt[0]) * 1e-9)) if wt.size > 1 else 0.0,
-            "period_ms_p50": float(np.percentile(gaps_ms, 50)) if gaps_ms.size else float("nan"),
-            "period_ms_p99": float(np.percentile(gaps_ms, 99)) if gaps_ms.size else float("nan"),
-            "period_ms_sd": float(np.std(gaps_ms)) if gaps_ms.size else float("nan"),
-            "gaps_ms": gaps_ms, "forward": link(fwd), "return": link(ret)}
+    return {
+        'poses_sent': sent,
+        'wrenches': int(wt.size),
+        'rate_hz': float((st.size - 1) / ((st[-1] - st[0]) * 1e-9)) if st.size > 1 else 0.0,
+        'arrival_rate_hz': (
+            float((wt.size - 1) / ((wt[-1] - wt[0]) * 1e-9)) if wt.size > 1 else 0.0
+        ),
+        'period_ms_p50': float(np.percentile(gaps_ms, 50)) if gaps_ms.size else float('nan'),
+        'period_ms_p99': float(np.percentile(gaps_ms, 99)) if gaps_ms.size else float('nan'),
+        'period_ms_sd': float(np.std(gaps_ms)) if gaps_ms.size else float('nan'),
+        'gaps_ms': gaps_ms,
+        'forward': link(fwd),
+        'return': link(ret),
+    }

@@ -16,47 +16,56 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 import rclpy.executors
-from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tissue_sim_ros.core.io.config_files import config_dir, load_ros_parameters
-from tissue_sim_ros.core.runtime.latency import JITTER_DISTRIBUTIONS, LatencyConfig, LatencyError, LatencyProcess, load_delay_trace
+from tissue_sim_ros.core.runtime.latency import (
+    JITTER_DISTRIBUTIONS,
+    LatencyConfig,
+    LatencyError,
+    LatencyProcess,
+    load_delay_trace,
+)
 from tissue_sim_ros.core.runtime.release_queue import ReleaseQueue
-from tissue_sim_ros.nodes.common.diagnostics import OK, diagnostic_array
+from tissue_sim_ros.errors import ConfigurationError
+from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK
 from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class, topic_type
 from tissue_sim_ros.nodes.common.params import declare, run_node
-from tissue_sim_ros.errors import ConfigurationError
 
-NODE_NAME = "delay_node"
-EVENT_FIELDS = ("seq", "arrival_s", "delay_s", "dropped", "duplicated", "overflow")
-LINK_PRESETS = ("lan", "intercontinental", "space")
+
+NODE_NAME = 'delay_node'
+EVENT_FIELDS = ('seq', 'arrival_s', 'delay_s', 'dropped', 'duplicated', 'overflow')
+LINK_PRESETS = ('lan', 'intercontinental', 'space')
 RELEASE_SPIN_S = 1e-3  # before a release, stop waiting on the condition and sleep in 50 us slices
 
 _FLOAT_PARAMS = {  # name: (default, description, lo, hi)
-    "delay_s": (0.0, "constant one-way delay (s)", 0.0, 3600.0),
-    "jitter_s": (0.0, "jitter: half-width (uniform) or standard deviation (s)", 0.0, 3600.0),
-    "jitter_correlation": (0.0, "AR(1) correlation of successive jitter values", 0.0, 0.999),
-    "loss_probability": (0.0, "Bernoulli loss probability", 0.0, 1.0),
-    "loss_correlation": (0.0, "lag-1 correlation of Bernoulli losses", 0.0, 0.999),
-    "ge_p": (0.0, "Gilbert-Elliott: P(good -> bad) per message (0 = off)", 0.0, 1.0),
-    "ge_r": (1.0, "Gilbert-Elliott: P(bad -> good) per message", 0.0, 1.0),
-    "ge_loss_good": (0.0, "Gilbert-Elliott: loss probability in the good state", 0.0, 1.0),
-    "ge_loss_bad": (1.0, "Gilbert-Elliott: loss probability in the bad state", 0.0, 1.0),
-    "duplicate_probability": (0.0, "probability that a message is delivered twice", 0.0, 1.0),
+    'delay_s': (0.0, 'constant one-way delay (s)', 0.0, 3600.0),
+    'jitter_s': (0.0, 'jitter: half-width (uniform) or standard deviation (s)', 0.0, 3600.0),
+    'jitter_correlation': (0.0, 'AR(1) correlation of successive jitter values', 0.0, 0.999),
+    'loss_probability': (0.0, 'Bernoulli loss probability', 0.0, 1.0),
+    'loss_correlation': (0.0, 'lag-1 correlation of Bernoulli losses', 0.0, 0.999),
+    'ge_p': (0.0, 'Gilbert-Elliott: P(good -> bad) per message (0 = off)', 0.0, 1.0),
+    'ge_r': (1.0, 'Gilbert-Elliott: P(bad -> good) per message', 0.0, 1.0),
+    'ge_loss_good': (0.0, 'Gilbert-Elliott: loss probability in the good state', 0.0, 1.0),
+    'ge_loss_bad': (1.0, 'Gilbert-Elliott: loss probability in the bad state', 0.0, 1.0),
+    'duplicate_probability': (0.0, 'probability that a message is delivered twice', 0.0, 1.0),
 }
 
 
 def preset_values(name: str) -> dict:
     """Parameter values of a link preset from config/delay_<name>.yaml."""
     if name not in LINK_PRESETS:
-        raise ConfigurationError(f"link preset {name!r}; expected one of {', '.join(LINK_PRESETS)}")
-    return load_ros_parameters(config_dir() / f"delay_{name}.yaml")
+        raise ConfigurationError(
+            f'link preset {name!r}; expected one of {", ".join(LINK_PRESETS)}'
+        )
+    return load_ros_parameters(config_dir() / f'delay_{name}.yaml')
 
 
 class DelayNode(Node):
@@ -64,33 +73,83 @@ class DelayNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._in = declare(self, "input_topic", "/master/pose", "topic to delay", read_only=True)
-        self._out = declare(self, "output_topic", "/tool/pose", "topic to republish on", read_only=True)
-        self._type_name = declare(self, "message_type", "", "e.g. geometry_msgs/msg/PoseStamped; '' = from graph",
-                                  read_only=True)
-        link_preset = declare(self, "preset", "", f"link preset ({', '.join(LINK_PRESETS)}) for unset values",
-                              read_only=True)
+        self._in = declare(self, 'input_topic', '/master/pose', 'topic to delay', read_only=True)
+        self._out = declare(
+            self, 'output_topic', '/tool/pose', 'topic to republish on', read_only=True
+        )
+        self._type_name = declare(
+            self,
+            'message_type',
+            '',
+            "e.g. geometry_msgs/msg/PoseStamped; '' = from graph",
+            read_only=True,
+        )
+        link_preset = declare(
+            self,
+            'preset',
+            '',
+            f'link preset ({", ".join(LINK_PRESETS)}) for unset values',
+            read_only=True,
+        )
         defaults = preset_values(link_preset) if link_preset else {}
         values = {}
         for name, (default, desc, lo, hi) in _FLOAT_PARAMS.items():
-            values[name] = float(declare(self, name, float(defaults.get(name, default)), desc, lo=lo, hi=hi))
-        values["jitter_distribution"] = declare(
-            self, "jitter_distribution", str(defaults.get("jitter_distribution", "uniform")),
-            f"one of {', '.join(JITTER_DISTRIBUTIONS)}")
-        values["preserve_order"] = bool(declare(self, "preserve_order", bool(defaults.get("preserve_order", True)),
-                                                "no message overtakes an earlier one"))
-        values["seed"] = int(declare(self, "seed", 0, "random seed (same seed, same sequence)", lo=0, hi=2**31 - 1))
-        trace = declare(self, "delay_trace_csv", "", "CSV time_s,delay_s of a measured link, added to delay_s",
-                        read_only=True)
+            values[name] = float(
+                declare(self, name, float(defaults.get(name, default)), desc, lo=lo, hi=hi)
+            )
+        values['jitter_distribution'] = declare(
+            self,
+            'jitter_distribution',
+            str(defaults.get('jitter_distribution', 'uniform')),
+            f'one of {", ".join(JITTER_DISTRIBUTIONS)}',
+        )
+        values['preserve_order'] = bool(
+            declare(
+                self,
+                'preserve_order',
+                bool(defaults.get('preserve_order', True)),
+                'no message overtakes an earlier one',
+            )
+        )
+        values['seed'] = int(
+            declare(self, 'seed', 0, 'random seed (same seed, same sequence)', lo=0, hi=2**31 - 1)
+        )
+        trace = declare(
+            self,
+            'delay_trace_csv',
+            '',
+            'CSV time_s,delay_s of a measured link, added to delay_s',
+            read_only=True,
+        )
         if trace:
-            values["trace_times_s"], values["trace_delays_s"] = load_delay_trace(trace)
-        self._use_wall = bool(declare(self, "use_wall_clock", False,
-                                      "release on the wall clock even when use_sim_time is set", read_only=True))
-        self._queue_limit = int(declare(self, "queue_limit", 100000,
-                                        "most messages in flight; beyond it new ones are dropped (tail drop)",
-                                        read_only=True, lo=1, hi=10_000_000))
-        self._qos_mode = declare(self, "qos_reliability", "auto",
-                                 "auto (copy the input publisher) | reliable | best_effort", read_only=True)
+            values['trace_times_s'], values['trace_delays_s'] = load_delay_trace(trace)
+        self._use_wall = bool(
+            declare(
+                self,
+                'use_wall_clock',
+                False,
+                'release on the wall clock even when use_sim_time is set',
+                read_only=True,
+            )
+        )
+        self._queue_limit = int(
+            declare(
+                self,
+                'queue_limit',
+                100000,
+                'most messages in flight; beyond it new ones are dropped (tail drop)',
+                read_only=True,
+                lo=1,
+                hi=10_000_000,
+            )
+        )
+        self._qos_mode = declare(
+            self,
+            'qos_reliability',
+            'auto',
+            'auto (copy the input publisher) | reliable | best_effort',
+            read_only=True,
+        )
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
         self._lock = threading.Condition()
@@ -100,21 +159,26 @@ class DelayNode(Node):
         self.published = 0
         self._pub = None
         self._closing = False
-        self._events = self.create_publisher(Float64MultiArray, "~/events", 1000)
-        self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._events = self.create_publisher(Float64MultiArray, '~/events', 1000)
+        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._event_msg = Float64MultiArray()
-        self._event_msg.layout.dim = [MultiArrayDimension(label=",".join(EVENT_FIELDS), size=len(EVENT_FIELDS),
-                                                          stride=len(EVENT_FIELDS))]
+        self._event_msg.layout.dim = [
+            MultiArrayDimension(
+                label=','.join(EVENT_FIELDS), size=len(EVENT_FIELDS), stride=len(EVENT_FIELDS)
+            )
+        ]
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._sim_clock = (not self._use_wall) and self.get_parameter("use_sim_time").value
+        self._sim_clock = (not self._use_wall) and self.get_parameter('use_sim_time').value
         if self._type_name:
             self._connect(self._type_name)
         else:
             self._discover_timer = self.create_timer(0.05, self._discover)
         self.get_logger().info(
-            f"{self._in} -> {self._out}: delay {values['delay_s'] * 1e3:g} ms, jitter {values['jitter_s'] * 1e3:g} ms "
-            f"({values['jitter_distribution']}), loss {values['loss_probability']:g}, seed {values['seed']}")
+            f'{self._in} -> {self._out}: delay {values["delay_s"] * 1e3:g} ms, jitter'
+            f' {values["jitter_s"] * 1e3:g} ms ({values["jitter_distribution"]}), loss'
+            f' {values["loss_probability"]:g}, seed {values["seed"]}'
+        )
 
     # ----------------------------------------------------------- plumbing
     def _now_s(self) -> float:
@@ -140,8 +204,10 @@ class DelayNode(Node):
             # the release thread shares the GIL with the executor: hand it over every 100 us
             # (default 5 ms) so a due release is not held behind a message callback
             sys.setswitchinterval(min(sys.getswitchinterval(), 1e-4))
-            threading.Thread(target=self._release_loop, name="delay_node-release", daemon=True).start()
-        self.get_logger().info(f"relaying {type_name} {self._in} -> {self._out}")
+            threading.Thread(
+                target=self._release_loop, name='delay_node-release', daemon=True
+            ).start()
+        self.get_logger().info(f'relaying {type_name} {self._in} -> {self._out}')
 
     def _qos_pair(self) -> tuple[QoSProfile, QoSProfile]:
         """(subscription, publication) QoS.
@@ -153,15 +219,21 @@ class DelayNode(Node):
         depth = max(10, min(self._queue_limit, 1000))
         sub, pub = QoSProfile(depth=depth), QoSProfile(depth=depth)
         mode = self._qos_mode
-        adapted, infos = adapted_qos(self, self._in, depth) if mode == "auto" else (None, [])
+        adapted, infos = adapted_qos(self, self._in, depth) if mode == 'auto' else (None, [])
         if infos:
             for q in (sub, pub):
                 q.reliability, q.durability = adapted.reliability, adapted.durability
-        elif mode in ("auto", "best_effort"):
+        elif mode in ('auto', 'best_effort'):
             sub.reliability = ReliabilityPolicy.BEST_EFFORT
-            pub.reliability = ReliabilityPolicy.BEST_EFFORT if mode == "best_effort" else ReliabilityPolicy.RELIABLE
-        elif mode != "reliable":
-            raise ConfigurationError(f"qos_reliability = {mode!r}; expected auto, reliable or best_effort")
+            pub.reliability = (
+                ReliabilityPolicy.BEST_EFFORT
+                if mode == 'best_effort'
+                else ReliabilityPolicy.RELIABLE
+            )
+        elif mode != 'reliable':
+            raise ConfigurationError(
+                f'qos_reliability = {mode!r}; expected auto, reliable or best_effort'
+            )
         return sub, pub
 
     # ----------------------------------------------------------- messages
@@ -179,8 +251,14 @@ class DelayNode(Node):
                         self._queue.push(r, data)
                     self._lock.notify()
         ev = self._event_msg
-        ev.data = [float(d.seq), arrival, d.delay_s if not overflow else math.nan,
-                   float(d.dropped or overflow), float(d.duplicated), float(overflow)]
+        ev.data = [
+            float(d.seq),
+            arrival,
+            d.delay_s if not overflow else math.nan,
+            float(d.dropped or overflow),
+            float(d.duplicated),
+            float(overflow),
+        ]
         self._events.publish(ev)
 
     def _pop_due(self, now: float) -> list:
@@ -236,11 +314,11 @@ class DelayNode(Node):
         for p in params:
             if p.name in _FLOAT_PARAMS:
                 changes[p.name] = float(p.value)
-            elif p.name == "jitter_distribution":
+            elif p.name == 'jitter_distribution':
                 changes[p.name] = str(p.value)
-            elif p.name == "preserve_order":
+            elif p.name == 'preserve_order':
                 changes[p.name] = bool(p.value)
-            elif p.name == "seed":
+            elif p.name == 'seed':
                 changes[p.name] = int(p.value)
         if not changes:
             return SetParametersResult(successful=True)
@@ -262,15 +340,28 @@ class DelayNode(Node):
     def _publish_diagnostics(self) -> None:
         with self._lock:
             p = self._process
-            values = {"type": self._type_name or "(waiting for publisher)", "received": p.received,
-                      "dropped": p.dropped, "duplicated": p.duplicated, "overflow": self.overflow,
-                      "in_flight": len(self._queue), "published": self.published}
+            values = {
+                'type': self._type_name or '(waiting for publisher)',
+                'received': p.received,
+                'dropped': p.dropped,
+                'duplicated': p.duplicated,
+                'overflow': self.overflow,
+                'in_flight': len(self._queue),
+                'published': self.published,
+            }
             late = np.array(self._lateness_s) * 1e6
         if late.size:
-            values["release_lateness_p50_us"] = f"{np.percentile(late, 50):.1f}"
-            values["release_lateness_p99_us"] = f"{np.percentile(late, 99):.1f}"
-        self._diag.publish(diagnostic_array(self, f"{self.get_name()}: {self._in} -> {self._out}", OK,
-                                            "relaying" if self._pub else "waiting", values))
+            values['release_lateness_p50_us'] = f'{np.percentile(late, 50):.1f}'
+            values['release_lateness_p99_us'] = f'{np.percentile(late, 99):.1f}'
+        self._diag.publish(
+            diagnostic_array(
+                self,
+                f'{self.get_name()}: {self._in} -> {self._out}',
+                OK,
+                'relaying' if self._pub else 'waiting',
+                values,
+            )
+        )
 
     def destroy_node(self) -> None:
         self._closing = True
@@ -283,5 +374,5 @@ def main(args=None) -> int:
     return run_node(DelayNode, NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

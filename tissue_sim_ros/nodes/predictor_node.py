@@ -27,16 +27,17 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
-from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.interface import PredictorConfig
+from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor, run_refit_job
-from tissue_sim_ros.nodes.common.diagnostics import OK, WARN, diagnostic_array
+from tissue_sim_ros.errors import ConfigurationError
+from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.params import declare, run_node
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
-from tissue_sim_ros.errors import ConfigurationError
 
-NODE_NAME = "predictor_node"
-MODES = ("predictor", "direct")
+
+NODE_NAME = 'predictor_node'
+MODES = ('predictor', 'direct')
 
 
 class PredictorNode(Node):
@@ -44,28 +45,79 @@ class PredictorNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        rate = declare(self, "rate_hz", 1000.0, "output rate (Hz)", read_only=True, lo=1.0, hi=20000.0)
-        self._mode = declare(self, "mode", "predictor", "predictor (model-mediated) | direct", read_only=True)
+        rate = declare(
+            self, 'rate_hz', 1000.0, 'output rate (Hz)', read_only=True, lo=1.0, hi=20000.0
+        )
+        self._mode = declare(
+            self, 'mode', 'predictor', 'predictor (model-mediated) | direct', read_only=True
+        )
         if self._mode not in MODES:
-            raise ConfigurationError(f"parameter mode = {self._mode!r}; expected one of {', '.join(MODES)}")
-        passivity = declare(self, "passivity", True, "time-domain passivity controller on the output",
-                            read_only=True)
-        max_damping = declare(self, "max_damping_ns_per_m", 200.0, "passivity damping bound (N*s/m)",
-                              read_only=True, lo=1e-6, hi=1e6)
-        model = declare(self, "model", "wiechert-nonlinear", "core preset the predictor runs", read_only=True)
-        point = declare(self, "surface_point_m", [0.0, 0.0, 0.0], "believed surface point (m, master frame)",
-                        read_only=True)
-        normal = declare(self, "surface_normal", [0.0, 0.0, 1.0], "outward surface normal", read_only=True)
+            raise ConfigurationError(
+                f'parameter mode = {self._mode!r}; expected one of {", ".join(MODES)}'
+            )
+        passivity = declare(
+            self,
+            'passivity',
+            True,
+            'time-domain passivity controller on the output',
+            read_only=True,
+        )
+        max_damping = declare(
+            self,
+            'max_damping_ns_per_m',
+            200.0,
+            'passivity damping bound (N*s/m)',
+            read_only=True,
+            lo=1e-6,
+            hi=1e6,
+        )
+        model = declare(
+            self, 'model', 'wiechert-nonlinear', 'core preset the predictor runs', read_only=True
+        )
+        point = declare(
+            self,
+            'surface_point_m',
+            [0.0, 0.0, 0.0],
+            'believed surface point (m, master frame)',
+            read_only=True,
+        )
+        normal = declare(
+            self, 'surface_normal', [0.0, 0.0, 1.0], 'outward surface normal', read_only=True
+        )
         cfg = PredictorConfig(
-            model=model, step_s=1.0 / rate,
-            refit_period_s=declare(self, "refit_period_s", 1.0, "time between refits (s)", read_only=True,
-                                   lo=0.05, hi=600.0),
-            fallback_nrmse=declare(self, "fallback_nrmse", 0.2, "above this NRMSE: direct feedback",
-                                   read_only=True, lo=1e-3, hi=10.0),
-            max_update_rate_n_per_s=declare(self, "max_update_rate_n_per_s", 5.0,
-                                            "largest output rate of a parameter update / mode switch (N/s)",
-                                            read_only=True, lo=1e-3, hi=1e6),
-            max_force_n=declare(self, "max_force_n", 50.0, "output saturation (N)", read_only=True, lo=1e-6, hi=1e5))
+            model=model,
+            step_s=1.0 / rate,
+            refit_period_s=declare(
+                self,
+                'refit_period_s',
+                1.0,
+                'time between refits (s)',
+                read_only=True,
+                lo=0.05,
+                hi=600.0,
+            ),
+            fallback_nrmse=declare(
+                self,
+                'fallback_nrmse',
+                0.2,
+                'above this NRMSE: direct feedback',
+                read_only=True,
+                lo=1e-3,
+                hi=10.0,
+            ),
+            max_update_rate_n_per_s=declare(
+                self,
+                'max_update_rate_n_per_s',
+                5.0,
+                'largest output rate of a parameter update / mode switch (N/s)',
+                read_only=True,
+                lo=1e-3,
+                hi=1e6,
+            ),
+            max_force_n=declare(
+                self, 'max_force_n', 50.0, 'output saturation (N)', read_only=True, lo=1e-6, hi=1e5
+            ),
+        )
         self._surface = SurfacePlane(tuple(point), tuple(normal))
         self._predictor = ModelMediatedPredictor(cfg, auto_refit=False)
         self._pc = PassivityController(max_damping, enabled=bool(passivity))
@@ -78,21 +130,32 @@ class PredictorNode(Node):
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
         self._fit: tuple | None = None  # (job, future) of the fit in the worker process
         self._new_estimate = None
-        self._frame = ""
+        self._frame = ''
         self._out = WrenchStamped()
-        self._pub = self.create_publisher(WrenchStamped, "/master/feedback_wrench", qos_profile_sensor_data)
-        self._energy_pub = self.create_publisher(Float64MultiArray, "~/passivity", 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(PoseStamped, "/master/pose", self._on_master_pose, qos_profile_sensor_data)
-        self.create_subscription(WrenchStamped, "/master/wrench", self._on_slave_wrench, qos_profile_sensor_data)
-        self.create_subscription(PointStamped, "/master/slave_point", self._on_slave_point, qos_profile_sensor_data)
+        self._pub = self.create_publisher(
+            WrenchStamped, '/master/feedback_wrench', qos_profile_sensor_data
+        )
+        self._energy_pub = self.create_publisher(Float64MultiArray, '~/passivity', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(
+            PoseStamped, '/master/pose', self._on_master_pose, qos_profile_sensor_data
+        )
+        self.create_subscription(
+            WrenchStamped, '/master/wrench', self._on_slave_wrench, qos_profile_sensor_data
+        )
+        self.create_subscription(
+            PointStamped, '/master/slave_point', self._on_slave_point, qos_profile_sensor_data
+        )
         self.create_timer(self._step_s, self._on_tick)
         self.create_timer(1.0, self._publish_diagnostics)
         self._energy = Float64MultiArray()
-        self._energy.layout.dim = [MultiArrayDimension(label="energy_J, damping_ns_per_m, dissipated_J", size=3,
-                                                       stride=3)]
-        self.get_logger().info(f"mode {self._mode}, passivity {'on' if passivity else 'off'}; /master/pose + "
-                               "/master/wrench + /master/slave_point -> /master/feedback_wrench")
+        self._energy.layout.dim = [
+            MultiArrayDimension(label='energy_J, damping_ns_per_m, dissipated_J', size=3, stride=3)
+        ]
+        self.get_logger().info(
+            f'mode {self._mode}, passivity {"on" if passivity else "off"}; /master/pose + '
+            '/master/wrench + /master/slave_point -> /master/feedback_wrench'
+        )
 
     # --------------------------------------------------------------- inputs
     def _along_normal(self, x: float, y: float, z: float) -> float:
@@ -102,7 +165,9 @@ class PredictorNode(Node):
     def _on_master_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
         if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
-            self.get_logger().warning("rejected master pose with a non-finite value", throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                'rejected master pose with a non-finite value', throttle_duration_sec=1.0
+            )
             return
         with self._lock:
             self._master_pos = self._along_normal(p.x, p.y, p.z)
@@ -123,8 +188,13 @@ class PredictorNode(Node):
         with self._lock:
             self._pair(stamp_to_ns(msg.header.stamp), position=self._along_normal(p.x, p.y, p.z))
 
-    def _pair(self, stamp_ns: int, force: float | None = None, position: float | None = None) -> None:
-        """Join wrench and point of one slave step by stamp; feed complete pairs to the estimator."""
+    def _pair(
+        self, stamp_ns: int, force: float | None = None, position: float | None = None
+    ) -> None:
+        """Join wrench and point of one slave step by stamp.
+
+        Feed complete pairs to the estimator.
+        """
         slot = self._pending.setdefault(stamp_ns, [None, None])
         if position is not None:
             slot[0] = position
@@ -148,21 +218,26 @@ class PredictorNode(Node):
             pos = self._master_pos
             if pos is None:
                 return
-            if self._mode == "predictor":
+            if self._mode == 'predictor':
                 self._predictor.on_direct_force(self._direct_N)
                 wanted = self._predictor.step(pos)
                 self._maybe_refit()
             else:
                 wanted = self._direct_N
-            rate = 0.0 if self._prev_pos is None else -(pos - self._prev_pos) / self._step_s  # depth rate
+            rate = (
+                0.0 if self._prev_pos is None else -(pos - self._prev_pos) / self._step_s
+            )  # depth rate
             self._prev_pos = pos
             r = self._pc.step(wanted, rate, self._step_s)
             n = self._surface.normal
             w = self._out
             ns_to_stamp(self.get_clock().now().nanoseconds, w.header.stamp)
             w.header.frame_id = self._frame
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
-                                                                    r.force_N * n[2])
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (
+                r.force_N * n[0],
+                r.force_N * n[1],
+                r.force_N * n[2],
+            )
             self._energy.data = [r.energy_J, r.damping_ns_per_m, self._pc.dissipated_J]
         self._pub.publish(w)
         self._energy_pub.publish(self._energy)
@@ -176,16 +251,19 @@ class PredictorNode(Node):
             self._fit = None
             try:
                 self._new_estimate = self._predictor.estimator.accept(job, future.result())
-            except Exception as exc:  # a failed fit must not stop the loop; the current model stays
-                self.get_logger().error(f"refit failed: {exc}; keeping the current estimate")
+            except (
+                Exception
+            ) as exc:  # a failed fit must not stop the loop; the current model stays
+                self.get_logger().error(f'refit failed: {exc}; keeping the current estimate')
             return
         if not self._predictor.estimator.due():
             return
         if self._pool is None:
             # a process, not a thread: next to this 1 kHz Python loop a thread's fit is slowed
             # 10-40x by the GIL; spawn, because forking a process with DDS threads is unsafe
-            self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=1,
-                                                                mp_context=multiprocessing.get_context("spawn"))
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context('spawn')
+            )
         job = self._predictor.estimator.prepare()
         self._fit = (job, self._pool.submit(run_refit_job, job))
 
@@ -198,25 +276,36 @@ class PredictorNode(Node):
     def status(self) -> dict:
         with self._lock:
             st = self._predictor.status()
-            st.update(energy_J=self._pc.energy_J, passivity_active_steps=self._pc.active_steps,
-                      passivity_limited_steps=self._pc.limited_steps, slave_samples=len(self._predictor.estimator._t))
-            if self._mode == "direct":
-                st["mode"] = "direct"
+            st.update(
+                energy_J=self._pc.energy_J,
+                passivity_active_steps=self._pc.active_steps,
+                passivity_limited_steps=self._pc.limited_steps,
+                slave_samples=len(self._predictor.estimator._t),
+            )
+            if self._mode == 'direct':
+                st['mode'] = 'direct'
         return st
 
     def _publish_diagnostics(self) -> None:
         st = self.status()
-        fallback = self._mode == "predictor" and st["mode"] == "direct" and st["fits"] > 0
-        message = "model does not explain the slave data: direct feedback" if fallback else f"{st['mode']} feedback"
-        values = {k: v for k, v in st.items() if k != "params"}
-        values.update({f"param.{k}": v for k, v in st["params"].items()})
-        self._diag_pub.publish(diagnostic_array(self, f"{self.get_name()}: feedback", WARN if fallback else OK,
-                                                message, values))
+        fallback = self._mode == 'predictor' and st['mode'] == 'direct' and st['fits'] > 0
+        message = (
+            'model does not explain the slave data: direct feedback'
+            if fallback
+            else f'{st["mode"]} feedback'
+        )
+        values = {k: v for k, v in st.items() if k != 'params'}
+        values.update({f'param.{k}': v for k, v in st['params'].items()})
+        self._diag_pub.publish(
+            diagnostic_array(
+                self, f'{self.get_name()}: feedback', WARN if fallback else OK, message, values
+            )
+        )
 
 
 def main(args=None) -> int:
     return run_node(PredictorNode, NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

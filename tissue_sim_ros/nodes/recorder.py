@@ -19,15 +19,26 @@ from tissue_sim_ros.core.io.node_config import NodeConfig
 from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class
 from tissue_sim_ros.nodes.common.spin import spin_until
 
-DEFAULT_TOPICS = ("/tool/pose", "/tool/twist", "/tissue/wrench", "/master/pose", "/master/wrench",
-                  "/forward_link/events", "/return_link/events", "/delay_node/events")
+
+DEFAULT_TOPICS = (
+    '/tool/pose',
+    '/tool/twist',
+    '/tissue/wrench',
+    '/master/pose',
+    '/master/wrench',
+    '/forward_link/events',
+    '/return_link/events',
+    '/delay_node/events',
+)
 
 
 class Recorder(Node):
     """Writes every message of ``topics`` (types discovered from the graph) to ``writer``."""
 
-    def __init__(self, writer: BagWriter, topics=DEFAULT_TOPICS, flush_period_s: float = 0.25, **kwargs) -> None:
-        super().__init__("tissue_recorder", **kwargs)
+    def __init__(
+        self, writer: BagWriter, topics=DEFAULT_TOPICS, flush_period_s: float = 0.25, **kwargs
+    ) -> None:
+        super().__init__('tissue_recorder', **kwargs)
         self._writer = writer
         self._wanted = list(topics)
         self._subscribed: set[str] = set()
@@ -52,12 +63,17 @@ class Recorder(Node):
             # rosbag2's codes in offered_qos_profiles: 1 reliable / transient local, 2 the other
             reliability = 1 if q.reliability == ReliabilityPolicy.RELIABLE else 2
             durability = 1 if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else 2
-            type_hash = str(getattr(infos[0], "topic_type_hash", "") or "") if infos else ""
-            if not type_hash.startswith("RIHS"):
-                type_hash = ""
+            type_hash = str(getattr(infos[0], 'topic_type_hash', '') or '') if infos else ''
+            if not type_hash.startswith('RIHS'):
+                type_hash = ''
             self._writer.add_topic(topic, type_name, qos_yaml(reliability, durability), type_hash)
-            self.create_subscription(message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data),
-                                     q, raw=True)
+            self.create_subscription(
+                message_class(type_name),
+                topic,
+                lambda data, t=topic: self._on_message(t, data),
+                q,
+                raw=True,
+            )
             self._subscribed.add(topic)
             self.counts[topic] = 0
         self._maybe_flush()
@@ -73,7 +89,9 @@ class Recorder(Node):
             self._last_flush = time.monotonic()
 
 
-def fetch_node_config(node: Node, executor, target: str = "/tissue_force_node", timeout_s: float = 3.0):
+def fetch_node_config(
+    node: Node, executor, target: str = '/tissue_force_node', timeout_s: float = 3.0
+):
     """tissue_force_node's configuration via its parameter services, or None if it is not up."""
     from rclpy.parameter import parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
@@ -83,12 +101,16 @@ def fetch_node_config(node: Node, executor, target: str = "/tissue_force_node", 
         return None
 
     def call(future):
-        return future.result() if spin_until(executor, future.done, timeout_s, step_s=0.01) else None
+        return (
+            future.result() if spin_until(executor, future.done, timeout_s, step_s=0.01) else None
+        )
 
-    listed = call(client.list_parameters(prefixes=["tissue"], depth=0))
+    listed = call(client.list_parameters(prefixes=['tissue'], depth=0))
     names = NodeConfig.ros_parameter_names()
-    names += [n for n in (listed.result.names if listed else []) if n.startswith("tissue.")]
+    names += [n for n in (listed.result.names if listed else []) if n.startswith('tissue.')]
     got = call(client.get_parameters(names))
     if got is None:
         return None
-    return NodeConfig.from_ros_parameters({n: parameter_value_to_python(v) for n, v in zip(names, got.values)})
+    return NodeConfig.from_ros_parameters(
+        {n: parameter_value_to_python(v) for n, v in zip(names, got.values)}
+    )

@@ -12,82 +12,137 @@ this module converts messages and parameters.
 from __future__ import annotations
 
 import collections
-import math
 from dataclasses import replace
+import math
 import sys
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from tissue_sim_ros.core import ParameterError, Stepper, compile_model, default_parameters, preset
-from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
-from tissue_sim_ros.core.runtime.force_loop import ForceLoop, SurfacePlane
-from tissue_sim_ros.core.io.paramfile import load_parameters
+from tissue_sim_ros.core import compile_model, default_parameters, ParameterError, preset, Stepper
 from tissue_sim_ros.core.io.node_config import NodeConfig
-from tissue_sim_ros.nodes.common.diagnostics import OK, WARN, diagnostic_array
+from tissue_sim_ros.core.io.paramfile import load_parameters
+from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
+from tissue_sim_ros.errors import ConfigurationError
+from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
-from tissue_sim_ros.errors import ConfigurationError
 
-NODE_NAME = "tissue_force_node"
-LIVE_GEOMETRY = ("surface_point_m", "surface_normal")
+
+NODE_NAME = 'tissue_force_node'
+LIVE_GEOMETRY = ('surface_point_m', 'surface_normal')
 
 
 def _qos(reliability: str) -> QoSProfile:
-    if reliability == "reliable":
+    if reliability == 'reliable':
         q = QoSProfile(depth=qos_profile_sensor_data.depth)
         q.reliability = ReliabilityPolicy.RELIABLE
         return q
-    if reliability == "best_effort":
+    if reliability == 'best_effort':
         return qos_profile_sensor_data
-    raise ConfigurationError(f"qos_reliability = {reliability!r}; expected 'best_effort' or 'reliable'")
+    raise ConfigurationError(
+        f"qos_reliability = {reliability!r}; expected 'best_effort' or 'reliable'"
+    )
 
 
 # name: (default, description, read_only, lo, hi); the loop's settings, see NodeConfig
 _PARAMETERS = {
-    "rate_hz": (1000.0, "loop and model step rate (Hz)", True, 1.0, 20000.0),
-    "model": ("wiechert-nonlinear", "model preset", True, None, None),
-    "params": ("takacs-nonlinear", "parameter set name or YAML file; '' = the preset's defaults", True, None, None),
-    "contact": ("point", "point | distributed (line indenter, Eq. 10.19-10.20)", True, None, None),
-    "distributed_params": ("takacs-specific", "per-m^2 parameter set or YAML file for contact = distributed",
-                           True, None, None),
-    "indenter_radius_m": (0.01, "reach rho of the surface deformation (m)", True, 1e-5, 1.0),
-    "indenter_width_m": (0.025, "contact length along the indenter (m)", True, 1e-5, 1.0),
-    "indenter_cell_m": (1e-4, "surface cell edge (m)", True, 1e-6, 1e-2),
-    "surface_point_m": ([0.0, 0.0, 0.0], "a point of the undeformed surface (m, pose frame)", False, None, None),
-    "surface_normal": ([0.0, 0.0, 1.0], "outward surface normal, towards the tool", False, None, None),
-    "frame_id": ("", "frame of the wrench; '' = the pose's frame", False, None, None),
-    "max_force_n": (50.0, "output force saturation (N)", False, 1e-6, 1e5),
-    "extrapolate_max_s": (0.02, "longest depth extrapolation past the last pose (s)", False, 0.0, 1.0),
-    "twist_fresh_s": (0.05, "a twist older than this is not used (s)", False, 0.0, 10.0),
-    "max_catchup_steps": (1000, "most model steps one late tick may run", True, 1, 1_000_000),
-    "input_timeout_s": (0.1, "no valid pose for this long: fade the force out (s)", True, 1e-3, 60.0),
-    "fade_s": (0.5, "fade-out / fade-in time of the force (s)", True, 1e-3, 60.0),
-    "max_force_rate_n_per_s": (1000.0, "largest change of the output force (N/s)", True, 1e-3, 1e9),
-    "max_jump_m": (0.01, "a pose farther than this from the previous one is rejected (m)", True, 1e-6, 10.0),
-    "expected_frame_id": ("", "reject poses in another frame ('' = accept any)", True, None, None),
-    "diagnostics_rate_hz": (1.0, "diagnostics publish rate (Hz)", True, 0.01, 100.0),
-    "qos_reliability": ("best_effort", "best_effort (sensor data) | reliable", True, None, None),
+    'rate_hz': (1000.0, 'loop and model step rate (Hz)', True, 1.0, 20000.0),
+    'model': ('wiechert-nonlinear', 'model preset', True, None, None),
+    'params': (
+        'takacs-nonlinear',
+        "parameter set name or YAML file; '' = the preset's defaults",
+        True,
+        None,
+        None,
+    ),
+    'contact': ('point', 'point | distributed (line indenter, Eq. 10.19-10.20)', True, None, None),
+    'distributed_params': (
+        'takacs-specific',
+        'per-m^2 parameter set or YAML file for contact = distributed',
+        True,
+        None,
+        None,
+    ),
+    'indenter_radius_m': (0.01, 'reach rho of the surface deformation (m)', True, 1e-5, 1.0),
+    'indenter_width_m': (0.025, 'contact length along the indenter (m)', True, 1e-5, 1.0),
+    'indenter_cell_m': (1e-4, 'surface cell edge (m)', True, 1e-6, 1e-2),
+    'surface_point_m': (
+        [0.0, 0.0, 0.0],
+        'a point of the undeformed surface (m, pose frame)',
+        False,
+        None,
+        None,
+    ),
+    'surface_normal': (
+        [0.0, 0.0, 1.0],
+        'outward surface normal, towards the tool',
+        False,
+        None,
+        None,
+    ),
+    'frame_id': ('', "frame of the wrench; '' = the pose's frame", False, None, None),
+    'max_force_n': (50.0, 'output force saturation (N)', False, 1e-6, 1e5),
+    'extrapolate_max_s': (
+        0.02,
+        'longest depth extrapolation past the last pose (s)',
+        False,
+        0.0,
+        1.0,
+    ),
+    'twist_fresh_s': (0.05, 'a twist older than this is not used (s)', False, 0.0, 10.0),
+    'max_catchup_steps': (1000, 'most model steps one late tick may run', True, 1, 1_000_000),
+    'input_timeout_s': (
+        0.1,
+        'no valid pose for this long: fade the force out (s)',
+        True,
+        1e-3,
+        60.0,
+    ),
+    'fade_s': (0.5, 'fade-out / fade-in time of the force (s)', True, 1e-3, 60.0),
+    'max_force_rate_n_per_s': (
+        1000.0,
+        'largest change of the output force (N/s)',
+        True,
+        1e-3,
+        1e9,
+    ),
+    'max_jump_m': (
+        0.01,
+        'a pose farther than this from the previous one is rejected (m)',
+        True,
+        1e-6,
+        10.0,
+    ),
+    'expected_frame_id': ('', "reject poses in another frame ('' = accept any)", True, None, None),
+    'diagnostics_rate_hz': (1.0, 'diagnostics publish rate (Hz)', True, 0.01, 100.0),
+    'qos_reliability': ('best_effort', 'best_effort (sensor data) | reliable', True, None, None),
 }
 
 
 def _engine(model, values: dict, step_s: float):
-    """The model engine the parameters ask for: a point Stepper or the distributed line indenter."""
-    contact = values["contact"]
-    if contact == "point":
-        spec = values["params"]
+    """Return the model engine the parameters ask for.
+
+    A point Stepper or the distributed line indenter.
+    """
+    contact = values['contact']
+    if contact == 'point':
+        spec = values['params']
         params = load_parameters(spec, model) if spec else default_parameters(model)
         return Stepper(model, params, step_s=step_s), params
-    if contact == "distributed":
-        params = load_parameters(values["distributed_params"], model)
-        indenter = LineIndenter(values["indenter_radius_m"], values["indenter_width_m"], values["indenter_cell_m"])
+    if contact == 'distributed':
+        params = load_parameters(values['distributed_params'], model)
+        indenter = LineIndenter(
+            values['indenter_radius_m'], values['indenter_width_m'], values['indenter_cell_m']
+        )
         return DistributedModel(model, params, indenter, step_s=step_s), params
     raise ConfigurationError(f"parameter contact = {contact!r}; expected 'point' or 'distributed'")
 
@@ -98,13 +153,24 @@ class TissueForceNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         values = declare_all(self, _PARAMETERS)
-        self._frame_id = values["frame_id"]
-        self._expected_frame = values["expected_frame_id"]
-        self._model = preset(values["model"])
-        step_s = 1.0 / values["rate_hz"]
+        self._frame_id = values['frame_id']
+        self._expected_frame = values['expected_frame_id']
+        self._model = preset(values['model'])
+        step_s = 1.0 / values['rate_hz']
         engine, params = _engine(self._model, values, step_s)
-        live = {p.name: float(declare(self, f"tissue.{p.name}", float(p.value), f"{p.description} [{p.unit}] (live)",
-                                      lo=p.lower, hi=p.upper)) for p in params}
+        live = {
+            p.name: float(
+                declare(
+                    self,
+                    f'tissue.{p.name}',
+                    float(p.value),
+                    f'{p.description} [{p.unit}] (live)',
+                    lo=p.lower,
+                    hi=p.upper,
+                )
+            )
+            for p in params
+        }
         if live != params.values():  # start-up overrides of tissue.<name>
             params = params.with_values(live)
             engine.set_parameters(params)
@@ -114,7 +180,7 @@ class TissueForceNode(Node):
         self._pending: dict = {}
         self._start_ns: int | None = None
         self._last_now_ns: int | None = None
-        self._pose_frame = ""
+        self._pose_frame = ''
         self._rejected_inputs = 0
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
@@ -122,22 +188,28 @@ class TissueForceNode(Node):
         # /tissue/tool_point is a second publish per tick, needed only by a predictor: only
         # while someone subscribes, checked at 20 Hz
         self._point_subscribed = False
-        self._diag_prev = (0, 0, 0)  # steps, caught-up steps, resynced steps at the last diagnostics
+        self._diag_prev = (
+            0,
+            0,
+            0,
+        )  # steps, caught-up steps, resynced steps at the last diagnostics
 
-        qos = _qos(values["qos_reliability"])
-        self._pub = self.create_publisher(WrenchStamped, "/tissue/wrench", qos)
-        self._point_pub = self.create_publisher(PointStamped, "/tissue/tool_point", qos)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(PoseStamped, "/tool/pose", self._on_pose, qos)
-        self.create_subscription(TwistStamped, "/tool/twist", self._on_twist, qos)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        qos = _qos(values['qos_reliability'])
+        self._pub = self.create_publisher(WrenchStamped, '/tissue/wrench', qos)
+        self._point_pub = self.create_publisher(PointStamped, '/tissue/tool_point', qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(PoseStamped, '/tool/pose', self._on_pose, qos)
+        self.create_subscription(TwistStamped, '/tool/twist', self._on_twist, qos)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._timer = self.create_timer(step_s, self._on_tick)
-        self.create_timer(1.0 / values["diagnostics_rate_hz"], self._publish_diagnostics)
+        self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
         self.create_timer(0.05, self._check_point_subscribers)
         self.get_logger().info(
-            f"{self._model.name} with '{params.name}' ({values['contact']} contact) at {values['rate_hz']:g} Hz; "
-            f"/tool/pose -> /tissue/wrench, max {values['max_force_n']:g} N")
+            f"{self._model.name} with '{params.name}' ({values['contact']} contact) at"
+            f' {values["rate_hz"]:g} Hz; '
+            f'/tool/pose -> /tissue/wrench, max {values["max_force_n"]:g} N'
+        )
 
     # ----------------------------------------------------------------- time
     def _rel_s(self, ns: int) -> float:
@@ -154,13 +226,17 @@ class TissueForceNode(Node):
         if all(math.isfinite(v) for v in values):
             return True
         self._rejected_inputs += 1
-        self.get_logger().warning("rejected tool input with a non-finite value", throttle_duration_sec=1.0)
+        self.get_logger().warning(
+            'rejected tool input with a non-finite value', throttle_duration_sec=1.0
+        )
         return False
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
         if self._expected_frame and msg.header.frame_id != self._expected_frame:
-            self._reject(f"wrong frame_id '{msg.header.frame_id}' (expected '{self._expected_frame}')")
+            self._reject(
+                f"wrong frame_id '{msg.header.frame_id}' (expected '{self._expected_frame}')"
+            )
             return
         with self._lock:
             if self._start_ns is None:
@@ -168,7 +244,7 @@ class TissueForceNode(Node):
             now_s = self._rel_s(self.get_clock().now().nanoseconds)
             before = sum(self._loop.rejected.values())
             if self._loop.on_pose(self._stamp_s(msg.header), (p.x, p.y, p.z), now_s) is None:
-                reason = next((r for r, n in self._loop.rejected.items() if n), "invalid pose")
+                reason = next((r for r, n in self._loop.rejected.items() if n), 'invalid pose')
                 if sum(self._loop.rejected.values()) > before:
                     self._reject(reason)
                 return
@@ -176,8 +252,10 @@ class TissueForceNode(Node):
 
     def _reject(self, reason: str) -> None:
         self._rejected_inputs += 1
-        self.get_logger().warning(f"rejected tool pose: {reason}; keeping the last valid state",
-                                  throttle_duration_sec=1.0)
+        self.get_logger().warning(
+            f'rejected tool pose: {reason}; keeping the last valid state',
+            throttle_duration_sec=1.0,
+        )
 
     def _on_twist(self, msg: TwistStamped) -> None:
         v = msg.twist.linear
@@ -190,28 +268,33 @@ class TissueForceNode(Node):
     # ----------------------------------------------------------------- loop
     def _apply_pending(self) -> None:
         pending, self._pending = self._pending, {}
-        if "params" in pending:
-            self._loop.engine.set_parameters(pending["params"])
-            self.config = replace(self.config, params=pending["params"])
-        if "surface" in pending:
-            self._loop.surface = pending["surface"]
-            self.config = replace(self.config, surface_point_m=pending["surface"].point_m,
-                                  surface_normal=pending["surface"].normal)
-        for name in ("max_force_n", "extrapolate_max_s", "twist_fresh_s"):
+        if 'params' in pending:
+            self._loop.engine.set_parameters(pending['params'])
+            self.config = replace(self.config, params=pending['params'])
+        if 'surface' in pending:
+            self._loop.surface = pending['surface']
+            self.config = replace(
+                self.config,
+                surface_point_m=pending['surface'].point_m,
+                surface_normal=pending['surface'].normal,
+            )
+        for name in ('max_force_n', 'extrapolate_max_s', 'twist_fresh_s'):
             if name in pending:
                 setattr(self._loop, name, float(pending[name]))
                 self.config = replace(self.config, **{name: float(pending[name])})
-        if "frame_id" in pending:
-            self._frame_id = pending["frame_id"]
-        if pending.get("reset"):
+        if 'frame_id' in pending:
+            self._frame_id = pending['frame_id']
+        if pending.get('reset'):
             self._loop.reset()
 
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         with self._lock:
-            if self._start_ns is None or (self._last_now_ns is not None and now_ns < self._last_now_ns):
+            if self._start_ns is None or (
+                self._last_now_ns is not None and now_ns < self._last_now_ns
+            ):
                 if self._start_ns is not None:
-                    self.get_logger().warning("clock jumped backwards: re-anchoring model time")
+                    self.get_logger().warning('clock jumped backwards: re-anchoring model time')
                 self._start_ns = now_ns
                 self._loop.start(0.0)
             self._last_now_ns = now_ns
@@ -220,24 +303,35 @@ class TissueForceNode(Node):
             r = self._loop.tick(self._rel_s(now_ns))
             if r.resynced_steps:
                 self.get_logger().warning(
-                    f"loop stalled for {(r.resynced_steps + r.steps) * self._loop.step_s * 1e3:.0f} ms (more than "
-                    f"max_catchup_steps): skipped {r.resynced_steps} model steps to stay on the clock",
-                    throttle_duration_sec=1.0)
+                    'loop stalled for'
+                    f' {(r.resynced_steps + r.steps) * self._loop.step_s * 1e3:.0f} ms (more than'
+                    f' max_catchup_steps): skipped {r.resynced_steps} model steps to stay on the'
+                    ' clock',
+                    throttle_duration_sec=1.0,
+                )
             if r.steps == 0:
                 return  # an early tick: no new model time, nothing new to publish
             n = self._loop.surface.normal
             w = self._wrench
             ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), w.header.stamp)
             w.header.frame_id = self._frame_id or self._pose_frame
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (r.force_N * n[0], r.force_N * n[1],
-                                                                    r.force_N * n[2])
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (
+                r.force_N * n[0],
+                r.force_N * n[1],
+                r.force_N * n[2],
+            )
             point_wanted = self._point_subscribed
             if point_wanted:
-                # the tool position the last step used: surface point moved by -depth along the normal
+                # the tool position the last step used: surface point moved by -depth along the
+                # normal
                 depth = self._loop.depth_at(r.model_time_s)
                 q, sp = self._point, self._loop.surface.point_m
                 q.header.stamp, q.header.frame_id = w.header.stamp, w.header.frame_id
-                q.point.x, q.point.y, q.point.z = (sp[0] - depth * n[0], sp[1] - depth * n[1], sp[2] - depth * n[2])
+                q.point.x, q.point.y, q.point.z = (
+                    sp[0] - depth * n[0],
+                    sp[1] - depth * n[1],
+                    sp[2] - depth * n[2],
+                )
         self._pub.publish(w)
         if point_wanted:
             self._point_pub.publish(q)
@@ -246,28 +340,32 @@ class TissueForceNode(Node):
     # ------------------------------------------------------------ services
     def _on_reset(self, request, response):
         with self._lock:
-            self._pending["reset"] = True
+            self._pending['reset'] = True
         response.success = True
-        response.message = "tissue returned to rest"
+        response.message = 'tissue returned to rest'
         return response
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        tissue = {p.name[len("tissue."):]: p.value for p in params if p.name.startswith("tissue.")}
+        tissue = {
+            p.name[len('tissue.'):]: p.value for p in params if p.name.startswith('tissue.')
+        }
         staged: dict = {}
         try:
             if tissue:
-                candidate = self.config.params.with_values({k: float(v) for k, v in tissue.items()})
+                candidate = self.config.params.with_values(
+                    {k: float(v) for k, v in tissue.items()}
+                )
                 # validates values and the model/parameter match; the swap happens between steps
                 compile_model(self._model, candidate, allow_per_area=candidate.per_area)
-                staged["params"] = candidate
+                staged['params'] = candidate
             geometry = {p.name: list(p.value) for p in params if p.name in LIVE_GEOMETRY}
             if geometry:
                 surface = self._loop.surface
-                point = geometry.get("surface_point_m", list(surface.point_m))
-                normal = geometry.get("surface_normal", list(surface.normal))
-                staged["surface"] = SurfacePlane(tuple(point), tuple(normal))
+                point = geometry.get('surface_point_m', list(surface.point_m))
+                normal = geometry.get('surface_normal', list(surface.normal))
+                staged['surface'] = SurfacePlane(tuple(point), tuple(normal))
             for p in params:
-                if p.name in ("max_force_n", "extrapolate_max_s", "twist_fresh_s", "frame_id"):
+                if p.name in ('max_force_n', 'extrapolate_max_s', 'twist_fresh_s', 'frame_id'):
                     staged[p.name] = p.value
         except (ParameterError, ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -277,38 +375,56 @@ class TissueForceNode(Node):
 
     # --------------------------------------------------------- diagnostics
     def loop_stats(self) -> dict:
-        """Measured tick rate (Hz) and period error (us) over the recent ticks, and loop counters."""
+        """Measured tick rate.
+
+        (Hz) and period error (us) over the recent ticks, and loop counters.
+        """
         ticks = np.array(self._tick_wall_ns, dtype=np.int64)
-        out = {"ticks": self._loop.ticks, "steps": self._loop.steps, "late_ticks": self._loop.late_ticks,
-               "caught_up_steps": self._loop.caught_up_steps, "resynced_steps": self._loop.resynced_steps,
-               "rejected_inputs": self._rejected_inputs, "output_gain": self._loop.gain}
+        out = {
+            'ticks': self._loop.ticks,
+            'steps': self._loop.steps,
+            'late_ticks': self._loop.late_ticks,
+            'caught_up_steps': self._loop.caught_up_steps,
+            'resynced_steps': self._loop.resynced_steps,
+            'rejected_inputs': self._rejected_inputs,
+            'output_gain': self._loop.gain,
+        }
         for reason, n in self._loop.rejected.items():
-            out[f"rejected: {reason}"] = n
+            out[f'rejected: {reason}'] = n
         for label, n in self._loop.late_tick_histogram().items():
-            out[f"ticks running {label} steps"] = n
+            out[f'ticks running {label} steps'] = n
         if ticks.size > 2:
             periods = np.diff(ticks) * 1e-9
-            out["rate_hz"] = float(1.0 / periods.mean())
+            out['rate_hz'] = float(1.0 / periods.mean())
             err = np.abs(periods - self._loop.step_s) * 1e6
-            out["period_error_p50_us"] = float(np.percentile(err, 50))
-            out["period_error_p99_us"] = float(np.percentile(err, 99))
+            out['period_error_p50_us'] = float(np.percentile(err, 50))
+            out['period_error_p99_us'] = float(np.percentile(err, 99))
         return out
 
     def _health(self, stats: dict, input_age_s: float) -> tuple[bytes, str]:
-        """Diagnostic level and message: stale input, or the loop falling behind its clock since last time."""
-        steps, caught, resynced = stats["steps"], stats["caught_up_steps"], stats["resynced_steps"]
-        d_steps, d_caught, d_resynced = (a - b for a, b in zip((steps, caught, resynced), self._diag_prev))
+        """Diagnostic level and message.
+
+        Stale input, or the loop falling behind its clock since last time.
+        """
+        steps, caught, resynced = stats['steps'], stats['caught_up_steps'], stats['resynced_steps']
+        d_steps, d_caught, d_resynced = (
+            a - b for a, b in zip((steps, caught, resynced), self._diag_prev)
+        )
         self._diag_prev = (steps, caught, resynced)
         problems = []
         if d_resynced > 0:
-            problems.append(f"loop stalled: skipped {d_resynced} model steps")
-        if d_steps > 0 and d_caught > 0.1 * d_steps:  # normal scheduling jitter stays well below 10 %
-            problems.append(f"loop late: {d_caught} of {d_steps} steps ran as catch-up (CPU starved?)")
+            problems.append(f'loop stalled: skipped {d_resynced} model steps')
+        if (
+            d_steps > 0 and d_caught > 0.1 * d_steps
+        ):  # normal scheduling jitter stays well below 10 %
+            problems.append(
+                f'loop late: {d_caught} of {d_steps} steps ran as catch-up (CPU starved?)'
+            )
         if not math.isfinite(input_age_s) or input_age_s > 0.5:
-            problems.append("no recent tool pose")
+            problems.append('no recent tool pose')
         if problems:
-            return WARN, "; ".join(problems)
-        return OK, "running"
+            return WARN, '; '.join(problems)
+        return OK, 'running'
 
     def _check_point_subscribers(self) -> None:
         self._point_subscribed = self._point_pub.get_subscription_count() > 0
@@ -318,18 +434,27 @@ class TissueForceNode(Node):
             stats = self.loop_stats()
             now_s = self._rel_s(self.get_clock().now().nanoseconds)
             age = self._loop.input_age_s(now_s)
-            contact = bool(getattr(self._loop.engine, "in_contact", self._loop.force_N > 0.0))
+            contact = bool(getattr(self._loop.engine, 'in_contact', self._loop.force_N > 0.0))
             force = self._loop.force_N
             lag_ms = self._loop.lag_s(now_s) * 1e3 if self._start_ns is not None else 0.0
         level, message = self._health(stats, age)
-        values = dict(stats, input_age_s=age, in_contact=contact, force_N=force, model=self._model.name,
-                      params=self.config.params.name, model_lag_ms=lag_ms)
-        self._diag_pub.publish(diagnostic_array(self, f"{self.get_name()}: loop", level, message, values))
+        values = dict(
+            stats,
+            input_age_s=age,
+            in_contact=contact,
+            force_N=force,
+            model=self._model.name,
+            params=self.config.params.name,
+            model_lag_ms=lag_ms,
+        )
+        self._diag_pub.publish(
+            diagnostic_array(self, f'{self.get_name()}: loop', level, message, values)
+        )
 
 
 def main(args=None) -> int:
     return run_node(TissueForceNode, NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -14,33 +14,49 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 import logging
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
+from tissue_sim_ros.core.identification.fitting import (
+    contribution_flags,
+    element_contributions,
+    fit,
+    FIT_MAX_STEP_S,
+    FitResult,
+)
 from tissue_sim_ros.core.io.experiment import Experiment
-from tissue_sim_ros.core.identification.fitting import (FIT_MAX_STEP_S, FitResult, contribution_flags,
-                                                       element_contributions, fit)
 
-__all__ = ["estimate_noise", "phase_labels", "failure_regions", "diagnose", "Diagnosis", "diagnose_iteratively"]
+
+__all__ = [
+    'estimate_noise',
+    'phase_labels',
+    'failure_regions',
+    'diagnose',
+    'Diagnosis',
+    'diagnose_iteratively',
+]
 
 log = logging.getLogger(__name__)
 
-WINDOW = 25              # samples of the moving mean (0.4 s at 62.5 Hz)
-REGION_SIGMAS = 4.0      # moving mean beyond this many standard errors is systematic
+WINDOW = 25  # samples of the moving mean (0.4 s at 62.5 Hz)
+REGION_SIGMAS = 4.0  # moving mean beyond this many standard errors is systematic
 BIC_SIGNIFICANT = -10.0  # "very strong" evidence on the Kass-Raftery scale
 NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
-CV_TOP = 3               # candidates that get the leave-one-experiment-out check
+CV_TOP = 3  # candidates that get the leave-one-experiment-out check
 
 
 def estimate_noise(experiments: list[Experiment]) -> float:
-    """Noise standard deviation (N) from second differences (robust MAD), median over experiments."""
+    """Noise standard deviation.
+
+    (N) from second differences (robust MAD), median over experiments.
+    """
     vals = []
     for e in experiments:
         d2 = np.diff(e.force_N, 2)
@@ -50,12 +66,12 @@ def estimate_noise(experiments: list[Experiment]) -> float:
 
 
 def phase_labels(e: Experiment) -> np.ndarray:
-    """'loading', 'hold' or 'unloading' per sample, from the depth rate."""
+    """Return 'loading', 'hold' or 'unloading' per sample, from the depth rate."""
     rate = np.gradient(e.depth_m, e.time_s)
     thr = max(1e-6, 0.02 * float(np.max(np.abs(rate))))
-    lab = np.full(e.time_s.size, "hold", dtype=object)
-    lab[rate > thr] = "loading"
-    lab[rate < -thr] = "unloading"
+    lab = np.full(e.time_s.size, 'hold', dtype=object)
+    lab[rate > thr] = 'loading'
+    lab[rate < -thr] = 'unloading'
     return lab
 
 
@@ -79,7 +95,9 @@ def runs_test_z(r: np.ndarray) -> float:
     return (runs - mu) / math.sqrt(var) if var > 0 else 0.0
 
 
-def failure_regions(e: Experiment, residual: np.ndarray, noise_N: float, window: int = WINDOW) -> list[dict]:
+def failure_regions(
+    e: Experiment, residual: np.ndarray, noise_N: float, window: int = WINDOW
+) -> list[dict]:
     """Spans where the residual (measured - model) is systematic."""
     mm = _moving_mean(residual, window)
     thr = REGION_SIGMAS * noise_N / math.sqrt(window)
@@ -99,12 +117,19 @@ def failure_regions(e: Experiment, residual: np.ndarray, noise_N: float, window:
             sl = slice(i, j + 1)
             mean = float(np.mean(residual[sl]))
             ph, counts = np.unique(phases[sl], return_counts=True)
-            out.append({
-                "experiment": e.label, "t_start_s": float(e.time_s[i]), "t_end_s": float(e.time_s[j]),
-                "depth_min_m": float(np.min(e.depth_m[sl])), "depth_max_m": float(np.max(e.depth_m[sl])),
-                "rate_m_per_s": float(np.median(rate[sl])), "phase": str(ph[np.argmax(counts)]),
-                "mean_residual_N": mean, "sign": "model too soft" if mean > 0 else "model too stiff",
-            })
+            out.append(
+                {
+                    'experiment': e.label,
+                    't_start_s': float(e.time_s[i]),
+                    't_end_s': float(e.time_s[j]),
+                    'depth_min_m': float(np.min(e.depth_m[sl])),
+                    'depth_max_m': float(np.max(e.depth_m[sl])),
+                    'rate_m_per_s': float(np.median(rate[sl])),
+                    'phase': str(ph[np.argmax(counts)]),
+                    'mean_residual_N': mean,
+                    'sign': 'model too soft' if mean > 0 else 'model too stiff',
+                }
+            )
         i = j + 1
     return out
 
@@ -114,12 +139,19 @@ def phase_table(experiments: list[Experiment], residuals: list[np.ndarray]) -> l
     rows = []
     for e, r in zip(experiments, residuals):
         lab = phase_labels(e)
-        for ph in ("loading", "hold", "unloading"):
+        for ph in ('loading', 'hold', 'unloading'):
             m = lab == ph
             if m.sum() >= 3:
-                rows.append({"experiment": e.label, "phase": ph, "n": int(m.sum()),
-                             "rmse_N": float(np.sqrt(np.mean(r[m] ** 2))), "max_abs_N": float(np.max(np.abs(r[m]))),
-                             "bias_N": float(np.mean(r[m]))})
+                rows.append(
+                    {
+                        'experiment': e.label,
+                        'phase': ph,
+                        'n': int(m.sum()),
+                        'rmse_N': float(np.sqrt(np.mean(r[m] ** 2))),
+                        'max_abs_N': float(np.max(np.abs(r[m]))),
+                        'bias_N': float(np.mean(r[m])),
+                    }
+                )
     return rows
 
 
@@ -135,7 +167,7 @@ def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[s
     for eid, eff in EFFECTS.items():
         if eid in spec.effects or not eff.applicable(spec):
             continue
-        if eid == "damage_softening" and not any(e.index_in_specimen > 0 for e in experiments):
+        if eid == 'damage_softening' and not any(e.index_in_specimen > 0 for e in experiments):
             continue  # needs repeated loadings of a specimen
         out.append(eid)
     return out
@@ -159,13 +191,23 @@ class Diagnosis:
 
     def to_json(self) -> dict:
         return {
-            "model": self.spec.base, "effects": list(self.spec.effects),
-            "baseline": {"rmse_N": self.baseline.rmse_N, "bic": self.baseline.bic,
-                         "per_experiment": self.baseline.per_experiment, "flags": self.baseline.flags,
-                         "params": {p.name: p.value for p in self.baseline.params}},
-            "noise_N": self.noise_N, "phases": self.phases, "failures": self.failures, "runs_test_z": self.runs_z,
-            "candidates": self.candidates, "recommended": self.recommended, "explanation": self.explanation,
-            "elapsed_s": self.elapsed_s,
+            'model': self.spec.base,
+            'effects': list(self.spec.effects),
+            'baseline': {
+                'rmse_N': self.baseline.rmse_N,
+                'bic': self.baseline.bic,
+                'per_experiment': self.baseline.per_experiment,
+                'flags': self.baseline.flags,
+                'params': {p.name: p.value for p in self.baseline.params},
+            },
+            'noise_N': self.noise_N,
+            'phases': self.phases,
+            'failures': self.failures,
+            'runs_test_z': self.runs_z,
+            'candidates': self.candidates,
+            'recommended': self.recommended,
+            'explanation': self.explanation,
+            'elapsed_s': self.elapsed_s,
         }
 
 
@@ -177,103 +219,187 @@ def _loo_cv(spec: ModelSpec, experiments: list[Experiment], init: dict, max_nfev
     for i in range(len(experiments)):
         train = experiments[:i] + experiments[i + 1:]
         f = fit(spec, train, starts=1, init=init, max_nfev=max_nfev, uncertainty=False)
-        pred = spec.build().simulate(f.params, [experiments[i]], FIT_MAX_STEP_S)[0]  # as the fit steps
+        pred = spec.build().simulate(f.params, [experiments[i]], FIT_MAX_STEP_S)[
+            0
+        ]  # as the fit steps
         errs.append(float(np.sqrt(np.mean((experiments[i].force_N - pred) ** 2))))
     return float(np.mean(errs))
 
 
-def diagnose(spec: ModelSpec, experiments: list[Experiment], effects: list[str] | None = None, starts: int = 3,
-             progress: Callable[[str], None] | None = None, workers: int = 2) -> Diagnosis:
+def diagnose(
+    spec: ModelSpec,
+    experiments: list[Experiment],
+    effects: list[str] | None = None,
+    starts: int = 3,
+    progress: Callable[[str], None] | None = None,
+    workers: int = 2,
+) -> Diagnosis:
     """Diagnose ``spec`` on ``experiments`` against the effect catalog (or ``effects``)."""
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)
     noise = estimate_noise(experiments)
-    say(f"fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, "
-        f"{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N")
+    say(
+        f'fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, '
+        f'{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N'
+    )
     base = fit(spec, experiments, starts=starts)
     contrib = element_contributions(spec, base.params, experiments)
     base.flags.extend(contribution_flags(contrib))
-    failures = [f for e, r in zip(experiments, base.residuals) for f in failure_regions(e, r, noise)]
+    failures = [
+        f for e, r in zip(experiments, base.residuals) for f in failure_regions(e, r, noise)
+    ]
     runs = {e.label: runs_test_z(r) for e, r in zip(experiments, base.residuals)}
     phases = phase_table(experiments, base.residuals)
     base_sys = systematic_rms(experiments, base.residuals)
-    candidates_ids = [e for e in (effects or applicable_effects(spec, experiments)) if e not in spec.effects]
-    say(f"baseline RMSE {base.rmse_N:.4g} N ({base.rmse_N / noise:.2f}x noise), {len(failures)} failure regions; "
-        f"trying {len(candidates_ids)} effects")
+    candidates_ids = [
+        e for e in (effects or applicable_effects(spec, experiments)) if e not in spec.effects
+    ]
+    say(
+        f'baseline RMSE {base.rmse_N:.4g} N ({base.rmse_N / noise:.2f}x noise), {len(failures)}'
+        f' failure regions; trying {len(candidates_ids)} effects'
+    )
 
     def try_effect(eid: str):
         cspec = spec.plus(eid)
-        f = fit(cspec, experiments, starts=max(1, starts - 1), init=base.params.values(), uncertainty=False)
+        f = fit(
+            cspec,
+            experiments,
+            starts=max(1, starts - 1),
+            init=base.params.values(),
+            uncertainty=False,
+        )
         return eid, cspec, f
 
     fits = {}
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         for eid, cspec, f in pool.map(try_effect, candidates_ids):
             fits[eid] = f
-            say(f"  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {f.bic - base.bic:+.1f}")
+            say(f'  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {f.bic - base.bic:+.1f}')
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
         removed = 1.0 - (remaining / base_sys) ** 2 if base_sys > 0 else 0.0
-        cleared = [reg for reg in failures
-                   if not any(r2["experiment"] == reg["experiment"] and r2["t_start_s"] <= reg["t_end_s"]
-                              and r2["t_end_s"] >= reg["t_start_s"]
-                              for e, r in zip(experiments, f.residuals) if e.label == reg["experiment"]
-                              for r2 in failure_regions(e, r, noise))]
-        cands.append({"effect": eid, "rmse_N": f.rmse_N, "cv_rmse_N": math.nan, "delta_bic": f.bic - base.bic,
-                      "systematic_removed": removed, "regions_cleared": len(cleared),
-                      "regions_cleared_where": sorted({c["experiment"] + " " + c["phase"] for c in cleared}),
-                      "params": {p.name: p.value for p in f.params}})
-    cands.sort(key=lambda c: c["delta_bic"])
+        cleared = [
+            reg
+            for reg in failures
+            if not any(
+                r2['experiment'] == reg['experiment']
+                and r2['t_start_s'] <= reg['t_end_s']
+                and r2['t_end_s'] >= reg['t_start_s']
+                for e, r in zip(experiments, f.residuals)
+                if e.label == reg['experiment']
+                for r2 in failure_regions(e, r, noise)
+            )
+        ]
+        cands.append(
+            {
+                'effect': eid,
+                'rmse_N': f.rmse_N,
+                'cv_rmse_N': math.nan,
+                'delta_bic': f.bic - base.bic,
+                'systematic_removed': removed,
+                'regions_cleared': len(cleared),
+                'regions_cleared_where': sorted(
+                    {c['experiment'] + ' ' + c['phase'] for c in cleared}
+                ),
+                'params': {p.name: p.value for p in f.params},
+            }
+        )
+    cands.sort(key=lambda c: c['delta_bic'])
     base_cv = math.nan
     if cands and len(experiments) >= 2:
-        say(f"leave-one-experiment-out check of the best {min(CV_TOP, len(cands))}")
-        jobs = [(spec, base.params.values())] + [(spec.plus(c["effect"]), c["params"]) for c in cands[:CV_TOP]]
+        say(f'leave-one-experiment-out check of the best {min(CV_TOP, len(cands))}')
+        jobs = [(spec, base.params.values())] + [
+            (spec.plus(c['effect']), c['params']) for c in cands[:CV_TOP]
+        ]
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            cvs = list(pool.map(lambda j: _loo_cv(j[0], experiments, j[1], 10 * (len(j[1]) + 1)), jobs))
+            cvs = list(
+                pool.map(lambda j: _loo_cv(j[0], experiments, j[1], 10 * (len(j[1]) + 1)), jobs)
+            )
         base_cv = cvs[0]
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
-            c["cv_rmse_N"] = cv
+            c['cv_rmse_N'] = cv
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
     say(why)
-    return Diagnosis(spec, base, noise, phases, failures, runs, cands, recommended, why, fits,
-                     time.perf_counter() - t0)
+    return Diagnosis(
+        spec,
+        base,
+        noise,
+        phases,
+        failures,
+        runs,
+        cands,
+        recommended,
+        why,
+        fits,
+        time.perf_counter() - t0,
+    )
 
 
 def _recommend(spec, base, noise, failures, cands, base_cv):
     ratio = base.rmse_N / noise if noise > 0 else math.inf
     best = cands[0] if cands else None
-    significant = best is not None and best["delta_bic"] < BIC_SIGNIFICANT
+    significant = best is not None and best['delta_bic'] < BIC_SIGNIFICANT
     if not significant and (ratio <= NOISE_CONSISTENT and not failures or best is None):
-        return None, (f"The residual of {spec.name} is consistent with noise (RMSE {base.rmse_N:.3g} N = "
-                      f"{ratio:.2f}x the estimated noise {noise:.3g} N, no systematic region, no effect with "
-                      f"significant evidence): nothing to add.")
+        return (
+            None,
+            (
+                f'The residual of {spec.name} is consistent with noise (RMSE {base.rmse_N:.3g} N ='
+                f' {ratio:.2f}x the estimated noise {noise:.3g} N, no systematic region, no effect'
+                ' with significant evidence): nothing to add.'
+            ),
+        )
     # held-out experiments must be predicted better too (guards against fitting noise)
-    cv_ok = math.isnan(best["cv_rmse_N"]) or math.isnan(base_cv) or best["cv_rmse_N"] < base_cv
+    cv_ok = math.isnan(best['cv_rmse_N']) or math.isnan(base_cv) or best['cv_rmse_N'] < base_cv
     if significant and cv_ok:
-        eff = EFFECTS[best["effect"]]
-        where = ", ".join(best["regions_cleared_where"][:4]) or "throughout"
-        cv = (f"; held-out prediction error {best['cv_rmse_N']:.3g} N vs {base_cv:.3g} N"
-              if not math.isnan(best["cv_rmse_N"]) else "")
-        return best["effect"], (
-            f"Missing effect: {best['effect']} ({eff.title}). Adding it lowers RMSE from {base.rmse_N:.3g} N to "
-            f"{best['rmse_N']:.3g} N (noise {noise:.3g} N), BIC by {-best['delta_bic']:.0f}{cv}, removes "
-            f"{best['systematic_removed'] * 100:.0f} % of the systematic residual and clears "
-            f"{best['regions_cleared']} of {len(failures)} failure regions ({where}). Why: {eff.physics} "
-            f"Signature: {eff.signature}")
+        eff = EFFECTS[best['effect']]
+        where = ', '.join(best['regions_cleared_where'][:4]) or 'throughout'
+        cv = (
+            f'; held-out prediction error {best["cv_rmse_N"]:.3g} N vs {base_cv:.3g} N'
+            if not math.isnan(best['cv_rmse_N'])
+            else ''
+        )
+        return (
+            best['effect'],
+            (
+                f'Missing effect: {best["effect"]} ({eff.title}). Adding it lowers RMSE from'
+                f' {base.rmse_N:.3g} N to {best["rmse_N"]:.3g} N (noise {noise:.3g} N), BIC by'
+                f' {-best["delta_bic"]:.0f}{cv}, removes {best["systematic_removed"] * 100:.0f} %'
+                f' of the systematic residual and clears {best["regions_cleared"]} of'
+                f' {len(failures)} failure regions ({where}). Why: {eff.physics} Signature:'
+                f' {eff.signature}'
+            ),
+        )
     if significant:  # the evidence disagrees: say which check failed
-        return None, (f"{best['effect']} has strong evidence on the fitted data (dBIC {best['delta_bic']:+.1f}, RMSE "
-                      f"{base.rmse_N:.3g} -> {best['rmse_N']:.3g} N) but fails the held-out check: it predicts "
-                      f"left-out experiments worse ({best['cv_rmse_N']:.3g} N) than {spec.name} does "
-                      f"({base_cv:.3g} N), so it is not recommended. Either it fits noise or specimen "
-                      "variation, or the base parameters are not determined by these experiments.")
-    return None, (f"{spec.name} leaves RMSE {base.rmse_N:.3g} N ({ratio:.2f}x noise) but no catalog effect improves "
-                  f"it significantly (best {best['effect']}: dBIC {best['delta_bic']:+.1f}); the residual may need "
-                  "an effect that is not in the catalog.")
+        return (
+            None,
+            (
+                f'{best["effect"]} has strong evidence on the fitted data (dBIC'
+                f' {best["delta_bic"]:+.1f}, RMSE {base.rmse_N:.3g} -> {best["rmse_N"]:.3g} N) but'
+                ' fails the held-out check: it predicts left-out experiments worse'
+                f' ({best["cv_rmse_N"]:.3g} N) than {spec.name} does ({base_cv:.3g} N), so it is'
+                ' not recommended. Either it fits noise or specimen variation, or the base'
+                ' parameters are not determined by these experiments.'
+            ),
+        )
+    return (
+        None,
+        (
+            f'{spec.name} leaves RMSE {base.rmse_N:.3g} N ({ratio:.2f}x noise) but no catalog'
+            f' effect improves it significantly (best {best["effect"]}: dBIC'
+            f' {best["delta_bic"]:+.1f}); the residual may need an effect that is not in the'
+            ' catalog.'
+        ),
+    )
 
 
-def diagnose_iteratively(spec: ModelSpec, experiments: list[Experiment], max_rounds: int = 4, starts: int = 3,
-                         progress: Callable[[str], None] | None = None) -> list[Diagnosis]:
+def diagnose_iteratively(
+    spec: ModelSpec,
+    experiments: list[Experiment],
+    max_rounds: int = 4,
+    starts: int = 3,
+    progress: Callable[[str], None] | None = None,
+) -> list[Diagnosis]:
     """Diagnose, add the recommended effect, repeat until nothing is recommended."""
     rounds = []
     for _ in range(max_rounds):

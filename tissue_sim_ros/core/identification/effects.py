@@ -1,4 +1,6 @@
-"""The effect catalog: named physical extensions of a model, composable, each with its
+"""The effect catalog: named physical extensions of a model.
+
+The effect catalog: named physical extensions of a model, composable, each with its
 explanation, the residual signature it explains and a literature pointer.
 
 An effect either transforms the element tree (structural: new or changed elements the
@@ -9,28 +11,46 @@ output filter, sensor offset). The diagnosis engine only uses this interface:
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field, replace
+import re
 from typing import Callable
 
 import numpy as np
 
-from tissue_sim_ros.core.mechanics import kernels
-from tissue_sim_ros.core.mechanics.elements import Damper, Element, OnsetSpring, Parallel, Series, Spring
-from tissue_sim_ros.core.mechanics.models import Model, compile_model, register_parameter_kind, template_parameter
-from tissue_sim_ros.core.mechanics.params import ParameterError, ParameterSet, parameter_set
-from tissue_sim_ros.core.mechanics.presets import preset
 from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.mechanics import kernels
+from tissue_sim_ros.core.mechanics.elements import (
+    Damper,
+    Element,
+    OnsetSpring,
+    Parallel,
+    Series,
+    Spring,
+)
+from tissue_sim_ros.core.mechanics.models import (
+    compile_model,
+    Model,
+    register_parameter_kind,
+    template_parameter,
+)
+from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
+from tissue_sim_ros.core.mechanics.presets import preset
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
-__all__ = ["Effect", "EFFECTS", "EFFECT_IDS", "ModelSpec", "BuiltModel"]
+
+__all__ = ['Effect', 'EFFECTS', 'EFFECT_IDS', 'ModelSpec', 'BuiltModel']
 
 # The wrapper effects' parameters (unit, lower, upper, description).
 for _name, _kind in {
-    "damage": ("-", 0.0, 0.95, "stiffness lost per earlier loading of the same specimen (fraction)"),
-    "offset": ("m", -0.01, 0.01, "surface position error: contact starts at depth = offset"),
-    "tau_sensor": ("s", 1e-4, 5.0, "time constant of the first-order force sensor"),
-    "bias": ("N", -1000.0, 1000.0, "force sensor offset"),
+    'damage': (
+        '-',
+        0.0,
+        0.95,
+        'stiffness lost per earlier loading of the same specimen (fraction)',
+    ),
+    'offset': ('m', -0.01, 0.01, 'surface position error: contact starts at depth = offset'),
+    'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the first-order force sensor'),
+    'bias': ('N', -1000.0, 1000.0, 'force sensor offset'),
 }.items():
     register_parameter_kind(_name, *_kind)
 
@@ -49,13 +69,13 @@ class Effect:
         ``structural`` (changes the element tree) or ``wrapper`` (acts around the simulation).
     """
 
-    id: str
+    id: str  # noqa: A003 - EFFECTS[id], the catalog's key
     title: str
     physics: str
     signature: str
     literature: str
     kind: str
-    applicable: Callable[["ModelSpec"], bool] = field(repr=False, compare=False)
+    applicable: Callable[['ModelSpec'], bool] = field(repr=False, compare=False)
 
 
 def _springs(e: Element) -> list[Spring]:
@@ -88,111 +108,175 @@ def _map(e: Element, fn) -> Element:
 
 
 def _progressive(e: Element) -> Element:
-    return _map(e, lambda x: Spring(x.k, "kappa" + x.k[1:]) if isinstance(x, Spring) and x.is_linear else x)
+    return _map(
+        e, lambda x: Spring(x.k, 'kappa' + x.k[1:]) if isinstance(x, Spring) and x.is_linear else x
+    )
 
 
 def _extra_branch(e: Element) -> Element:
-    used = [int(m.group(1)) for s in _springs(e) if (m := re.fullmatch(r"k(\d+)", s.k))]
+    used = [int(m.group(1)) for s in _springs(e) if (m := re.fullmatch(r'k(\d+)', s.k))]
     i = max(used, default=0) + 1
     nonlinear = any(not s.is_linear for s in _springs(e))
-    br = Series(Spring(f"k{i}", f"kappa{i}" if nonlinear else None), Damper(f"b{i}"))
+    br = Series(Spring(f'k{i}', f'kappa{i}' if nonlinear else None), Damper(f'b{i}'))
     return Parallel(*_children(e), br)
 
 
 def _residual(e: Element) -> Element:
     nonlinear = any(not s.is_linear for s in _springs(e))
-    return Parallel(Spring("k0", "kappa0" if nonlinear else None), *_children(e))
+    return Parallel(Spring('k0', 'kappa0' if nonlinear else None), *_children(e))
 
 
 def _lateral(e: Element) -> Element:
-    return Parallel(*_children(e), OnsetSpring("klat", "xlat"))
+    return Parallel(*_children(e), OnsetSpring('klat', 'xlat'))
 
 
 def _rate(e: Element) -> Element:
-    return _map(e, lambda x: Damper(x.b, "nrate") if isinstance(x, Damper) and x.exponent is None else x)
+    return _map(
+        e, lambda x: Damper(x.b, 'nrate') if isinstance(x, Damper) and x.exponent is None else x
+    )
 
 
 STRUCTURAL: dict[str, Callable[[Element], Element]] = {
-    "progressive_stiffness": _progressive,
-    "extra_relaxation": _extra_branch,
-    "residual_stress": _residual,
-    "lateral_tension": _lateral,
-    "rate_dependent_damping": _rate,
+    'progressive_stiffness': _progressive,
+    'extra_relaxation': _extra_branch,
+    'residual_stress': _residual,
+    'lateral_tension': _lateral,
+    'rate_dependent_damping': _rate,
 }
 
 
-def _tree(spec: "ModelSpec") -> Element:
+def _tree(spec: 'ModelSpec') -> Element:
     return spec.build().model.element
 
 
-_LIT = "Takacs, Rudas, Haidegger (seed chapter)"
-EFFECTS: dict[str, Effect] = {e.id: e for e in [
-    Effect("progressive_stiffness", "Progressive (exponential) stiffness",
-           "Collagen fibres are recruited as tissue is compressed, so stiffness grows with depth; springs "
-           "become k x exp(kappa |x|) (seed Eq. 10.16).",
-           "Convex force-depth residual: the linear model is too stiff at small depth and too soft at large "
-           "depth, on every loading rate.",
-           f"{_LIT}, Eq. 10.14-10.18; Fung, Biomechanics (1993), ch. 7.", "structural",
-           lambda s: any(sp.is_linear for sp in _springs(_tree(s)))),
-    Effect("extra_relaxation", "One more relaxation time (Maxwell branch)",
-           "Tissue relaxes over several time scales (fluid flow, fibre reorientation); one more spring-damper "
-           "branch adds a time constant.",
-           "Residual during holds that decays with a time constant the model lacks: a systematic hump early in "
-           "relaxation, opposite sign later.",
-           f"{_LIT}, section 10.6.1 (generalized Maxwell); Fung (1993), quasi-linear viscoelasticity.",
-           "structural", lambda s: len(_branches(_tree(s))) < 5),
-    Effect("residual_stress", "Residual stress (equilibrium spring)",
-           "A fully relaxed tissue still carries load; without a spring to ground the force relaxes to zero.",
-           "Force decays to zero in the model but not in the data: growing negative residual late in holds.",
-           f"{_LIT}, section 10.6.1 (Maxwell vs Kelvin).", "structural",
-           lambda s: not _has_equilibrium_spring(_tree(s))),
-    Effect("lateral_tension", "Lateral tension beyond an onset depth",
-           "At large indentation the surrounding surface is stretched; membrane tension adds force that sets in "
-           "at a depth (seed Fig. 10.15, region B); modelled as k_lat (x - x_lat)^2 beyond x_lat.",
-           "Residual near zero at small depth, then a steep positive residual beyond one depth, on every rate.",
-           f"{_LIT}, Fig. 10.15 and section 10.7.2.", "structural",
-           lambda s: not any(isinstance(c, OnsetSpring) for c in _children(_tree(s)))),
-    Effect("damage_softening", "Damage softening between loadings",
-           "Repeated loading of a specimen breaks structure (Mullins-like softening): each loading of the same "
-           "specimen is softer; stiffness scales by (1 - D)^n for its n-th earlier loading.",
-           "Residual whose sign changes with the loading order within a specimen: early loadings too soft, "
-           "later ones too stiff.",
-           f"{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).", "wrapper",
-           lambda s: "damage_softening" not in s.effects),
-    Effect("contact_offset", "Unknown surface position (contact offset)",
-           "The zero of the depth axis is not the tissue surface: contact starts later (or earlier) than "
-           "recorded, so the force is zero until depth reaches the offset.",
-           "Residual concentrated at the start of every loading (toe region): model force rises too early.",
-           "Any indentation protocol with a pre-contact approach (seed: indenter started 1 mm above).", "wrapper",
-           lambda s: "contact_offset" not in s.effects),
-    Effect("sensor_lag", "First-order force-sensor dynamics",
-           "Force sensors and their filters low-pass the force; a first-order lag with time constant tau.",
-           "Residual after fast changes (steps, reversals): measured force lags the model, sign following the "
-           "rate of change.",
-           "ATI Nano17 / DAQ filter documentation; any F/T sensor datasheet.", "wrapper",
-           lambda s: "sensor_lag" not in s.effects),
-    Effect("force_bias", "Force-sensor offset",
-           "An unzeroed or drifting sensor adds a constant force.",
-           "Constant residual, also where the tool is out of contact.",
-           "F/T sensor practice: tare before each experiment.", "wrapper",
-           lambda s: "force_bias" not in s.effects),
-    Effect("rate_dependent_damping", "Rate-dependent (power-law) damping",
-           "Tissue viscosity is shear-thinning: dashpot force grows like |v|^n with n < 1, not linearly.",
-           "Rate-dependent residual: the model is too soft at one loading rate and too stiff at another.",
-           "Kohandel et al. (2005), power-law viscoelasticity of soft tissue; Fung (1993).", "structural",
-           lambda s: bool(_branches(_tree(s)))
-           and not any(isinstance(x, Damper) and x.exponent for b in _branches(_tree(s)) for x in b.children)),
-]}
+_LIT = 'Takacs, Rudas, Haidegger (seed chapter)'
+EFFECTS: dict[str, Effect] = {
+    e.id: e
+    for e in [
+        Effect(
+            'progressive_stiffness',
+            'Progressive (exponential) stiffness',
+            'Collagen fibres are recruited as tissue is compressed, so stiffness grows with depth;'
+            ' springs become k x exp(kappa |x|) (seed Eq. 10.16).',
+            'Convex force-depth residual: the linear model is too stiff at small depth and too'
+            ' soft at large depth, on every loading rate.',
+            f'{_LIT}, Eq. 10.14-10.18; Fung, Biomechanics (1993), ch. 7.',
+            'structural',
+            lambda s: any(sp.is_linear for sp in _springs(_tree(s))),
+        ),
+        Effect(
+            'extra_relaxation',
+            'One more relaxation time (Maxwell branch)',
+            'Tissue relaxes over several time scales (fluid flow, fibre reorientation); one more'
+            ' spring-damper branch adds a time constant.',
+            'Residual during holds that decays with a time constant the model lacks: a systematic'
+            ' hump early in relaxation, opposite sign later.',
+            f'{_LIT}, section 10.6.1 (generalized Maxwell); Fung (1993), quasi-linear'
+            ' viscoelasticity.',
+            'structural',
+            lambda s: len(_branches(_tree(s))) < 5,
+        ),
+        Effect(
+            'residual_stress',
+            'Residual stress (equilibrium spring)',
+            'A fully relaxed tissue still carries load; without a spring to ground the force'
+            ' relaxes to zero.',
+            'Force decays to zero in the model but not in the data: growing negative residual late'
+            ' in holds.',
+            f'{_LIT}, section 10.6.1 (Maxwell vs Kelvin).',
+            'structural',
+            lambda s: not _has_equilibrium_spring(_tree(s)),
+        ),
+        Effect(
+            'lateral_tension',
+            'Lateral tension beyond an onset depth',
+            'At large indentation the surrounding surface is stretched; membrane tension adds'
+            ' force that sets in at a depth (seed Fig. 10.15, region B); modelled as k_lat (x -'
+            ' x_lat)^2 beyond x_lat.',
+            'Residual near zero at small depth, then a steep positive residual beyond one depth,'
+            ' on every rate.',
+            f'{_LIT}, Fig. 10.15 and section 10.7.2.',
+            'structural',
+            lambda s: not any(isinstance(c, OnsetSpring) for c in _children(_tree(s))),
+        ),
+        Effect(
+            'damage_softening',
+            'Damage softening between loadings',
+            'Repeated loading of a specimen breaks structure (Mullins-like softening): each'
+            ' loading of the same specimen is softer; stiffness scales by (1 - D)^n for its n-th'
+            ' earlier loading.',
+            'Residual whose sign changes with the loading order within a specimen: early loadings'
+            ' too soft, later ones too stiff.',
+            f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
+            'wrapper',
+            lambda s: 'damage_softening' not in s.effects,
+        ),
+        Effect(
+            'contact_offset',
+            'Unknown surface position (contact offset)',
+            'The zero of the depth axis is not the tissue surface: contact starts later (or'
+            ' earlier) than recorded, so the force is zero until depth reaches the offset.',
+            'Residual concentrated at the start of every loading (toe region): model force rises'
+            ' too early.',
+            'Any indentation protocol with a pre-contact approach (seed: indenter started 1 mm'
+            ' above).',
+            'wrapper',
+            lambda s: 'contact_offset' not in s.effects,
+        ),
+        Effect(
+            'sensor_lag',
+            'First-order force-sensor dynamics',
+            'Force sensors and their filters low-pass the force; a first-order lag with time'
+            ' constant tau.',
+            'Residual after fast changes (steps, reversals): measured force lags the model, sign'
+            ' following the rate of change.',
+            'ATI Nano17 / DAQ filter documentation; any F/T sensor datasheet.',
+            'wrapper',
+            lambda s: 'sensor_lag' not in s.effects,
+        ),
+        Effect(
+            'force_bias',
+            'Force-sensor offset',
+            'An unzeroed or drifting sensor adds a constant force.',
+            'Constant residual, also where the tool is out of contact.',
+            'F/T sensor practice: tare before each experiment.',
+            'wrapper',
+            lambda s: 'force_bias' not in s.effects,
+        ),
+        Effect(
+            'rate_dependent_damping',
+            'Rate-dependent (power-law) damping',
+            'Tissue viscosity is shear-thinning: dashpot force grows like |v|^n with n < 1, not'
+            ' linearly.',
+            'Rate-dependent residual: the model is too soft at one loading rate and too stiff at'
+            ' another.',
+            'Kohandel et al. (2005), power-law viscoelasticity of soft tissue; Fung (1993).',
+            'structural',
+            lambda s: (
+                bool(_branches(_tree(s)))
+                and not any(
+                    isinstance(x, Damper) and x.exponent
+                    for b in _branches(_tree(s))
+                    for x in b.children
+                )
+            ),
+        ),
+    ]
+}
 EFFECT_IDS = tuple(EFFECTS)
-WRAPPERS = {"damage_softening": "damage", "contact_offset": "offset", "sensor_lag": "tau_sensor",
-            "force_bias": "bias"}
+WRAPPERS = {
+    'damage_softening': 'damage',
+    'contact_offset': 'offset',
+    'sensor_lag': 'tau_sensor',
+    'force_bias': 'bias',
+}
 
 
 @dataclass(frozen=True)
 class BuiltModel:
     """A spec turned into an element tree plus the wrapper effects around it."""
 
-    spec: "ModelSpec"
+    spec: 'ModelSpec'
     model: Model
     wrappers: tuple[str, ...]
 
@@ -207,36 +291,44 @@ class BuiltModel:
         wrap = {p.name: p.value for p in params if p.name not in tree_names}
         return tree, wrap
 
-    def simulate(self, params: ParameterSet, experiments: list[Experiment],
-                 max_step_s: float = 5e-3) -> list[np.ndarray]:
+    def simulate(
+        self, params: ParameterSet, experiments: list[Experiment], max_step_s: float = 5e-3
+    ) -> list[np.ndarray]:
         """Model force (N) at each experiment's samples, every effect applied."""
         tree, wrap = self.split(params)
         out = []
-        damage = wrap.get("damage", 0.0)
+        damage = wrap.get('damage', 0.0)
         base_values = tree.values()
         compiled_cache = {}
         for ex in experiments:
-            n = ex.index_in_specimen if "damage_softening" in self.wrappers else 0
+            n = ex.index_in_specimen if 'damage_softening' in self.wrappers else 0
             if n not in compiled_cache:
                 scale = (1.0 - damage) ** n
-                vals = {k: (v * scale if (k.startswith("k") and not k.startswith("kappa")) else v)
-                        for k, v in base_values.items()}
-                compiled_cache[n] = compile_model(self.model, tree.with_values(vals) if n else tree)
+                vals = {
+                    k: v * scale if (k.startswith('k') and not k.startswith('kappa')) else v
+                    for k, v in base_values.items()
+                }
+                compiled_cache[n] = compile_model(
+                    self.model, tree.with_values(vals) if n else tree
+                )
             p = compiled_cache[n].vector
-            depth = ex.depth_m - wrap.get("offset", 0.0)
+            depth = ex.depth_m - wrap.get('offset', 0.0)
             f = np.empty(ex.time_s.size)
             surface = np.empty(ex.time_s.size)
             contact = np.empty(ex.time_s.size)
             kernels.simulate_history(p, ex.time_s, depth, max_step_s, f, surface, contact)
-            if "sensor_lag" in self.wrappers:
-                f = kernels.first_order_lag(ex.time_s, f, wrap["tau_sensor"])
-            out.append(f + wrap.get("bias", 0.0))
+            if 'sensor_lag' in self.wrappers:
+                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
+            out.append(f + wrap.get('bias', 0.0))
         return out
 
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """A base preset plus effects, e.g. ``ModelSpec("wiechert-linear", ("progressive_stiffness",))``."""
+    """A base preset plus effects, e.g. ``ModelSpec("wiechert-linear".
+
+    ("progressive_stiffness",))``.
+    """
 
     base: str
     effects: tuple[str, ...] = ()
@@ -244,34 +336,38 @@ class ModelSpec:
     def __post_init__(self) -> None:
         unknown = [e for e in self.effects if e not in EFFECTS]
         if unknown:
-            raise UnknownNameError(f"unknown effect(s) {unknown}; catalog: {', '.join(EFFECT_IDS)}")
+            raise UnknownNameError(
+                f'unknown effect(s) {unknown}; catalog: {", ".join(EFFECT_IDS)}'
+            )
         if len(set(self.effects)) != len(self.effects):
-            raise ConfigurationError(f"effect listed twice in {self.effects}")
+            raise ConfigurationError(f'effect listed twice in {self.effects}')
         preset(self.base)  # raises for an unknown preset
 
     @property
     def name(self) -> str:
-        return self.base + "".join(f"+{e}" for e in self.effects)
+        return self.base + ''.join(f'+{e}' for e in self.effects)
 
     @classmethod
-    def from_yaml(cls, path) -> "ModelSpec":
+    def from_yaml(cls, path) -> 'ModelSpec':
         """``model: PRESET`` and ``effects: [ID, ...]`` from a YAML file (one line per effect)."""
         import yaml
 
         try:
-            doc = yaml.safe_load(open(path, encoding="utf-8")) or {}
+            doc = yaml.safe_load(open(path, encoding='utf-8')) or {}
         except (OSError, yaml.YAMLError) as exc:
-            raise ConfigurationError(f"{path}: cannot read model spec: {exc}") from None
-        if not isinstance(doc, dict) or "model" not in doc:
-            raise ConfigurationError(f"{path}: expected 'model: PRESET' and optionally 'effects: [ID, ...]'")
-        effects = doc.get("effects") or []
+            raise ConfigurationError(f'{path}: cannot read model spec: {exc}') from None
+        if not isinstance(doc, dict) or 'model' not in doc:
+            raise ConfigurationError(
+                f"{path}: expected 'model: PRESET' and optionally 'effects: [ID, ...]'"
+            )
+        effects = doc.get('effects') or []
         if not isinstance(effects, list):
             raise ConfigurationError(f"{path}: 'effects' must be a list of effect ids")
-        return cls(str(doc["model"]), tuple(str(e) for e in effects))
+        return cls(str(doc['model']), tuple(str(e) for e in effects))
 
-    def plus(self, effect: str) -> "ModelSpec":
+    def plus(self, effect: str) -> 'ModelSpec':
         if effect in self.effects:
-            raise ConfigurationError(f"effect {effect!r} is already in {self.name}")
+            raise ConfigurationError(f'effect {effect!r} is already in {self.name}')
         return replace(self, effects=self.effects + (effect,))
 
     def build(self) -> BuiltModel:
@@ -282,14 +378,24 @@ class ModelSpec:
                 element = STRUCTURAL[e](element)
             else:
                 wrappers.append(e)
-        return BuiltModel(self, Model(self.name, element, f"{self.base} with {', '.join(self.effects) or 'no effects'}"),
-                          tuple(wrappers))
+        return BuiltModel(
+            self,
+            Model(
+                self.name, element, f'{self.base} with {", ".join(self.effects) or "no effects"}'
+            ),
+            tuple(wrappers),
+        )
 
 
-def parameters_for(built: BuiltModel, values: dict, name: str = "") -> ParameterSet:
-    """A ParameterSet of the built model's names from plain values (units and bounds by name)."""
+def parameters_for(built: BuiltModel, values: dict, name: str = '') -> ParameterSet:
+    """Return a ParameterSet of the built model's names from plain values.
+
+    (units and bounds by name).
+    """
     missing = [n for n in built.parameter_names if n not in values]
     if missing:
-        raise ParameterError(f"values missing for {missing} of {built.spec.name}")
-    return parameter_set(name or built.spec.name, [template_parameter(n, float(values[n]), False)
-                                                   for n in built.parameter_names])
+        raise ParameterError(f'values missing for {missing} of {built.spec.name}')
+    return parameter_set(
+        name or built.spec.name,
+        [template_parameter(n, float(values[n]), False) for n in built.parameter_names],
+    )

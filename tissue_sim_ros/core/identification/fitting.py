@@ -10,10 +10,10 @@ wins. Results are data (:class:`FitResult`), not fitters.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import logging
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -24,10 +24,11 @@ from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["fit", "FitResult", "initial_guess", "element_contributions"]
+
+__all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions']
 
 log = logging.getLogger(__name__)
-SIGNED = {"offset", "bias"}
+SIGNED = {'offset', 'bias'}
 #: Default largest integration step of fits (s). Linear branches are exact for the
 #: piecewise-linear depth between samples at any step, exponential springs sub-step on
 #: kappa |dd| and power-law dashpots on the relative deformation change; this cap bounds the
@@ -37,39 +38,42 @@ FIT_MAX_STEP_S = 0.1
 
 
 def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
-    """Data-scaled starting values: stiffness ~ peak force / peak depth, exponents so that
-    kappa x ~ 2 at the deepest point, relaxation times spread over the record length."""
+    """Return data-scaled starting values.
+
+    Data-scaled starting values: stiffness ~ peak force / peak depth, exponents so that
+    kappa x ~ 2 at the deepest point, relaxation times spread over the record length.
+    """
     dmax = max(float(np.max(e.depth_m)) for e in experiments)
     fmax = max(float(np.max(e.force_N)) for e in experiments)
     dmax = max(dmax, 1e-5)
     k_scale = max(fmax / dmax, 1e-6)
     dur = max(float(e.time_s[-1]) for e in experiments)
     names = built.parameter_names
-    nonlinear = any(n.startswith("kappa") for n in names)
+    nonlinear = any(n.startswith('kappa') for n in names)
     guess = {}
     for n in names:
-        if n.startswith("kappa"):
+        if n.startswith('kappa'):
             guess[n] = 2.0 / dmax
-        elif n == "klat":
+        elif n == 'klat':
             guess[n] = 0.5 * fmax / (0.3 * dmax) ** 2
-        elif n == "xlat":
+        elif n == 'xlat':
             guess[n] = 0.6 * dmax
-        elif n == "nrate":
+        elif n == 'nrate':
             guess[n] = 0.8
-        elif n == "damage":
+        elif n == 'damage':
             guess[n] = 0.05
-        elif n == "offset":
+        elif n == 'offset':
             guess[n] = 0.0
-        elif n == "tau_sensor":
+        elif n == 'tau_sensor':
             guess[n] = 0.02
-        elif n == "bias":
+        elif n == 'bias':
             guess[n] = 0.0
-        elif n.startswith("k"):
+        elif n.startswith('k'):
             i = int(n[1:] or 0) if n[1:].isdigit() else 0
             guess[n] = (0.3 if i == 0 else 0.4) * k_scale * (math.exp(-2.0) if nonlinear else 1.0)
-        elif n.startswith("b"):
+        elif n.startswith('b'):
             i = int(n[1:]) if n[1:].isdigit() else 1
-            k = guess.get(f"k{i}", 0.4 * k_scale)
+            k = guess.get(f'k{i}', 0.4 * k_scale)
             tau = dur * 0.03 * 8.0 ** (i - 1)  # 3 %, 24 %, ... of the record
             guess[n] = max(k * tau, 1e-9)
     return guess
@@ -119,11 +123,20 @@ class FitResult:
         return n * math.log(max(self.rss, 1e-300) / n) + self.n_free * math.log(n)
 
     def to_json(self) -> dict:
-        return {"model": self.spec.base, "effects": list(self.spec.effects), "rmse_N": self.rmse_N,
-                "per_experiment": self.per_experiment,
-                "params": {p.name: {"value": p.value, "unit": p.unit, "std_error": self.std_error.get(p.name)}
-                           for p in self.params},
-                "bic": self.bic, "flags": self.flags, "elapsed_s": self.elapsed_s, "nfev": self.nfev}
+        return {
+            'model': self.spec.base,
+            'effects': list(self.spec.effects),
+            'rmse_N': self.rmse_N,
+            'per_experiment': self.per_experiment,
+            'params': {
+                p.name: {'value': p.value, 'unit': p.unit, 'std_error': self.std_error.get(p.name)}
+                for p in self.params
+            },
+            'bic': self.bic,
+            'flags': self.flags,
+            'elapsed_s': self.elapsed_s,
+            'nfev': self.nfev,
+        }
 
 
 class _Transform:
@@ -146,20 +159,36 @@ class _Transform:
         self.lo, self.hi = np.array(lo), np.array(hi)
 
     def to_theta(self, values: dict) -> np.ndarray:
-        th = np.array([math.log(max(values[n], math.exp(lo))) if is_log else values[n]
-                       for n, is_log, lo in zip(self.free, self.log, self.lo)])
+        th = np.array(
+            [
+                math.log(max(values[n], math.exp(lo))) if is_log else values[n]
+                for n, is_log, lo in zip(self.free, self.log, self.lo)
+            ]
+        )
         return np.clip(th, self.lo + 1e-12, self.hi - 1e-12)
 
     def to_values(self, theta: np.ndarray) -> dict:
-        return {n: (math.exp(t) if is_log else float(t)) for n, is_log, t in zip(self.free, self.log, theta)}
+        return {
+            n: math.exp(t) if is_log else float(t)
+            for n, is_log, t in zip(self.free, self.log, theta)
+        }
 
 
 class _Problem:
-    """Stage 1 (prepare): the spec built, starting values, free parameters, their transform
-    and the residual functions the optimiser sees; counts model evaluations."""
+    """Stage 1 (prepare): what the optimiser sees.
 
-    def __init__(self, spec: ModelSpec, experiments: list[Experiment], init: dict | None, fixed: dict | None,
-                 max_step_s: float) -> None:
+    Stage 1 (prepare): the spec built, starting values, free parameters, their transform
+    and the residual functions the optimiser sees; counts model evaluations.
+    """
+
+    def __init__(
+        self,
+        spec: ModelSpec,
+        experiments: list[Experiment],
+        init: dict | None,
+        fixed: dict | None,
+        max_step_s: float,
+    ) -> None:
         self.spec, self.experiments, self.max_step_s = spec, experiments, max_step_s
         self.built = spec.build()
         self.guess = initial_guess(self.built, experiments)
@@ -189,7 +218,7 @@ class _Problem:
         return np.where(np.isfinite(r), r, 1e6)
 
     def rmse_sum(self, theta: np.ndarray) -> float:
-        """The seed's cost: the sum of per-experiment RMSE (N)."""
+        """Return the seed's cost: the sum of per-experiment RMSE (N)."""
         r = self.weighted_residuals(theta)
         total, i = 0.0, 0
         for m, w in zip(self.measured, self.weights):
@@ -199,26 +228,53 @@ class _Problem:
         return total
 
 
-def _solve(problem: _Problem, cost: str, starts: int, seed: int, max_nfev: int | None,
-           progress: Callable[[str], None] | None) -> tuple[np.ndarray, np.ndarray | None]:
+def _solve(
+    problem: _Problem,
+    cost: str,
+    starts: int,
+    seed: int,
+    max_nfev: int | None,
+    progress: Callable[[str], None] | None,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None)."""
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
     theta0 = tr.to_theta(problem.guess)
     best = None
     for s in range(max(1, starts)):
-        th = theta0 if s == 0 else np.clip(theta0 + rng.normal(0.0, 0.7, theta0.size) * np.array(tr.log),
-                                           tr.lo + 1e-9, tr.hi - 1e-9)
-        if cost == "lsq":
-            r = least_squares(problem.weighted_residuals, th, bounds=(tr.lo, tr.hi), method="trf", x_scale="jac",
-                              max_nfev=max_nfev or 30 * (n_free + 1), diff_step=1e-5, ftol=1e-7, xtol=1e-7)
+        th = (
+            theta0
+            if s == 0
+            else np.clip(
+                theta0 + rng.normal(0.0, 0.7, theta0.size) * np.array(tr.log),
+                tr.lo + 1e-9,
+                tr.hi - 1e-9,
+            )
+        )
+        if cost == 'lsq':
+            r = least_squares(
+                problem.weighted_residuals,
+                th,
+                bounds=(tr.lo, tr.hi),
+                method='trf',
+                x_scale='jac',
+                max_nfev=max_nfev or 30 * (n_free + 1),
+                diff_step=1e-5,
+                ftol=1e-7,
+                xtol=1e-7,
+            )
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
-            r = minimize(problem.rmse_sum, th, method="L-BFGS-B", bounds=list(zip(tr.lo, tr.hi)),
-                         options={"maxfun": max_nfev or 80 * (n_free + 1)})
+            r = minimize(
+                problem.rmse_sum,
+                th,
+                method='L-BFGS-B',
+                bounds=list(zip(tr.lo, tr.hi)),
+                options={'maxfun': max_nfev or 80 * (n_free + 1)},
+            )
             value, theta, jac = float(r.fun), r.x, None
         if progress:
-            progress(f"start {s + 1}/{max(1, starts)}: cost {value:.4g}")
+            progress(f'start {s + 1}/{max(1, starts)}: cost {value:.4g}')
         if best is None or value < best[0]:
             best = (value, theta, jac)
     return best[1], best[2]
@@ -229,18 +285,40 @@ def _statistics(problem: _Problem, theta: np.ndarray) -> FitResult:
     params = problem.params(theta)
     preds = problem.built.simulate(params, problem.experiments, problem.max_step_s)
     res = [m - p for m, p in zip(problem.measured, preds)]
-    per = [{"experiment": e.label, "rmse_N": float(np.sqrt(np.mean(r**2))), "n": int(r.size)}
-           for e, r in zip(problem.experiments, res)]
+    per = [
+        {'experiment': e.label, 'rmse_N': float(np.sqrt(np.mean(r**2))), 'n': int(r.size)}
+        for e, r in zip(problem.experiments, res)
+    ]
     rss = float(sum(np.sum(r**2) for r in res))
     n_samples = int(sum(r.size for r in res))
-    return FitResult(problem.spec, params, float(np.mean([p["rmse_N"] for p in per])), per, preds, res, n_samples,
-                     len(problem.free), rss, nfev=problem.nfev)
+    return FitResult(
+        problem.spec,
+        params,
+        float(np.mean([p['rmse_N'] for p in per])),
+        per,
+        preds,
+        res,
+        n_samples,
+        len(problem.free),
+        rss,
+        nfev=problem.nfev,
+    )
 
 
-def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", starts: int = 3,
-        init: dict | None = None, fixed: dict | None = None, max_step_s: float = FIT_MAX_STEP_S, seed: int = 0,
-        max_nfev: int | None = None, progress: Callable[[str], None] | None = None,
-        uncertainty: bool = True, bootstrap: int = 20) -> FitResult:
+def fit(
+    spec: ModelSpec,
+    experiments: list[Experiment],
+    cost: str = 'lsq',
+    starts: int = 3,
+    init: dict | None = None,
+    fixed: dict | None = None,
+    max_step_s: float = FIT_MAX_STEP_S,
+    seed: int = 0,
+    max_nfev: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    uncertainty: bool = True,
+    bootstrap: int = 20,
+) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
     Parameters
@@ -274,10 +352,10 @@ def fit(spec: ModelSpec, experiments: list[Experiment], cost: str = "lsq", start
     -------
     FitResult
     """
-    if cost not in ("lsq", "rmse_sum"):
+    if cost not in ('lsq', 'rmse_sum'):
         raise ConfigurationError(f"cost = {cost!r}; expected 'lsq' or 'rmse_sum'")
     if not experiments:
-        raise ConfigurationError("no experiments to fit")
+        raise ConfigurationError('no experiments to fit')
     t_start = time.perf_counter()
     problem = _Problem(spec, experiments, init, fixed, max_step_s)
     theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress)
@@ -303,10 +381,18 @@ def _jacobian(fun, theta, tr) -> np.ndarray:
     return jac
 
 
-def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Transform,
-                 experiments: list[Experiment]) -> None:
-    """Covariance from the Jacobian (delta method back to parameter units), correlations,
-    and identifiability flags."""
+def _uncertainty(
+    result: FitResult,
+    jac: np.ndarray,
+    theta: np.ndarray,
+    tr: _Transform,
+    experiments: list[Experiment],
+) -> None:
+    """Stage 4 (uncertainties): covariance, correlations and identifiability flags.
+
+    Covariance from the Jacobian (delta method back to parameter units), correlations,
+    and identifiability flags.
+    """
     # the residuals were weighted by 1/sqrt(n_e): undo it so s^2 is the per-sample variance
     row_w = np.concatenate([np.full(e.time_s.size, math.sqrt(e.time_s.size)) for e in experiments])
     j = jac * row_w[:, None]
@@ -315,8 +401,10 @@ def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Tra
     jtj = j.T @ j
     cond = np.linalg.cond(jtj) if jtj.size else 0.0
     if not np.isfinite(cond) or cond > 1e14:
-        result.flags.append(f"covariance unreliable (condition number {cond:.1e}): some parameters are not "
-                            "identifiable from these data; standard errors set to NaN")
+        result.flags.append(
+            f'covariance unreliable (condition number {cond:.1e}): some parameters are not '
+            'identifiable from these data; standard errors set to NaN'
+        )
         result.std_error = {n: math.nan for n in tr.free}
         result.correlation = None
         return
@@ -328,56 +416,99 @@ def _uncertainty(result: FitResult, jac: np.ndarray, theta: np.ndarray, tr: _Tra
         se = value * s if is_log else s
         result.std_error[n] = float(se)
         if is_log and s > 1.0:
-            result.flags.append(f"{n}: relative standard error {s * 100:.0f} % - not identifiable from these data")
+            result.flags.append(
+                f'{n}: relative standard error {s * 100:.0f} % - not identifiable from these data'
+            )
     if result.correlation is not None:
         c = result.correlation
         for a in range(len(tr.free)):
             for b in range(a + 1, len(tr.free)):
                 if abs(c[a, b]) > 0.99:
-                    result.flags.append(f"{tr.free[a]} and {tr.free[b]} correlate ({c[a, b]:+.3f}): only their "
-                                        "combination is determined")
+                    result.flags.append(
+                        f'{tr.free[a]} and {tr.free[b]} correlate ({c[a, b]:+.3f}): only their '
+                        'combination is determined'
+                    )
 
 
-def _bootstrap(result: FitResult, spec: ModelSpec, experiments: list[Experiment], n: int, max_step_s: float,
-               seed: int, progress) -> None:
-    """Standard errors from refits to the model plus resampled residuals (where the
-    covariance cannot be trusted); spreads of log-parameters beyond 1 decade are flagged."""
+def _bootstrap(
+    result: FitResult,
+    spec: ModelSpec,
+    experiments: list[Experiment],
+    n: int,
+    max_step_s: float,
+    seed: int,
+    progress,
+) -> None:
+    """Set standard errors from a residual bootstrap.
+
+    Standard errors from refits to the model plus resampled residuals (where the
+    covariance cannot be trusted); spreads of log-parameters beyond 1 decade are flagged.
+    """
     rng = np.random.default_rng(seed + 1)
     draws = {p.name: [] for p in result.params}
     for b in range(n):
-        fake = [Experiment(e.specimen, e.name, e.index_in_specimen, e.time_s, e.depth_m,
-                           pred + rng.choice(res, res.size, replace=True), e.source)
-                for e, pred, res in zip(experiments, result.predictions, result.residuals)]
-        f = fit(spec, fake, starts=1, init=result.params.values(), max_step_s=max_step_s, uncertainty=False,
-                max_nfev=8 * (len(result.params) + 1))
+        fake = [
+            Experiment(
+                e.specimen,
+                e.name,
+                e.index_in_specimen,
+                e.time_s,
+                e.depth_m,
+                pred + rng.choice(res, res.size, replace=True),
+                e.source,
+            )
+            for e, pred, res in zip(experiments, result.predictions, result.residuals)
+        ]
+        f = fit(
+            spec,
+            fake,
+            starts=1,
+            init=result.params.values(),
+            max_step_s=max_step_s,
+            uncertainty=False,
+            max_nfev=8 * (len(result.params) + 1),
+        )
         for p in f.params:
             draws[p.name].append(p.value)
         if progress and (b + 1) % 5 == 0:
-            progress(f"bootstrap {b + 1}/{n}")
+            progress(f'bootstrap {b + 1}/{n}')
     result.std_error = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
-    result.flags.append(f"standard errors from a {n}-draw residual bootstrap")
+    result.flags.append(f'standard errors from a {n}-draw residual bootstrap')
     for k, v in draws.items():
         v = np.asarray(v)
         if np.all(v > 0) and np.std(np.log10(v)) > 1.0:
-            result.flags.append(f"{k}: bootstrap spread over more than a decade - not identifiable")
+            result.flags.append(
+                f'{k}: bootstrap spread over more than a decade - not identifiable'
+            )
 
 
-def element_contributions(spec: ModelSpec, params: ParameterSet, experiments: list[Experiment],
-                          max_step_s: float = FIT_MAX_STEP_S) -> dict:
-    """Share of the peak force carried by each spring-bearing element: the largest change of
-    force when its stiffness is set to zero, over the largest force (fraction)."""
+def element_contributions(
+    spec: ModelSpec,
+    params: ParameterSet,
+    experiments: list[Experiment],
+    max_step_s: float = FIT_MAX_STEP_S,
+) -> dict:
+    """Return the share of the peak force each spring-bearing element carries.
+
+    Share of the peak force carried by each spring-bearing element: the largest change of
+    force when its stiffness is set to zero, over the largest force (fraction).
+    """
     built = spec.build()
     full = built.simulate(params, experiments, max_step_s)
     peak = max(float(np.max(np.abs(f))) for f in full) or 1.0
     out = {}
     for p in params:
-        if p.name.startswith("k") and not p.name.startswith("kappa") and p.value > 0:
+        if p.name.startswith('k') and not p.name.startswith('kappa') and p.value > 0:
             without = built.simulate(params.with_values({p.name: 0.0}), experiments, max_step_s)
             out[p.name] = max(float(np.max(np.abs(a - b))) for a, b in zip(full, without)) / peak
     return out
 
 
 def contribution_flags(contrib: dict, threshold: float = 0.01) -> list[str]:
-    """Flags for elements that carry less than ``threshold`` of the force."""
-    return [f"{name}: its element carries {share * 100:.2f} % of the peak force (< {threshold * 100:g} %): "
-            "not identifiable; consider removing it" for name, share in contrib.items() if share < threshold]
+    """Return flags for elements that carry less than ``threshold`` of the force."""
+    return [
+        f'{name}: its element carries {share * 100:.2f} % of the peak force (< {threshold * 100:g}'
+        ' %): not identifiable; consider removing it'
+        for name, share in contrib.items()
+        if share < threshold
+    ]

@@ -1,5 +1,8 @@
-"""Diagnosis report: PNG figures (measured vs model with failure regions shaded, residual
-vs time and vs depth, the error falling round by round) bundled in one HTML page."""
+"""Diagnosis report: PNG figures and an HTML page.
+
+Diagnosis report: PNG figures (measured vs model with failure regions shaded, residual
+vs time and vs depth, the error falling round by round) bundled in one HTML page.
+"""
 
 from __future__ import annotations
 
@@ -9,51 +12,54 @@ from pathlib import Path
 
 from tissue_sim_ros.core.io.plots import _pyplot, save_png
 
-__all__ = ["write_report"]
+
+__all__ = ['write_report']
 
 
 def _fig_fit(path: Path, experiments, fit_result, failures, title: str) -> Path:
     plt = _pyplot()
     n = len(experiments)
     fig, axes = plt.subplots(n, 3, figsize=(12.0, 2.6 * n), dpi=90, squeeze=False)
-    for row, (e, pred, res) in enumerate(zip(experiments, fit_result.predictions, fit_result.residuals)):
+    for row, (e, pred, res) in enumerate(
+        zip(experiments, fit_result.predictions, fit_result.residuals)
+    ):
         a, b, c = axes[row]
-        a.plot(e.time_s, e.force_N, ".", ms=2, color="0.4", label="measured")
-        a.plot(e.time_s, pred, "-", lw=1.4, color="C0", label="model")
+        a.plot(e.time_s, e.force_N, '.', ms=2, color='0.4', label='measured')
+        a.plot(e.time_s, pred, '-', lw=1.4, color='C0', label='model')
         for f in failures:
-            if f["experiment"] == e.label:
-                color = "C3" if f["sign"] == "model too stiff" else "C2"
+            if f['experiment'] == e.label:
+                color = 'C3' if f['sign'] == 'model too stiff' else 'C2'
                 for ax in (a, b):
-                    ax.axvspan(f["t_start_s"], f["t_end_s"], color=color, alpha=0.15, lw=0)
-        a.set_title(f"{e.label}: measured vs model", fontsize=9)
-        a.set_ylabel("force [N]")
-        b.plot(e.time_s, res, lw=0.8, color="C1")
-        b.axhline(0, color="k", lw=0.5)
-        b.set_title("residual (measured - model) vs time", fontsize=9)
-        c.plot(e.depth_m * 1e3, res, ".", ms=2, color="C1")
-        c.axhline(0, color="k", lw=0.5)
-        c.set_title("residual vs depth", fontsize=9)
-        c.set_xlabel("depth [mm]")
-        b.set_xlabel("time [s]")
-        a.set_xlabel("time [s]")
+                    ax.axvspan(f['t_start_s'], f['t_end_s'], color=color, alpha=0.15, lw=0)
+        a.set_title(f'{e.label}: measured vs model', fontsize=9)
+        a.set_ylabel('force [N]')
+        b.plot(e.time_s, res, lw=0.8, color='C1')
+        b.axhline(0, color='k', lw=0.5)
+        b.set_title('residual (measured - model) vs time', fontsize=9)
+        c.plot(e.depth_m * 1e3, res, '.', ms=2, color='C1')
+        c.axhline(0, color='k', lw=0.5)
+        c.set_title('residual vs depth', fontsize=9)
+        c.set_xlabel('depth [mm]')
+        b.set_xlabel('time [s]')
+        a.set_xlabel('time [s]')
         if row == 0:
             a.legend(fontsize=7)
-    fig.suptitle(title + "   (red: model too stiff, green: too soft)", fontsize=10)
+    fig.suptitle(title + '   (red: model too stiff, green: too soft)', fontsize=10)
     return save_png(fig, path)
 
 
 def _fig_rounds(path: Path, rounds) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 3.6), dpi=100)
-    labels = [r.spec.name.replace("+", "\n+") for r in rounds]
+    labels = [r.spec.name.replace('+', '\n+') for r in rounds]
     rmse = [r.baseline.rmse_N for r in rounds]
-    ax.plot(range(len(rounds)), rmse, "o-", label="RMSE of the model")
-    ax.axhline(rounds[0].noise_N, color="k", ls=":", label="estimated noise")
-    ax.set_yscale("log")
+    ax.plot(range(len(rounds)), rmse, 'o-', label='RMSE of the model')
+    ax.axhline(rounds[0].noise_N, color='k', ls=':', label='estimated noise')
+    ax.set_yscale('log')
     ax.set_xticks(range(len(rounds)))
     ax.set_xticklabels(labels, fontsize=7)
-    ax.set_ylabel("RMSE [N]")
-    ax.set_title("The error falling as missing effects are added")
+    ax.set_ylabel('RMSE [N]')
+    ax.set_title('The error falling as missing effects are added')
     ax.legend(fontsize=8)
     return save_png(fig, path)
 
@@ -61,47 +67,106 @@ def _fig_rounds(path: Path, rounds) -> Path:
 def _table(rows: list[dict], cols: list[str]) -> str:
     def fmt(v):
         if isinstance(v, float):
-            return "" if math.isnan(v) else f"{v:.4g}"
+            return '' if math.isnan(v) else f'{v:.4g}'
         if isinstance(v, list):
-            return html.escape(", ".join(map(str, v)))
+            return html.escape(', '.join(map(str, v)))
         return html.escape(str(v))
 
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
-    body = "".join("<tr>" + "".join(f"<td>{fmt(r.get(c, ''))}</td>" for c in cols) + "</tr>" for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+    head = ''.join(f'<th>{html.escape(c)}</th>' for c in cols)
+    body = ''.join(
+        '<tr>' + ''.join(f'<td>{fmt(r.get(c, ""))}</td>' for c in cols) + '</tr>' for r in rows
+    )
+    return f'<table><tr>{head}</tr>{body}</table>'
 
 
-def write_report(out_dir: str | Path, experiments, rounds, title: str = "tissue_sim_ros diagnosis",
-                 extra_html: str = "") -> Path:
+def write_report(
+    out_dir: str | Path,
+    experiments,
+    rounds,
+    title: str = 'tissue_sim_ros diagnosis',
+    extra_html: str = '',
+) -> Path:
     """Write figures and ``index.html`` for a list of diagnosis rounds; return the HTML path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    parts = [f"<h1>{html.escape(title)}</h1>", extra_html]
+    parts = [f'<h1>{html.escape(title)}</h1>', extra_html]
     if len(rounds) > 1:
-        _fig_rounds(out / "error_falling.png", rounds)
+        _fig_rounds(out / 'error_falling.png', rounds)
         parts.append('<img src="error_falling.png">')
     for i, d in enumerate(rounds):
-        png = _fig_fit(out / f"round{i}_fit.png", experiments, d.baseline, d.failures,
-                       f"round {i}: {d.spec.name}, RMSE {d.baseline.rmse_N:.3g} N, noise {d.noise_N:.3g} N")
-        parts.append(f"<h2>Round {i}: {html.escape(d.spec.name)}</h2>")
-        parts.append(f"<p><b>{html.escape(d.explanation)}</b></p>")
+        png = _fig_fit(
+            out / f'round{i}_fit.png',
+            experiments,
+            d.baseline,
+            d.failures,
+            f'round {i}: {d.spec.name}, RMSE {d.baseline.rmse_N:.3g} N, noise {d.noise_N:.3g} N',
+        )
+        parts.append(f'<h2>Round {i}: {html.escape(d.spec.name)}</h2>')
+        parts.append(f'<p><b>{html.escape(d.explanation)}</b></p>')
         parts.append(f'<img src="{png.name}" style="max-width:100%">')
-        params = [{"parameter": p.name, "value": p.value, "unit": p.unit,
-                   "std_error": d.baseline.std_error.get(p.name, float("nan"))} for p in d.baseline.params]
-        parts.append("<h3>Parameters (with standard errors)</h3>" + _table(params, ["parameter", "value", "unit",
-                                                                                    "std_error"]))
+        params = [
+            {
+                'parameter': p.name,
+                'value': p.value,
+                'unit': p.unit,
+                'std_error': d.baseline.std_error.get(p.name, float('nan')),
+            }
+            for p in d.baseline.params
+        ]
+        parts.append(
+            '<h3>Parameters (with standard errors)</h3>'
+            + _table(params, ['parameter', 'value', 'unit', 'std_error'])
+        )
         if d.baseline.flags:
-            parts.append("<ul>" + "".join(f"<li>{html.escape(f)}</li>" for f in d.baseline.flags) + "</ul>")
-        parts.append("<h3>Where it fails</h3>" + _table(d.failures, ["experiment", "phase", "t_start_s", "t_end_s",
-                                                                      "depth_min_m", "depth_max_m", "rate_m_per_s",
-                                                                      "sign", "mean_residual_N"]))
-        parts.append("<h3>Per experiment and phase</h3>" + _table(d.phases, ["experiment", "phase", "n", "rmse_N",
-                                                                            "max_abs_N", "bias_N"]))
-        parts.append("<h3>Candidate effects (best first)</h3>" + _table(
-            d.candidates, ["effect", "rmse_N", "cv_rmse_N", "delta_bic", "systematic_removed", "regions_cleared"]))
-    style = ("<style>body{font-family:sans-serif;max-width:1250px;margin:auto}table{border-collapse:collapse;"
-             "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}</style>")
-    path = out / "index.html"
-    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>{style}"
-                    f"</head><body>{''.join(parts)}</body></html>", encoding="utf-8")
+            parts.append(
+                '<ul>' + ''.join(f'<li>{html.escape(f)}</li>' for f in d.baseline.flags) + '</ul>'
+            )
+        parts.append(
+            '<h3>Where it fails</h3>'
+            + _table(
+                d.failures,
+                [
+                    'experiment',
+                    'phase',
+                    't_start_s',
+                    't_end_s',
+                    'depth_min_m',
+                    'depth_max_m',
+                    'rate_m_per_s',
+                    'sign',
+                    'mean_residual_N',
+                ],
+            )
+        )
+        parts.append(
+            '<h3>Per experiment and phase</h3>'
+            + _table(d.phases, ['experiment', 'phase', 'n', 'rmse_N', 'max_abs_N', 'bias_N'])
+        )
+        parts.append(
+            '<h3>Candidate effects (best first)</h3>'
+            + _table(
+                d.candidates,
+                [
+                    'effect',
+                    'rmse_N',
+                    'cv_rmse_N',
+                    'delta_bic',
+                    'systematic_removed',
+                    'regions_cleared',
+                ],
+            )
+        )
+    style = (
+        '<style>body{font-family:sans-serif;max-width:1250px;margin:auto}'
+        'table{border-collapse:collapse;font-size:12px}'
+        'td,th{border:1px solid #ccc;padding:2px 6px}'
+        '</style>'
+    )
+    path = out / 'index.html'
+    path.write_text(
+        '<!doctype html><html><head><meta'
+        f" charset='utf-8'><title>{html.escape(title)}</title>{style}"
+        f'</head><body>{"".join(parts)}</body></html>',
+        encoding='utf-8',
+    )
     return path

@@ -10,33 +10,42 @@ from __future__ import annotations
 
 import numpy as np
 
-from tissue_sim_ros.core.mechanics import trajectories as P
-from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec, parameters_for
-from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.fitting import initial_guess
+from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
 
-__all__ = ["seed_experiment_protocols", "synthesize", "TRUE_EFFECT_VALUES", "DAQ_RATE_HZ"]
+
+__all__ = ['seed_experiment_protocols', 'synthesize', 'TRUE_EFFECT_VALUES', 'DAQ_RATE_HZ']
 
 DAQ_RATE_HZ = 62.5
 
 
 def _load_hold_unload(rate_m_per_s: float, depth_m: float, hold_s: float, name: str) -> P.Protocol:
     t_in = depth_m / rate_m_per_s
-    knots = np.array([0.0, 0.3, 0.3 + t_in, 0.3 + t_in + hold_s, 0.3 + 2 * t_in + hold_s,
-                      0.6 + 2 * t_in + hold_s])
+    knots = np.array(
+        [
+            0.0,
+            0.3,
+            0.3 + t_in,
+            0.3 + t_in + hold_s,
+            0.3 + 2 * t_in + hold_s,
+            0.6 + 2 * t_in + hold_s,
+        ]
+    )
     depth = np.array([0.0, 0.0, depth_m, depth_m, 0.0, 0.0])
     return P.Protocol(name, float(knots[-1]), knots, depth)
 
 
 def seed_experiment_protocols(depth_scale: float = 1.0, hold_s: float = 8.0) -> list[P.Protocol]:
-    """The four experiments of one synthetic specimen (see module docstring)."""
+    """Return the four experiments of one synthetic specimen (see module docstring)."""
     mm_min = P.MM_PER_MIN
     return [
-        _load_hold_unload(20 * mm_min, 3.6e-3 * depth_scale, hold_s, "ramp20"),
-        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, "ramp100"),
-        _load_hold_unload(750 * mm_min, 4.0e-3 * depth_scale, 2.5 * hold_s, "step750"),
-        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, "ramp100-repeat"),
+        _load_hold_unload(20 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp20'),
+        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100'),
+        _load_hold_unload(750 * mm_min, 4.0e-3 * depth_scale, 2.5 * hold_s, 'step750'),
+        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100-repeat'),
     ]
 
 
@@ -44,54 +53,82 @@ def seed_experiment_protocols(depth_scale: float = 1.0, hold_s: float = 8.0) -> 
 # differ (0.3 s and 100 s; Table 10.1's linear set has 173 s and 196 s, which a fit cannot
 # tell apart), so that a missing third time scale or rate dependence is visible.
 SYNTH_BASE_VALUES = {
-    "wiechert-linear": {"k0": 4.86, "k1": 57.81, "b1": 57.81 * 0.3, "k2": 53.32, "b2": 53.32 * 100.0},
-    "wiechert-nonlinear": {"k0": 2.03, "k1": 2.0, "b1": 2.0 * 0.6, "k2": 1.0, "b2": 60.0,
-                           "kappa0": 909.9, "kappa1": 900.0, "kappa2": 500.0},
-    "maxwell": {"k1": 57.81, "b1": 57.81 * 3.0},
-    "sls": {"k0": 4.86, "k1": 57.81, "b1": 57.81 * 3.0},
+    'wiechert-linear': {
+        'k0': 4.86,
+        'k1': 57.81,
+        'b1': 57.81 * 0.3,
+        'k2': 53.32,
+        'b2': 53.32 * 100.0,
+    },
+    'wiechert-nonlinear': {
+        'k0': 2.03,
+        'k1': 2.0,
+        'b1': 2.0 * 0.6,
+        'k2': 1.0,
+        'b2': 60.0,
+        'kappa0': 909.9,
+        'kappa1': 900.0,
+        'kappa2': 500.0,
+    },
+    'maxwell': {'k1': 57.81, 'b1': 57.81 * 3.0},
+    'sls': {'k0': 4.86, 'k1': 57.81, 'b1': 57.81 * 3.0},
 }
 
 # Values that make each hidden effect clearly present (for a Table 10.1-sized specimen).
 TRUE_EFFECT_VALUES = {
-    "progressive_stiffness": {"kappa0": 700.0, "kappa1": 900.0, "kappa2": 500.0, "kappa3": 500.0},
-    "extra_relaxation": {"k3": 150.0, "b3": 150.0 * 5.0, "kappa3": 600.0},
-    "residual_stress": {"k0": 40.0, "kappa0": 600.0},
-    "lateral_tension": {"klat": 6e4, "xlat": 2.4e-3},
-    "damage_softening": {"damage": 0.12},
-    "contact_offset": {"offset": 3e-4},
-    "sensor_lag": {"tau_sensor": 0.25},
-    "force_bias": {"bias": 0.03},
-    "rate_dependent_damping": {"nrate": 0.45},
+    'progressive_stiffness': {'kappa0': 700.0, 'kappa1': 900.0, 'kappa2': 500.0, 'kappa3': 500.0},
+    'extra_relaxation': {'k3': 150.0, 'b3': 150.0 * 5.0, 'kappa3': 600.0},
+    'residual_stress': {'k0': 40.0, 'kappa0': 600.0},
+    'lateral_tension': {'klat': 6e4, 'xlat': 2.4e-3},
+    'damage_softening': {'damage': 0.12},
+    'contact_offset': {'offset': 3e-4},
+    'sensor_lag': {'tau_sensor': 0.25},
+    'force_bias': {'bias': 0.03},
+    'rate_dependent_damping': {'nrate': 0.45},
 }
 
 
 def true_parameters(spec: ModelSpec, base_values: dict | None = None, scale: dict | None = None):
-    """Ground truth for a spec: the base preset's defaults (or ``base_values``) plus each
-    effect's TRUE_EFFECT_VALUES, each multiplied by ``scale[name]`` if given."""
+    """Return the ground truth for a spec.
+
+    Ground truth for a spec: the base preset's defaults (or ``base_values``) plus each
+    effect's TRUE_EFFECT_VALUES, each multiplied by ``scale[name]`` if given.
+    """
     built = spec.build()
     values = dict(default_parameters(preset(spec.base)).values())
     values.update(SYNTH_BASE_VALUES.get(spec.base, {}))
     values.update(base_values or {})
     for e in spec.effects:
         for k, v in TRUE_EFFECT_VALUES[e].items():
-            values.setdefault(k, v) if k.startswith(("k", "b")) and k in values else values.__setitem__(k, v)
+            (
+                values.setdefault(k, v)
+                if k.startswith(('k', 'b')) and k in values
+                else values.__setitem__(k, v)
+            )
     for n in built.parameter_names:
         if n not in values:
-            values[n] = TRUE_EFFECT_VALUES.get(next((e for e in spec.effects if n in TRUE_EFFECT_VALUES[e]), ""),
-                                               {}).get(n, initial_guess(built, [_dummy()])[n])
+            values[n] = TRUE_EFFECT_VALUES.get(
+                next((e for e in spec.effects if n in TRUE_EFFECT_VALUES[e]), ''), {}
+            ).get(n, initial_guess(built, [_dummy()])[n])
     for k, f in (scale or {}).items():
         values[k] *= f
-    return parameters_for(built, {n: values[n] for n in built.parameter_names}, "truth")
+    return parameters_for(built, {n: values[n] for n in built.parameter_names}, 'truth')
 
 
 def _dummy() -> Experiment:
     t = np.linspace(0, 10, 11)
-    return Experiment("", "", 0, t, t * 4e-4, t * 0.1)
+    return Experiment('', '', 0, t, t * 4e-4, t * 0.1)
 
 
-def synthesize(spec: ModelSpec, noise_N: float = 0.005, seed: int = 0, params=None,
-               protocols: list[P.Protocol] | None = None, specimen: str = "S1",
-               rate_hz: float = DAQ_RATE_HZ) -> tuple[list[Experiment], object]:
+def synthesize(
+    spec: ModelSpec,
+    noise_N: float = 0.005,
+    seed: int = 0,
+    params=None,
+    protocols: list[P.Protocol] | None = None,
+    specimen: str = 'S1',
+    rate_hz: float = DAQ_RATE_HZ,
+) -> tuple[list[Experiment], object]:
     """Experiments simulated with ``spec`` (its effects hidden in the data) plus noise.
 
     Returns
@@ -105,10 +142,19 @@ def synthesize(spec: ModelSpec, noise_N: float = 0.005, seed: int = 0, params=No
     exps = []
     for i, proto in enumerate(protocols):
         t, depth = proto.sample(rate_hz, include_knots=False)
-        exps.append(Experiment(specimen, proto.name, i, t, depth, np.zeros_like(t), "synthetic"))
+        exps.append(Experiment(specimen, proto.name, i, t, depth, np.zeros_like(t), 'synthetic'))
     clean = spec.build().simulate(params, exps, max_step_s=1e-3)
     rng = np.random.default_rng(seed)
-    out = [Experiment(e.specimen, e.name, e.index_in_specimen, e.time_s, e.depth_m,
-                      f + rng.normal(0.0, noise_N, f.size), f"synthetic {spec.name}") for e, f in zip(exps, clean)]
+    out = [
+        Experiment(
+            e.specimen,
+            e.name,
+            e.index_in_specimen,
+            e.time_s,
+            e.depth_m,
+            f + rng.normal(0.0, noise_N, f.size),
+            f'synthetic {spec.name}',
+        )
+        for e, f in zip(exps, clean)
+    ]
     return out, params
-

@@ -27,8 +27,8 @@ class Experiment:
     time_s: np.ndarray
     depth_m: np.ndarray
     force_N: np.ndarray
-    source: str = ""
+    source: str = ''
 
     @property
     def label(self) -> str:
-        return f"{self.specimen}/{self.name}" if self.specimen else self.name
+        return f'{self.specimen}/{self.name}' if self.specimen else self.name

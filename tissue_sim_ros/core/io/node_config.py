@@ -6,17 +6,18 @@ only), so a bag says what produced its forces and replay rebuilds the same loop.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields, replace
 import json
 import math
-from dataclasses import dataclass, fields, replace
 from typing import Mapping
 
+from tissue_sim_ros.core.io.bag_read import BagError
 from tissue_sim_ros.core.mechanics.models import template_parameter
-from tissue_sim_ros.core.mechanics.params import ParameterSet, parameter_set
+from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterSet
 from tissue_sim_ros.core.mechanics.presets import preset
 from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.runtime.force_loop import Engine, ForceLoop, SurfacePlane
-from tissue_sim_ros.core.io.bag_read import BagError
+
 
 __all__ = ['CUSTOM_DATA_PREFIX', 'NodeConfig']
 
@@ -73,17 +74,25 @@ class NodeConfig:
 
     # ------------------------------------------------------------ building
     def build_loop(self, engine: Engine | None = None) -> ForceLoop:
-        """The node's :class:`ForceLoop`; ``engine`` defaults to a point-contact Stepper."""
+        """Return the node's :class:`ForceLoop`; ``engine`` defaults to a point-contact Stepper."""
         if engine is None:
             engine = Stepper(preset(self.model), self.params, step_s=self.step_s)
-        return ForceLoop(engine, self.step_s, SurfacePlane(self.surface_point_m, self.surface_normal),
-                         max_force_n=self.max_force_n, max_catchup_steps=self.max_catchup_steps,
-                         extrapolate_max_s=self.extrapolate_max_s, twist_fresh_s=self.twist_fresh_s,
-                         input_timeout_s=self.input_timeout_s, fade_s=self.fade_s,
-                         max_rate_n_per_s=self.max_rate_n_per_s, max_jump_m=self.max_jump_m)
+        return ForceLoop(
+            engine,
+            self.step_s,
+            SurfacePlane(self.surface_point_m, self.surface_normal),
+            max_force_n=self.max_force_n,
+            max_catchup_steps=self.max_catchup_steps,
+            extrapolate_max_s=self.extrapolate_max_s,
+            twist_fresh_s=self.twist_fresh_s,
+            input_timeout_s=self.input_timeout_s,
+            fade_s=self.fade_s,
+            max_rate_n_per_s=self.max_rate_n_per_s,
+            max_jump_m=self.max_jump_m,
+        )
 
     def with_params(self, values: dict) -> NodeConfig:
-        """The same configuration with some parameter values changed (e.g. perturbed)."""
+        """Return the same configuration with some parameter values changed (e.g. perturbed)."""
         return replace(self, params=self.params.with_values(values))
 
     # ------------------------------------------------------- ROS parameters
@@ -91,21 +100,30 @@ class NodeConfig:
     def ros_parameter_names() -> list[str]:
         """tissue_force_node parameters this configuration is made of (besides ``tissue.*``)."""
         back = {v: k for k, v in _ROS_NAMES.items()}
-        names = ['params' if f.name == 'params' else back.get(f.name, f.name) for f in fields(NodeConfig)
-                 if f.name not in ('step_s', 'start_ns')]
+        names = [
+            'params' if f.name == 'params' else back.get(f.name, f.name)
+            for f in fields(NodeConfig)
+            if f.name not in ('step_s', 'start_ns')
+        ]
         return names + ['rate_hz']
 
     @classmethod
-    def from_ros_parameters(cls, values: Mapping[str, object], params: ParameterSet | None = None) -> NodeConfig:
+    def from_ros_parameters(
+        cls, values: Mapping[str, object], params: ParameterSet | None = None
+    ) -> NodeConfig:
         """From tissue_force_node's parameter values (``rate_hz``, ``tissue.<name>``, ...).
 
         ``params`` is used as it is when given; otherwise it is built from the
         ``tissue.<name>`` values.
         """
         if params is None:
-            tissue = {n[len('tissue.'):]: float(v) for n, v in values.items() if n.startswith('tissue.')}
-            params = parameter_set(str(values.get('params') or 'node'),
-                                   [template_parameter(n, v, False) for n, v in tissue.items()])
+            tissue = {
+                n[len('tissue.'):]: float(v) for n, v in values.items() if n.startswith('tissue.')
+            }
+            params = parameter_set(
+                str(values.get('params') or 'node'),
+                [template_parameter(n, v, False) for n, v in tissue.items()],
+            )
         kwargs = {}
         for f in fields(cls):
             ros = next((r for r, name in _ROS_NAMES.items() if name == f.name), f.name)
@@ -124,8 +142,11 @@ class NodeConfig:
                 out['params'] = json.dumps(value.values())
                 out['params_name'] = value.name
             elif value is not None:
-                out[f.name] = json.dumps(list(value)) if isinstance(value, tuple) else (
-                    repr(value) if isinstance(value, float) else str(value))
+                out[f.name] = (
+                    json.dumps(list(value))
+                    if isinstance(value, tuple)
+                    else (repr(value) if isinstance(value, float) else str(value))
+                )
         return {CUSTOM_DATA_PREFIX + k: v for k, v in out.items()}
 
     @classmethod
@@ -140,32 +161,43 @@ class NodeConfig:
         BagError
             Naming ``where`` and the missing or bad key.
         """
+
         def get(key):
             value = custom.get(CUSTOM_DATA_PREFIX + key)
             if value is None:
                 raise BagError(
-                    f"{where}: custom_data has no '{CUSTOM_DATA_PREFIX}{key}': not recorded by "
-                    'tissue_sim_ros (record with `tissue-sim record`, or pass the model explicitly)')
+                    f"{where}: custom_data has no '{CUSTOM_DATA_PREFIX}{key}': not recorded by"
+                    ' tissue_sim_ros (record with `tissue-sim record`, or pass the model'
+                    ' explicitly)'
+                )
             return value
 
         try:
             values = json.loads(get('params'))
-            params = parameter_set(custom.get(CUSTOM_DATA_PREFIX + 'params_name', 'recorded'),
-                                   [template_parameter(n, float(v), False) for n, v in values.items()])
+            params = parameter_set(
+                custom.get(CUSTOM_DATA_PREFIX + 'params_name', 'recorded'),
+                [template_parameter(n, float(v), False) for n, v in values.items()],
+            )
             kwargs = {}
             for f in fields(cls):
                 if f.name == 'params':
                     continue
-                raw = get(f.name) if f.name in ('model', 'step_s') else custom.get(CUSTOM_DATA_PREFIX + f.name)
+                raw = (
+                    get(f.name)
+                    if f.name in ('model', 'step_s')
+                    else custom.get(CUSTOM_DATA_PREFIX + f.name)
+                )
                 if raw is not None:
-                    kwargs[f.name] = _convert(f.type, json.loads(raw) if f.type == 'tuple' else raw)
+                    kwargs[f.name] = _convert(
+                        f.type, json.loads(raw) if f.type == 'tuple' else raw
+                    )
             return cls(params=params, **kwargs)
         except (ValueError, TypeError, AttributeError) as exc:
             raise BagError(f'{where}: bad tissue_sim_ros custom_data: {exc}') from None
 
 
 def _convert(type_name: str, value):
-    """A ROS or custom_data value as the field's type (annotations are strings here)."""
+    """Return a ROS or custom_data value as the field's type (annotations are strings here)."""
     if type_name == 'tuple':
         return tuple(float(v) for v in value)
     if type_name == 'float':

@@ -1,4 +1,6 @@
-"""Importer for the silicone phantom compression data (Tissue Phantom Material Database,
+"""Importer for the silicone phantom compression data.
+
+Importer for the silicone phantom compression data (Tissue Phantom Material Database,
 CC BY 4.0; see the folder's SOURCE.md for credit).
 
 File layout: 7 metadata lines (sample, test type, cylinder size, speed, machine, load cell),
@@ -18,11 +20,15 @@ import numpy as np
 from tissue_sim_ros.core.io.data import DataError
 from tissue_sim_ros.core.io.experiment import Experiment
 
-__all__ = ["read_phantom_csv", "read_phantom_folder", "PHANTOM_CREDIT"]
 
-PHANTOM_CREDIT = ("Dawood, A.B., Zhang, Z., Suulker, C., Osman, D., Abdulali, A., Angelmahr, M., Althoefer, K. "
-                  "(2026). Hyperelastic Characterisation of Silicone Tissue Phantoms: A Parametric Database with "
-                  "Model Selection and Inverse Design Framework. Tissue Phantom Material Database v1.0.0, CC BY 4.0.")
+__all__ = ['read_phantom_csv', 'read_phantom_folder', 'PHANTOM_CREDIT']
+
+PHANTOM_CREDIT = (
+    'Dawood, A.B., Zhang, Z., Suulker, C., Osman, D., Abdulali, A., Angelmahr, M., Althoefer, K.'
+    ' (2026). Hyperelastic Characterisation of Silicone Tissue Phantoms: A Parametric Database'
+    ' with Model Selection and Inverse Design Framework. Tissue Phantom Material Database v1.0.0,'
+    ' CC BY 4.0.'
+)
 METADATA_LINES = 7
 
 
@@ -30,19 +36,22 @@ def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
     """One phantom test as an Experiment in SI units (every ``every``-th row)."""
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
+        lines = path.read_text(encoding='utf-8', errors='strict').splitlines()
     except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: cannot read: {exc}") from None
+        raise DataError(f'{path}: cannot read: {exc}') from None
     if len(lines) < METADATA_LINES + 3:
-        raise DataError(f"{path}: {len(lines)} lines; expected {METADATA_LINES} metadata lines, a header and data")
-    header = [h.strip() for h in lines[METADATA_LINES].split(",")]
-    want = {"Time (s)": None, "Compression (mm)": None, "Load (N)": None}
+        raise DataError(
+            f'{path}: {len(lines)} lines; expected {METADATA_LINES} metadata lines, a header and'
+            ' data'
+        )
+    header = [h.strip() for h in lines[METADATA_LINES].split(',')]
+    want = {'Time (s)': None, 'Compression (mm)': None, 'Load (N)': None}
     for i, h in enumerate(header):
         if h in want:
             want[h] = i
     missing = [k for k, v in want.items() if v is None]
     if missing:
-        raise DataError(f"{path}:{METADATA_LINES + 1}: header lacks {missing}; got {header}")
+        raise DataError(f'{path}:{METADATA_LINES + 1}: header lacks {missing}; got {header}')
     rows = []
     for ln, row in enumerate(csv.reader(lines[METADATA_LINES + 1:]), start=METADATA_LINES + 2):
         if not row:
@@ -50,19 +59,23 @@ def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
         try:
             vals = [float(row[want[k]]) for k in want]
         except (ValueError, IndexError):
-            raise DataError(f"{path}:{ln}: expected numbers in columns {list(want)}, got {row}") from None
+            raise DataError(
+                f'{path}:{ln}: expected numbers in columns {list(want)}, got {row}'
+            ) from None
         if not all(math.isfinite(v) for v in vals):
-            raise DataError(f"{path}:{ln}: non-finite value in {row}")
+            raise DataError(f'{path}:{ln}: non-finite value in {row}')
         rows.append(vals)
     a = np.array(rows)[::every]
     t, d, f = a[:, 0], a[:, 1] * 1e-3, a[:, 2]
     keep = np.concatenate([[True], np.diff(t) > 0])
-    return Experiment(path.stem, "compression", 0, t[keep] - t[0], d[keep], f[keep], str(path))
+    return Experiment(path.stem, 'compression', 0, t[keep] - t[0], d[keep], f[keep], str(path))
 
 
-def read_phantom_folder(folder: str | Path, pattern: str = "*.csv", every: int = 1) -> list[Experiment]:
+def read_phantom_folder(
+    folder: str | Path, pattern: str = '*.csv', every: int = 1
+) -> list[Experiment]:
     """Every test file of one phantom folder (e.g. EF30_0T), each its own specimen."""
     files = sorted(Path(folder).glob(pattern))
     if not files:
-        raise DataError(f"{folder}: no files matching {pattern}")
+        raise DataError(f'{folder}: no files matching {pattern}')
     return [read_phantom_csv(f, every) for f in files]

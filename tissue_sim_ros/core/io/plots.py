@@ -9,7 +9,7 @@ from typing import Sequence
 def _pyplot():
     import matplotlib
 
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     return plt
@@ -26,8 +26,14 @@ def save_png(fig, path: str | Path) -> Path:
     return path
 
 
-def curves_png(path: str | Path, title: str, xlabel: str, ylabel: str,
-               lines: Sequence[dict], markers: Sequence[dict] = ()) -> Path:
+def curves_png(
+    path: str | Path,
+    title: str,
+    xlabel: str,
+    ylabel: str,
+    lines: Sequence[dict],
+    markers: Sequence[dict] = (),
+) -> Path:
     """Line plot: each item of ``lines``/``markers`` is ``{x, y, label}`` (markers drawn as dots).
 
     Returns
@@ -37,9 +43,9 @@ def curves_png(path: str | Path, title: str, xlabel: str, ylabel: str,
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
     for ln in lines:
-        ax.plot(ln["x"], ln["y"], label=ln["label"], lw=1.6, ls=ln.get("ls", "-"))
+        ax.plot(ln['x'], ln['y'], label=ln['label'], lw=1.6, ls=ln.get('ls', '-'))
     for mk in markers:
-        ax.plot(mk["x"], mk["y"], "o", ms=3.0, mfc="none", label=mk["label"], alpha=0.7)
+        ax.plot(mk['x'], mk['y'], 'o', ms=3.0, mfc='none', label=mk['label'], alpha=0.7)
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)

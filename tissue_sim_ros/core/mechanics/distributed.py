@@ -15,17 +15,18 @@ The seed does not state rho; ``DEFAULT_RADIUS_M`` is our choice (docs/errata.md)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from tissue_sim_ros.core.mechanics import kernels
-from tissue_sim_ros.core.mechanics.models import CompiledModel, Model, compile_model
+from tissue_sim_ros.core.mechanics.models import compile_model, CompiledModel, Model
 from tissue_sim_ros.core.mechanics.params import ParameterError, ParameterSet
-from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S, _check_step, check_trajectory
+from tissue_sim_ros.core.mechanics.simulate import _check_step, check_trajectory, DEFAULT_STEP_S
 
-__all__ = ["LineIndenter", "DistributedModel", "DEFAULT_RADIUS_M"]
+
+__all__ = ['LineIndenter', 'DistributedModel', 'DEFAULT_RADIUS_M']
 
 DEFAULT_RADIUS_M = 10e-3
 DEFAULT_CELL_M = 0.1e-3
@@ -51,12 +52,20 @@ class LineIndenter:
     cell_m: float = DEFAULT_CELL_M
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("radius_m", 1e-5, 1.0), ("width_m", 1e-5, 1.0), ("cell_m", 1e-6, 1e-2)):
+        for name, lo, hi in (
+            ('radius_m', 1e-5, 1.0),
+            ('width_m', 1e-5, 1.0),
+            ('cell_m', 1e-6, 1e-2),
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ParameterError(f"indenter {name} = {v!r} m is out of range [{lo:g}, {hi:g}] m")
+                raise ParameterError(
+                    f'indenter {name} = {v!r} m is out of range [{lo:g}, {hi:g}] m'
+                )
         if self.cell_m > self.radius_m:
-            raise ParameterError(f"indenter cell_m = {self.cell_m!r} m exceeds radius_m = {self.radius_m!r} m")
+            raise ParameterError(
+                f'indenter cell_m = {self.cell_m!r} m exceeds radius_m = {self.radius_m!r} m'
+            )
 
     def cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Depth weights (-) and areas (m^2, symmetry and width included) of one side's cells."""
@@ -80,17 +89,23 @@ class DistributedModel:
         Model step of the real-time :meth:`step` (s).
     """
 
-    def __init__(self, model: Model, params: ParameterSet, indenter: LineIndenter | None = None,
-                 step_s: float = DEFAULT_STEP_S) -> None:
+    def __init__(
+        self,
+        model: Model,
+        params: ParameterSet,
+        indenter: LineIndenter | None = None,
+        step_s: float = DEFAULT_STEP_S,
+    ) -> None:
         if not params.per_area:
             raise ParameterError(
-                f"distributed contact needs a per-m^2 parameter set (N/m^3, N*s/m^3); '{params.name}' is per specimen"
+                'distributed contact needs a per-m^2 parameter set (N/m^3, N*s/m^3);'
+                f" '{params.name}' is per specimen"
             )
         self.compiled: CompiledModel = compile_model(model, params, allow_per_area=True)
         self.indenter = indenter or LineIndenter()
         self.weights, self.areas = self.indenter.cells()
         self._states = np.zeros((self.weights.size, self.compiled.state_size))
-        self._h = _check_step(step_s, "step_s")
+        self._h = _check_step(step_s, 'step_s')
         self.reset()
 
     @property
@@ -101,7 +116,7 @@ class DistributedModel:
     def simulate(self, time_s, depth_m, max_step_s: float = DEFAULT_STEP_S) -> np.ndarray:
         """Total force (N) for a tool depth history (m), tissue at rest at the first sample."""
         t, u = check_trajectory(time_s, depth_m)
-        h = _check_step(max_step_s, "max_step_s")
+        h = _check_step(max_step_s, 'max_step_s')
         force = np.empty(t.size)
         kernels.distributed_history(self.compiled.vector, t, u, self.weights, self.areas, h, force)
         return force
@@ -113,19 +128,24 @@ class DistributedModel:
         return self._h
 
     def reset(self) -> float:
-        """Return every cell to rest; return the force (0 N)."""
-        return kernels.rest_cells(self.compiled.vector, self._states, self.weights, self.areas, 0.0)
+        """Put every cell at rest; return the force (0 N)."""
+        return kernels.rest_cells(
+            self.compiled.vector, self._states, self.weights, self.areas, 0.0
+        )
 
     def set_parameters(self, params: ParameterSet) -> None:
         """Validate and apply new per-m^2 values (same model); cell states are kept."""
         if not params.per_area:
-            raise ParameterError(f"distributed contact needs a per-m^2 parameter set; '{params.name}' is not")
+            raise ParameterError(
+                f"distributed contact needs a per-m^2 parameter set; '{params.name}' is not"
+            )
         compiled = compile_model(self.compiled.model, params, allow_per_area=True)
         if compiled.state_size != self.compiled.state_size:
-            raise ParameterError("new parameters change the number of branches; reset is required")
+            raise ParameterError('new parameters change the number of branches; reset is required')
         self.compiled = compiled
 
     def step(self, depth_m: float) -> float:
         """Advance all cells one step to tool depth ``depth_m`` (m); return the force (N)."""
-        return kernels.distributed_step(self.compiled.vector, self._states, self.weights, self.areas,
-                                        float(depth_m), self._h)
+        return kernels.distributed_step(
+            self.compiled.vector, self._states, self.weights, self.areas, float(depth_m), self._h
+        )

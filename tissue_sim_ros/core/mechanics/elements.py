@@ -16,9 +16,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Union
+
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["Spring", "Damper", "OnsetSpring", "Parallel", "Series", "Element", "parameter_names", "describe"]
+
+__all__ = [
+    'Spring',
+    'Damper',
+    'OnsetSpring',
+    'Parallel',
+    'Series',
+    'Element',
+    'parameter_names',
+    'describe',
+]
 
 
 @dataclass(frozen=True)
@@ -61,22 +72,22 @@ class OnsetSpring:
 class Parallel:
     """Elements sharing one deformation; their forces add."""
 
-    children: tuple["Element", ...]
+    children: tuple['Element', ...]
 
-    def __init__(self, *children: "Element") -> None:
-        _check_children("Parallel", children)
-        object.__setattr__(self, "children", tuple(children))
+    def __init__(self, *children: 'Element') -> None:
+        _check_children('Parallel', children)
+        object.__setattr__(self, 'children', tuple(children))
 
 
 @dataclass(frozen=True)
 class Series:
     """Elements carrying one force; their deformations add."""
 
-    children: tuple["Element", ...]
+    children: tuple['Element', ...]
 
-    def __init__(self, *children: "Element") -> None:
-        _check_children("Series", children)
-        object.__setattr__(self, "children", tuple(children))
+    def __init__(self, *children: 'Element') -> None:
+        _check_children('Series', children)
+        object.__setattr__(self, 'children', tuple(children))
 
 
 Element = Union[Spring, Damper, OnsetSpring, Parallel, Series]
@@ -84,11 +95,13 @@ Element = Union[Spring, Damper, OnsetSpring, Parallel, Series]
 
 def _check_children(kind: str, children: tuple) -> None:
     if len(children) < 2:
-        raise ConfigurationError(f"{kind} needs at least two elements, got {len(children)}")
+        raise ConfigurationError(f'{kind} needs at least two elements, got {len(children)}')
     for c in children:
         if not isinstance(c, (Spring, Damper, OnsetSpring, Parallel, Series)):
-            raise TypeError(f"{kind} element must be Spring, Damper, OnsetSpring, Parallel or Series, "
-                            f"got {type(c).__name__}")
+            raise TypeError(
+                f'{kind} element must be Spring, Damper, OnsetSpring, Parallel or Series, '
+                f'got {type(c).__name__}'
+            )
 
 
 def parameter_names(element: Element) -> tuple[str, ...]:
@@ -111,7 +124,7 @@ def parameter_names(element: Element) -> tuple[str, ...]:
 
 
 def is_linear(element: Element) -> bool:
-    """True when every spring in the tree is linear."""
+    """Return true when every spring in the tree is linear."""
     if isinstance(element, Spring):
         return element.is_linear
     if isinstance(element, Damper):
@@ -122,14 +135,16 @@ def is_linear(element: Element) -> bool:
 
 
 def describe(element: Element) -> str:
-    """A compact one-line text of the tree, e.g. ``k0 | (k1 - b1) | (k2 - b2)``."""
+    """Return a compact one-line text of the tree, e.g. ``k0 | (k1 - b1) | (k2 - b2)``."""
     if isinstance(element, Spring):
-        return element.k if element.kappa is None else f"{element.k}*exp({element.kappa})"
+        return element.k if element.kappa is None else f'{element.k}*exp({element.kappa})'
     if isinstance(element, Damper):
-        return element.b if element.exponent is None else f"{element.b}^{element.exponent}"
+        return element.b if element.exponent is None else f'{element.b}^{element.exponent}'
     if isinstance(element, OnsetSpring):
-        return f"{element.k}*(x-{element.onset})^2+"
-    sep = " | " if isinstance(element, Parallel) else " - "
-    parts = [describe(c) if isinstance(c, (Spring, Damper, OnsetSpring)) else f"({describe(c)})"
-             for c in element.children]
+        return f'{element.k}*(x-{element.onset})^2+'
+    sep = ' | ' if isinstance(element, Parallel) else ' - '
+    parts = [
+        describe(c) if isinstance(c, (Spring, Damper, OnsetSpring)) else f'({describe(c)})'
+        for c in element.children
+    ]
     return sep.join(parts)

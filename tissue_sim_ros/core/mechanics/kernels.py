@@ -1,4 +1,6 @@
-"""Compiled time-stepping kernels: the one physics behind simulate(), the Stepper and
+"""Compiled time-stepping kernels.
+
+Compiled time-stepping kernels: the one physics behind simulate(), the Stepper and
 the distributed model.
 
 Model (parallel form, see models.py): tissue surface deformation ``x0`` (m), equilibrium
@@ -21,7 +23,8 @@ Time discretisation (fixed step h, depth linear within a step):
   is free and X solves F(X) = 0 (a scalar, bracketed root), i.e. the surface moves on
   the tissue's own dynamics and the force is exactly 0.
 
-Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), onset_e(ne), k_i(nb), kappa_i(nb),
+Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), onset_e(ne), k_i(nb),
+kappa_i(nb),
 b_i(nb), n_i(nb)]``; ``bonded = 1`` glues the tool to the surface (bilateral: the tissue may
 pull); ``onset_e >= 0`` makes an equilibrium element a gated quadratic spring (eq_force);
 ``n_i != 1`` makes a branch dashpot a power law (force b v_ref (|u|/v_ref)^n).
@@ -33,8 +36,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
+import numpy as np
+
 
 # Beyond kappa*|x| = EXP_ARG_MAX an exponential spring continues along its tangent, so
 # forces stay finite for any input (e^40 ~ 2e17: far beyond any physical force).
@@ -60,7 +64,7 @@ STATE_D = 2
 STATE_SIZE_BASE = 2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def spring_force(k, kappa, x):
     """Force (N) of a spring with stiffness k (N/m), exponent kappa (1/m) at deformation x (m)."""
     ax = abs(x)
@@ -74,38 +78,44 @@ def spring_force(k, kappa, x):
     return f if x >= 0.0 else -f
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def spring_slope(k, kappa, x):
     """Tangent stiffness dF/dx (N/m) of the same spring."""
     z = min(kappa * abs(x), EXP_ARG_MAX)
     return k * math.exp(z) * (1.0 + z)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def eq_force(k, kappa, onset, x):
-    """Equilibrium element: a spring, or (onset >= 0) a gated quadratic spring
-    ``k (x - onset)^2`` for x > onset, 0 below (stiffening that sets in at a depth)."""
+    """Return the force of an equilibrium element (N).
+
+    Equilibrium element: a spring, or (onset >= 0) a gated quadratic spring
+    ``k (x - onset)^2`` for x > onset, 0 below (stiffening that sets in at a depth).
+    """
     if onset >= 0.0:
         s = x - onset
         return k * s * s if s > 0.0 else 0.0
     return spring_force(k, kappa, x)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _phi1_neg(z):
-    """(1 - exp(-z))/z for z >= 0; a series below 1e-4 (relative error < 1e-14), where
-    slow branches (tau >> h) spend nearly all their steps."""
+    """Return (1 - exp(-z))/z for z >= 0.
+
+    (1 - exp(-z))/z for z >= 0; a series below 1e-4 (relative error < 1e-14), where
+    slow branches (tau >> h) spend nearly all their steps.
+    """
     if z < 1e-4:
         return 1.0 - z * (0.5 - z / 6.0)
     return -math.expm1(-z) / z
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _exp_of(kappa, d):
     return math.exp(min(kappa * abs(d), EXP_ARG_MAX))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _force_e(k, kappa, d, e):
     """Spring force from a precomputed e = exp(min(kappa |d|, EXP_ARG_MAX))."""
     if kappa * abs(d) <= EXP_ARG_MAX:
@@ -113,7 +123,7 @@ def _force_e(k, kappa, d, e):
     return spring_force(k, kappa, d)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _rosenbrock(d, e, v, h, k, kappa, b):
     """Increment of d over h: one exponential Rosenbrock-Euler step, e = exp(kappa |d|)."""
     z = min(kappa * abs(d), EXP_ARG_MAX)
@@ -122,10 +132,13 @@ def _rosenbrock(d, e, v, h, k, kappa, b):
     return h * _phi1_neg(h * lam) * (v - g / b)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _power_rate(d, v, k, kappa, b, n):
-    """(r, lam) of a branch whose damper force is b v_ref (|u|/v_ref)^n sign(u):
-    damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d)."""
+    """Return (r, lam) of a power-law dashpot branch.
+
+    (r, lam) of a branch whose damper force is b v_ref (|u|/v_ref)^n sign(u):
+    damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d).
+    """
     g = spring_force(k, kappa, d)
     ag = max(abs(g), POWER_FORCE_FLOOR_N)
     q = ag / (b * V_REF_M_PER_S)
@@ -138,10 +151,13 @@ def _power_rate(d, v, k, kappa, b, n):
     return v - u, du_dg * spring_slope(k, kappa, d)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _power_branch(d, v, h, k, kappa, b, n):
-    """Power-law dashpot branch: exponential Rosenbrock sub-steps sized so the spring force
-    changes by at most DELTA_MAX relative (the law is nonlinear even for a linear spring)."""
+    """Advance a power-law dashpot branch in exponential Rosenbrock sub-steps.
+
+    Power-law dashpot branch: exponential Rosenbrock sub-steps sized so the spring force
+    changes by at most DELTA_MAX relative (the law is nonlinear even for a linear spring).
+    """
     r, lam = _power_rate(d, v, k, kappa, b, n)
     dd = h * _phi1_neg(h * lam) * r
     # relative change of the spring deformation per sub-step <= POWER_DELTA_MAX (deformations
@@ -157,7 +173,7 @@ def _power_branch(d, v, h, k, kappa, b, n):
     return d, _exp_of(kappa, d)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def branch_advance(d, e, v, h, k, kappa, b, n=1.0):
     """One Maxwell branch over a step h (s) at surface rate v (m/s).
 
@@ -186,10 +202,13 @@ def branch_advance(d, e, v, h, k, kappa, b, n=1.0):
     return d, e
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _trial_force(p, s, x_end, h):
-    """Force (N) if the surface moves linearly from s[x0] to x_end over h; the branch
-    deformations (and their exponentials) at the end go to the scratch part of s."""
+    """Return the force (N) if the surface moves linearly to x_end over h.
+
+    Force (N) if the surface moves linearly from s[x0] to x_end over h; the branch
+    deformations (and their exponentials) at the end go to the scratch part of s.
+    """
     ne = int(p[0])
     nb = int(p[1])
     c = p[2]
@@ -202,14 +221,16 @@ def _trial_force(p, s, x_end, h):
         k = p[base + i]
         kappa = p[base + nb + i]
         b = p[base + 2 * nb + i]
-        di, ei = branch_advance(s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b, p[base + 3 * nb + i])
+        di, ei = branch_advance(
+            s[STATE_D + i], s[STATE_D + 2 * nb + i], v, h, k, kappa, b, p[base + 3 * nb + i]
+        )
         s[STATE_D + nb + i] = di
         s[STATE_D + 3 * nb + i] = ei
         f += _force_e(k, kappa, di, ei)
     return f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _commit(s, nb, x_end, contact):
     s[STATE_X0] = x_end
     s[STATE_CONTACT] = contact
@@ -218,7 +239,7 @@ def _commit(s, nb, x_end, contact):
         s[STATE_D + 2 * nb + i] = s[STATE_D + 3 * nb + i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def step(p, s, depth_m, h):
     """Advance state s by h (s) with the tool at depth_m (m) at the end; return force (N) >= 0."""
     nb = int(p[1])
@@ -281,7 +302,7 @@ def step(p, s, depth_m, h):
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def step_through(p, s, depths_m, h):
     """``step`` once per depth in depths_m (m); return the last force (N), 0 for none."""
     f = 0.0
@@ -290,9 +311,9 @@ def step_through(p, s, depths_m, h):
     return f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def rest(p, s, depth_m):
-    """Put s at rest (every element undeformed) and apply depth_m instantly; return force (N).
+    """Put s at rest, every element undeformed, and apply depth_m instantly; return force (N).
 
     An instantaneous indentation deforms the springs only (dampers cannot move in zero
     time), so every branch spring takes the whole depth.
@@ -316,7 +337,7 @@ def rest(p, s, depth_m):
     return f
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline='always', error_model='numpy')
 def _substeps(dt, max_step_s):
     """(m, h): a sample interval dt (s) split into m >= 1 equal steps h <= max_step_s."""
     m = int(math.ceil(dt / max_step_s - 1e-9))
@@ -325,7 +346,7 @@ def _substeps(dt, max_step_s):
     return m, dt / m
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model='numpy', nogil=True)
 def simulate_history(p, t, depth, max_step_s, force, surface, contact):
     """Force (N) for a depth history; fills force, surface (m) and contact (0/1) arrays.
 
@@ -348,7 +369,7 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
         contact[j] = s[STATE_CONTACT]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def distributed_step(p, states, weights, areas, depth_m, h):
     """One step of independent surface cells; return total force (N).
 
@@ -361,7 +382,7 @@ def distributed_step(p, states, weights, areas, depth_m, h):
     return total
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def rest_cells(p, states, weights, areas, depth_m):
     """Put every cell at rest and apply depth_m instantly; return total force (N)."""
     f = 0.0
@@ -370,7 +391,7 @@ def rest_cells(p, states, weights, areas, depth_m):
     return f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def distributed_history(p, t, depth, weights, areas, max_step_s, force):
     """Total force (N) of independent cells for a tool depth history."""
     nb = int(p[1])
@@ -386,7 +407,7 @@ def distributed_history(p, t, depth, weights, areas, max_step_s, force):
         force[j] = f
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model='numpy', nogil=True)
 def first_order_lag(t, u, tau):
     """Output (same unit as u) of tau dy/dt = u - y, y(t0) = u(t0), u linear between samples.
 

@@ -17,13 +17,37 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tissue_sim_ros.core.mechanics.elements import (
+    Damper,
+    describe,
+    Element,
+    is_linear,
+    OnsetSpring,
+    Parallel,
+    parameter_names,
+    Series,
+    Spring,
+)
 from tissue_sim_ros.core.mechanics.kernels import P_HEAD
-from tissue_sim_ros.core.mechanics.elements import Damper, Element, OnsetSpring, Parallel, Series, Spring, describe, is_linear, parameter_names
-from tissue_sim_ros.core.mechanics.params import Parameter, ParameterError, ParameterSet, damping, exponent, parameter_set, stiffness
-from tissue_sim_ros.core.mechanics.transfer import FosterForm, foster_form, impedance
+from tissue_sim_ros.core.mechanics.params import (
+    damping,
+    exponent,
+    Parameter,
+    ParameterError,
+    ParameterSet,
+    stiffness,
+)
+from tissue_sim_ros.core.mechanics.transfer import foster_form, FosterForm, impedance
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["Model", "CompiledModel", "compile_model", "register_parameter_kind", "template_parameter"]
+
+__all__ = [
+    'Model',
+    'CompiledModel',
+    'compile_model',
+    'register_parameter_kind',
+    'template_parameter',
+]
 
 
 @dataclass(frozen=True)
@@ -42,7 +66,7 @@ class Model:
 
     name: str
     element: Element
-    description: str = ""
+    description: str = ''
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -53,7 +77,7 @@ class Model:
         return is_linear(self.element)
 
     def __str__(self) -> str:
-        return f"{self.name}: {describe(self.element)}"
+        return f'{self.name}: {describe(self.element)}'
 
 
 @dataclass(frozen=True)
@@ -77,13 +101,13 @@ class CompiledModel:
 
     @property
     def bonded(self) -> bool:
-        """True when the tool is glued to the surface (bilateral contact)."""
+        """Return true when the tool is glued to the surface (bilateral contact)."""
         return bool(self.vector[3] != 0.0)
 
     @property
     def contact(self) -> str:
         """``"bonded"`` or ``"unilateral"``, as given to compile_model."""
-        return "bonded" if self.bonded else "unilateral"
+        return 'bonded' if self.bonded else 'unilateral'
 
     @property
     def state_size(self) -> int:
@@ -97,7 +121,10 @@ class CompiledModel:
         ne, nb = self.n_equilibrium, self.n_branches
         base = P_HEAD + 3 * ne
         v = self.vector
-        return [(float(v[base + i]), float(v[base + nb + i]), float(v[base + 2 * nb + i])) for i in range(nb)]
+        return [
+            (float(v[base + i]), float(v[base + nb + i]), float(v[base + 2 * nb + i]))
+            for i in range(nb)
+        ]
 
     def branch_exponents(self) -> list[float]:
         """Dashpot exponent n per branch (1: linear)."""
@@ -108,7 +135,10 @@ class CompiledModel:
     def equilibrium_springs(self) -> list[tuple[float, float]]:
         """(k N/m, kappa 1/m) per equilibrium element."""
         ne = self.n_equilibrium
-        return [(float(self.vector[P_HEAD + e]), float(self.vector[P_HEAD + ne + e])) for e in range(ne)]
+        return [
+            (float(self.vector[P_HEAD + e]), float(self.vector[P_HEAD + ne + e]))
+            for e in range(ne)
+        ]
 
     def equilibrium_onsets(self) -> list[float]:
         """Onset depth (m) per equilibrium element; negative for a regular spring."""
@@ -120,13 +150,20 @@ class CompiledModel:
 # name -> (unit, lower, upper, description). The elements' own (lateral-tension onset spring,
 # power-law dashpot) are here; higher layers add theirs with register_parameter_kind().
 _NAMED_PARAMETERS = {
-    "klat": ("N/m^2", 0.0, 1e12, "lateral-tension stiffening k (x - xlat)^2 beyond the onset depth"),
-    "xlat": ("m", 0.0, 0.1, "onset depth of lateral tension"),
-    "nrate": ("-", 0.2, 2.0, "power-law exponent of the branch dashpots (1: linear)"),
+    'klat': (
+        'N/m^2',
+        0.0,
+        1e12,
+        'lateral-tension stiffening k (x - xlat)^2 beyond the onset depth',
+    ),
+    'xlat': ('m', 0.0, 0.1, 'onset depth of lateral tension'),
+    'nrate': ('-', 0.2, 2.0, 'power-law exponent of the branch dashpots (1: linear)'),
 }
 
 
-def register_parameter_kind(name: str, unit: str, lower: float, upper: float, description: str) -> None:
+def register_parameter_kind(
+    name: str, unit: str, lower: float, upper: float, description: str
+) -> None:
     """Make :func:`template_parameter` know ``name`` (unit, bounds, description).
 
     Used by layers above mechanics (the effect catalog's wrapper parameters) so that a
@@ -136,17 +173,22 @@ def register_parameter_kind(name: str, unit: str, lower: float, upper: float, de
 
 
 def template_parameter(name: str, value: float, per_area: bool) -> Parameter:
-    """The parameter ``name`` with its unit and bounds, by name (k*, kappa*, b*, or a registered one)."""
+    """Return the parameter ``name`` with its unit and bounds, by name.
+
+    (k*, kappa*, b*, or a registered one).
+    """
     if name in _NAMED_PARAMETERS:
         unit, lo, hi, desc = _NAMED_PARAMETERS[name]
         return Parameter(name, value, unit, lo, hi, desc)
-    if name.startswith("kappa"):
-        return exponent(name, value, f"spring {name[5:] or ''}".strip())
-    if name.startswith("k"):
-        return stiffness(name, value, f"spring {name[1:]}", per_area)
-    if name.startswith("b"):
-        return damping(name, value, f"damper {name[1:]}", per_area)
-    raise ParameterError(f"parameter name '{name}' must start with k (stiffness), kappa (exponent) or b (damping)")
+    if name.startswith('kappa'):
+        return exponent(name, value, f'spring {name[5:] or ""}'.strip())
+    if name.startswith('k'):
+        return stiffness(name, value, f'spring {name[1:]}', per_area)
+    if name.startswith('b'):
+        return damping(name, value, f'damper {name[1:]}', per_area)
+    raise ParameterError(
+        f"parameter name '{name}' must start with k (stiffness), kappa (exponent) or b (damping)"
+    )
 
 
 def _check_names(model: Model, params: ParameterSet) -> None:
@@ -155,12 +197,13 @@ def _check_names(model: Model, params: ParameterSet) -> None:
     extra = [n for n in params.names if n not in needed]
     if missing:
         raise ParameterError(
-            f"model '{model.name}' needs parameter(s) {missing}; set '{params.name}' has {list(params.names)}"
+            f"model '{model.name}' needs parameter(s) {missing}; set '{params.name}' has"
+            f' {list(params.names)}'
         )
     if extra:
         raise ParameterError(
-            f"parameter(s) {extra} of set '{params.name}' are not used by model '{model.name}' "
-            f"(it uses {list(needed)}); a misspelt or mismatched set is refused rather than ignored"
+            f"parameter(s) {extra} of set '{params.name}' are not used by model '{model.name}' (it"
+            f' uses {list(needed)}); a misspelt or mismatched set is refused rather than ignored'
         )
 
 
@@ -200,7 +243,9 @@ def _direct_form(element: Element, params: ParameterSet):
             eq_on.append(params.value(part.onset))
         elif isinstance(part, Damper):
             if part.exponent is not None:
-                raise ConfigurationError("a power-law dashpot is supported inside Maxwell branches only")
+                raise ConfigurationError(
+                    'a power-law dashpot is supported inside Maxwell branches only'
+                )
             c += params.value(part.b)
         else:
             pair = _as_branch(part)
@@ -215,12 +260,27 @@ def _direct_form(element: Element, params: ParameterSet):
 
 
 def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n) -> np.ndarray:
-    return np.array([len(eq_k), len(br_k), c, 1.0 if bonded else 0.0, *eq_k, *eq_kappa, *eq_on,
-                     *br_k, *br_kappa, *br_b, *br_n], dtype=float)
+    return np.array(
+        [
+            len(eq_k),
+            len(br_k),
+            c,
+            1.0 if bonded else 0.0,
+            *eq_k,
+            *eq_kappa,
+            *eq_on,
+            *br_k,
+            *br_kappa,
+            *br_b,
+            *br_n,
+        ],
+        dtype=float,
+    )
 
 
-def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = False,
-                  contact: str = "unilateral") -> CompiledModel:
+def compile_model(
+    model: Model, params: ParameterSet, allow_per_area: bool = False, contact: str = 'unilateral'
+) -> CompiledModel:
     """Validate ``params`` against ``model`` and build the kernel form.
 
     ``contact="unilateral"`` (default): the tissue pushes, never pulls; ``"bonded"``: the
@@ -238,25 +298,26 @@ def compile_model(model: Model, params: ParameterSet, allow_per_area: bool = Fal
     """
     if params.per_area and not allow_per_area:
         raise ParameterError(
-            f"parameter set '{params.name}' is per m^2 of surface (N/m^3); use it with the distributed "
-            "model or scale it first: params.scaled_to_area(area_m2)"
+            f"parameter set '{params.name}' is per m^2 of surface (N/m^3); use it with the"
+            ' distributed model or scale it first: params.scaled_to_area(area_m2)'
         )
     _check_names(model, params)
     direct = _direct_form(model.element, params)
     if direct is None:
         if not model.is_linear:
             raise ConfigurationError(
-                f"model '{model.name}' ({describe(model.element)}): exponential springs are supported in "
-                "parallel arrangements of springs, dampers and spring-damper branches only"
+                f"model '{model.name}' ({describe(model.element)}): exponential springs are"
+                ' supported in parallel arrangements of springs, dampers and spring-damper'
+                ' branches only'
             )
         form = foster_form(*impedance(model.element, params))
         direct = _from_foster(form)
     eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n = direct
     if not eq_k and not br_k and c == 0.0:
         raise ConfigurationError(f"model '{model.name}' has no element that carries force")
-    if contact not in ("unilateral", "bonded"):
+    if contact not in ('unilateral', 'bonded'):
         raise ConfigurationError(f"contact = {contact!r}; expected 'unilateral' or 'bonded'")
-    vector = _pack(eq_k, eq_kappa, eq_on, c, contact == "bonded", br_k, br_kappa, br_b, br_n)
+    vector = _pack(eq_k, eq_kappa, eq_on, c, contact == 'bonded', br_k, br_kappa, br_b, br_n)
     return CompiledModel(model, params, vector, len(eq_k), len(br_k))
 
 
@@ -264,17 +325,29 @@ def _from_foster(form: FosterForm):
     eq_k = [form.spring_n_per_m] if form.spring_n_per_m > 0.0 else []
     eq_kappa = [0.0] * len(eq_k)
     nb = form.branch_k_n_per_m.size
-    return (eq_k, eq_kappa, [NO_ONSET] * len(eq_k), form.damper_ns_per_m, list(form.branch_k_n_per_m),
-            [0.0] * nb, list(form.branch_b_ns_per_m), [1.0] * nb)
+    return (
+        eq_k,
+        eq_kappa,
+        [NO_ONSET] * len(eq_k),
+        form.damper_ns_per_m,
+        list(form.branch_k_n_per_m),
+        [0.0] * nb,
+        list(form.branch_b_ns_per_m),
+        [1.0] * nb,
+    )
 
 
 def linear_foster(compiled: CompiledModel) -> FosterForm:
     """Foster form of a compiled linear model (for closed-form responses)."""
-    if (any(kappa != 0.0 for _, kappa in compiled.equilibrium_springs())
-            or any(kappa != 0.0 for _, kappa, _ in compiled.branches())
-            or any(on >= 0.0 for on in compiled.equilibrium_onsets())
-            or any(n != 1.0 for n in compiled.branch_exponents())):
-        raise ConfigurationError(f"model '{compiled.model.name}' is nonlinear: no closed-form response")
+    if (
+        any(kappa != 0.0 for _, kappa in compiled.equilibrium_springs())
+        or any(kappa != 0.0 for _, kappa, _ in compiled.branches())
+        or any(on >= 0.0 for on in compiled.equilibrium_onsets())
+        or any(n != 1.0 for n in compiled.branch_exponents())
+    ):
+        raise ConfigurationError(
+            f"model '{compiled.model.name}' is nonlinear: no closed-form response"
+        )
     br = compiled.branches()
     return FosterForm(
         compiled.equilibrium_damper_ns_per_m(),

@@ -9,12 +9,14 @@ with the parameter's name, value and valid range.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
+import math
 from typing import Iterable, Iterator, Mapping
+
 from tissue_sim_ros.errors import TissueSimError
 
-__all__ = ["Parameter", "ParameterSet", "ParameterError", "stiffness", "exponent", "damping"]
+
+__all__ = ['Parameter', 'ParameterSet', 'ParameterError', 'stiffness', 'exponent', 'damping']
 
 # Generous physical bounds: wide enough for any soft tissue or phantom, narrow
 # enough to catch unit mistakes (mm given as m, N/mm given as N/m, ...).
@@ -39,7 +41,8 @@ class Parameter:
     value : float
         Value in ``unit``.
     unit : str
-        SI unit of ``value`` (``N/m``, ``1/m``, ``N*s/m``; per-area sets use ``N/m^3``, ``N*s/m^3``).
+        SI unit of ``value`` (``N/m``, ``1/m``, ``N*s/m``; per-area sets use ``N/m^3``,
+        ``N*s/m^3``).
     lower, upper : float
         Inclusive bounds of the valid range, in ``unit``.
     description : str
@@ -53,43 +56,50 @@ class Parameter:
     unit: str
     lower: float
     upper: float
-    description: str = ""
+    description: str = ''
     fixed: bool = False
 
-    def validated(self) -> "Parameter":
+    def validated(self) -> 'Parameter':
         """Return self if the value is finite and within bounds, else raise ParameterError."""
         v = self.value
         try:
             v = float(v)
         except (TypeError, ValueError):
             raise ParameterError(
-                f"parameter '{self.name}' = {self.value!r} is not a number "
-                f"(expected a float in [{self.lower:g}, {self.upper:g}] {self.unit}; {self.description})"
+                f"parameter '{self.name}' = {self.value!r} is not a number (expected a float in"
+                f' [{self.lower:g}, {self.upper:g}] {self.unit}; {self.description})'
             ) from None
         if not math.isfinite(v) or v < self.lower or v > self.upper:
             raise ParameterError(
                 f"parameter '{self.name}' = {v!r} {self.unit} is out of range "
-                f"[{self.lower:g}, {self.upper:g}] {self.unit} ({self.description})"
+                f'[{self.lower:g}, {self.upper:g}] {self.unit} ({self.description})'
             )
         return self if v == self.value else replace(self, value=v)
 
 
 def stiffness(name: str, value: float, what: str, per_area: bool = False) -> Parameter:
-    """A spring stiffness parameter (N/m, or N/m^3 per m^2 of surface)."""
-    unit = "N/m^3" if per_area else "N/m"
-    return Parameter(name, value, unit, 0.0, STIFFNESS_MAX_N_PER_M, f"stiffness of {what}")
+    """Return a spring stiffness parameter (N/m, or N/m^3 per m^2 of surface)."""
+    unit = 'N/m^3' if per_area else 'N/m'
+    return Parameter(name, value, unit, 0.0, STIFFNESS_MAX_N_PER_M, f'stiffness of {what}')
 
 
 def exponent(name: str, value: float, what: str) -> Parameter:
-    """An exponential-spring progressivity exponent kappa (1/m), Eq. 10.16."""
-    return Parameter(name, value, "1/m", 0.0, EXPONENT_MAX_PER_M, f"progressivity exponent of {what}")
+    """Return an exponential-spring progressivity exponent kappa (1/m), Eq. 10.16."""
+    return Parameter(
+        name, value, '1/m', 0.0, EXPONENT_MAX_PER_M, f'progressivity exponent of {what}'
+    )
 
 
 def damping(name: str, value: float, what: str, per_area: bool = False) -> Parameter:
-    """A linear damping coefficient (N*s/m, or N*s/m^3 per m^2 of surface)."""
-    unit = "N*s/m^3" if per_area else "N*s/m"
+    """Return a linear damping coefficient (N*s/m, or N*s/m^3 per m^2 of surface)."""
+    unit = 'N*s/m^3' if per_area else 'N*s/m'
     return Parameter(
-        name, value, unit, DAMPING_MIN_NS_PER_M, DAMPING_MAX_NS_PER_M, f"damping coefficient of {what}"
+        name,
+        value,
+        unit,
+        DAMPING_MIN_NS_PER_M,
+        DAMPING_MAX_NS_PER_M,
+        f'damping coefficient of {what}',
     )
 
 
@@ -113,18 +123,18 @@ class ParameterSet:
     name: str
     parameters: tuple[Parameter, ...]
     per_area: bool = False
-    source: str = ""
+    source: str = ''
     _index: Mapping[str, int] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         checked = tuple(p.validated() for p in self.parameters)
-        object.__setattr__(self, "parameters", checked)
+        object.__setattr__(self, 'parameters', checked)
         index: dict[str, int] = {}
         for i, p in enumerate(checked):
             if p.name in index:
                 raise ParameterError(f"parameter '{p.name}' appears twice in set '{self.name}'")
             index[p.name] = i
-        object.__setattr__(self, "_index", index)
+        object.__setattr__(self, '_index', index)
 
     def __iter__(self) -> Iterator[Parameter]:
         return iter(self.parameters)
@@ -156,39 +166,54 @@ class ParameterSet:
         """All values as a plain ``{name: value}`` dict."""
         return {p.name: p.value for p in self.parameters}
 
-    def with_values(self, new_values: Mapping[str, float]) -> "ParameterSet":
-        """A copy with some values replaced; validates them and rejects unknown names."""
+    def with_values(self, new_values: Mapping[str, float]) -> 'ParameterSet':
+        """Return a copy with some values replaced; validates them and rejects unknown names."""
         unknown = set(new_values) - set(self._index)
         if unknown:
             raise ParameterError(
-                f"unknown parameter(s) {sorted(unknown)} for set '{self.name}' (it has: {', '.join(self.names)})"
+                f"unknown parameter(s) {sorted(unknown)} for set '{self.name}' (it has:"
+                f' {", ".join(self.names)})'
             )
         params = tuple(
-            replace(p, value=new_values[p.name]) if p.name in new_values else p for p in self.parameters
+            replace(p, value=new_values[p.name]) if p.name in new_values else p
+            for p in self.parameters
         )
         return replace(self, parameters=params, _index={})
 
-    def scaled_to_area(self, area_m2: float) -> "ParameterSet":
+    def scaled_to_area(self, area_m2: float) -> 'ParameterSet':
         """Turn a per-m^2 set into one for a contact patch of ``area_m2`` (force in N).
 
         Stiffness and damping scale with area (seed Eq. 10.11-10.12); exponents do not.
         """
         if not self.per_area:
-            raise ParameterError(f"parameter set '{self.name}' is not per unit area; it cannot be scaled by area")
+            raise ParameterError(
+                f"parameter set '{self.name}' is not per unit area; it cannot be scaled by area"
+            )
         if not (math.isfinite(area_m2) and area_m2 > 0.0):
-            raise ParameterError(f"contact area_m2 = {area_m2!r} must be a finite value > 0 m^2")
+            raise ParameterError(f'contact area_m2 = {area_m2!r} must be a finite value > 0 m^2')
         params = []
         for p in self.parameters:
-            if p.unit in ("N/m^3", "N*s/m^3"):
-                unit = p.unit.replace("^3", "")
-                bound = STIFFNESS_MAX_N_PER_M if unit == "N/m" else DAMPING_MAX_NS_PER_M
-                params.append(replace(p, value=p.value * area_m2, unit=unit, upper=bound,
-                                      lower=p.lower if unit == "N/m" else DAMPING_MIN_NS_PER_M))
+            if p.unit in ('N/m^3', 'N*s/m^3'):
+                unit = p.unit.replace('^3', '')
+                bound = STIFFNESS_MAX_N_PER_M if unit == 'N/m' else DAMPING_MAX_NS_PER_M
+                params.append(
+                    replace(
+                        p,
+                        value=p.value * area_m2,
+                        unit=unit,
+                        upper=bound,
+                        lower=p.lower if unit == 'N/m' else DAMPING_MIN_NS_PER_M,
+                    )
+                )
             else:
                 params.append(p)
-        return ParameterSet(f"{self.name}@{area_m2:g}m2", tuple(params), per_area=False, source=self.source)
+        return ParameterSet(
+            f'{self.name}@{area_m2:g}m2', tuple(params), per_area=False, source=self.source
+        )
 
 
-def parameter_set(name: str, params: Iterable[Parameter], per_area: bool = False, source: str = "") -> ParameterSet:
+def parameter_set(
+    name: str, params: Iterable[Parameter], per_area: bool = False, source: str = ''
+) -> ParameterSet:
     """Build a :class:`ParameterSet` from any iterable of parameters."""
     return ParameterSet(name, tuple(params), per_area=per_area, source=source)

@@ -1,4 +1,6 @@
-"""Named model presets (seed section 10.6.1, Fig. 10.3-10.4, 10.12) and the seed's
+"""Named model presets and the seed's parameter sets, as data.
+
+Named model presets (seed section 10.6.1, Fig. 10.3-10.4, 10.12) and the seed's
 parameter sets (Tables 10.1 and 10.2) as data.
 
 Parameter naming: ``k<i>`` spring stiffness (N/m), ``kappa<i>`` exponent of an
@@ -13,100 +15,158 @@ import re
 
 from tissue_sim_ros.core.mechanics.elements import Damper, Parallel, Series, Spring
 from tissue_sim_ros.core.mechanics.models import Model, template_parameter
-from tissue_sim_ros.core.mechanics.params import ParameterError, ParameterSet, parameter_set
+from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
-__all__ = ["PRESET_NAMES", "PARAMETER_SET_NAMES", "preset", "parameter_set_named", "default_parameters"]
 
-SEED = "Takacs, Rudas, Haidegger: Models for safe and efficient tool-tissue interactions"
+__all__ = [
+    'PRESET_NAMES',
+    'PARAMETER_SET_NAMES',
+    'preset',
+    'parameter_set_named',
+    'default_parameters',
+]
+
+SEED = 'Takacs, Rudas, Haidegger: Models for safe and efficient tool-tissue interactions'
 SPECIMEN_AREA_M2 = 400e-6  # A0 = 20 x 20 mm, the seed's reference surface (Eq. 10.11)
 
 
 def _branch(i: int, nonlinear: bool = False) -> Series:
-    return Series(Spring(f"k{i}", f"kappa{i}" if nonlinear else None), Damper(f"b{i}"))
+    return Series(Spring(f'k{i}', f'kappa{i}' if nonlinear else None), Damper(f'b{i}'))
 
 
 def generalized_maxwell(n_branches: int) -> Model:
     """Equilibrium spring k0 in parallel with ``n_branches`` Maxwell branches."""
     if n_branches < 1:
-        raise ConfigurationError(f"generalized-maxwell needs at least 1 branch, got {n_branches}")
+        raise ConfigurationError(f'generalized-maxwell needs at least 1 branch, got {n_branches}')
     return Model(
-        f"generalized-maxwell-{n_branches}",
-        Parallel(Spring("k0"), *(_branch(i) for i in range(1, n_branches + 1))),
-        f"linear spring k0 parallel to {n_branches} Maxwell branches",
+        f'generalized-maxwell-{n_branches}',
+        Parallel(Spring('k0'), *(_branch(i) for i in range(1, n_branches + 1))),
+        f'linear spring k0 parallel to {n_branches} Maxwell branches',
     )
 
 
 _PRESETS = {
-    "kelvin-voigt": Model("kelvin-voigt", Parallel(Spring("k0"), Damper("b0")),
-                          "spring k0 parallel to damper b0 (Eq. 10.3-10.4)"),
-    "maxwell": Model("maxwell", _branch(1), "spring k1 in series with damper b1 (Eq. 10.5)"),
-    "sls": Model("sls", Parallel(Spring("k0"), _branch(1)),
-                 "Kelvin / standard linear solid: k0 parallel to Maxwell branch k1-b1 (Eq. 10.6-10.7)"),
-    "maxwell-kelvin": Model(
-        "maxwell-kelvin",
-        Series(Spring("k2"), Damper("b2"), Parallel(Spring("k0"), _branch(1))),
-        "Maxwell body k2-b2 in series with a Kelvin (SLS) body k0 | k1-b1 (Eq. 10.8)",
+    'kelvin-voigt': Model(
+        'kelvin-voigt',
+        Parallel(Spring('k0'), Damper('b0')),
+        'spring k0 parallel to damper b0 (Eq. 10.3-10.4)',
     ),
-    "wiechert-linear": Model("wiechert-linear", Parallel(Spring("k0"), _branch(1), _branch(2)),
-                             "linear spring k0 parallel to two Maxwell branches (Eq. 10.9)"),
-    "wiechert-nonlinear": Model(
-        "wiechert-nonlinear",
-        Parallel(Spring("k0", "kappa0"), _branch(1, True), _branch(2, True)),
-        "exponential springs k*x*exp(kappa*|x|), two Maxwell branches (Eq. 10.16-10.18)",
+    'maxwell': Model('maxwell', _branch(1), 'spring k1 in series with damper b1 (Eq. 10.5)'),
+    'sls': Model(
+        'sls',
+        Parallel(Spring('k0'), _branch(1)),
+        'Kelvin / standard linear solid: k0 parallel to Maxwell branch k1-b1 (Eq. 10.6-10.7)',
+    ),
+    'maxwell-kelvin': Model(
+        'maxwell-kelvin',
+        Series(Spring('k2'), Damper('b2'), Parallel(Spring('k0'), _branch(1))),
+        'Maxwell body k2-b2 in series with a Kelvin (SLS) body k0 | k1-b1 (Eq. 10.8)',
+    ),
+    'wiechert-linear': Model(
+        'wiechert-linear',
+        Parallel(Spring('k0'), _branch(1), _branch(2)),
+        'linear spring k0 parallel to two Maxwell branches (Eq. 10.9)',
+    ),
+    'wiechert-nonlinear': Model(
+        'wiechert-nonlinear',
+        Parallel(Spring('k0', 'kappa0'), _branch(1, True), _branch(2, True)),
+        'exponential springs k*x*exp(kappa*|x|), two Maxwell branches (Eq. 10.16-10.18)',
     ),
 }
 
-PRESET_NAMES = tuple(_PRESETS) + ("generalized-maxwell-<N>",)
+PRESET_NAMES = tuple(_PRESETS) + ('generalized-maxwell-<N>',)
 
 
 def preset(name: str) -> Model:
-    """The preset model ``name``; ``generalized-maxwell`` (3 branches) or ``generalized-maxwell-<N>``."""
+    """Return the preset model ``name``.
+
+    ``generalized-maxwell`` (3 branches) or ``generalized-maxwell-<N>``.
+    """
     if name in _PRESETS:
         return _PRESETS[name]
-    m = re.fullmatch(r"generalized-maxwell(?:-(\d+))?", name)
+    m = re.fullmatch(r'generalized-maxwell(?:-(\d+))?', name)
     if m:
         return generalized_maxwell(int(m.group(1) or 3))
     raise UnknownNameError(f"unknown model preset '{name}'; presets: {', '.join(PRESET_NAMES)}")
 
 
 def _set(name: str, values: dict[str, float], per_area: bool, source: str) -> ParameterSet:
-    return parameter_set(name, (template_parameter(n, v, per_area) for n, v in values.items()),
-                         per_area=per_area, source=source)
+    return parameter_set(
+        name,
+        (template_parameter(n, v, per_area) for n, v in values.items()),
+        per_area=per_area,
+        source=source,
+    )
 
 
-_TABLE_10_1_LINEAR = {"k0": 4.86, "k1": 57.81, "k2": 53.32, "b1": 9987.0, "b2": 10464.0}
-_TABLE_10_1_NONLINEAR = {"k0": 2.03, "k1": 0.438, "k2": 0.102, "b1": 5073.0, "b2": 39.24,
-                         "kappa0": 909.9, "kappa1": 1522.0, "kappa2": 81.18}
+_TABLE_10_1_LINEAR = {'k0': 4.86, 'k1': 57.81, 'k2': 53.32, 'b1': 9987.0, 'b2': 10464.0}
+_TABLE_10_1_NONLINEAR = {
+    'k0': 2.03,
+    'k1': 0.438,
+    'k2': 0.102,
+    'b1': 5073.0,
+    'b2': 39.24,
+    'kappa0': 909.9,
+    'kappa1': 1522.0,
+    'kappa2': 81.18,
+}
 # Table 10.2 as printed: its dampers are ~10x Table 10.1 / A0 (docs/errata.md E3).
-_TABLE_10_2 = {"k0": 5075.0, "k1": 1095.0, "k2": 255.0, "b1": 127e6, "b2": 1.1e6,
-               "kappa0": 909.9, "kappa1": 1522.0, "kappa2": 81.189}
+_TABLE_10_2 = {
+    'k0': 5075.0,
+    'k1': 1095.0,
+    'k2': 255.0,
+    'b1': 127e6,
+    'b2': 1.1e6,
+    'kappa0': 909.9,
+    'kappa1': 1522.0,
+    'kappa2': 81.189,
+}
 
 _SETS = {
-    "takacs-linear": lambda: _set("takacs-linear", _TABLE_10_1_LINEAR, False,
-                                  f"{SEED}, Table 10.1 (linear), per 20x20 mm specimen"),
-    "takacs-nonlinear": lambda: _set("takacs-nonlinear", _TABLE_10_1_NONLINEAR, False,
-                                     f"{SEED}, Table 10.1 (nonlinear), per 20x20 mm specimen"),
-    "takacs-specific": lambda: _set("takacs-specific", _TABLE_10_2, True,
-                                    f"{SEED}, Table 10.2 as printed, per m^2"),
-    "takacs-specific-from-table1": lambda: _set(
-        "takacs-specific-from-table1",
-        {n: (v if n.startswith("kappa") else v / SPECIMEN_AREA_M2) for n, v in _TABLE_10_1_NONLINEAR.items()},
-        True, f"{SEED}, Table 10.1 (nonlinear) divided by A0 = 400 mm^2 (Eq. 10.11-10.12), per m^2"),
+    'takacs-linear': lambda: _set(
+        'takacs-linear',
+        _TABLE_10_1_LINEAR,
+        False,
+        f'{SEED}, Table 10.1 (linear), per 20x20 mm specimen',
+    ),
+    'takacs-nonlinear': lambda: _set(
+        'takacs-nonlinear',
+        _TABLE_10_1_NONLINEAR,
+        False,
+        f'{SEED}, Table 10.1 (nonlinear), per 20x20 mm specimen',
+    ),
+    'takacs-specific': lambda: _set(
+        'takacs-specific', _TABLE_10_2, True, f'{SEED}, Table 10.2 as printed, per m^2'
+    ),
+    'takacs-specific-from-table1': lambda: _set(
+        'takacs-specific-from-table1',
+        {
+            n: v if n.startswith('kappa') else v / SPECIMEN_AREA_M2
+            for n, v in _TABLE_10_1_NONLINEAR.items()
+        },
+        True,
+        f'{SEED}, Table 10.1 (nonlinear) divided by A0 = 400 mm^2 (Eq. 10.11-10.12), per m^2',
+    ),
 }
 
 PARAMETER_SET_NAMES = tuple(_SETS)
 
 # Which set a preset uses when none is given.
-_DEFAULT_SET = {"wiechert-linear": "takacs-linear", "wiechert-nonlinear": "takacs-nonlinear"}
+_DEFAULT_SET = {'wiechert-linear': 'takacs-linear', 'wiechert-nonlinear': 'takacs-nonlinear'}
 
 
 def parameter_set_named(name: str) -> ParameterSet:
-    """The named parameter set (``takacs-linear``, ``takacs-nonlinear``, ``takacs-specific``, ...)."""
+    """Return the named parameter set.
+
+    (``takacs-linear``, ``takacs-nonlinear``, ``takacs-specific``, ...).
+    """
     try:
         return _SETS[name]()
     except KeyError:
-        raise ParameterError(f"unknown parameter set '{name}'; sets: {', '.join(PARAMETER_SET_NAMES)}") from None
+        raise ParameterError(
+            f"unknown parameter set '{name}'; sets: {', '.join(PARAMETER_SET_NAMES)}"
+        ) from None
 
 
 def default_parameters(model: Model) -> ParameterSet:
@@ -119,12 +179,12 @@ def default_parameters(model: Model) -> ParameterSet:
         return parameter_set_named(_DEFAULT_SET[model.name])
     values = {}
     for i, n in enumerate(model.parameter_names):
-        if n.startswith("kappa"):
+        if n.startswith('kappa'):
             values[n] = 500.0
-        elif n.startswith("k"):
-            values[n] = 20.0 if n == "k0" else 50.0
+        elif n.startswith('k'):
+            values[n] = 20.0 if n == 'k0' else 50.0
         else:
             # spread branch time constants over decades so branches are distinguishable
             idx = int(n[1:] or 1)
             values[n] = 50.0 * 10.0 ** (idx - 1) * 10.0
-    return _set(f"{model.name}-default", values, False, "generic soft-tissue scale defaults")
+    return _set(f'{model.name}-default', values, False, 'generic soft-tissue scale defaults')

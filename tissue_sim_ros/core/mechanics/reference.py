@@ -17,7 +17,8 @@ from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.trajectories import Protocol
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["reference_parallel", "reference_maxwell_kelvin"]
+
+__all__ = ['reference_parallel', 'reference_maxwell_kelvin']
 
 RTOL = 1e-10
 
@@ -34,19 +35,22 @@ def _segments(protocol: Protocol, t_eval: np.ndarray):
     return list(zip(bps[:-1], bps[1:]))
 
 
-def _solve_segment(rhs, a: float, b: float, y0: np.ndarray, t_eval: np.ndarray, mask: np.ndarray, rtol: float):
+def _solve_segment(
+    rhs, a: float, b: float, y0: np.ndarray, t_eval: np.ndarray, mask: np.ndarray, rtol: float
+):
     """States at t_eval[mask] (rows) and at the segment end."""
     te = t_eval[mask]
     if te.size == 0 or te[-1] != b:
         te = np.append(te, b)
-    sol = solve_ivp(rhs, (a, b), y0, method="Radau", rtol=rtol, atol=1e-16, t_eval=te)
+    sol = solve_ivp(rhs, (a, b), y0, method='Radau', rtol=rtol, atol=1e-16, t_eval=te)
     if not sol.success:
-        raise RuntimeError(f"reference integration failed on [{a}, {b}] s: {sol.message}")
+        raise RuntimeError(f'reference integration failed on [{a}, {b}] s: {sol.message}')
     return sol.y[:, : int(mask.sum())].T, sol.y[:, -1]
 
 
-def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray,
-                       rtol: float = RTOL) -> np.ndarray:
+def reference_parallel(
+    compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray, rtol: float = RTOL
+) -> np.ndarray:
     """Force (N) at t_eval for a parallel-form model with unilateral (or bonded) contact.
 
     ``b_i dx_i/dt = g_i(x0 - x_i)`` with ``x0 = max(u, x_free)``, x_free the root of the
@@ -82,7 +86,9 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
 
     def rhs(t, xs):
         x0, _ = surface(t, xs)
-        return np.array([damper_velocity(_g(k, kap, x0 - xi), b, n) for (k, kap, b), n, xi in zip(br, ns, xs)])
+        return np.array(
+            [damper_velocity(_g(k, kap, x0 - xi), b, n) for (k, kap, b), n, xi in zip(br, ns, xs)]
+        )
 
     y = np.zeros(len(br))  # dampers at rest: springs take any initial jump
     out = np.zeros(t_eval.size)
@@ -103,15 +109,16 @@ def reference_parallel(compiled: CompiledModel, protocol: Protocol, t_eval: np.n
     return out
 
 
-def reference_maxwell_kelvin(params: ParameterSet, protocol: Protocol, t_eval: np.ndarray,
-                             rtol: float = RTOL) -> np.ndarray:
+def reference_maxwell_kelvin(
+    params: ParameterSet, protocol: Protocol, t_eval: np.ndarray, rtol: float = RTOL
+) -> np.ndarray:
     """Force (N) of the Maxwell-Kelvin body integrated in series form (tool kept in contact).
 
     Chain: tool -> spring k2 -> damper b2 -> Kelvin body (k0 parallel to k1-b1) -> ground.
     States: s = deformation of k2, z = damper node of the k1-b1 branch; the Kelvin body's
     deformation y = (k2 s + k1 z)/(k0 + k1) follows from the force balance.
     """
-    k0, k1, k2, b1, b2 = (params.value(n) for n in ("k0", "k1", "k2", "b1", "b2"))
+    k0, k1, k2, b1, b2 = (params.value(n) for n in ('k0', 'k1', 'k2', 'b1', 'b2'))
 
     def rhs(t, st):
         s, z = st
@@ -122,7 +129,7 @@ def reference_maxwell_kelvin(params: ParameterSet, protocol: Protocol, t_eval: n
         return [sdot, zdot]
 
     if float(protocol.depth(min(0.0, float(t_eval[0])))) != 0.0:
-        raise ConfigurationError("reference_maxwell_kelvin starts from rest at zero depth")
+        raise ConfigurationError('reference_maxwell_kelvin starts from rest at zero depth')
     y = np.zeros(2)
     out = np.zeros(t_eval.size)
     done = np.zeros(t_eval.size, dtype=bool)

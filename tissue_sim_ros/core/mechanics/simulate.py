@@ -1,21 +1,24 @@
-"""simulate() for arbitrary depth histories and the real-time Stepper: both call the same
+"""simulate() for depth histories and the real-time Stepper.
+
+simulate() for arbitrary depth histories and the real-time Stepper: both call the same
 compiled kernel (kernels.py), so fitting, bag replay and the node share one physics.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from tissue_sim_ros.core.mechanics import kernels
-from tissue_sim_ros.core.mechanics.models import CompiledModel, Model, compile_model
+from tissue_sim_ros.core.mechanics.models import compile_model, CompiledModel, Model
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.errors import TissueSimError
 
-__all__ = ["simulate", "SimulationResult", "Stepper", "InputError", "DEFAULT_STEP_S"]
+
+__all__ = ['simulate', 'SimulationResult', 'Stepper', 'InputError', 'DEFAULT_STEP_S']
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +61,7 @@ def _as_compiled(model: Model | CompiledModel, params: ParameterSet | None) -> C
     return compile_model(model, params)
 
 
-def check_trajectory(time_s, depth_m, what: str = "input") -> tuple[np.ndarray, np.ndarray]:
+def check_trajectory(time_s, depth_m, what: str = 'input') -> tuple[np.ndarray, np.ndarray]:
     """Validate a (time, depth) trajectory; return float arrays.
 
     Raises
@@ -69,30 +72,34 @@ def check_trajectory(time_s, depth_m, what: str = "input") -> tuple[np.ndarray, 
     t = np.asarray(time_s, dtype=float)
     u = np.asarray(depth_m, dtype=float)
     if t.ndim != 1 or u.ndim != 1:
-        raise InputError(f"{what}: time_s and depth_m must be 1-D arrays, got shapes {t.shape} and {u.shape}")
+        raise InputError(
+            f'{what}: time_s and depth_m must be 1-D arrays, got shapes {t.shape} and {u.shape}'
+        )
     if t.size != u.size:
-        raise InputError(f"{what}: time_s has {t.size} samples but depth_m has {u.size}; lengths must match")
+        raise InputError(
+            f'{what}: time_s has {t.size} samples but depth_m has {u.size}; lengths must match'
+        )
     if t.size < 1:
-        raise InputError(f"{what}: empty trajectory")
-    for name, a in (("time_s", t), ("depth_m", u)):
+        raise InputError(f'{what}: empty trajectory')
+    for name, a in (('time_s', t), ('depth_m', u)):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise InputError(f"{what}: {name}[{bad[0]}] = {float(a[bad[0]])!r} is not finite")
+            raise InputError(f'{what}: {name}[{bad[0]}] = {float(a[bad[0]])!r} is not finite')
     if t.size > 1:
         dt = np.diff(t)
         bad = np.flatnonzero(dt <= 0.0)
         if bad.size:
             i = bad[0] + 1
             raise InputError(
-                f"{what}: time_s must increase strictly; time_s[{i}] = {float(t[i])!r} s follows "
-                f"time_s[{i - 1}] = {float(t[i - 1])!r} s"
+                f'{what}: time_s must increase strictly; time_s[{i}] = {float(t[i])!r} s follows '
+                f'time_s[{i - 1}] = {float(t[i - 1])!r} s'
             )
     return t, u
 
 
 def _check_step(step_s: float, name: str) -> float:
     if not (isinstance(step_s, (int, float)) and math.isfinite(step_s) and 0.0 < step_s <= 1.0):
-        raise InputError(f"{name} = {step_s!r} s must be in (0, 1] s")
+        raise InputError(f'{name} = {step_s!r} s must be in (0, 1] s')
     return float(step_s)
 
 
@@ -125,7 +132,7 @@ def simulate(
     """
     compiled = _as_compiled(model, params)
     t, u = check_trajectory(time_s, depth_m)
-    h = _check_step(max_step_s, "max_step_s")
+    h = _check_step(max_step_s, 'max_step_s')
     n = t.size
     force = np.empty(n)
     surface = np.empty(n)
@@ -151,11 +158,15 @@ class Stepper:
     parameter vector between two steps (the state is kept), so a live change is atomic.
     """
 
-    def __init__(self, model: Model | CompiledModel, params: ParameterSet | None = None,
-                 step_s: float = DEFAULT_STEP_S) -> None:
+    def __init__(
+        self,
+        model: Model | CompiledModel,
+        params: ParameterSet | None = None,
+        step_s: float = DEFAULT_STEP_S,
+    ) -> None:
         self._compiled = _as_compiled(model, params)
         self._p = self._compiled.vector
-        self._h = _check_step(step_s, "step_s")
+        self._h = _check_step(step_s, 'step_s')
         self._state = np.zeros(self._compiled.state_size)
         self.steps = 0
         self.force_N = 0.0
@@ -186,25 +197,31 @@ class Stepper:
     def step(self, depth_m: float) -> float:
         """Advance one step to tool depth ``depth_m`` (m); return the force (N, >= 0)."""
         if not math.isfinite(depth_m):
-            raise InputError(f"depth_m = {depth_m!r} is not finite; state kept")
+            raise InputError(f'depth_m = {depth_m!r} is not finite; state kept')
         self.force_N = kernels.step(self._p, self._state, depth_m, self._h)
         self.steps += 1
         return self.force_N
 
     def run(self, depths_m) -> float:
-        """``step`` through a depth sequence (m) in one compiled loop; return the last force (N)."""
+        """``step`` through a depth sequence (m) in one compiled loop.
+
+        Return the last force (N).
+        """
         d = np.ascontiguousarray(depths_m, dtype=float)
         if d.size == 0:
             return self.force_N
         if not np.all(np.isfinite(d)):
             bad = int(np.flatnonzero(~np.isfinite(d))[0])
-            raise InputError(f"depths_m[{bad}] = {d[bad]!r} is not finite; state kept")
+            raise InputError(f'depths_m[{bad}] = {d[bad]!r} is not finite; state kept')
         self.force_N = kernels.step_through(self._p, self._state, d, self._h)
         self.steps += d.size
         return self.force_N
 
     def reset(self, depth_m: float = 0.0) -> float:
-        """Return the tissue to rest (every element undeformed) at ``depth_m``; return force (N)."""
+        """Return the tissue to rest (every element undeformed) at ``depth_m``.
+
+        Return force (N).
+        """
         self._state[:] = 0.0
         self.steps = 0
         self.force_N = kernels.rest(self._p, self._state, float(depth_m))
@@ -214,9 +231,9 @@ class Stepper:
         """Validate and apply new values for the same model; the state is kept."""
         compiled = compile_model(self._compiled.model, params, contact=self._compiled.contact)
         if compiled.state_size != self._compiled.state_size:
-            raise InputError("new parameters change the number of branches; reset is required")
+            raise InputError('new parameters change the number of branches; reset is required')
         self._compiled, self._p = compiled, compiled.vector
 
     def state(self) -> np.ndarray:
-        """Copy of the kernel state (surface, contact flag, branch deformations)."""
+        """Return a copy of the kernel state: surface, contact flag, branch deformations."""
         return self._state.copy()

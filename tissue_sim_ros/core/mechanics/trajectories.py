@@ -12,7 +12,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Protocol", "step_hold", "ramp", "sine", "palpation", "MM_PER_MIN"]
+
+__all__ = ['Protocol', 'step_hold', 'ramp', 'sine', 'palpation', 'MM_PER_MIN']
 
 MM_PER_MIN = 1e-3 / 60.0  # m/s per mm/min
 
@@ -45,18 +46,18 @@ class Protocol:
         return np.interp(t, self.knots_s, self.knots_m)
 
     def rate(self, t_s) -> np.ndarray:
-        """Depth rate (m/s) at times t_s (right derivative at knots)."""
+        """Return the depth change per second (m/s) at times t_s; right derivatives at knots."""
         t = np.asarray(t_s, dtype=float)
         if self.func is not None:
             return self.func(t)[1]
         slopes = np.diff(self.knots_m) / np.diff(self.knots_s)
-        i = np.clip(np.searchsorted(self.knots_s, t, side="right") - 1, 0, slopes.size - 1)
+        i = np.clip(np.searchsorted(self.knots_s, t, side='right') - 1, 0, slopes.size - 1)
         inside = (t >= self.knots_s[0]) & (t < self.knots_s[-1])
         return np.where(inside, slopes[i], 0.0)
 
     @property
     def breakpoints(self) -> np.ndarray:
-        """Times (s) where the rate jumps."""
+        """Return times (s) where the rate jumps."""
         return self.knots_s if self.func is None else np.array([0.0, self.duration_s])
 
     def sample(self, rate_hz: float, include_knots: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -68,38 +69,58 @@ class Protocol:
         return t, self.depth(t)
 
 
-def step_hold(depth_m: float = 4e-3, hold_s: float = 60.0, rise_s: float = 1e-3,
-              name: str | None = None) -> Protocol:
+def step_hold(
+    depth_m: float = 4e-3, hold_s: float = 60.0, rise_s: float = 1e-3, name: str | None = None
+) -> Protocol:
     """Near-step indentation to ``depth_m`` in ``rise_s`` then hold (relaxation test)."""
-    return Protocol(name or f"step-hold {depth_m * 1e3:g} mm, {hold_s:g} s", rise_s + hold_s,
-                    np.array([0.0, rise_s, rise_s + hold_s]), np.array([0.0, depth_m, depth_m]))
+    return Protocol(
+        name or f'step-hold {depth_m * 1e3:g} mm, {hold_s:g} s',
+        rise_s + hold_s,
+        np.array([0.0, rise_s, rise_s + hold_s]),
+        np.array([0.0, depth_m, depth_m]),
+    )
 
 
 def ramp(rate_m_per_s: float, depth_m: float = 3.6e-3, name: str | None = None) -> Protocol:
     """Constant-rate compression from rest to ``depth_m``."""
     dur = depth_m / rate_m_per_s
-    label = name or f"ramp {rate_m_per_s / MM_PER_MIN:g} mm/min to {depth_m * 1e3:g} mm"
+    label = name or f'ramp {rate_m_per_s / MM_PER_MIN:g} mm/min to {depth_m * 1e3:g} mm'
     return Protocol(label, dur, np.array([0.0, dur]), np.array([0.0, depth_m]))
 
 
-def sine(mean_m: float = 2e-3, amplitude_m: float = 1e-3, freq_hz: float = 1.0, duration_s: float = 5.0,
-         ramp_in_s: float = 0.5) -> Protocol:
+def sine(
+    mean_m: float = 2e-3,
+    amplitude_m: float = 1e-3,
+    freq_hz: float = 1.0,
+    duration_s: float = 5.0,
+    ramp_in_s: float = 0.5,
+) -> Protocol:
     """Sinusoidal palpation about ``mean_m``; a smooth cosine ramp-in from rest."""
 
     def f(t):
         t = np.asarray(t, dtype=float)
         w = 2 * np.pi * freq_hz
         env = np.where(t < ramp_in_s, 0.5 - 0.5 * np.cos(np.pi * t / ramp_in_s), 1.0)
-        denv = np.where(t < ramp_in_s, 0.5 * np.pi / ramp_in_s * np.sin(np.pi * t / ramp_in_s), 0.0)
+        denv = np.where(
+            t < ramp_in_s, 0.5 * np.pi / ramp_in_s * np.sin(np.pi * t / ramp_in_s), 0.0
+        )
         base = mean_m + amplitude_m * np.sin(w * t)
         dbase = amplitude_m * w * np.cos(w * t)
         return env * base, denv * base + env * dbase
 
-    return Protocol(f"sine {mean_m * 1e3:g}+-{amplitude_m * 1e3:g} mm at {freq_hz:g} Hz", duration_s, func=f)
+    return Protocol(
+        f'sine {mean_m * 1e3:g}+-{amplitude_m * 1e3:g} mm at {freq_hz:g} Hz', duration_s, func=f
+    )
 
 
-def palpation(depth_m: float = 4e-3, rate_m_per_s: float = 10e-3, hold_s: float = 1.0,
-              retract_rate_m_per_s: float = 50e-3, pause_s: float = 0.3, start_above_m: float = 1e-3) -> Protocol:
+def palpation(
+    depth_m: float = 4e-3,
+    rate_m_per_s: float = 10e-3,
+    hold_s: float = 1.0,
+    retract_rate_m_per_s: float = 50e-3,
+    pause_s: float = 0.3,
+    start_above_m: float = 1e-3,
+) -> Protocol:
     """Approach from above, ramp in, hold, fast retract above the surface, re-contact, retract."""
     pts = [(0.0, -start_above_m)]
 
@@ -119,4 +140,4 @@ def palpation(depth_m: float = 4e-3, rate_m_per_s: float = 10e-3, hold_s: float 
     wait(hold_s * 0.5)
     go(-start_above_m, retract_rate_m_per_s)
     ts, xs = zip(*pts)
-    return Protocol("palpation", ts[-1], np.array(ts), np.array(xs))
+    return Protocol('palpation', ts[-1], np.array(ts), np.array(xs))

@@ -1,4 +1,6 @@
-"""Closed forms for linear models: impedance, transfer-function coefficients, Foster form,
+"""Closed forms for linear models.
+
+Closed forms for linear models: impedance, transfer-function coefficients, Foster form,
 step and constant-rate responses (seed Eq. 10.4-10.13, corrected; docs/errata.md).
 
 The impedance ``Z(s) = F(s)/U(s)`` of a linear spring-damper network is built by
@@ -25,13 +27,14 @@ from tissue_sim_ros.core.mechanics.elements import Damper, Element, Parallel, Sp
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.errors import ConfigurationError
 
+
 __all__ = [
-    "impedance",
-    "FosterForm",
-    "foster_form",
-    "wiechert_tf_coefficients",
-    "step_response",
-    "ramp_response",
+    'impedance',
+    'FosterForm',
+    'foster_form',
+    'wiechert_tf_coefficients',
+    'step_response',
+    'ramp_response',
 ]
 
 
@@ -61,7 +64,9 @@ def impedance(element: Element, params: ParameterSet) -> tuple[P, P]:
     """
     if isinstance(element, Spring):
         if not element.is_linear:
-            raise ConfigurationError(f"impedance is defined for linear springs only; '{element.k}' is exponential")
+            raise ConfigurationError(
+                f"impedance is defined for linear springs only; '{element.k}' is exponential"
+            )
         return P([params.value(element.k)]), P([1.0])
     if isinstance(element, Damper):
         return P([0.0, params.value(element.b)]), P([1.0])
@@ -109,7 +114,7 @@ def foster_form(num: P, den: P) -> FosterForm:
     num, den = _trim(num), _trim(den)
     q, r = divmod(num, den)
     if q.degree() > 1:
-        raise ConfigurationError("impedance grows faster than s: not a spring-damper network")
+        raise ConfigurationError('impedance grows faster than s: not a spring-damper network')
     qc = np.zeros(2)
     qc[: min(2, q.coef.size)] = q.coef[:2]
     c, k_inf = float(qc[1]), float(qc[0])
@@ -120,12 +125,16 @@ def foster_form(num: P, den: P) -> FosterForm:
     for p in den.roots():
         scale = max(1.0, abs(p))
         if abs(p.imag) > 1e-9 * scale or p.real >= -1e-300:
-            raise ConfigurationError(f"impedance pole {p} is not negative real: not a passive spring-damper network")
+            raise ConfigurationError(
+                f'impedance pole {p} is not negative real: not a passive spring-damper network'
+            )
         a = -float(p.real)
         res = float(r(-a) / dden(-a))
         k_i = -res / a
         if k_i < -1e-9 * max(1.0, abs(k_inf)):
-            raise ConfigurationError("Foster decomposition gave a negative branch stiffness: not a passive network")
+            raise ConfigurationError(
+                'Foster decomposition gave a negative branch stiffness: not a passive network'
+            )
         if k_i > 1e-12 * max(1.0, abs(k_inf)):
             branch_k.append(k_i)
             branch_b.append(k_i / a)
@@ -135,7 +144,9 @@ def foster_form(num: P, den: P) -> FosterForm:
     return FosterForm(c, k_eq, np.array(branch_k), np.array(branch_b))
 
 
-def wiechert_tf_coefficients(k0: float, k1: float, k2: float, b1: float, b2: float) -> dict[str, float]:
+def wiechert_tf_coefficients(
+    k0: float, k1: float, k2: float, b1: float, b2: float
+) -> dict[str, float]:
     """Coefficients of the linear Wiechert transfer function (Eq. 10.9, corrected).
 
     ``F(s)/U(s) = (A2 s^2 + A1 s + A0) / (B2 s^2 + B1 s + B0)`` with stiffness in N/m and
@@ -143,12 +154,12 @@ def wiechert_tf_coefficients(k0: float, k1: float, k2: float, b1: float, b2: flo
     the equilibrium stiffness ``k0``, so ``A0 = k0 k1 k2`` (docs/errata.md E1).
     """
     return {
-        "A2": b1 * b2 * (k0 + k1 + k2),
-        "A1": b1 * k2 * (k0 + k1) + b2 * k1 * (k0 + k2),
-        "A0": k0 * k1 * k2,
-        "B2": b1 * b2,
-        "B1": b1 * k2 + b2 * k1,
-        "B0": k1 * k2,
+        'A2': b1 * b2 * (k0 + k1 + k2),
+        'A1': b1 * k2 * (k0 + k1) + b2 * k1 * (k0 + k2),
+        'A0': k0 * k1 * k2,
+        'B2': b1 * b2,
+        'B1': b1 * k2 + b2 * k1,
+        'B0': k1 * k2,
     }
 
 

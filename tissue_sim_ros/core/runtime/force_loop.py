@@ -20,14 +20,16 @@ decides a force lives here or in the stepper, so it is testable without a ROS gr
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Protocol as TypingProtocol
 
 import numpy as np
+
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["SurfacePlane", "ForceLoop", "TickResult", "Engine", "LATE_TICK_BINS"]
+
+__all__ = ['SurfacePlane', 'ForceLoop', 'TickResult', 'Engine', 'LATE_TICK_BINS']
 
 #: Upper edges (steps due in one tick, inclusive) of the late-tick histogram: a tick that
 #: runs 1 step is on time; 2 is one step (1 ms at 1 kHz) late; the last bin is everything above.
@@ -35,7 +37,10 @@ LATE_TICK_BINS = (1, 2, 3, 5, 10, 20, 50, 100, 1000)
 
 
 class Engine(TypingProtocol):
-    """What the loop steps: :class:`~tissue_sim_ros.core.mechanics.simulate.Stepper` or a distributed model."""
+    """What the loop steps.
+
+    :class:`~tissue_sim_ros.core.mechanics.simulate.Stepper` or a distributed model.
+    """
 
     def step(self, depth_m: float) -> float: ...
 
@@ -61,22 +66,32 @@ class SurfacePlane:
         p = np.asarray(self.point_m, dtype=float)
         n = np.asarray(self.normal, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ConfigurationError(f"surface point_m = {list(self.point_m)!r} must be 3 finite numbers (m)")
+            raise ConfigurationError(
+                f'surface point_m = {list(self.point_m)!r} must be 3 finite numbers (m)'
+            )
         norm = float(np.linalg.norm(n)) if n.shape == (3,) and np.all(np.isfinite(n)) else 0.0
         if norm < 1e-12:
-            raise ConfigurationError(f"surface normal = {list(self.normal)!r} must be 3 finite numbers, not all zero")
-        object.__setattr__(self, "point_m", tuple(p))
-        object.__setattr__(self, "normal", tuple(n / norm))
+            raise ConfigurationError(
+                f'surface normal = {list(self.normal)!r} must be 3 finite numbers, not all zero'
+            )
+        object.__setattr__(self, 'point_m', tuple(p))
+        object.__setattr__(self, 'normal', tuple(n / norm))
 
     def depth_m(self, position_m) -> float:
         """Penetration (m) of a point below the surface (positive inside the tissue)."""
         p, n = self.point_m, self.normal
-        return ((p[0] - position_m[0]) * n[0] + (p[1] - position_m[1]) * n[1] + (p[2] - position_m[2]) * n[2])
+        return (
+            (p[0] - position_m[0]) * n[0]
+            + (p[1] - position_m[1]) * n[1]
+            + (p[2] - position_m[2]) * n[2]
+        )
 
     def depth_rate(self, velocity_m_per_s) -> float:
         """Rate of penetration (m/s) of a point moving with the given velocity."""
         n = self.normal
-        return -(velocity_m_per_s[0] * n[0] + velocity_m_per_s[1] * n[1] + velocity_m_per_s[2] * n[2])
+        return -(
+            velocity_m_per_s[0] * n[0] + velocity_m_per_s[1] * n[1] + velocity_m_per_s[2] * n[2]
+        )
 
 
 @dataclass(frozen=True)
@@ -121,15 +136,25 @@ class ForceLoop:
         A twist older than this (s) is not used for the velocity.
     """
 
-    def __init__(self, engine: Engine, step_s: float, surface: SurfacePlane | None = None,
-                 max_force_n: float = math.inf, max_catchup_steps: int = 1000,
-                 extrapolate_max_s: float = 0.02, twist_fresh_s: float = 0.05,
-                 input_timeout_s: float = math.inf, fade_s: float = 0.5, max_rate_n_per_s: float = math.inf,
-                 max_jump_m: float = math.inf, future_tolerance_s: float = 0.05) -> None:
+    def __init__(
+        self,
+        engine: Engine,
+        step_s: float,
+        surface: SurfacePlane | None = None,
+        max_force_n: float = math.inf,
+        max_catchup_steps: int = 1000,
+        extrapolate_max_s: float = 0.02,
+        twist_fresh_s: float = 0.05,
+        input_timeout_s: float = math.inf,
+        fade_s: float = 0.5,
+        max_rate_n_per_s: float = math.inf,
+        max_jump_m: float = math.inf,
+        future_tolerance_s: float = 0.05,
+    ) -> None:
         if not (math.isfinite(step_s) and step_s > 0):
-            raise ConfigurationError(f"step_s = {step_s!r} must be > 0 s")
+            raise ConfigurationError(f'step_s = {step_s!r} must be > 0 s')
         if not (max_force_n > 0):
-            raise ConfigurationError(f"max_force_n = {max_force_n!r} must be > 0 N")
+            raise ConfigurationError(f'max_force_n = {max_force_n!r} must be > 0 N')
         self.engine = engine
         self.step_s = float(step_s)
         self.surface = surface or SurfacePlane()
@@ -165,17 +190,23 @@ class ForceLoop:
     def check_pose(self, stamp_s: float, position_m, now_s: float | None = None) -> str:
         """Why a pose would be rejected ("" if it is valid)."""
         if not (math.isfinite(stamp_s) and all(math.isfinite(float(c)) for c in position_m)):
-            return "non-finite value"
+            return 'non-finite value'
         if self._pose is not None and stamp_s < self._pose[0]:
-            return "stamp older than the previous pose"
+            return 'stamp older than the previous pose'
         if now_s is not None and stamp_s > now_s + self.future_tolerance_s:
-            return "stamp in the future"
-        if self._pose is not None and abs(self.surface.depth_m(position_m) - self._pose[1]) > self.max_jump_m:
-            return "jump larger than max_jump_m"
-        return ""
+            return 'stamp in the future'
+        if (
+            self._pose is not None
+            and abs(self.surface.depth_m(position_m) - self._pose[1]) > self.max_jump_m
+        ):
+            return 'jump larger than max_jump_m'
+        return ''
 
     def on_pose(self, stamp_s: float, position_m, now_s: float | None = None) -> float | None:
-        """A tool position sample; returns its depth (m), or None if rejected (counted by reason)."""
+        """Take a tool position sample.
+
+        Return its depth (m), or None if rejected (counted by reason).
+        """
         reason = self.check_pose(stamp_s, position_m, now_s)
         if reason:
             self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -187,7 +218,7 @@ class ForceLoop:
         return d
 
     def on_twist(self, stamp_s: float, velocity_m_per_s) -> None:
-        """A tool linear velocity sample (m/s, same frame as the surface)."""
+        """Take a tool linear velocity sample (m/s, same frame as the surface)."""
         self._twist = (float(stamp_s), self.surface.depth_rate(velocity_m_per_s))
 
     def depth_rate_at(self, t_s: float) -> float:
@@ -246,22 +277,29 @@ class ForceLoop:
         return TickResult(self.force_N, self.model_time_s, max(due, 0), skipped)
 
     def lag_s(self, now_s: float) -> float:
-        """How far model time trails the clock (s); < step_s right after a tick when nothing drifts."""
+        """How far model time trails the clock (s).
+
+        < step_s right after a tick when nothing drifts.
+        """
         return now_s - self.model_time_s
 
     def late_tick_histogram(self) -> dict[str, int]:
-        """Ticks by the number of steps they ran: {"1": on time, "2": 1 step late, ..., ">1000": ...}."""
+        """Ticks by the number of steps they ran.
+
+        {"1": on time, "2": 1 step late, ..., ">1000": ...}.
+        """
         out, lo = {}, 1
         for edge, n in zip(LATE_TICK_BINS, self.due_histogram):
-            out[str(edge) if edge == lo else f"{lo}-{edge}"] = n
+            out[str(edge) if edge == lo else f'{lo}-{edge}'] = n
             lo = edge + 1
-        out[f">{LATE_TICK_BINS[-1]}"] = self.due_histogram[-1]
+        out[f'>{LATE_TICK_BINS[-1]}'] = self.due_histogram[-1]
         return out
 
     def _update_gain(self, now_s: float, dt_s: float) -> None:
         """Fade out after the input timeout, back in when input returns (linear, fade_s)."""
         stale = math.isfinite(self.input_timeout_s) and (
-            self.last_input_s is None or now_s - self.last_input_s > self.input_timeout_s)
+            self.last_input_s is None or now_s - self.last_input_s > self.input_timeout_s
+        )
         step = dt_s / self.fade_s
         self.gain = max(0.0, self.gain - step) if stale else min(1.0, self.gain + step)
 

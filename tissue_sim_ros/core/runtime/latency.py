@@ -27,16 +27,25 @@ Semantics (compared with Linux netem, which this mirrors where netem is well def
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass, field, fields
+import math
 from pathlib import Path
 
 import numpy as np
+
 from tissue_sim_ros.errors import TissueSimError
 
-__all__ = ["LatencyConfig", "LatencyProcess", "Decision", "LatencyError", "load_delay_trace", "JITTER_DISTRIBUTIONS"]
 
-JITTER_DISTRIBUTIONS = ("uniform", "normal", "pareto", "paretonormal")
+__all__ = [
+    'LatencyConfig',
+    'LatencyProcess',
+    'Decision',
+    'LatencyError',
+    'load_delay_trace',
+    'JITTER_DISTRIBUTIONS',
+]
+
+JITTER_DISTRIBUTIONS = ('uniform', 'normal', 'pareto', 'paretonormal')
 _PARETO_SHAPE = 3.0
 _PARETO_MEAN = _PARETO_SHAPE / (_PARETO_SHAPE - 1.0)
 _PARETO_SD = math.sqrt(_PARETO_SHAPE / ((_PARETO_SHAPE - 1.0) ** 2 * (_PARETO_SHAPE - 2.0)))
@@ -73,7 +82,7 @@ class LatencyConfig:
 
     delay_s: float = 0.0
     jitter_s: float = 0.0
-    jitter_distribution: str = "uniform"
+    jitter_distribution: str = 'uniform'
     jitter_correlation: float = 0.0
     loss_probability: float = 0.0
     loss_correlation: float = 0.0
@@ -90,39 +99,65 @@ class LatencyConfig:
     def __post_init__(self) -> None:
         def check(name, lo, hi, hi_open=False):
             v = getattr(self, name)
-            ok = isinstance(v, (int, float)) and math.isfinite(v) and lo <= v and (v < hi if hi_open else v <= hi)
+            ok = (
+                isinstance(v, (int, float))
+                and math.isfinite(v)
+                and lo <= v
+                and (v < hi if hi_open else v <= hi)
+            )
             if not ok:
-                raise LatencyError(f"{name} = {v!r} is out of range [{lo:g}, {hi:g}{')' if hi_open else ']'}")
+                raise LatencyError(
+                    f'{name} = {v!r} is out of range [{lo:g}, {hi:g}{")" if hi_open else "]"}'
+                )
 
-        check("delay_s", 0.0, 3600.0)
-        check("jitter_s", 0.0, 3600.0)
-        check("jitter_correlation", 0.0, 1.0, hi_open=True)
-        for name in ("loss_probability", "loss_correlation", "ge_p", "ge_r", "ge_loss_good", "ge_loss_bad",
-                     "duplicate_probability"):
+        check('delay_s', 0.0, 3600.0)
+        check('jitter_s', 0.0, 3600.0)
+        check('jitter_correlation', 0.0, 1.0, hi_open=True)
+        for name in (
+            'loss_probability',
+            'loss_correlation',
+            'ge_p',
+            'ge_r',
+            'ge_loss_good',
+            'ge_loss_bad',
+            'duplicate_probability',
+        ):
             check(name, 0.0, 1.0)
         if self.loss_correlation >= 1.0 and 0.0 < self.loss_probability < 1.0:
-            raise LatencyError("loss_correlation = 1 with 0 < loss_probability < 1 never changes state; use < 1")
+            raise LatencyError(
+                'loss_correlation = 1 with 0 < loss_probability < 1 never changes state; use < 1'
+            )
         if self.jitter_distribution not in JITTER_DISTRIBUTIONS:
             raise LatencyError(
-                f"jitter_distribution = {self.jitter_distribution!r}; expected one of {', '.join(JITTER_DISTRIBUTIONS)}"
+                f'jitter_distribution = {self.jitter_distribution!r}; expected one of'
+                f' {", ".join(JITTER_DISTRIBUTIONS)}'
             )
         if len(self.trace_times_s) != len(self.trace_delays_s):
-            raise LatencyError("trace_times_s and trace_delays_s differ in length")
+            raise LatencyError('trace_times_s and trace_delays_s differ in length')
         if self.trace_times_s:
             t = np.asarray(self.trace_times_s, dtype=float)
             d = np.asarray(self.trace_delays_s, dtype=float)
-            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(d)) and np.all(np.diff(t) > 0) and np.all(d >= 0)):
-                raise LatencyError("delay trace needs finite, strictly increasing time_s and delay_s >= 0")
+            if not (
+                np.all(np.isfinite(t))
+                and np.all(np.isfinite(d))
+                and np.all(np.diff(t) > 0)
+                and np.all(d >= 0)
+            ):
+                raise LatencyError(
+                    'delay trace needs finite, strictly increasing time_s and delay_s >= 0'
+                )
         if not isinstance(self.seed, int) or self.seed < 0:
-            raise LatencyError(f"seed = {self.seed!r} must be an integer >= 0")
+            raise LatencyError(f'seed = {self.seed!r} must be an integer >= 0')
 
     @classmethod
-    def from_mapping(cls, values: dict) -> "LatencyConfig":
+    def from_mapping(cls, values: dict) -> 'LatencyConfig':
         """Build from a plain mapping (e.g. node parameters), rejecting unknown keys."""
         names = {f.name for f in fields(cls)}
         unknown = set(values) - names
         if unknown:
-            raise LatencyError(f"unknown link parameter(s) {sorted(unknown)}; known: {sorted(names)}")
+            raise LatencyError(
+                f'unknown link parameter(s) {sorted(unknown)}; known: {sorted(names)}'
+            )
         return cls(**values)
 
 
@@ -159,14 +194,16 @@ def load_delay_trace(path: str | Path) -> tuple[tuple, tuple]:
     """
     path = str(path)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline='', encoding='utf-8') as fh:
             header = next(csv.reader(fh), [])
     except OSError as exc:
-        raise LatencyError(f"{path}: cannot open delay trace: {exc.strerror}") from None
-    if [h.strip() for h in header][:2] != ["time_s", "delay_s"]:
-        raise LatencyError(f"{path}:1: delay trace header must be 'time_s,delay_s', got {','.join(header)!r}")
+        raise LatencyError(f'{path}: cannot open delay trace: {exc.strerror}') from None
+    if [h.strip() for h in header][:2] != ['time_s', 'delay_s']:
+        raise LatencyError(
+            f"{path}:1: delay trace header must be 'time_s,delay_s', got {','.join(header)!r}"
+        )
     rows = []
-    with open(path, newline="", encoding="utf-8") as fh:
+    with open(path, newline='', encoding='utf-8') as fh:
         reader = csv.reader(fh)
         next(reader)
         for row in reader:
@@ -175,14 +212,18 @@ def load_delay_trace(path: str | Path) -> tuple[tuple, tuple]:
             try:
                 t, d = float(row[0]), float(row[1])
             except (ValueError, IndexError):
-                raise LatencyError(f"{path}:{reader.line_num}: expected two numbers time_s,delay_s, got {row}")
+                raise LatencyError(
+                    f'{path}:{reader.line_num}: expected two numbers time_s,delay_s, got {row}'
+                )
             if not (math.isfinite(t) and math.isfinite(d) and d >= 0.0):
-                raise LatencyError(f"{path}:{reader.line_num}: values must be finite and delay_s >= 0, got {row}")
+                raise LatencyError(
+                    f'{path}:{reader.line_num}: values must be finite and delay_s >= 0, got {row}'
+                )
             if rows and t <= rows[-1][0]:
-                raise LatencyError(f"{path}:{reader.line_num}: time_s {t} does not increase")
+                raise LatencyError(f'{path}:{reader.line_num}: time_s {t} does not increase')
             rows.append((t, d))
     if not rows:
-        raise LatencyError(f"{path}: delay trace has no rows")
+        raise LatencyError(f'{path}: delay trace has no rows')
     return tuple(r[0] for r in rows), tuple(r[1] for r in rows)
 
 
@@ -204,15 +245,15 @@ class LatencyProcess:
         self.released = 0
 
     def _standard_jitter(self) -> float:
-        """A zero-mean, unit-scale draw of the configured distribution."""
+        """Return a zero-mean, unit-scale draw of the configured distribution."""
         dist = self.config.jitter_distribution
         rng = self._rng
-        if dist == "uniform":
+        if dist == 'uniform':
             return rng.uniform(-1.0, 1.0)
-        if dist == "normal":
+        if dist == 'normal':
             return rng.standard_normal()
         pareto = ((rng.pareto(_PARETO_SHAPE) + 1.0) - _PARETO_MEAN) / _PARETO_SD
-        if dist == "pareto":
+        if dist == 'pareto':
             return pareto
         mix = 0.25 * rng.standard_normal() + 0.75 * pareto  # paretonormal
         return mix / math.sqrt(0.25**2 + 0.75**2)
@@ -263,7 +304,10 @@ class LatencyProcess:
         # Draw everything in a fixed order so one seed gives one sequence.
         jitter = self._jitter()
         lost = self._lost()
-        dup = self.config.duplicate_probability > 0.0 and self._rng.random() < self.config.duplicate_probability
+        dup = (
+            self.config.duplicate_probability > 0.0
+            and self._rng.random() < self.config.duplicate_probability
+        )
         if lost:
             self.dropped += 1
             return Decision(seq, True, (), math.nan, False)

@@ -6,6 +6,7 @@ import heapq
 import itertools
 from typing import Generic, TypeVar
 
+
 __all__ = ['ReleaseQueue']
 
 T = TypeVar('T')
@@ -30,11 +31,14 @@ class ReleaseQueue(Generic[T]):
         heapq.heappush(self._heap, (float(release_s), next(self._arrival), item))
 
     def next_release_s(self) -> float | None:
-        """The earliest release time held, or None when empty."""
+        """Return the earliest release time held, or None when empty."""
         return self._heap[0][0] if self._heap else None
 
     def pop_due(self, now_s: float) -> list[tuple[float, T]]:
-        """Remove and return ``(release_s, item)`` of every item due at ``now_s``, in release order."""
+        """Remove and return ``(release_s.
+
+        Item)`` of every item due at ``now_s``, in release order.
+        """
         out = []
         while self._heap and self._heap[0][0] <= now_s:
             release_s, _, item = heapq.heappop(self._heap)

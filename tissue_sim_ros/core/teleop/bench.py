@@ -24,34 +24,46 @@ clock is simulated, so one run is exactly repeatable.
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass, field
 import math
 import time
-from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES, TRUE_EFFECT_VALUES
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.runtime.force_loop import ForceLoop, SurfacePlane
 from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyProcess
 from tissue_sim_ros.core.runtime.release_queue import ReleaseQueue
-from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.interface import Predictor, PredictorConfig
+from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor
 from tissue_sim_ros.core.teleop.recursive import RecursivePredictor
-from tissue_sim_ros.core.mechanics.simulate import Stepper
-from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES, TRUE_EFFECT_VALUES
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["HandModel", "TeleopConfig", "SCHEMES", "EXTRA_SCHEMES", "run_scheme", "teleop_bench", "real_tissue"]
 
-SCHEMES = ("direct", "direct_passive", "predictor", "predictor_passive")
+__all__ = [
+    'HandModel',
+    'TeleopConfig',
+    'SCHEMES',
+    'EXTRA_SCHEMES',
+    'run_scheme',
+    'teleop_bench',
+    'real_tissue',
+]
+
+SCHEMES = ('direct', 'direct_passive', 'predictor', 'predictor_passive')
 #: Extra scheme for comparison (not in the default set): the RLS polynomial baseline.
-EXTRA_SCHEMES = ("predictor_recursive",)
+EXTRA_SCHEMES = ('predictor_recursive',)
 #: The predictor each predictor scheme runs (the direct schemes run none).
-PREDICTOR_OF_SCHEME = {"predictor": ModelMediatedPredictor, "predictor_passive": ModelMediatedPredictor,
-                       "predictor_recursive": RecursivePredictor}
+PREDICTOR_OF_SCHEME = {
+    'predictor': ModelMediatedPredictor,
+    'predictor_passive': ModelMediatedPredictor,
+    'predictor_recursive': RecursivePredictor,
+}
 
 
 @dataclass(frozen=True)
@@ -91,7 +103,7 @@ class TeleopConfig:
     duration_s: float = 20.0
     step_s: float = 1e-3
     surface_m: float = -0.5e-3
-    tissue: str = "wiechert-nonlinear+lateral_tension"
+    tissue: str = 'wiechert-nonlinear+lateral_tension'
     max_damping_ns_per_m: float = 200.0
     hand: HandModel = field(default_factory=HandModel)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
@@ -99,31 +111,45 @@ class TeleopConfig:
 
     def __post_init__(self) -> None:
         if self.jitter_s is None:
-            # the sweep's jitter preset: 10 % of the delay, at most 20 ms (config/delay_*.yaml scale)
+            # the sweep's jitter preset: 10 % of the delay, at most 20 ms (config/delay_*.yaml
+            # scale)
             self.jitter_s = min(0.1 * self.delay_s, 0.02)
-        for name in ("delay_s", "jitter_s", "loss_probability"):
+        for name in ('delay_s', 'jitter_s', 'loss_probability'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
-                raise ConfigurationError(f"{name} = {v!r} must be a finite number >= 0")
+                raise ConfigurationError(f'{name} = {v!r} must be a finite number >= 0')
         if not (self.duration_s > 0 and self.step_s > 0):
-            raise ConfigurationError(f"duration_s = {self.duration_s!r} and step_s = {self.step_s!r} must be > 0 s")
+            raise ConfigurationError(
+                f'duration_s = {self.duration_s!r} and step_s = {self.step_s!r} must be > 0 s'
+            )
 
     def link(self, seed: int) -> LatencyConfig:
-        return LatencyConfig(delay_s=self.delay_s, jitter_s=self.jitter_s, jitter_distribution="normal",
-                             jitter_correlation=0.5, loss_probability=self.loss_probability, loss_correlation=0.5,
-                             seed=seed)
+        return LatencyConfig(
+            delay_s=self.delay_s,
+            jitter_s=self.jitter_s,
+            jitter_distribution='normal',
+            jitter_correlation=0.5,
+            loss_probability=self.loss_probability,
+            loss_correlation=0.5,
+            seed=seed,
+        )
 
 
 def real_tissue(spec_name: str):
     """(model, parameters) of the real tissue: synthetic base truth plus effect truths."""
-    base, *effects = spec_name.split("+")
+    base, *effects = spec_name.split('+')
     built = ModelSpec(base, tuple(effects)).build()
     values = dict(SYNTH_BASE_VALUES[base])
     for e in effects:
-        values.update({k: v for k, v in TRUE_EFFECT_VALUES[e].items() if k in built.parameter_names})
+        values.update(
+            {k: v for k, v in TRUE_EFFECT_VALUES[e].items() if k in built.parameter_names}
+        )
     if built.wrappers:
-        raise ConfigurationError(f"real tissue {spec_name}: only structural effects can run in the loop, not {built.wrappers}")
-    return built.model, parameters_for(built, values, f"real tissue ({spec_name})")
+        raise ConfigurationError(
+            f'real tissue {spec_name}: only structural effects can run in the loop, not'
+            f' {built.wrappers}'
+        )
+    return built.model, parameters_for(built, values, f'real tissue ({spec_name})')
 
 
 def reference_depth(t_s: np.ndarray) -> np.ndarray:
@@ -131,8 +157,11 @@ def reference_depth(t_s: np.ndarray) -> np.ndarray:
     cycle = P.palpation()
     period = cycle.duration_s + 0.5
     phase = np.mod(t_s, period)
-    return np.where(phase <= cycle.duration_s, cycle.depth(np.minimum(phase, cycle.duration_s)),
-                    cycle.depth(np.array([cycle.duration_s]))[0])
+    return np.where(
+        phase <= cycle.duration_s,
+        cycle.depth(np.minimum(phase, cycle.duration_s)),
+        cycle.depth(np.array([cycle.duration_s]))[0],
+    )
 
 
 @dataclass
@@ -148,32 +177,42 @@ class _Loop:
 
 
 def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None) -> _Loop:
-    """Operator, master, forward link, slave ForceLoop on the real tissue, return link, feedback."""
+    """Run operator, master, links, the slave ForceLoop on the real tissue, and the feedback."""
     h = cfg.step_s
     n = int(round(cfg.duration_s / h))
     t = np.arange(n) * h
     d_ref = reference_depth(t)
     v_ref = np.gradient(d_ref, h)
     model, params = real_tissue(cfg.tissue)
-    slave = ForceLoop(Stepper(model, params, h), h, SurfacePlane((0.0, 0.0, cfg.surface_m)), max_force_n=50.0,
-                      input_timeout_s=0.1, fade_s=0.5, max_rate_n_per_s=1000.0, max_jump_m=0.01)
+    slave = ForceLoop(
+        Stepper(model, params, h),
+        h,
+        SurfacePlane((0.0, 0.0, cfg.surface_m)),
+        max_force_n=50.0,
+        input_timeout_s=0.1,
+        fade_s=0.5,
+        max_rate_n_per_s=1000.0,
+        max_jump_m=0.01,
+    )
     slave.start(0.0)
     truth = Stepper(model, params, h)
     forward, back = LatencyProcess(cfg.link(cfg.seed)), LatencyProcess(cfg.link(cfg.seed + 1))
     fwd_q: ReleaseQueue = ReleaseQueue()  # (sent time s, tool z m)
     ret_q: ReleaseQueue = ReleaseQueue()  # (model time s, tool z m, force N)
-    pcfg = PredictorConfig(**{**asdict(cfg.predictor), "step_s": h})
+    pcfg = PredictorConfig(**{**asdict(cfg.predictor), 'step_s': h})
     predictor_class = PREDICTOR_OF_SCHEME.get(scheme)
     predictor: Predictor | None = predictor_class(pcfg) if predictor_class else None
-    pc = PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith("passive"))
+    pc = PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith('passive'))
     hand = cfg.hand
     d, v, f_fb, direct = float(d_ref[0]), 0.0, 0.0, 0.0
-    out = {k: np.zeros(n) for k in ("depth_m", "felt_N", "true_N", "slave_N", "energy_J", "mode")}
+    out = {k: np.zeros(n) for k in ('depth_m', 'felt_N', 'true_N', 'slave_N', 'energy_J', 'mode')}
     t_wall = time.perf_counter()
     for k in range(n):
         tk = t[k]
         # operator + master (semi-implicit Euler)
-        acc = (hand.stiffness_n_per_m * (d_ref[k] - d) + hand.damping_ns_per_m * (v_ref[k] - v) - f_fb) / hand.mass_kg
+        acc = (
+            hand.stiffness_n_per_m * (d_ref[k] - d) + hand.damping_ns_per_m * (v_ref[k] - v) - f_fb
+        ) / hand.mass_kg
         v += acc * h
         d += v * h
         z_master = -d  # position along the normal; the master believes the surface at 0
@@ -195,66 +234,104 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
                 predictor.on_slave_sample(ts, zs, fs)
         wanted = predictor.step(z_master) if predictor is not None else direct
         f_fb = pc.step(wanted, v, h).force_N
-        out["depth_m"][k], out["felt_N"][k], out["true_N"][k] = d, f_fb, f_true
-        out["slave_N"][k], out["energy_J"][k] = direct, pc.energy_J
-        out["mode"][k] = 1.0 if (predictor is not None and predictor.using_model) else 0.0
+        out['depth_m'][k], out['felt_N'][k], out['true_N'][k] = d, f_fb, f_true
+        out['slave_N'][k], out['energy_J'][k] = direct, pc.energy_J
+        out['mode'][k] = 1.0 if (predictor is not None and predictor.using_model) else 0.0
         if progress and k and k % 5000 == 0:
-            progress(f"    {scheme}: {tk:.0f} of {cfg.duration_s:g} s simulated")
+            progress(f'    {scheme}: {tk:.0f} of {cfg.duration_s:g} s simulated')
     series = dict(out, time_s=t, reference_depth_m=d_ref)
     return _Loop(series, forward, back, pc, predictor, time.perf_counter() - t_wall)
 
 
 def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
-    """Felt-force error against the real tissue at the operator's pose, energy, link and predictor counters."""
-    out, t, pc, predictor = run.series, run.series["time_s"], run.passivity, run.predictor
-    err = out["felt_N"] - out["true_N"]
-    contact = np.flatnonzero(out["true_N"] > 0.02)
+    """Felt-force error against the real tissue at the operator's pose.
+
+    Energy, link and predictor counters.
+    """
+    out, t, pc, predictor = run.series, run.series['time_s'], run.passivity, run.predictor
+    err = out['felt_N'] - out['true_N']
+    contact = np.flatnonzero(out['true_N'] > 0.02)
     t_contact = float(t[contact[0]]) if contact.size else math.nan
-    metrics = {"rms_N": float(np.sqrt(np.mean(err**2))), "peak_N": float(np.max(np.abs(err))),
-               # energy the feedback channel handed to the operator beyond what it received
-               "energy_J": float(max(0.0, -np.min(out["energy_J"]))),
-               "observed_energy_min_J": float(np.min(out["energy_J"])),
-               "observed_energy_final_J": float(out["energy_J"][-1]),
-               "peak_felt_N": float(np.max(out["felt_N"])), "finite": bool(np.all(np.isfinite(out["felt_N"]))),
-               "passivity_active_steps": pc.active_steps, "passivity_limited_steps": pc.limited_steps,
-               "passivity_dissipated_J": pc.dissipated_J, "first_contact_s": t_contact,
-               "link_forward": {"received": run.forward.received, "dropped": run.forward.dropped},
-               "link_return": {"received": run.back.received, "dropped": run.back.dropped},
-               "wall_s": run.wall_s}
+    metrics = {
+        'rms_N': float(np.sqrt(np.mean(err**2))),
+        'peak_N': float(np.max(np.abs(err))),
+        # energy the feedback channel handed to the operator beyond what it received
+        'energy_J': float(max(0.0, -np.min(out['energy_J']))),
+        'observed_energy_min_J': float(np.min(out['energy_J'])),
+        'observed_energy_final_J': float(out['energy_J'][-1]),
+        'peak_felt_N': float(np.max(out['felt_N'])),
+        'finite': bool(np.all(np.isfinite(out['felt_N']))),
+        'passivity_active_steps': pc.active_steps,
+        'passivity_limited_steps': pc.limited_steps,
+        'passivity_dissipated_J': pc.dissipated_J,
+        'first_contact_s': t_contact,
+        'link_forward': {'received': run.forward.received, 'dropped': run.forward.dropped},
+        'link_return': {'received': run.back.received, 'dropped': run.back.dropped},
+        'wall_s': run.wall_s,
+    }
     if predictor is not None:
-        model_on = np.flatnonzero(out["mode"] > 0)
+        model_on = np.flatnonzero(out['mode'] > 0)
         t_model = float(t[model_on[0]]) if model_on.size else math.nan
         st = predictor.status()
-        metrics.update({
-            "converged_after_contact_s": t_model - t_contact if model_on.size else math.nan,
-            "rms_after_convergence_N": float(np.sqrt(np.mean(err[model_on[0]:] ** 2))) if model_on.size else math.nan,
-            "model_share": float(np.mean(out["mode"])), "updates": st["updates"], "fits": st["fits"],
-            "fallbacks": st["fallbacks"], "final_nrmse": st["nrmse"],
-            "surface_error_m": st["surface_m"] - cfg.surface_m if predictor.estimate else math.nan,
-            "warnings": predictor.warnings[:5]})
+        metrics.update(
+            {
+                'converged_after_contact_s': t_model - t_contact if model_on.size else math.nan,
+                'rms_after_convergence_N': (
+                    float(np.sqrt(np.mean(err[model_on[0]:] ** 2))) if model_on.size else math.nan
+                ),
+                'model_share': float(np.mean(out['mode'])),
+                'updates': st['updates'],
+                'fits': st['fits'],
+                'fallbacks': st['fallbacks'],
+                'final_nrmse': st['nrmse'],
+                'surface_error_m': st['surface_m'] - cfg.surface_m
+                if predictor.estimate
+                else math.nan,
+                'warnings': predictor.warnings[:5],
+            }
+        )
     return metrics
 
 
-def run_scheme(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None = None) -> dict:
+def run_scheme(
+    scheme: str, cfg: TeleopConfig, progress: Callable[[str], None] | None = None
+) -> dict:
     """One closed-loop run; returns ``{"metrics": ..., "series": time series (arrays)}``."""
     if scheme not in SCHEMES + EXTRA_SCHEMES:
-        raise ConfigurationError(f"scheme {scheme!r}; expected one of {', '.join(SCHEMES + EXTRA_SCHEMES)}")
+        raise ConfigurationError(
+            f'scheme {scheme!r}; expected one of {", ".join(SCHEMES + EXTRA_SCHEMES)}'
+        )
     run = _closed_loop(scheme, cfg, progress)
-    return {"metrics": _metrics(cfg, run), "series": run.series}
+    return {'metrics': _metrics(cfg, run), 'series': run.series}
 
 
-def teleop_bench(cfg: TeleopConfig, schemes=SCHEMES, progress: Callable[[str], None] | None = None) -> dict:
-    """Every scheme at one configuration: ``{"delay_ms", "schemes": {name: metrics}, "series": ...}``."""
-    result = {"delay_ms": cfg.delay_s * 1e3, "jitter_ms": cfg.jitter_s * 1e3, "loss": cfg.loss_probability,
-              "duration_s": cfg.duration_s, "tissue": cfg.tissue, "surface_m": cfg.surface_m,
-              "max_damping_ns_per_m": cfg.max_damping_ns_per_m, "schemes": {}, "series": {}}
+def teleop_bench(
+    cfg: TeleopConfig, schemes=SCHEMES, progress: Callable[[str], None] | None = None
+) -> dict:
+    """Every scheme at one configuration.
+
+    ``{"delay_ms", "schemes": {name: metrics}, "series": ...}``.
+    """
+    result = {
+        'delay_ms': cfg.delay_s * 1e3,
+        'jitter_ms': cfg.jitter_s * 1e3,
+        'loss': cfg.loss_probability,
+        'duration_s': cfg.duration_s,
+        'tissue': cfg.tissue,
+        'surface_m': cfg.surface_m,
+        'max_damping_ns_per_m': cfg.max_damping_ns_per_m,
+        'schemes': {},
+        'series': {},
+    }
     for s in schemes:
         if progress:
-            progress(f"  {s}: {cfg.duration_s:g} s closed loop at {cfg.delay_s * 1e3:g} ms one way ...")
+            progress(
+                f'  {s}: {cfg.duration_s:g} s closed loop at {cfg.delay_s * 1e3:g} ms one way ...'
+            )
         r = run_scheme(s, cfg, progress)
-        result["schemes"][s] = r["metrics"]
-        result["series"][s] = r["series"]
-    d, p = result["schemes"].get("direct"), result["schemes"].get("predictor")
-    if d and p and p["rms_N"] > 0:
-        result["predictor_vs_direct_rms_ratio"] = d["rms_N"] / p["rms_N"]
+        result['schemes'][s] = r['metrics']
+        result['series'][s] = r['series']
+    d, p = result['schemes'].get('direct'), result['schemes'].get('predictor')
+    if d and p and p['rms_N'] > 0:
+        result['predictor_vs_direct_rms_ratio'] = d['rms_N'] / p['rms_N']
     return result

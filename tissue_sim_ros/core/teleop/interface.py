@@ -9,13 +9,14 @@ direct force, the rate-limited handover between sources, counters and warnings.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Protocol
 
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["Predictor", "PredictorConfig", "PredictorState", "handover_output"]
+
+__all__ = ['Predictor', 'PredictorConfig', 'PredictorState', 'handover_output']
 
 
 @dataclass
@@ -75,7 +76,7 @@ class PredictorConfig:
         then felt at once, with the prior's error instead of a round trip's.
     """
 
-    model: str = "wiechert-nonlinear"
+    model: str = 'wiechert-nonlinear'
     nominal_surface_m: float = 0.0
     refit_period_s: float = 1.0
     min_contact_s: float = 0.1
@@ -98,15 +99,28 @@ class PredictorConfig:
     contact_rate_hz: float = 200.0
 
     def __post_init__(self) -> None:
-        for name in ("refit_period_s", "min_contact_s", "max_record_s", "fallback_nrmse", "max_update_rate_n_per_s",
-                     "history_s", "contact_force_n", "max_force_n", "step_s", "fit_step_s", "max_refit_period_s",
-                     "contact_rate_hz", "confidence_window_s"):
+        for name in (
+            'refit_period_s',
+            'min_contact_s',
+            'max_record_s',
+            'fallback_nrmse',
+            'max_update_rate_n_per_s',
+            'history_s',
+            'contact_force_n',
+            'max_force_n',
+            'step_s',
+            'fit_step_s',
+            'max_refit_period_s',
+            'contact_rate_hz',
+            'confidence_window_s',
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigurationError(f"predictor {name} = {v!r}; expected a finite number > 0")
+                raise ConfigurationError(f'predictor {name} = {v!r}; expected a finite number > 0')
         if int(self.max_fit_samples) < 20 or int(self.max_nfev) < 1:
-            raise ConfigurationError(f"max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1")
-
+            raise ConfigurationError(
+                f'max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1'
+            )
 
 
 class Predictor(Protocol):
@@ -142,7 +156,10 @@ class Predictor(Protocol):
         """One slave sample: its slave time (s), tool position along the normal (m), force (N)."""
 
     def on_direct_force(self, force_N: float) -> None:
-        """The latest slave force alone (N), e.g. when its position partner was lost on the link."""
+        """Take the latest slave force alone.
+
+        (N), e.g. when its position partner was lost on the link.
+        """
 
     def step(self, master_position_m: float) -> float:
         """One master step at the master's tool position (m along the normal); the force (N)."""
@@ -151,8 +168,12 @@ class Predictor(Protocol):
         """Mode, estimate and counters, for diagnostics."""
 
 
-def handover_output(source_N: float, offset_N: float, config: PredictorConfig) -> tuple[float, float]:
-    """Displayed force after a handover: ``source + offset``, the offset (displayed minus
+def handover_output(
+    source_N: float, offset_N: float, config: PredictorConfig
+) -> tuple[float, float]:
+    """Return the displayed force after a handover and the new offset.
+
+    Return displayed force after a handover: ``source + offset``, the offset (displayed minus
     source, set when the source changed discontinuously) first decaying by one rate-limit
     step ``max_update_rate_n_per_s * step_s``; limited to [0, max_force_n], 0 if not finite.
 
@@ -166,15 +187,14 @@ def handover_output(source_N: float, offset_N: float, config: PredictorConfig) -
     return min(max(out if math.isfinite(out) else 0.0, 0.0), config.max_force_n), offset_N
 
 
-
 class PredictorState:
     """The state every predictor keeps the same way (see :class:`Predictor` for the attributes)."""
 
     def __init__(self, config: PredictorConfig | None = None) -> None:
         self.config = config or PredictorConfig()
         self._surface_m = self.config.nominal_surface_m
-        self._offset_N = 0.0   # output - source right after a handover, decays at the rate limit
-        self._direct_N = 0.0   # latest delayed slave force
+        self._offset_N = 0.0  # output - source right after a handover, decays at the rate limit
+        self._direct_N = 0.0  # latest delayed slave force
         self.using_model = False
         self.estimate = None
         self.force_N = 0.0
@@ -184,7 +204,7 @@ class PredictorState:
         self.warnings: list[str] = []
 
     def on_direct_force(self, force_N: float) -> None:
-        """The latest slave force alone (N); a non-finite value is ignored."""
+        """Take the latest slave force alone (N); a non-finite value is ignored."""
         if math.isfinite(force_N):
             self._direct_N = max(float(force_N), 0.0)
 
@@ -196,7 +216,13 @@ class PredictorState:
 
     def _status(self, fits: int, params: dict) -> dict:
         e = self.estimate
-        return {"mode": "model" if self.using_model else "direct", "updates": self.updates, "fits": fits,
-                "fallbacks": self.fallbacks, "nrmse": e.nrmse if e else float("nan"),
-                "surface_m": e.surface_m if e else float("nan"), "handover_offset_N": self._offset_N,
-                "params": params}
+        return {
+            'mode': 'model' if self.using_model else 'direct',
+            'updates': self.updates,
+            'fits': fits,
+            'fallbacks': self.fallbacks,
+            'nrmse': e.nrmse if e else float('nan'),
+            'surface_m': e.surface_m if e else float('nan'),
+            'handover_offset_N': self._offset_N,
+            'params': params,
+        }

@@ -23,11 +23,13 @@ holds in every step by construction (E(0) = 0).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
+
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["PassivityController", "PassivityStep"]
+
+__all__ = ['PassivityController', 'PassivityStep']
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,10 @@ class PassivityController:
 
     def __init__(self, max_damping_ns_per_m: float = 200.0, enabled: bool = True) -> None:
         if not (math.isfinite(max_damping_ns_per_m) and max_damping_ns_per_m > 0.0):
-            raise ConfigurationError(f"max_damping_ns_per_m = {max_damping_ns_per_m!r} must be a finite number > 0 N*s/m")
+            raise ConfigurationError(
+                f'max_damping_ns_per_m = {max_damping_ns_per_m!r} must be a finite number > 0'
+                ' N*s/m'
+            )
         self.max_damping_ns_per_m = float(max_damping_ns_per_m)
         self.enabled = bool(enabled)
         self.energy_J = 0.0
@@ -93,7 +98,7 @@ class PassivityController:
             Step (s), > 0.
         """
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            raise ConfigurationError(f"dt_s = {dt_s!r} must be > 0 s")
+            raise ConfigurationError(f'dt_s = {dt_s!r} must be > 0 s')
         f = force_N if math.isfinite(force_N) else 0.0
         v = depth_rate_m_per_s if math.isfinite(depth_rate_m_per_s) else 0.0
         self.steps += 1
@@ -103,7 +108,11 @@ class PassivityController:
             self.active_steps += 1
             v2dt = v * v * dt_s
             # v * v can underflow to 0 while f * v * dt < 0: then only the bound applies
-            alpha = self.max_damping_ns_per_m if v2dt <= 0.0 else min(-e_pre / v2dt, self.max_damping_ns_per_m)
+            alpha = (
+                self.max_damping_ns_per_m
+                if v2dt <= 0.0
+                else min(-e_pre / v2dt, self.max_damping_ns_per_m)
+            )
             f_out = max(f + alpha * v, 0.0)
             if self.energy_J + f_out * v * dt_s < 0.0:
                 # bounded damping is not enough: lower the force so that E stays exactly >= 0
@@ -113,6 +122,10 @@ class PassivityController:
                 f_out = max(min(f_out, self.energy_J / budget), 0.0) if budget > 0.0 else 0.0
             self.dissipated_J += (f_out - f) * v * dt_s
             f = f_out
-        self.energy_J = max(self.energy_J + f * v * dt_s, 0.0) if self.enabled else self.energy_J + f * v * dt_s
+        self.energy_J = (
+            max(self.energy_J + f * v * dt_s, 0.0)
+            if self.enabled
+            else self.energy_J + f * v * dt_s
+        )
         self.min_energy_J = min(self.min_energy_J, self.energy_J)
         return PassivityStep(f, self.energy_J, alpha, limited)

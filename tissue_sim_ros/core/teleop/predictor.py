@@ -1,11 +1,14 @@
-"""Model-mediated force feedback: the tissue model runs on the master's pose (no delay),
+"""Model-mediated force feedback (ROS-free).
+
+Model-mediated force feedback: the tissue model runs on the master's pose (no delay),
 its parameters and the surface position are estimated from the delayed slave data (ROS-free).
 
 Pieces, each usable alone:
 
 * :class:`WindowedEstimator` - refits a model spec (default nonlinear Wiechert plus the
   catalog's ``contact_offset``, i.e. the surface position) to the slave's (tool position,
-  force) record with the core's :func:`~tissue_sim_ros.core.identification.fitting.fit`, warm-started
+  force) record with the core's :func:`~tissue_sim_ros.core.identification.fitting.fit`,
+  warm-started
   from the previous estimate. The record starts with the tool off the tissue, so the model
   starts from rest as the fit assumes; it is subsampled to at most ``max_fit_samples``.
   Confidence is the fit's normalised RMSE (RMSE / RMS of the measured force in contact).
@@ -24,22 +27,29 @@ along the outward normal in the master's frame (m); the master believes the surf
 
 from __future__ import annotations
 
-import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
-from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.identification.fitting import fit, initial_guess
+from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
 from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.teleop.interface import PredictorConfig, PredictorState
 
-__all__ = ["Estimate", "WindowedEstimator", "ModelMediatedPredictor", "canonical_branch_order", "RefitJob",
-           "run_refit_job"]
+
+__all__ = [
+    'Estimate',
+    'WindowedEstimator',
+    'ModelMediatedPredictor',
+    'canonical_branch_order',
+    'RefitJob',
+    'run_refit_job',
+]
 
 
 @dataclass(frozen=True)
@@ -86,11 +96,22 @@ class RefitJob:
 
 
 def run_refit_job(job: RefitJob) -> dict:
-    """Run one refit (a module-level function, so a process pool can run it: a fit in a
+    """Run one refit.
+
+    Run one refit (a module-level function, so a process pool can run it: a fit in a
     thread next to a 1 kHz Python loop is slowed 10-40x by the GIL). Returns the fitted
-    values plus ``_elapsed_s``."""
-    r = fit(job.spec, [job.experiment], starts=job.starts, init=job.init, uncertainty=False, max_nfev=job.max_nfev,
-            max_step_s=job.max_step_s, seed=job.seed)
+    values plus ``_elapsed_s``.
+    """
+    r = fit(
+        job.spec,
+        [job.experiment],
+        starts=job.starts,
+        init=job.init,
+        uncertainty=False,
+        max_nfev=job.max_nfev,
+        max_step_s=job.max_step_s,
+        seed=job.seed,
+    )
     return dict(r.params.values(), _elapsed_s=r.elapsed_s)
 
 
@@ -100,15 +121,19 @@ def canonical_branch_order(values: dict) -> dict:
     The branches of a Wiechert model are interchangeable: a fit may return them in any
     order (label switching), which makes estimates hard to compare or to warm start.
     """
-    idx = sorted(int(n[1:]) for n in values if n.startswith("b") and n[1:].isdigit() and f"k{n[1:]}" in values)
+    idx = sorted(
+        int(n[1:])
+        for n in values
+        if n.startswith('b') and n[1:].isdigit() and f'k{n[1:]}' in values
+    )
     if len(idx) < 2:
         return dict(values)
-    order = sorted(idx, key=lambda i: values[f"b{i}"] / max(values[f"k{i}"], 1e-300))
+    order = sorted(idx, key=lambda i: values[f'b{i}'] / max(values[f'k{i}'], 1e-300))
     out = dict(values)
     for new, old in zip(idx, order):
-        for stem in ("k", "kappa", "b"):
-            if f"{stem}{old}" in values:
-                out[f"{stem}{new}"] = values[f"{stem}{old}"]
+        for stem in ('k', 'kappa', 'b'):
+            if f'{stem}{old}' in values:
+                out[f'{stem}{new}'] = values[f'{stem}{old}']
     return out
 
 
@@ -117,7 +142,7 @@ class WindowedEstimator:
 
     def __init__(self, config: PredictorConfig) -> None:
         self.config = config
-        self.spec = ModelSpec(config.model, ("contact_offset",))
+        self.spec = ModelSpec(config.model, ('contact_offset',))
         self._built = self.spec.build()
         self._t: list[float] = []
         self._pos: list[float] = []
@@ -140,7 +165,10 @@ class WindowedEstimator:
         self._t.append(float(time_s))
         self._pos.append(float(position_m))
         self._f.append(float(force_N))
-        if time_s - self._t[0] > self.config.max_record_s and force_N < self.config.contact_force_n:
+        if (
+            time_s - self._t[0] > self.config.max_record_s
+            and force_N < self.config.contact_force_n
+        ):
             # restart the record off the tissue (the fit starts it from rest)
             self._t, self._pos, self._f = [time_s], [position_m], [force_N]
 
@@ -151,11 +179,14 @@ class WindowedEstimator:
 
     def due(self) -> bool:
         """Enough contact record and refit_period_s of new record since the last fit."""
-        return bool(self.contact_s >= self.config.min_contact_s and self._t
-                and self._t[-1] - self._last_fit_t >= self.period_s)
+        return bool(
+            self.contact_s >= self.config.min_contact_s
+            and self._t
+            and self._t[-1] - self._last_fit_t >= self.period_s
+        )
 
     def experiment(self) -> Experiment:
-        """The record as one experiment (nominal depth), subsampled to max_fit_samples."""
+        """Return the record as one experiment, nominal depth, subsampled to max_fit_samples."""
         n = len(self._t)  # a snapshot: samples may be appended from another thread meanwhile
         t = np.asarray(self._t[:n])
         depth = self.config.nominal_surface_m - np.asarray(self._pos[:n])
@@ -165,34 +196,52 @@ class WindowedEstimator:
         dt_in, dt_out = 1.0 / self.config.contact_rate_hz, 10.0 / self.config.contact_rate_hz
         keep, last = [0], t[0]
         for i in range(1, t.size - 1):
-            if t[i] - last >= (dt_in if contact[i] or contact[i - 1] or contact[i + 1] else dt_out):
+            if t[i] - last >= (
+                dt_in if contact[i] or contact[i - 1] or contact[i + 1] else dt_out
+            ):
                 keep.append(i)
                 last = t[i]
         keep.append(t.size - 1)
         idx = np.unique(keep)
         if idx.size > self.config.max_fit_samples:
-            idx = idx[np.unique(np.linspace(0, idx.size - 1, self.config.max_fit_samples).round().astype(int))]
+            idx = idx[
+                np.unique(
+                    np.linspace(0, idx.size - 1, self.config.max_fit_samples).round().astype(int)
+                )
+            ]
         t, depth, f = t[idx], depth[idx], f[idx]
-        return Experiment("slave", "record", 0, t - t[0], depth, f, "slave record")
+        return Experiment('slave', 'record', 0, t - t[0], depth, f, 'slave record')
 
     def refit(self) -> Estimate:
         """Fit now (warm start from the previous estimate)."""
         job = self.prepare()
         return self.accept(job, run_refit_job(job))
 
-    def prepare(self) -> "RefitJob":
-        """The next fit as a self-contained job (picklable: it may run in another process,
-        see :func:`run_refit_job`); counts as the fit of the record up to now."""
+    def prepare(self) -> 'RefitJob':
+        """Return the next fit as a self-contained job.
+
+        Return the next fit as a self-contained job (picklable: it may run in another process,
+        see :func:`run_refit_job`); counts as the fit of the record up to now.
+        """
         ex = self.experiment()
         self._last_fit_t = self._t[-1]
         first = self._values is None
         init = self._first_guess(ex) if first else self._values
         # the first fit (and every explore_every-th) explores; the others refine the warm start
-        explore = bool(first or (self.config.explore_every and self.fits % self.config.explore_every == 0))
-        return RefitJob(self.spec, ex, dict(init), self.config.explore_starts if explore else 1,
-                        self.config.max_nfev * (5 if explore else 1), self.config.fit_step_s, self.fits)
+        explore = bool(
+            first or (self.config.explore_every and self.fits % self.config.explore_every == 0)
+        )
+        return RefitJob(
+            self.spec,
+            ex,
+            dict(init),
+            self.config.explore_starts if explore else 1,
+            self.config.max_nfev * (5 if explore else 1),
+            self.config.fit_step_s,
+            self.fits,
+        )
 
-    def accept(self, job: "RefitJob", values: dict) -> Estimate:
+    def accept(self, job: 'RefitJob', values: dict) -> Estimate:
         """Take the fitted values of ``job`` (from :func:`run_refit_job`) as the new estimate."""
         values = canonical_branch_order(values)
         self._values = values
@@ -202,21 +251,36 @@ class WindowedEstimator:
         residual = ex.force_N - self._built.simulate(params, [ex], job.max_step_s)[0]
         rmse = float(np.sqrt(np.mean(residual**2)))
         tree, wrap = self._built.split(params)
-        est = Estimate(tree, self.config.nominal_surface_m - wrap["offset"], self._recent_nrmse(ex, residual),
-                       rmse, int(ex.time_s.size), float(ex.time_s[-1]), values.pop("_elapsed_s", 0.0))
+        est = Estimate(
+            tree,
+            self.config.nominal_surface_m - wrap['offset'],
+            self._recent_nrmse(ex, residual),
+            rmse,
+            int(ex.time_s.size),
+            float(ex.time_s[-1]),
+            values.pop('_elapsed_s', 0.0),
+        )
         self.latest = est
         good = est.nrmse < 0.5 * self.config.fallback_nrmse
-        self.period_s = min(2.0 * self.period_s, self.config.max_refit_period_s) if good else \
-            self.config.refit_period_s
+        self.period_s = (
+            min(2.0 * self.period_s, self.config.max_refit_period_s)
+            if good
+            else self.config.refit_period_s
+        )
         return est
 
     def _built_parameters(self, values: dict) -> ParameterSet:
-        return parameters_for(self._built, {k: v for k, v in values.items() if not k.startswith("_")})
+        return parameters_for(
+            self._built, {k: v for k, v in values.items() if not k.startswith('_')}
+        )
 
     def _recent_nrmse(self, ex: Experiment, residual: np.ndarray) -> float:
-        """RMS residual over the RMS measured force, in contact, over the last
+        """Return the recent normalised RMS error in contact.
+
+        RMS residual over the RMS measured force, in contact, over the last
         confidence_window_s of the record: does the model explain what the tissue does now?
-        (A whole-record figure would average a drifting tissue into looking fine.)"""
+        (A whole-record figure would average a drifting tissue into looking fine.)
+        """
         contact = ex.force_N > self.config.contact_force_n
         recent = ex.time_s >= ex.time_s[-1] - self.config.confidence_window_s
         sel = contact & recent
@@ -231,9 +295,8 @@ class WindowedEstimator:
         """Data-scaled guess with the surface where the measured force first rises."""
         g = initial_guess(self._built, [ex])
         rising = np.flatnonzero(ex.force_N > self.config.contact_force_n)
-        g["offset"] = float(ex.depth_m[rising[0]]) if rising.size else 0.0
+        g['offset'] = float(ex.depth_m[rising[0]]) if rising.size else 0.0
         return g
-
 
 
 class ModelMediatedPredictor(PredictorState):
@@ -249,17 +312,24 @@ class ModelMediatedPredictor(PredictorState):
         self.estimator = WindowedEstimator(self.config)
         self.auto_refit = auto_refit
         self._stepper: Stepper | None = None
-        self._history: deque = deque(maxlen=max(2, int(self.config.history_s / self.config.step_s)))
+        self._history: deque = deque(
+            maxlen=max(2, int(self.config.history_s / self.config.step_s))
+        )
         if self.config.start_with_prior:
             params = default_parameters(self._model())
             if self.config.prior:
-                params = params.with_values({k: v for k, v in self.config.prior.items() if k in params.names})
+                params = params.with_values(
+                    {k: v for k, v in self.config.prior.items() if k in params.names}
+                )
             self._stepper = Stepper(self._model(), params, self.config.step_s)
             self.using_model = True
 
     # ----------------------------------------------------------- inputs
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
-        """A slave sample as it arrives at the master (delayed): its slave time, tool position, force."""
+        """Take a slave sample as it arrives at the master (delayed).
+
+        Slave time, tool position, force.
+        """
         self.on_direct_force(force_N)
         self.estimator.add(time_s, position_m, force_N)
 
@@ -278,8 +348,9 @@ class ModelMediatedPredictor(PredictorState):
         if est.nrmse > limit:
             if self.using_model:
                 self.warnings.append(
-                    f"model does not explain the slave data (NRMSE {est.nrmse:.2f} > {limit:.2g}): "
-                    "direct delayed feedback")
+                    f'model does not explain the slave data (NRMSE {est.nrmse:.2f} > {limit:.2g}):'
+                    ' direct delayed feedback'
+                )
             self.fallbacks += int(self.using_model)
             self.using_model = False
             self._stepper = None
@@ -315,4 +386,6 @@ class ModelMediatedPredictor(PredictorState):
 
     def status(self) -> dict:
         """Mode, estimate and counters, for diagnostics."""
-        return self._status(self.estimator.fits, self.estimate.params.values() if self.estimate else {})
+        return self._status(
+            self.estimator.fits, self.estimate.params.values() if self.estimate else {}
+        )

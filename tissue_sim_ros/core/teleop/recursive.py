@@ -18,15 +18,16 @@ and mode switches reach the output at most at ``max_update_rate_n_per_s``, and a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from tissue_sim_ros.core.teleop.interface import PredictorConfig, PredictorState
 from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ["RecursivePredictor", "RecursiveEstimate"]
+
+__all__ = ['RecursivePredictor', 'RecursiveEstimate']
 
 
 @dataclass(frozen=True)
@@ -62,16 +63,20 @@ class RecursivePredictor(PredictorState):
         In-contact samples before the model may be used.
     """
 
-    def __init__(self, config: PredictorConfig | None = None, forgetting: float = 0.9995,
-                 min_contact_samples: int = 100) -> None:
+    def __init__(
+        self,
+        config: PredictorConfig | None = None,
+        forgetting: float = 0.9995,
+        min_contact_samples: int = 100,
+    ) -> None:
         if not (0.0 < forgetting <= 1.0):
-            raise ConfigurationError(f"forgetting = {forgetting!r}; expected a factor in (0, 1]")
+            raise ConfigurationError(f'forgetting = {forgetting!r}; expected a factor in (0, 1]')
         super().__init__(config)
         self.forgetting = float(forgetting)
         self.min_contact_samples = int(min_contact_samples)
-        self._theta = np.zeros(5)          # in scaled regressor units
+        self._theta = np.zeros(5)  # in scaled regressor units
         self._P = np.eye(5) * 1e3
-        self._prev: tuple | None = None    # last slave sample (t, position, force)
+        self._prev: tuple | None = None  # last slave sample (t, position, force)
         self._rate = 0.0
         self._in_contact = False
         self._err2 = 0.0
@@ -82,7 +87,10 @@ class RecursivePredictor(PredictorState):
 
     # ----------------------------------------------------------- inputs
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
-        """One (delayed) slave sample: its time (s), tool position along the normal (m), force (N)."""
+        """One (delayed) slave sample.
+
+        Its time (s), tool position along the normal (m), force (N).
+        """
         if not (math.isfinite(time_s) and math.isfinite(position_m) and math.isfinite(force_N)):
             return
         if self._prev is not None and time_s <= self._prev[0]:
@@ -126,7 +134,11 @@ class RecursivePredictor(PredictorState):
         """One master step at the master's tool position (m along the normal); the force (N)."""
         if not math.isfinite(master_position_m):
             return self.force_N
-        rate = 0.0 if self._master_prev is None else -(master_position_m - self._master_prev) / self.config.step_s
+        rate = (
+            0.0
+            if self._master_prev is None
+            else -(master_position_m - self._master_prev) / self.config.step_s
+        )
         self._master_prev = master_position_m
         depth = self._surface_m - master_position_m
         ready = self._contact_samples >= self.min_contact_samples and self.estimate is not None
@@ -134,21 +146,30 @@ class RecursivePredictor(PredictorState):
         want_model = ready and self.estimate.nrmse <= limit
         if self.using_model:
             # continuity across the parameter change since the last step
-            self._offset_N += (self._model_force(self._theta_used, depth, rate) -
-                               self._model_force(self._theta, depth, rate))
+            self._offset_N += self._model_force(self._theta_used, depth, rate) - self._model_force(
+                self._theta, depth, rate
+            )
         self._theta_used = self._theta.copy()
         if want_model != self.using_model:
-            before = self._model_force(self._theta, depth, rate) if self.using_model else self._direct_N
+            before = (
+                self._model_force(self._theta, depth, rate) if self.using_model else self._direct_N
+            )
             after = self._model_force(self._theta, depth, rate) if want_model else self._direct_N
             self._offset_N += before - after
             if not want_model:
                 self.fallbacks += 1
-                self.warnings.append(f"recursive model does not explain the slave data (NRMSE "
-                                     f"{self.estimate.nrmse:.2f}): direct delayed feedback")
+                self.warnings.append(
+                    'recursive model does not explain the slave data (NRMSE '
+                    f'{self.estimate.nrmse:.2f}): direct delayed feedback'
+                )
             self.using_model = want_model
-        return self._output(self._model_force(self._theta, depth, rate) if self.using_model else self._direct_N)
+        return self._output(
+            self._model_force(self._theta, depth, rate) if self.using_model else self._direct_N
+        )
 
     def status(self) -> dict:
         """Mode, estimate and counters, for diagnostics (each RLS update counts as a fit)."""
         e = self.estimate
-        return self._status(self.updates, {f"theta{i}": v for i, v in enumerate(e.theta)} if e else {})
+        return self._status(
+            self.updates, {f'theta{i}': v for i, v in enumerate(e.theta)} if e else {}
+        )

@@ -15,6 +15,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from tissue_sim_ros.errors import ConfigurationError
 
+
 __all__ = ['adapted_qos', 'message_class', 'topic_type']
 
 
@@ -29,11 +30,15 @@ def message_class(type_name: str):
         return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
     except (ImportError, AttributeError):
         raise ConfigurationError(
-            f'message type {type_name!r} is not installed (no module {parts[0]}.{parts[1]})') from None
+            f'message type {type_name!r} is not installed (no module {parts[0]}.{parts[1]})'
+        ) from None
 
 
 def topic_type(node: Node, topic: str) -> str | None:
-    """The type of ``topic`` on the graph (its first, if several), or None while it is absent."""
+    """Return the type of ``topic`` on the graph.
+
+    (its first, if several), or None while it is absent.
+    """
     for name, types in node.get_topic_names_and_types():
         if name == topic and types:
             return types[0]
@@ -41,15 +46,19 @@ def topic_type(node: Node, topic: str) -> str | None:
 
 
 def adapted_qos(node: Node, topic: str, depth: int) -> tuple[QoSProfile, list]:
-    """A subscription QoS that matches every publisher of ``topic``, and those publishers' infos.
+    """Return a subscription QoS every publisher of ``topic`` can serve, and their infos.
 
     With no publisher yet: best effort and volatile, which any publisher matches.
     """
     infos = list(node.get_publishers_info_by_topic(topic))
     qos = QoSProfile(depth=depth)
     offered = [i.qos_profile for i in infos]
-    all_reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-    all_latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    all_reliable = bool(offered) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in offered
+    )
+    all_latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
     qos.reliability = ReliabilityPolicy.RELIABLE if all_reliable else ReliabilityPolicy.BEST_EFFORT
     qos.durability = DurabilityPolicy.TRANSIENT_LOCAL if all_latched else DurabilityPolicy.VOLATILE
     return qos, infos

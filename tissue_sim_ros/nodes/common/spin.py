@@ -12,8 +12,13 @@ class GraphTimeout(TissueSimError, TimeoutError):
     """The ROS graph did not reach the awaited state in time."""
 
 
-def spin_until(executor, condition: Callable[[], bool], timeout_s: float = 5.0, step_s: float = 0.001,
-               what: str = '') -> bool:
+def spin_until(
+    executor,
+    condition: Callable[[], bool],
+    timeout_s: float = 5.0,
+    step_s: float = 0.001,
+    what: str = '',
+) -> bool:
     """Spin ``executor`` until ``condition()`` is true or ``timeout_s`` (s) has passed.
 
     Returns whether the condition holds; with ``what`` given, a timeout raises

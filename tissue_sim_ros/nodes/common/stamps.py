@@ -14,5 +14,5 @@ def ns_to_stamp(ns: int, stamp) -> None:
 
 
 def header_ns(header) -> int:
-    """A message header's stamp in int nanoseconds."""
+    """Return a message header's stamp in int nanoseconds."""
     return stamp_to_ns(header.stamp)
