@@ -14,6 +14,12 @@ from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S
 from tissue_sim_ros.errors import ConfigurationError, OutputError, TissueSimError
 
 
+def _say(args: argparse.Namespace, text: str, flush: bool = False) -> None:
+    """Print ``text`` unless ``--quiet``."""
+    if not args.quiet:
+        print(text, flush=flush)
+
+
 def _write_json(path: str, doc: dict, **options) -> None:
     """Write ``doc`` to ``path``; OutputError when it cannot be written."""
     import json
@@ -52,16 +58,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         t, depth, _ = read_trajectory_csv(args.input)
     res = simulate(model, params, t, depth, max_step_s=args.max_step_s)
     write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': res.force_N, **columns})
-    if not args.quiet:
-        print(
-            f"{args.out}: {t.size} samples, {model.name} with '{params.name}', peak force "
-            f'{res.force_N.max():.6g} N'
-        )
+    _say(args, f"{args.out}: {t.size} samples, {model.name} with '{params.name}', "
+               f'peak force {res.force_N.max():.6g} N')
     return 0
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
     res = replay_bag(args.bag, tolerance_N=args.tolerance_n)
@@ -110,12 +112,8 @@ def _cmd_record(args: argparse.Namespace) -> int:
                 f'tissue-sim record: {args.node} not found: no model in the bag (replay needs it)',
                 flush=True,
             )
-        if not args.quiet:
-            print(
-                f'recording {", ".join(args.topic or DEFAULT_TOPICS)} -> {args.out} (Ctrl-C to'
-                ' stop)',
-                flush=True,
-            )
+        _say(args, f'recording {", ".join(args.topic or DEFAULT_TOPICS)} -> {args.out} '
+                   '(Ctrl-C to stop)', flush=True)
         end = time.monotonic() + args.duration_s if args.duration_s else float('inf')
         while not stop and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
@@ -125,16 +123,14 @@ def _cmd_record(args: argparse.Namespace) -> int:
         writer.close()
         node.destroy_node()
         rclpy.try_shutdown()
-    if not args.quiet:
-        print(f'{args.out}: {sum(node.counts.values())} messages ({node.counts})')
+    _say(args, f'{args.out}: {sum(node.counts.values())} messages ({node.counts})')
     return 0
 
 
 def _cmd_golden(args: argparse.Namespace) -> int:
     from tissue_sim_ros.demo.golden import generate
 
-    if not args.quiet:
-        print(f'recording golden bags from tissue_force_node (sim time) into {args.out}')
+    _say(args, f'recording golden bags from tissue_force_node (sim time) into {args.out}')
     generate(args.out, args.only or None, quiet=args.quiet)
     return 0
 
@@ -171,7 +167,6 @@ def _progress(args):
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-
     from tissue_sim_ros.core.identification.fitting import fit
 
     data = _load_data(args.data)
@@ -201,7 +196,6 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-
     from tissue_sim_ros.core.identification.diagnosis import diagnose, diagnose_iteratively
 
     data = _load_data(args.data)
@@ -238,16 +232,13 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     spec = ModelSpec(args.model, tuple(args.hidden_effect or ()))
     data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed)
     write_measurements_csv(args.out, data)
-    if not args.quiet:
-        print(
-            f'{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples of'
-            f' {spec.name} + noise {args.noise:g} N (hidden: {", ".join(spec.effects) or "none"})'
-        )
+    hidden = ', '.join(spec.effects) or 'none'
+    _say(args, f'{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples '
+               f'of {spec.name} + noise {args.noise:g} N (hidden: {hidden})')
     return 0
 
 
 def _cmd_teleop_bench(args: argparse.Namespace) -> int:
-
     from tissue_sim_ros.core.teleop.bench import SCHEMES, teleop_bench, TeleopConfig
     from tissue_sim_ros.core.teleop.report import result_to_json, write_teleop_report
 
@@ -291,8 +282,7 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
             print(f'wrote {args.json}')
     if args.report:
         index = write_teleop_report(args.report, result)
-        if not args.quiet:
-            print(f'report: {index}')
+        _say(args, f'report: {index}')
     return 0
 
 

@@ -375,10 +375,7 @@ class TissueForceNode(Node):
 
     # --------------------------------------------------------- diagnostics
     def loop_stats(self) -> dict:
-        """Measured tick rate.
-
-        (Hz) and period error (us) over the recent ticks, and loop counters.
-        """
+        """Return the measured tick rate (Hz), period error (us) and the loop counters."""
         ticks = np.array(self._tick_wall_ns, dtype=np.int64)
         out = {
             'ticks': self._loop.ticks,

@@ -53,9 +53,9 @@ CV_TOP = 3  # candidates that get the leave-one-experiment-out check
 
 
 def estimate_noise(experiments: list[Experiment]) -> float:
-    """Noise standard deviation.
+    """Return the noise standard deviation (N) of the measured force.
 
-    (N) from second differences (robust MAD), median over experiments.
+    Robust MAD of second differences, median over experiments.
     """
     vals = []
     for e in experiments:

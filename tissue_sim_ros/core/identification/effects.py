@@ -325,9 +325,9 @@ class BuiltModel:
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """A base preset plus effects, e.g. ``ModelSpec("wiechert-linear".
+    """A base preset plus effects.
 
-    ("progressive_stiffness",))``.
+    E.g. ``ModelSpec("wiechert-linear", ("progressive_stiffness",))``.
     """
 
     base: str
@@ -388,10 +388,7 @@ class ModelSpec:
 
 
 def parameters_for(built: BuiltModel, values: dict, name: str = '') -> ParameterSet:
-    """Return a ParameterSet of the built model's names from plain values.
-
-    (units and bounds by name).
-    """
+    """Return a ParameterSet of the built model's names from plain values (units by name)."""
     missing = [n for n in built.parameter_names if n not in values]
     if missing:
         raise ParameterError(f'values missing for {missing} of {built.spec.name}')

@@ -447,18 +447,8 @@ def _bootstrap(
     rng = np.random.default_rng(seed + 1)
     draws = {p.name: [] for p in result.params}
     for b in range(n):
-        fake = [
-            Experiment(
-                e.specimen,
-                e.name,
-                e.index_in_specimen,
-                e.time_s,
-                e.depth_m,
-                pred + rng.choice(res, res.size, replace=True),
-                e.source,
-            )
-            for e, pred, res in zip(experiments, result.predictions, result.residuals)
-        ]
+        fake = [e.with_force(pred + rng.choice(res, res.size, replace=True))
+                for e, pred, res in zip(experiments, result.predictions, result.residuals)]
         f = fit(
             spec,
             fake,

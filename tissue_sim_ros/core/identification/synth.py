@@ -145,16 +145,6 @@ def synthesize(
         exps.append(Experiment(specimen, proto.name, i, t, depth, np.zeros_like(t), 'synthetic'))
     clean = spec.build().simulate(params, exps, max_step_s=1e-3)
     rng = np.random.default_rng(seed)
-    out = [
-        Experiment(
-            e.specimen,
-            e.name,
-            e.index_in_specimen,
-            e.time_s,
-            e.depth_m,
-            f + rng.normal(0.0, noise_N, f.size),
-            f'synthetic {spec.name}',
-        )
-        for e, f in zip(exps, clean)
-    ]
+    out = [e.with_force(f + rng.normal(0.0, noise_N, f.size), f'synthetic {spec.name}')
+           for e, f in zip(exps, clean)]
     return out, params

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,3 +32,7 @@ class Experiment:
     @property
     def label(self) -> str:
         return f'{self.specimen}/{self.name}' if self.specimen else self.name
+
+    def with_force(self, force_N: np.ndarray, source: str | None = None) -> Experiment:
+        """Return the same experiment with another force record (N), e.g. synthetic."""
+        return replace(self, force_N=force_N, source=self.source if source is None else source)

@@ -173,10 +173,7 @@ def register_parameter_kind(
 
 
 def template_parameter(name: str, value: float, per_area: bool) -> Parameter:
-    """Return the parameter ``name`` with its unit and bounds, by name.
-
-    (k*, kappa*, b*, or a registered one).
-    """
+    """Return the parameter ``name`` with its unit and bounds (k*, kappa*, b* or registered)."""
     if name in _NAMED_PARAMETERS:
         unit, lo, hi, desc = _NAMED_PARAMETERS[name]
         return Parameter(name, value, unit, lo, hi, desc)

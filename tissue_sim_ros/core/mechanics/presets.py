@@ -159,7 +159,7 @@ _DEFAULT_SET = {'wiechert-linear': 'takacs-linear', 'wiechert-nonlinear': 'takac
 def parameter_set_named(name: str) -> ParameterSet:
     """Return the named parameter set.
 
-    (``takacs-linear``, ``takacs-nonlinear``, ``takacs-specific``, ...).
+    One of (``takacs-linear``, ``takacs-nonlinear``, ``takacs-specific``, ...).
     """
     try:
         return _SETS[name]()

@@ -156,10 +156,7 @@ class Predictor(Protocol):
         """One slave sample: its slave time (s), tool position along the normal (m), force (N)."""
 
     def on_direct_force(self, force_N: float) -> None:
-        """Take the latest slave force alone.
-
-        (N), e.g. when its position partner was lost on the link.
-        """
+        """Take the latest slave force alone (N), e.g. when its position partner was lost."""
 
     def step(self, master_position_m: float) -> float:
         """One master step at the master's tool position (m along the normal); the force (N)."""

@@ -35,10 +35,7 @@ def message_class(type_name: str):
 
 
 def topic_type(node: Node, topic: str) -> str | None:
-    """Return the type of ``topic`` on the graph.
-
-    (its first, if several), or None while it is absent.
-    """
+    """Return the type of ``topic`` on the graph (the first of several), or None while absent."""
     for name, types in node.get_topic_names_and_types():
         if name == topic and types:
             return types[0]
