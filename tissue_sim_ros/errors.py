@@ -9,9 +9,10 @@ shows its traceback.
 
 
 class TissueSimError(Exception):
-    """Bad input: the message names the file.
+    """Bad input (a file, parameter, option or message), said in one clear message.
 
-    Line, parameter or option, the value and what was expected.
+    The message names the file and line, the parameter or option, the value and what was
+    expected.
     """
 
 

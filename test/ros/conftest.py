@@ -55,10 +55,7 @@ def ros():
 
 @pytest.fixture(scope='session')
 def colcon_install(tmp_path_factory):
-    """Return the package built with colcon into a temporary workspace.
-
-    The install prefix of tissue_sim_ros.
-    """
+    """Build the package with colcon into a temporary workspace; its install prefix."""
     colcon = shutil.which('colcon')
     assert colcon, 'colcon not installed (test extra: colcon-core, colcon-ros)'
     root = Path(__file__).resolve().parents[2]

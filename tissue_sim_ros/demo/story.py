@@ -285,10 +285,7 @@ def step_replay(run: DemoRun) -> None:
 
 
 def step_diagnosis_synthetic(run: DemoRun) -> None:
-    """[3] Bundled data with two hidden effects.
-
-    From wiechert-linear, until the residual is noise.
-    """
+    """[3] Bundled data with two hidden effects, from wiechert-linear, to the noise."""
     from tissue_sim_ros.core.identification.diagnosis import diagnose_iteratively
     from tissue_sim_ros.core.identification.effects import ModelSpec
     from tissue_sim_ros.core.identification.report import write_report

@@ -129,10 +129,7 @@ _PARAMETERS = {
 
 
 def _engine(model, values: dict, step_s: float):
-    """Return the model engine the parameters ask for.
-
-    A point Stepper or the distributed line indenter.
-    """
+    """Return the engine the parameters ask for: point Stepper or distributed line indenter."""
     contact = values['contact']
     if contact == 'point':
         spec = values['params']

@@ -287,9 +287,9 @@ class BagReader:
                     )
 
     def _decoder(self, f: Path, ch: Channel, schema: Schema | None, wanted: set | None):
-        """Return the channel's CDR decoder, or None (problem recorded.
+        """Return the channel's CDR decoder, or None (problem recorded).
 
-        Raised if the topic was asked for).
+        Raised instead if the topic was asked for.
         """
         problem = ''
         if schema is not None:

@@ -203,10 +203,7 @@ class Stepper:
         return self.force_N
 
     def run(self, depths_m) -> float:
-        """``step`` through a depth sequence (m) in one compiled loop.
-
-        Return the last force (N).
-        """
+        """Step through a depth sequence (m) in one compiled loop; the last force (N)."""
         d = np.ascontiguousarray(depths_m, dtype=float)
         if d.size == 0:
             return self.force_N
@@ -218,10 +215,7 @@ class Stepper:
         return self.force_N
 
     def reset(self, depth_m: float = 0.0) -> float:
-        """Return the tissue to rest (every element undeformed) at ``depth_m``.
-
-        Return force (N).
-        """
+        """Return the tissue to rest (every element undeformed) at ``depth_m``; the force (N)."""
         self._state[:] = 0.0
         self.steps = 0
         self.force_N = kernels.rest(self._p, self._state, float(depth_m))

@@ -277,16 +277,16 @@ class ForceLoop:
         return TickResult(self.force_N, self.model_time_s, max(due, 0), skipped)
 
     def lag_s(self, now_s: float) -> float:
-        """How far model time trails the clock (s).
+        """Return how far model time trails the clock (s).
 
-        < step_s right after a tick when nothing drifts.
+        Below step_s right after a tick when nothing drifts.
         """
         return now_s - self.model_time_s
 
     def late_tick_histogram(self) -> dict[str, int]:
-        """Ticks by the number of steps they ran.
+        """Return the ticks by the number of steps they ran.
 
-        {"1": on time, "2": 1 step late, ..., ">1000": ...}.
+        ``{"1": on time, "2": 1 step late, ..., ">1000": ...}``.
         """
         out, lo = {}, 1
         for edge, n in zip(LATE_TICK_BINS, self.due_histogram):

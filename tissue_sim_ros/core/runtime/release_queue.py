@@ -35,9 +35,9 @@ class ReleaseQueue(Generic[T]):
         return self._heap[0][0] if self._heap else None
 
     def pop_due(self, now_s: float) -> list[tuple[float, T]]:
-        """Remove and return ``(release_s.
+        """Remove and return every item due at ``now_s``, in release order.
 
-        Item)`` of every item due at ``now_s``, in release order.
+        As ``(release_s, item)`` pairs.
         """
         out = []
         while self._heap and self._heap[0][0] <= now_s:

@@ -244,9 +244,9 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
 
 
 def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
-    """Felt-force error against the real tissue at the operator's pose.
+    """Return the felt-force error against the real tissue at the operator's pose.
 
-    Energy, link and predictor counters.
+    And the energy, link and predictor counters.
     """
     out, t, pc, predictor = run.series, run.series['time_s'], run.passivity, run.predictor
     err = out['felt_N'] - out['true_N']

@@ -328,7 +328,7 @@ class ModelMediatedPredictor(PredictorState):
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
         """Take a slave sample as it arrives at the master (delayed).
 
-        Slave time, tool position, force.
+        Its slave time (s), tool position along the normal (m) and force (N).
         """
         self.on_direct_force(force_N)
         self.estimator.add(time_s, position_m, force_N)

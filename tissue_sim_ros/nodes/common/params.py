@@ -37,10 +37,7 @@ def declare(
 
 
 def declare_all(node: Node, table: dict) -> dict:
-    """Declare every ``name: (default, description, read_only, lo, hi)`` of ``table``.
-
-    Their values.
-    """
+    """Declare every ``name: (default, description, read_only, lo, hi)``; their values."""
     return {
         name: declare(node, name, default, desc, read_only=ro, lo=lo, hi=hi)
         for name, (default, desc, ro, lo, hi) in table.items()
