@@ -348,6 +348,7 @@ class DelayNode(Node):
                 'overflow': self.overflow,
                 'in_flight': len(self._queue),
                 'published': self.published,
+                'callback_errors': getattr(self, 'callback_errors', 0),
             }
             late = np.array(self._lateness_s) * 1e6
         if late.size:

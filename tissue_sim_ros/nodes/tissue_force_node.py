@@ -381,6 +381,7 @@ class TissueForceNode(Node):
             'caught_up_steps': self._loop.caught_up_steps,
             'resynced_steps': self._loop.resynced_steps,
             'rejected_inputs': self._rejected_inputs,
+            'callback_errors': getattr(self, 'callback_errors', 0),
             'output_gain': self._loop.gain,
         }
         for reason, n in self._loop.rejected.items():

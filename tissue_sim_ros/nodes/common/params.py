@@ -1,4 +1,4 @@
-"""Node parameters with descriptors in one call, and the main() every node shares."""
+"""Node parameters with descriptors in one call, and the main() and spin every node shares."""
 
 from __future__ import annotations
 
@@ -58,11 +58,37 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
         print(f'{name}: error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        spin_resiliently(node, executor)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def spin_resiliently(node: Node, executor) -> None:
+    """Spin ``executor`` until its context shuts down; one failing take or callback is survived.
+
+    rclpy.spin lets an exception from a callback, or from a take that fails (seen after a
+    SIGSTOP stall: ``take_message`` raising RuntimeError), end the process. Here it is
+    logged (throttled), counted in ``node.callback_errors`` (the nodes report it in
+    /diagnostics), and spinning goes on; only shutdown or Ctrl-C ends it.
+    """
+    node.callback_errors = getattr(node, 'callback_errors', 0)
+    while rclpy.ok(context=executor.context):
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            raise
+        except Exception as exc:  # noqa: BLE001 - any callback's failure: log, count, run on
+            if not rclpy.ok(context=executor.context):
+                return
+            node.callback_errors += 1
+            node.get_logger().error(
+                f'a callback failed ({type(exc).__name__}: {exc}); the node runs on',
+                throttle_duration_sec=1.0)

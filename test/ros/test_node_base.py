@@ -1,0 +1,40 @@
+"""The node base: a failing callback or take is logged and counted, and the node spins on."""
+
+import threading
+import time
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from tissue_sim_ros.nodes.common.params import spin_resiliently
+
+
+def test_a_raising_callback_is_counted_and_the_node_runs_on():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('raiser', context=ctx)
+    calls = []
+
+    def tick():
+        calls.append(time.monotonic())
+        if len(calls) in (3, 7):
+            raise RuntimeError('Unable to convert call argument to Python object (injected)')
+
+    node.create_timer(0.005, tick)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin_resiliently, args=(node, executor), daemon=True)
+    spinner.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while len(calls) < 30 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert spinner.is_alive(), 'the spin ended on a callback exception'
+        assert len(calls) >= 30 and node.callback_errors == 2
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        spinner.join(timeout=5.0)
+        executor.shutdown()
+        node.destroy_node()
+    assert not spinner.is_alive(), 'shutdown did not end the spin'
