@@ -91,9 +91,10 @@ def _cmd_record(args: argparse.Namespace) -> int:
     import time
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from tissue_sim_ros.core.io.bag_write import BagWriter
+    from tissue_sim_ros.nodes.common.params import spin_resiliently
     from tissue_sim_ros.nodes.recorder import DEFAULT_TOPICS, fetch_node_config, Recorder
 
     rclpy.init()
@@ -115,9 +116,8 @@ def _cmd_record(args: argparse.Namespace) -> int:
         _say(args, f'recording {", ".join(args.topic or DEFAULT_TOPICS)} -> {args.out} '
                    '(Ctrl-C to stop)', flush=True)
         end = time.monotonic() + args.duration_s if args.duration_s else float('inf')
-        while not stop and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
-    except KeyboardInterrupt:
+        spin_resiliently(node, ex, until=lambda: bool(stop) or time.monotonic() >= end)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         writer.close()

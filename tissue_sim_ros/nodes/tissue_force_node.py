@@ -38,6 +38,8 @@ from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
 
 
 NODE_NAME = 'tissue_force_node'
+# catch-up steps in one diagnostics period below which 'loop late' is not reported
+LATE_STEPS_FLOOR = 25
 LIVE_GEOMETRY = ('surface_point_m', 'surface_normal')
 
 
@@ -409,9 +411,9 @@ class TissueForceNode(Node):
         problems = []
         if d_resynced > 0:
             problems.append(f'loop stalled: skipped {d_resynced} model steps')
-        if (
-            d_steps > 0 and d_caught > 0.1 * d_steps
-        ):  # normal scheduling jitter stays well below 10 %
+        # normal scheduling jitter stays well below 10 % of the steps; a few late ticks in a
+        # short diagnostics period (20 Hz: 50 steps) are jitter too, not starvation
+        if d_steps > 0 and d_caught > max(0.1 * d_steps, LATE_STEPS_FLOOR):
             problems.append(
                 f'loop late: {d_caught} of {d_steps} steps ran as catch-up (CPU starved?)'
             )

@@ -71,16 +71,17 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     return 0
 
 
-def spin_resiliently(node: Node, executor) -> None:
-    """Spin ``executor`` until its context shuts down; one failing take or callback is survived.
+def spin_resiliently(node: Node, executor, until: Callable[[], bool] = lambda: False) -> None:
+    """Spin ``executor`` until shutdown (or ``until()``); a failing callback is survived.
 
     rclpy.spin lets an exception from a callback, or from a take that fails (seen after a
     SIGSTOP stall: ``take_message`` raising RuntimeError), end the process. Here it is
     logged (throttled), counted in ``node.callback_errors`` (the nodes report it in
-    /diagnostics), and spinning goes on; only shutdown or Ctrl-C ends it.
+    /diagnostics), and spinning goes on; only shutdown or Ctrl-C ends it. A failure while
+    the context is being shut down (SIGINT races the wait set: RCLError) just ends the spin.
     """
     node.callback_errors = getattr(node, 'callback_errors', 0)
-    while rclpy.ok(context=executor.context):
+    while rclpy.ok(context=executor.context) and not until():
         try:
             executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
