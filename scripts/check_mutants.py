@@ -1,0 +1,143 @@
+"""Mutation check: apply one deliberate bug at a time, run the test meant to catch it.
+
+Each entry is (name, file, original text, broken text, tests). The file is restored after
+each run, whatever happens. ``CAUGHT`` means the tests failed against the broken code, as
+they must. Run from the repository root with the venv's python:
+
+    .venv/bin/python scripts/check_mutants.py [NAME-SUBSTRING ...]
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+
+
+M = [
+    (
+        'held-out gate off',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        (
+            "    cv_ok = math.isnan(best['cv_rmse_N']) or math.isnan(base_cv) or "
+            "best['cv_rmse_N'] < base_cv"
+        ),
+        '    cv_ok = True',
+        [
+            'test/core/test_diagnosis.py'
+            '::test_held_out_gate_refuses_strong_evidence_that_predicts_left_out_data_worse'
+        ],
+    ),
+    (
+        'bag default QoS reliable',
+        'tissue_sim_ros/core/io/bag_write.py',
+        'DEFAULT_QOS_YAML = qos_yaml(2)',
+        'DEFAULT_QOS_YAML = qos_yaml(1)',
+        ['test/core/test_bags.py'],
+    ),
+    (
+        'replay ignores its tolerance',
+        'tissue_sim_ros/core/io/replay.py',
+        '        bad = np.flatnonzero(diff > self.tolerance_N)',
+        '        bad = np.flatnonzero(diff > 1e-6)',
+        ['test/core/test_golden_bags.py'],
+    ),
+    (
+        'sensor_lag uses tau**2',
+        'tissue_sim_ros/core/identification/effects.py',
+        "f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])",
+        "f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'] ** 2)",
+        ['test/core/test_effect_references.py'],
+    ),
+    (
+        'setup.py installs no config',
+        'setup.py',
+        "(f'share/{PACKAGE}/config', glob('config/*.yaml')),",
+        "(f'share/{PACKAGE}/config', []),",
+        ['test/test_packaging.py'],
+    ),
+    (
+        'setup.py entry point to a missing function',
+        'setup.py',
+        "'delay_node = tissue_sim_ros.nodes.delay_node:main',",
+        "'delay_node = tissue_sim_ros.nodes.delay_node:run',",
+        ['test/test_packaging.py'],
+    ),
+    (
+        'handover decays two rate steps',
+        'tissue_sim_ros/core/teleop/interface.py',
+        'offset_N = 0.0 if abs(offset_N) <= lim else offset_N - math.copysign(lim, offset_N)',
+        (
+            'offset_N = 0.0 if abs(offset_N) <= 2 * lim else offset_N - math.copysign(2 * lim,'
+            ' offset_N)'
+        ),
+        [
+            'test/core/test_predictor.py'
+            '::test_parameter_updates_never_move_the_force_faster_than_the_rate'
+        ],
+    ),
+    (
+        'bag reader hides read problems',
+        'tissue_sim_ros/core/io/bag_read.py',
+        (
+            '                if msg not in self.problems:\n                   '
+            ' self.problems.append(msg)\n            except Exception'
+        ),
+        (
+            '                if False:\n                    self.problems.append(msg)\n           '
+            ' except Exception'
+        ),
+        ['test/core/test_fuzz_readers.py::test_random_bytes_bag'],
+    ),
+    (
+        'delay_node never finds its input type',
+        'tissue_sim_ros/nodes/common/graph.py',
+        '        if name == topic and types:\n            return types[0]',
+        '        if False:\n            return types[0]',
+        [
+            'test/ros/test_readme_ros.py'
+            '::test_readme_workspace_ros2_run_lines_start_the_installed_executables'
+        ],
+    ),
+    (
+        'demo skips the live loop',
+        'tissue_sim_ros/demo/story.py',
+        "    return importlib.util.find_spec('rclpy') is not None",
+        '    return False',
+        ['test/core/test_cli.py::test_demo_runs_end_to_end_and_writes_the_report'],
+    ),
+    (
+        'layering: mechanics imports identification',
+        'tissue_sim_ros/core/mechanics/presets.py',
+        'from tissue_sim_ros.core.mechanics.elements import',
+        (
+            'from tissue_sim_ros.core.identification import effects  # noqa\nfrom'
+            ' tissue_sim_ros.core.mechanics.elements import'
+        ),
+        ['test/core/test_layering.py'],
+    ),
+    (
+        'spin ends on a callback exception',
+        'tissue_sim_ros/nodes/common/params.py',
+        '            node.callback_errors += 1\n',
+        '            raise\n',
+        ['test/ros/test_node_base.py'],
+    ),
+]
+only = sys.argv[1:]
+for name, f, a, b, tests in M:
+    if only and not any(o in name for o in only):
+        continue
+    p = Path(f)
+    s = p.read_text()
+    assert s.count(a) == 1, (name, s.count(a))
+    p.write_text(s.replace(a, b))
+    try:
+        r = subprocess.run(
+            [sys.executable, '-m', 'pytest', '-q', '-x', '-p', 'no:cacheprovider', *tests],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+    finally:
+        p.write_text(s)
+    last = (r.stdout.strip().splitlines() or [''])[-1]
+    print(f'{"CAUGHT " if r.returncode != 0 else "MISSED "} {name:45s} {last}', flush=True)
