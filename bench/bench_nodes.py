@@ -44,9 +44,17 @@ def _spin_until(ex, cond, timeout_s):
     return cond()
 
 
-def bench_force_node(duration_s: float) -> dict:
+#: the loop paths compared side by side: the executor timer (before) and the loop thread
+FORCE_NODE_PATHS = {
+    'timer': ['loop:=timer', 'executor:=single'],
+    'thread': ['loop:=thread', 'executor:=auto'],
+}
+
+
+def bench_force_node(duration_s: float, params=()) -> dict:
+    ros_args = ['--ros-args'] + [a for p in params for a in ('-p', p)] if params else []
     proc = subprocess.Popen(
-        exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node'),
+        exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node') + ros_args,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -104,9 +112,12 @@ def bench_force_node(duration_s: float) -> dict:
     ok = idx < stamps.size
     latency_ms = (recv[idx[ok]] - sends[ok]) / 1e6
     d = diags[-1] if diags else {}
+    steps = np.unique((stamps - stamps[0]) // 1_000_000)
     return {
         'duration_s': wall1 - wall0,
         'received': int(recv.size),
+        'stamps_per_model_s': float(steps.size / ((stamps[-1] - stamps[0]) * 1e-9)),
+        'step_coverage': float(steps.size / (steps[-1] + 1)),
         'rate_hz': float((recv.size - 1) / ((recv[-1] - recv[0]) * 1e-9)),
         'arrival_period_error_us': {
             'p50': float(np.percentile(err_us, 50)),
@@ -224,32 +235,69 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
     }
 
 
+def _print_force(f: dict) -> None:
+    print(
+        f'  rate {f["rate_hz"]:.1f} Hz (node {f["node_rate_hz"]:.1f} Hz), '
+        f'{f["stamps_per_model_s"]:.1f} stamps per model second '
+        f'({f["step_coverage"] * 100:.1f} % of steps); period error at the node p50 '
+        f'{f["node_period_error_us"]["p50"]:.0f} us p99'
+        f' {f["node_period_error_us"]["p99"]:.0f} us (goal p99 <= 100 us); at the subscriber p50'
+        f' {f["arrival_period_error_us"]["p50"]:.0f} us p99'
+        f' {f["arrival_period_error_us"]["p99"]:.0f} us (goal <= 300 us)'
+    )
+    print(
+        f'  late ticks {f["late_ticks"]}, caught-up steps {f["caught_up_steps"]}, resynced'
+        f' {f["resynced_steps"]}; CPU {f["cpu_percent"]:.0f} % (goal <= 15 %); '
+        'pose->wrench latency'
+        f' p50 {f["pose_to_wrench_latency_ms"]["p50"]:.2f} ms p99'
+        f' {f["pose_to_wrench_latency_ms"]["p99"]:.2f} ms (goal p99 <= 1.0 ms)', flush=True
+    )
+
+
+def _medians(runs: list[dict]) -> dict:
+    pick = {
+        'cpu_percent': lambda f: f['cpu_percent'],
+        'node_p99_us': lambda f: f['node_period_error_us']['p99'],
+        'arrival_p99_us': lambda f: f['arrival_period_error_us']['p99'],
+        'latency_p99_ms': lambda f: f['pose_to_wrench_latency_ms']['p99'],
+        'stamps_per_model_s': lambda f: f['stamps_per_model_s'],
+        'rate_hz': lambda f: f['rate_hz'],
+        'resynced_steps': lambda f: f['resynced_steps'],
+    }
+    return {k: float(np.median([get(f) for f in runs])) for k, get in pick.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration-s', type=float, default=60.0)
     ap.add_argument('--json')
+    ap.add_argument('--runs', type=int, default=3, help='runs per loop path (medians reported)')
     ap.add_argument('--only', choices=('force', 'delay'), help='run one of the two benchmarks')
     args = ap.parse_args()
     rclpy.init()
     try:
         res = {'ros_domain_id': os.environ['ROS_DOMAIN_ID']}
         if args.only != 'delay':
-            print('tissue_force_node, cross-process:')
-            f = res['tissue_force_node'] = bench_force_node(args.duration_s)
-            print(
-                f'  rate {f["rate_hz"]:.1f} Hz (node {f["node_rate_hz"]:.1f} Hz); period error at'
-                f' the node p50 {f["node_period_error_us"]["p50"]:.0f} us p99'
-                f' {f["node_period_error_us"]["p99"]:.0f} us (goal p99 <= 100 us); at the'
-                f' subscriber p50 {f["arrival_period_error_us"]["p50"]:.0f} us p99'
-                f' {f["arrival_period_error_us"]["p99"]:.0f} us max'
-                f' {f["arrival_period_error_us"]["max"]:.0f} us'
-            )
-            print(
-                f'  late ticks {f["late_ticks"]}, caught-up steps {f["caught_up_steps"]}, resynced'
-                f' {f["resynced_steps"]}; CPU {f["cpu_percent"]:.0f} %; pose->wrench latency p50'
-                f' {f["pose_to_wrench_latency_ms"]["p50"]:.2f} ms p99'
-                f' {f["pose_to_wrench_latency_ms"]["p99"]:.2f} ms (goal p99 <= 1.5 ms)'
-            )
+            runs = {name: [] for name in FORCE_NODE_PATHS}
+            for k in range(args.runs):
+                for name, params in FORCE_NODE_PATHS.items():
+                    print(f'tissue_force_node, cross-process, {name} loop '
+                          f'(run {k + 1}/{args.runs}):')
+                    f = bench_force_node(args.duration_s, params)
+                    runs[name].append(f)
+                    _print_force(f)
+            res['tissue_force_node'] = runs
+            med = {name: _medians(r) for name, r in runs.items()}
+            res['tissue_force_node_medians'] = med
+            old, new = med['timer'], med['thread']
+            print(f'medians over {args.runs} run(s), timer -> thread loop:')
+            for key, label in (('cpu_percent', 'CPU %'),
+                               ('node_p99_us', 'period error p99 at the node'),
+                               ('arrival_p99_us', 'period error p99 at the subscriber'),
+                               ('latency_p99_ms', 'pose->wrench latency p99 ms'),
+                               ('stamps_per_model_s', 'wrench stamps per second of model time')):
+                ratio = old[key] / new[key] if new[key] else float('nan')
+                print(f'  {label:<42} {old[key]:9.2f} -> {new[key]:9.2f}  (ratio {ratio:.2f})')
         if args.only != 'force':
             print('delay_node, 1 kHz input, 50 ms:')
             d = res['delay_node'] = bench_delay_node(min(args.duration_s, 30.0))

@@ -251,3 +251,35 @@ def test_stall_reaches_the_output_as_a_bounded_ramp_not_a_jump():
     assert r.force_N == pytest.approx(200.0 * 1e-3)  # one message's worth of slew
     target = loop.limit(loop.engine.step(6e-3))
     assert target > 1.0  # the model itself is far ahead
+
+
+def test_a_short_catch_up_reports_every_step_a_long_one_only_the_last():
+    """A short catch-up reports every step with its model time, a long one only the last.
+
+    Up to ``publish_steps`` due steps are each limited and reported; a longer catch-up
+    reports one value and counts the rest as unpublished.
+    """
+    loop = safe_loop()
+    loop.start(0.0)
+    loop.on_pose(0.0, (0.0, 0.0, -3e-3), 0.0)
+    r = loop.tick(0.0031, publish_steps=5)  # 3 steps due
+    assert r.steps == 3 and r.unpublished_steps == 0
+    assert [t for t, _ in r.outputs] == pytest.approx([1e-3, 2e-3, 3e-3])
+    assert r.outputs[-1][1] == r.force_N
+    # each reported value moved by at most one rate-limit step from the one before
+    values = [0.0] + [f for _, f in r.outputs]
+    assert max(abs(b - a) for a, b in zip(values, values[1:])) <= 500.0 * 1e-3 + 1e-12
+    r = loop.tick(0.0131, publish_steps=5)  # 10 steps due: one value
+    assert r.steps == 10 and len(r.outputs) == 1 and r.unpublished_steps == 9
+    assert r.outputs[0][0] == pytest.approx(0.013)
+
+
+def test_publish_steps_one_reports_one_value_per_tick():
+    """The default (replay, teleop bench): one limited value per tick, the rest unpublished."""
+    loop = safe_loop()
+    loop.start(0.0)
+    for k in range(3, 400, 3):  # every tick 3 steps late
+        loop.on_pose(k * 1e-3, (0.0, 0.0, -min(k, 200) * 1e-5), k * 1e-3)
+        r = loop.tick(k * 1e-3)
+        assert r.steps == 3 and r.unpublished_steps == 2
+        assert r.outputs == ((pytest.approx(r.model_time_s), r.force_N),)

@@ -89,7 +89,9 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys):
     assert np.all(dstamp > 0)
     np.testing.assert_allclose(np.round(dstamp / 1e-3), dstamp / 1e-3, atol=1e-3)
     assert (stamps[-1] - stamps[0]) == pytest.approx(recv[-1] - recv[0], rel=0.03, abs=0.02)
-    assert len(got) > 0.5 * 5000  # functional floor; the measured rate is reported above
+    # every model step reaches the wire: the received stamps cover >= 95 % of the steps
+    steps = np.unique(np.round((stamps - stamps[0]) / 1e-3).astype(int))
+    assert steps.size >= 0.95 * (steps[-1] + 1), f'{steps.size} of {steps[-1] + 1} steps received'
     assert force[-1] > 0.1  # pressing 3 mm for 5 s gives a real (relaxing) force
 
 

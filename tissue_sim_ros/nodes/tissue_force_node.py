@@ -34,6 +34,7 @@ from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
+from tissue_sim_ros.nodes.common.realtime import LoopRunner
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
 
 
@@ -41,6 +42,14 @@ NODE_NAME = 'tissue_force_node'
 # catch-up steps in one diagnostics period below which 'loop late' is not reported
 LATE_STEPS_FLOOR = 25
 LIVE_GEOMETRY = ('surface_point_m', 'surface_normal')
+
+
+def _cpu_list(text: str) -> list[int]:
+    try:
+        return [int(c) for c in str(text).replace(' ', '').split(',') if c]
+    except ValueError:
+        raise ConfigurationError(
+            f"cpu_affinity = {text!r}; expected core numbers like '0,1'") from None
 
 
 def _qos(reliability: str) -> QoSProfile:
@@ -127,6 +136,17 @@ _PARAMETERS = {
     'expected_frame_id': ('', "reject poses in another frame ('' = accept any)", True, None, None),
     'diagnostics_rate_hz': (1.0, 'diagnostics publish rate (Hz)', True, 0.01, 100.0),
     'qos_reliability': ('best_effort', 'best_effort (sensor data) | reliable', True, None, None),
+    'loop': ('thread', 'thread (own thread, absolute deadlines) | timer (executor timer)', True,
+             None, None),
+    'executor': ('auto', 'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', True,
+                 None, None),
+    'realtime_priority': (0, 'SCHED_FIFO priority of the loop thread (0: off)', True, 0, 99),
+    'cpu_affinity': ('', "cores of the loop thread, e.g. '1' or '0,1' ('' = any)", True, None,
+                     None),
+    'loop_spin_s': (0.0, 'the loop thread spins this long before each deadline (s)', True, 0.0,
+                    1e-3),
+    'publish_catchup_steps': (5, 'a late tick publishes every due step up to this many', True, 1,
+                              1000),
 }
 
 
@@ -201,7 +221,20 @@ class TissueForceNode(Node):
         self.create_subscription(TwistStamped, '/tool/twist', self._on_twist, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._timer = self.create_timer(step_s, self._on_tick)
+        self._publish_steps = int(values['publish_catchup_steps'])
+        self._unpublished_steps = 0
+        self._runner = None
+        if values['loop'] not in ('thread', 'timer'):
+            raise ConfigurationError(f"loop = {values['loop']!r}; expected 'thread' or 'timer'")
+        if values['loop'] == 'thread' and not self.get_parameter('use_sim_time').value:
+            # wall clock: the loop runs on its own thread at absolute deadlines
+            self._runner = LoopRunner(
+                step_s, self._on_tick, 'tissue_force_node-loop', spin_s=values['loop_spin_s'],
+                realtime_priority=values['realtime_priority'],
+                cpu_affinity=_cpu_list(values['cpu_affinity']), on_error=self._on_loop_error,
+                warn=self.get_logger().warning)
+        else:  # sim time follows /clock through the executor, as the golden bags need
+            self._timer = self.create_timer(step_s, self._on_tick)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
         self.create_timer(0.05, self._check_point_subscribers)
         self.get_logger().info(
@@ -209,6 +242,18 @@ class TissueForceNode(Node):
             f' {values["rate_hz"]:g} Hz; '
             f'/tool/pose -> /tissue/wrench, max {values["max_force_n"]:g} N'
         )
+        if self._runner is not None:
+            self._runner.start()
+
+    def _on_loop_error(self, exc: BaseException) -> None:
+        self.callback_errors = getattr(self, 'callback_errors', 0) + 1
+        self.get_logger().error(f'loop tick failed ({type(exc).__name__}: {exc}); the loop runs '
+                                'on', throttle_duration_sec=1.0)
+
+    def destroy_node(self) -> None:
+        if self._runner is not None:
+            self._runner.stop()
+        super().destroy_node()
 
     # ----------------------------------------------------------------- time
     def _rel_s(self, ns: int) -> float:
@@ -294,12 +339,14 @@ class TissueForceNode(Node):
             ):
                 if self._start_ns is not None:
                     self.get_logger().warning('clock jumped backwards: re-anchoring model time')
-                self._start_ns = now_ns
+                # on the loop thread, anchor model time on the deadline, not on this tick's
+                # wake-up: later ticks, late by 0..1 step, then each find exactly one step due
+                self._start_ns = now_ns - (self._runner.lateness_ns if self._runner else 0)
                 self._loop.start(0.0)
             self._last_now_ns = now_ns
             if self._pending:
                 self._apply_pending()
-            r = self._loop.tick(self._rel_s(now_ns))
+            r = self._loop.tick(self._rel_s(now_ns), self._publish_steps)
             if r.resynced_steps:
                 self.get_logger().warning(
                     'loop stalled for'
@@ -310,28 +357,32 @@ class TissueForceNode(Node):
                 )
             if r.steps == 0:
                 return  # an early tick: no new model time, nothing new to publish
+            self._unpublished_steps += r.unpublished_steps
             n = self._loop.surface.normal
-            w = self._wrench
-            ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), w.header.stamp)
-            w.header.frame_id = self._frame_id or self._pose_frame
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (
-                r.force_N * n[0],
-                r.force_N * n[1],
-                r.force_N * n[2],
-            )
+            frame = self._frame_id or self._pose_frame
+            outputs = r.outputs
             point_wanted = self._point_subscribed
             if point_wanted:
                 # the tool position the last step used: surface point moved by -depth along the
                 # normal
                 depth = self._loop.depth_at(r.model_time_s)
                 q, sp = self._point, self._loop.surface.point_m
-                q.header.stamp, q.header.frame_id = w.header.stamp, w.header.frame_id
+                ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), q.header.stamp)
+                q.header.frame_id = frame
                 q.point.x, q.point.y, q.point.z = (
                     sp[0] - depth * n[0],
                     sp[1] - depth * n[1],
                     sp[2] - depth * n[2],
                 )
-        self._pub.publish(w)
+            start_ns = self._start_ns
+        # publish outside the lock: callbacks may store inputs meanwhile
+        w = self._wrench
+        w.header.frame_id = frame
+        for model_time_s, force_N in outputs:
+            ns_to_stamp(start_ns + round(model_time_s * 1e9), w.header.stamp)
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (
+                force_N * n[0], force_N * n[1], force_N * n[2])
+            self._pub.publish(w)
         if point_wanted:
             self._point_pub.publish(q)
         self._tick_wall_ns.append(time.perf_counter_ns())
@@ -384,6 +435,7 @@ class TissueForceNode(Node):
             'resynced_steps': self._loop.resynced_steps,
             'rejected_inputs': self._rejected_inputs,
             'callback_errors': getattr(self, 'callback_errors', 0),
+            'unpublished_steps': self._unpublished_steps,
             'output_gain': self._loop.gain,
         }
         for reason, n in self._loop.rejected.items():

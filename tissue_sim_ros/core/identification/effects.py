@@ -121,7 +121,7 @@ def _extra_branch(e: Element) -> Element:
     return Parallel(*_children(e), br)
 
 
-def _residual(e: Element) -> Element:
+def _residual_stress(e: Element) -> Element:
     nonlinear = any(not s.is_linear for s in _springs(e))
     return Parallel(Spring('k0', 'kappa0' if nonlinear else None), *_children(e))
 
@@ -139,7 +139,7 @@ def _rate(e: Element) -> Element:
 STRUCTURAL: dict[str, Callable[[Element], Element]] = {
     'progressive_stiffness': _progressive,
     'extra_relaxation': _extra_branch,
-    'residual_stress': _residual,
+    'residual_stress': _residual_stress,
     'lateral_tension': _lateral,
     'rate_dependent_damping': _rate,
 }

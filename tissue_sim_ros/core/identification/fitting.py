@@ -10,6 +10,7 @@ wins. Results are data (:class:`FitResult`), not fitters.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 import logging
 import math
@@ -445,23 +446,25 @@ def _bootstrap(
     covariance cannot be trusted); spreads of log-parameters beyond 1 decade are flagged.
     """
     rng = np.random.default_rng(seed + 1)
+    # every resampled data set drawn first, in order, so the result does not depend on how
+    # the refits are scheduled; the refits run on 2 threads (the kernels release the GIL)
+    fakes = [
+        [e.with_force(pred + rng.choice(res, res.size, replace=True))
+         for e, pred, res in zip(experiments, result.predictions, result.residuals)]
+        for _ in range(n)
+    ]
+
+    def refit(fake):
+        return fit(spec, fake, starts=1, init=result.params.values(), max_step_s=max_step_s,
+                   uncertainty=False, max_nfev=8 * (len(result.params) + 1))
+
     draws = {p.name: [] for p in result.params}
-    for b in range(n):
-        fake = [e.with_force(pred + rng.choice(res, res.size, replace=True))
-                for e, pred, res in zip(experiments, result.predictions, result.residuals)]
-        f = fit(
-            spec,
-            fake,
-            starts=1,
-            init=result.params.values(),
-            max_step_s=max_step_s,
-            uncertainty=False,
-            max_nfev=8 * (len(result.params) + 1),
-        )
-        for p in f.params:
-            draws[p.name].append(p.value)
-        if progress and (b + 1) % 5 == 0:
-            progress(f'bootstrap {b + 1}/{n}')
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for b, f in enumerate(pool.map(refit, fakes)):
+            for p in f.params:
+                draws[p.name].append(p.value)
+            if progress and (b + 1) % 5 == 0:
+                progress(f'bootstrap {b + 1}/{n}')
     result.std_error = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
     result.flags.append(f'standard errors from a {n}-draw residual bootstrap')
     for k, v in draws.items():

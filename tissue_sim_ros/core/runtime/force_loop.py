@@ -108,12 +108,19 @@ class TickResult:
         Model steps run in this tick (0: early tick, >1: caught up).
     resynced_steps : int
         Steps skipped because the loop stalled longer than ``max_catchup_steps``.
+    outputs : tuple of (float, float)
+        ``(model_time_s, force_N)`` of every step to publish, in order: each due step when
+        the tick ran at most ``publish_steps`` of them, else only the last.
+    unpublished_steps : int
+        Steps run in this tick that are not in ``outputs`` (a long catch-up).
     """
 
     force_N: float
     model_time_s: float
     steps: int
     resynced_steps: int
+    outputs: tuple = ()
+    unpublished_steps: int = 0
 
 
 class ForceLoop:
@@ -248,8 +255,19 @@ class ForceLoop:
     def model_time_s(self) -> float:
         return (self._t0 or 0.0) + self.steps * self.step_s
 
-    def tick(self, now_s: float) -> TickResult:
-        """Run every model step due at clock time now_s; return the limited force."""
+    def tick(self, now_s: float, publish_steps: int = 1) -> TickResult:
+        """Run every model step due at clock time now_s; return the limited force.
+
+        Parameters
+        ----------
+        now_s : float
+            Clock time (s).
+        publish_steps : int
+            A tick that runs at most this many steps limits (fade, slew) and reports every
+            step's force, so each can be published with its own stamp; a longer catch-up
+            reports only the last, limited once: after a stall the device sees one bounded
+            change, never a burst of stale values.
+        """
         if self._t0 is None:
             self.start(now_s)
         self.ticks += 1
@@ -266,15 +284,25 @@ class ForceLoop:
             self.late_ticks += 1
             self.caught_up_steps += due - 1
         f = self.force_N
-        for _ in range(max(due, 0)):
+        each = 0 < due <= publish_steps
+        outputs = []
+        for k in range(max(due, 0)):
             self.steps += 1
             f = self.engine.step(self.depth_at(self.model_time_s))
+            if each and k < due - 1:
+                # fade and slew advance by one step per published value
+                self._update_gain(self.model_time_s, self.step_s)
+                self.force_N = self._slew(self.gain * self.limit(f), self.step_s)
+                outputs.append((self.model_time_s, self.force_N))
         if due > 0:
-            # fade and slew advance by one step per published value, however many steps ran: after
-            # a stall the device sees the same bounded change per message, never a jump
+            # the last step (or the only value of a long catch-up): after a stall the device
+            # sees the same bounded change per message, never a jump
             self._update_gain(now_s, self.step_s)
             self.force_N = self._slew(self.gain * self.limit(f), self.step_s)
-        return TickResult(self.force_N, self.model_time_s, max(due, 0), skipped)
+            outputs.append((self.model_time_s, self.force_N))
+        steps = max(due, 0)
+        return TickResult(self.force_N, self.model_time_s, steps, skipped, tuple(outputs),
+                          steps - len(outputs))
 
     def lag_s(self, now_s: float) -> float:
         """Return how far model time trails the clock (s).

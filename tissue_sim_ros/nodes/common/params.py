@@ -51,14 +51,18 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     error and exit 2; anything else is a bug and shows its traceback), spin until Ctrl-C or
     shutdown, clean up.
     """
+    from tissue_sim_ros.nodes.common.realtime import make_executor
+
     rclpy.init(args=args)
     try:
         node = make()
+        # nodes with an 'executor' parameter choose; the others keep the SingleThreadedExecutor
+        kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'single'
+        executor = make_executor(kind)
     except TissueSimError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     try:
         spin_resiliently(node, executor)
