@@ -82,7 +82,6 @@ class LatencyConfig:
 
     delay_s: float = 0.0
     jitter_s: float = 0.0
-    jitter_distribution: str = 'uniform'
     jitter_correlation: float = 0.0
     loss_probability: float = 0.0
     loss_correlation: float = 0.0
@@ -91,6 +90,7 @@ class LatencyConfig:
     ge_loss_good: float = 0.0
     ge_loss_bad: float = 1.0
     duplicate_probability: float = 0.0
+    jitter_distribution: str = 'uniform'
     preserve_order: bool = True
     trace_times_s: tuple = field(default=())
     trace_delays_s: tuple = field(default=())
