@@ -37,6 +37,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 
 from tissue_sim_ros.core.mechanics import trajectories as P  # noqa: E402
+from tissue_sim_ros.demo.live_loop import link_ros_args  # noqa: E402
 
 
 SUBSCRIBER = textwrap.dedent("""
@@ -76,43 +77,13 @@ def start_processes(preset: str) -> dict[str, subprocess.Popen]:
             text=True,
         ),
         'forward_link': subprocess.Popen(
-            link
-            + [
-                '--ros-args',
-                '-r',
-                '__node:=forward_link',
-                '-p',
-                'input_topic:=/master/pose',
-                '-p',
-                'output_topic:=/tool/pose',
-                '-p',
-                'message_type:=geometry_msgs/msg/PoseStamped',
-                '-p',
-                f'preset:={preset}',
-                '-p',
-                'seed:=1',
-            ],
+            link + link_ros_args('forward', preset),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
         ),
         'return_link': subprocess.Popen(
-            link
-            + [
-                '--ros-args',
-                '-r',
-                '__node:=return_link',
-                '-p',
-                'input_topic:=/tissue/wrench',
-                '-p',
-                'output_topic:=/master/wrench',
-                '-p',
-                'message_type:=geometry_msgs/msg/WrenchStamped',
-                '-p',
-                f'preset:={preset}',
-                '-p',
-                'seed:=2',
-            ],
+            link + link_ros_args('return', preset),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,

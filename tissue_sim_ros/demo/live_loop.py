@@ -47,6 +47,24 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.communicate()
 
 
+#: The demo's two links: name, input, output, message type, seed.
+LINKS = {
+    'forward': ('forward_link', '/master/pose', '/tool/pose', 'geometry_msgs/msg/PoseStamped',
+                1),
+    'return': ('return_link', '/tissue/wrench', '/master/wrench',
+               'geometry_msgs/msg/WrenchStamped', 2),
+}
+
+
+def link_ros_args(direction: str, preset: str) -> list[str]:
+    """Return the ROS arguments of the demo's ``forward`` or ``return`` delay_node link."""
+    name, inp, out, msg_type, seed = LINKS[direction]
+    params = {'input_topic': inp, 'output_topic': out, 'message_type': msg_type,
+              'preset': preset, 'seed': seed}
+    return ['--ros-args', '-r', f'__node:={name}'] + [
+        a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+
+
 def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     """Run the loop, record ``bag_dir``; return timing and link statistics."""
     from geometry_msgs.msg import PoseStamped
@@ -61,39 +79,11 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
         _start(_exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')),
         _start(
             _exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
-            + [
-                '--ros-args',
-                '-r',
-                '__node:=forward_link',
-                '-p',
-                'input_topic:=/master/pose',
-                '-p',
-                'output_topic:=/tool/pose',
-                '-p',
-                'message_type:=geometry_msgs/msg/PoseStamped',
-                '-p',
-                f'preset:={preset}',
-                '-p',
-                'seed:=1',
-            ]
+            + link_ros_args('forward', preset)
         ),
         _start(
             _exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
-            + [
-                '--ros-args',
-                '-r',
-                '__node:=return_link',
-                '-p',
-                'input_topic:=/tissue/wrench',
-                '-p',
-                'output_topic:=/master/wrench',
-                '-p',
-                'message_type:=geometry_msgs/msg/WrenchStamped',
-                '-p',
-                f'preset:={preset}',
-                '-p',
-                'seed:=2',
-            ]
+            + link_ros_args('return', preset)
         ),
     ]
     ctx = Context()
