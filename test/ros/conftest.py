@@ -10,18 +10,26 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy', reason='ROS 2 tests need rclpy (the ros extra, Python 3.11)')
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 
 @pytest.fixture
-def ros():
-    """Return a fresh rclpy Context with an executor; nodes added with ``ros.add(node)``."""
+def ros(request):
+    """Return a fresh rclpy Context with an executor; nodes added with ``ros.add(node)``.
+
+    The executor is a SingleThreadedExecutor, or the kind an indirect parameter names
+    (``single``, ``events``): node tests run on both.
+    """
+    from tissue_sim_ros.nodes.common.realtime import events_executor_class, make_executor
+
+    kind = getattr(request, 'param', 'single')
+    if kind == 'events' and events_executor_class() is None:
+        pytest.skip('this rclpy has no EventsExecutor')
 
     class Ros:
         def __init__(self):
             self.context = Context()
             rclpy.init(context=self.context)
-            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor = make_executor(kind, context=self.context)
             self.nodes = []
 
         def add(self, node):

@@ -41,8 +41,10 @@ def stop(proc, timeout=10):
     return proc.returncode, out
 
 
-def test_force_node_1khz_for_5s_cross_process(ros, capsys):
-    proc = start(exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node'))
+@pytest.mark.parametrize('executor', ['auto', 'single'])
+def test_force_node_1khz_for_5s_cross_process(ros, capsys, executor):
+    proc = start(exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
+                 + ['--ros-args', '-p', f'executor:={executor}'])
     try:
         probe = ros.node('rate_probe')
         got = []
@@ -80,7 +82,8 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys):
     gaps = np.diff(recv) * 1e3
     with capsys.disabled():
         print(
-            f'\n[tissue_force_node cross-process, 5 s] received {len(got)} wrenches, rate'
+            f'\n[tissue_force_node cross-process, 5 s, executor {executor}] received {len(got)}'
+            ' wrenches, rate'
             f' {rate:.1f} Hz, arrival gap p50 {np.percentile(gaps, 50):.3f} ms p99'
             f' {np.percentile(gaps, 99):.3f} ms max {gaps.max():.3f} ms'
         )

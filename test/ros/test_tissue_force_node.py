@@ -15,6 +15,9 @@ from std_srvs.srv import Trigger
 from tissue_sim_ros.core import parameter_set_named, preset, simulate
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
 
+# every test here runs on both executors the node supports
+pytestmark = pytest.mark.parametrize('ros', ['single', 'events'], indirect=True)
+
 
 NS = 1_000_000_000
 
