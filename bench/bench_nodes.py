@@ -141,7 +141,7 @@ def bench_force_node(duration_s: float, params=()) -> dict:
     }
 
 
-def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
+def bench_delay_node(duration_s: float, delay_s: float = 0.05, executor: str = 'auto') -> dict:
     proc = subprocess.Popen(
         exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
         + [
@@ -154,6 +154,8 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05) -> dict:
             'message_type:=geometry_msgs/msg/PoseStamped',
             '-p',
             f'delay_s:={delay_s}',
+            '-p',
+            f'executor:={executor}',
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -299,15 +301,27 @@ def main() -> None:
                 ratio = old[key] / new[key] if new[key] else float('nan')
                 print(f'  {label:<42} {old[key]:9.2f} -> {new[key]:9.2f}  (ratio {ratio:.2f})')
         if args.only != 'force':
-            print('delay_node, 1 kHz input, 50 ms:')
-            d = res['delay_node'] = bench_delay_node(min(args.duration_s, 30.0))
-            print(
-                f'  received {d["received"]}/{d["sent"]}; at the node |applied - requested| p50'
-                f' {d["node_release_lateness_us"]["p50"]:.0f} us p99'
-                f' {d["node_release_lateness_us"]["p99"]:.0f} us (goal p99 <= 300 us); end to end'
-                f' p50 {d["abs_error_ms"]["p50"]:.3f} ms p99 {d["abs_error_ms"]["p99"]:.3f} ms max'
-                f' {d["abs_error_ms"]["max"]:.3f} ms; CPU {d["cpu_percent"]:.0f} %'
-            )
+            res['delay_node'] = {}
+            for k in range(args.runs):
+                for executor in ('single', 'auto'):
+                    print(f'delay_node, 1 kHz input, 50 ms, executor {executor} '
+                          f'(run {k + 1}/{args.runs}):')
+                    d = bench_delay_node(min(args.duration_s, 30.0), executor=executor)
+                    res['delay_node'].setdefault(executor, []).append(d)
+                    print(
+                        f'  received {d["received"]}/{d["sent"]}; at the node |applied -'
+                        f' requested| p50 {d["node_release_lateness_us"]["p50"]:.0f} us p99'
+                        f' {d["node_release_lateness_us"]["p99"]:.0f} us (goal p99 <= 300 us); end'
+                        f' to end p50 {d["abs_error_ms"]["p50"]:.3f} ms p99'
+                        f' {d["abs_error_ms"]["p99"]:.3f} ms max'
+                        f' {d["abs_error_ms"]["max"]:.3f} ms;'
+                        f' CPU {d["cpu_percent"]:.0f} %', flush=True
+                    )
+            for executor, runs in res['delay_node'].items():
+                cpu = np.median([d['cpu_percent'] for d in runs])
+                p99 = np.median([d['node_release_lateness_us']['p99'] for d in runs])
+                print(f'delay_node medians, executor {executor}: CPU {cpu:.0f} %, '
+                      f'release error p99 {p99:.0f} us')
     finally:
         rclpy.try_shutdown()
     if args.json:

@@ -150,6 +150,8 @@ class DelayNode(Node):
             'auto (copy the input publisher) | reliable | best_effort',
             read_only=True,
         )
+        declare(self, 'executor', 'auto',
+                'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', read_only=True)
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
         self._lock = threading.Condition()
