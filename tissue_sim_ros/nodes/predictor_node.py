@@ -51,6 +51,8 @@ class PredictorNode(Node):
         self._mode = declare(
             self, 'mode', 'predictor', 'predictor (model-mediated) | direct', read_only=True
         )
+        declare(self, 'executor', 'auto',
+                'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', read_only=True)
         if self._mode not in MODES:
             raise ConfigurationError(
                 f'parameter mode = {self._mode!r}; expected one of {", ".join(MODES)}'
