@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -246,6 +247,8 @@ class TissueForceNode(Node):
             self._runner.start()
 
     def _on_loop_error(self, exc: BaseException) -> None:
+        if not rclpy.ok(context=self.context):
+            return  # shutting down (Ctrl-C shuts the context before the loop stops): not a failure
         self.callback_errors = getattr(self, 'callback_errors', 0) + 1
         self.get_logger().error(f'loop tick failed ({type(exc).__name__}: {exc}); the loop runs '
                                 'on', throttle_duration_sec=1.0)
