@@ -5,7 +5,7 @@ import time
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from tissue_sim_ros.nodes.common.params import spin_resiliently
 
@@ -24,7 +24,14 @@ def test_a_raising_callback_is_counted_and_the_node_runs_on():
     node.create_timer(0.005, tick)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    spinner = threading.Thread(target=spin_resiliently, args=(node, executor), daemon=True)
+
+    def spin():
+        try:
+            spin_resiliently(node, executor)
+        except ExternalShutdownException:  # the shutdown below may land inside spin_once
+            pass
+
+    spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
     try:
         deadline = time.monotonic() + 10.0
