@@ -11,8 +11,3 @@ def stamp_to_ns(stamp) -> int:
 def ns_to_stamp(ns: int, stamp) -> None:
     """Write int nanoseconds into a builtin_interfaces/Time in place."""
     stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
-
-
-def header_ns(header) -> int:
-    """Return a message header's stamp in int nanoseconds."""
-    return stamp_to_ns(header.stamp)
