@@ -141,7 +141,14 @@ def bench_force_node(duration_s: float, params=()) -> dict:
     }
 
 
-def bench_delay_node(duration_s: float, delay_s: float = 0.05, executor: str = 'auto') -> dict:
+#: delay_node's release paths: the executor timer polling every 0.5 ms, and the release thread
+DELAY_NODE_PATHS = {
+    'timer': ['loop:=timer', 'executor:=single'],
+    'thread': ['loop:=thread', 'executor:=auto'],
+}
+
+
+def bench_delay_node(duration_s: float, delay_s: float = 0.05, params=()) -> dict:
     proc = subprocess.Popen(
         exe('delay_node', 'tissue_sim_ros.nodes.delay_node')
         + [
@@ -154,9 +161,8 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05, executor: str = '
             'message_type:=geometry_msgs/msg/PoseStamped',
             '-p',
             f'delay_s:={delay_s}',
-            '-p',
-            f'executor:={executor}',
-        ],
+        ]
+        + [a for p in params for a in ('-p', p)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -303,11 +309,11 @@ def main() -> None:
         if args.only != 'force':
             res['delay_node'] = {}
             for k in range(args.runs):
-                for executor in ('single', 'auto'):
-                    print(f'delay_node, 1 kHz input, 50 ms, executor {executor} '
+                for name, params in DELAY_NODE_PATHS.items():
+                    print(f'delay_node, 1 kHz input, 50 ms, {name} release path '
                           f'(run {k + 1}/{args.runs}):')
-                    d = bench_delay_node(min(args.duration_s, 30.0), executor=executor)
-                    res['delay_node'].setdefault(executor, []).append(d)
+                    d = bench_delay_node(min(args.duration_s, 30.0), params=params)
+                    res['delay_node'].setdefault(name, []).append(d)
                     print(
                         f'  received {d["received"]}/{d["sent"]}; at the node |applied -'
                         f' requested| p50 {d["node_release_lateness_us"]["p50"]:.0f} us p99'
@@ -317,11 +323,20 @@ def main() -> None:
                         f' {d["abs_error_ms"]["max"]:.3f} ms;'
                         f' CPU {d["cpu_percent"]:.0f} %', flush=True
                     )
-            for executor, runs in res['delay_node'].items():
-                cpu = np.median([d['cpu_percent'] for d in runs])
-                p99 = np.median([d['node_release_lateness_us']['p99'] for d in runs])
-                print(f'delay_node medians, executor {executor}: CPU {cpu:.0f} %, '
-                      f'release error p99 {p99:.0f} us')
+            med = {}
+            for name, runs in res['delay_node'].items():
+                med[name] = {
+                    'cpu_percent': float(np.median([d['cpu_percent'] for d in runs])),
+                    'release_p99_us': float(
+                        np.median([d['node_release_lateness_us']['p99'] for d in runs])),
+                }
+                print(f'delay_node medians, {name} path: CPU {med[name]["cpu_percent"]:.0f} %, '
+                      f'release error p99 {med[name]["release_p99_us"]:.0f} us')
+            res['delay_node_medians'] = med
+            old, new = med['timer'], med['thread']
+            print('  ratios timer / thread: CPU '
+                  f'{old["cpu_percent"] / new["cpu_percent"]:.2f}, release error p99 '
+                  f'{old["release_p99_us"] / new["release_p99_us"]:.2f}')
     finally:
         rclpy.try_shutdown()
     if args.json:

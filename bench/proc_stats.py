@@ -33,3 +33,24 @@ def rss_mb(pid: int) -> float:
             if line.startswith('VmRSS:'):
                 return int(line.split()[1]) / 1024.0
     return float('nan')
+
+
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU time (s) per thread name of the process (threads of one name summed).
+
+    Python threads carry the names the nodes give them only on the Python side; the OS name
+    (``comm``) of a Python thread is the interpreter's, so the loop threads show as
+    ``python``/the script name and DDS threads under their own names (e.g. ``dds.*``,
+    ``FastDDS``-prefixed ones).
+    """
+    out: dict[str, float] = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/stat', encoding='ascii') as fh:
+                text = fh.read()
+        except OSError:
+            continue  # the thread ended
+        name = text[text.index('(') + 1:text.rindex(')')]
+        fields = text.rsplit(')', 1)[1].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return out

@@ -5,7 +5,11 @@ jitter, loss, duplication, order) come from tissue_sim_ros.core.runtime.latency;
 receives bytes, asks the core what to do and publishes the bytes at the release time.
 
 Per-message record on ``~/events`` (std_msgs/Float64MultiArray, labels in its layout):
-``[seq, arrival_s, delay_s (NaN if dropped), dropped, duplicated, overflow]``.
+``[seq, arrival_s, delay_s (NaN if dropped), dropped, duplicated, overflow]``, published
+only while someone subscribes (checked at 20 Hz). On the wall clock the releases run on a
+:class:`~tissue_sim_ros.nodes.common.realtime.DeadlineRunner` thread that sleeps until each
+release time (``loop:=timer``: an executor timer polls every 0.5 ms instead, as with sim
+time).
 """
 
 from __future__ import annotations
@@ -37,13 +41,14 @@ from tissue_sim_ros.core.runtime.release_queue import ReleaseQueue
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK
 from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class, topic_type
-from tissue_sim_ros.nodes.common.params import declare, run_node
+from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
+from tissue_sim_ros.nodes.common.realtime import DeadlineRunner, LOOP_PARAMETERS, runner_options
 
 
 NODE_NAME = 'delay_node'
 EVENT_FIELDS = ('seq', 'arrival_s', 'delay_s', 'dropped', 'duplicated', 'overflow')
 LINK_PRESETS = ('lan', 'intercontinental', 'space')
-RELEASE_SPIN_S = 1e-3  # before a release, stop waiting on the condition and sleep in 50 us slices
+RELEASE_POLL_S = 5e-4  # the executor timer's poll period (sim time, loop:=timer)
 
 _FLOAT_PARAMS = {  # name: (default, description, lo, hi)
     'delay_s': (0.0, 'constant one-way delay (s)', 0.0, 3600.0),
@@ -57,6 +62,11 @@ _FLOAT_PARAMS = {  # name: (default, description, lo, hi)
     'ge_loss_bad': (1.0, 'Gilbert-Elliott: loss probability in the bad state', 0.0, 1.0),
     'duplicate_probability': (0.0, 'probability that a message is delivered twice', 0.0, 1.0),
 }
+
+
+# a release is one publish: spinning its last 100 us costs ~2 % of a core and halves the
+# median release error (74 -> 5 us) on this project's 2-core VM
+_LOOP_PARAMETERS = dict(LOOP_PARAMETERS, loop_spin_s=(1e-4,) + LOOP_PARAMETERS['loop_spin_s'][1:])
 
 
 def preset_values(name: str) -> dict:
@@ -150,11 +160,17 @@ class DelayNode(Node):
             'auto (copy the input publisher) | reliable | best_effort',
             read_only=True,
         )
-        declare(self, 'executor', 'auto',
-                'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', read_only=True)
+        self._runner_options = runner_options(declare_all(self, _LOOP_PARAMETERS),
+                                              self.get_logger().warning)
+        self._runner = None
+        self._loop = declare(self, 'loop', 'thread', 'thread (release thread at the release '
+                             f'times) | timer (executor timer every {RELEASE_POLL_S * 1e3:g} ms)',
+                             read_only=True)
+        if self._loop not in ('thread', 'timer'):
+            raise ConfigurationError(f"loop = {self._loop!r}; expected 'thread' or 'timer'")
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
-        self._lock = threading.Condition()
+        self._lock = threading.Lock()
         self._queue: ReleaseQueue[bytes] = ReleaseQueue()
         self._lateness_s: collections.deque = collections.deque(maxlen=20000)
         self.overflow = 0
@@ -171,6 +187,10 @@ class DelayNode(Node):
         ]
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
+        # the per-message record is a second publish per message: only while someone
+        # subscribes, checked at 20 Hz
+        self._events_subscribed = False
+        self.create_timer(0.05, self._check_event_subscribers)
         self._sim_clock = (not self._use_wall) and self.get_parameter('use_sim_time').value
         if self._type_name:
             self._connect(self._type_name)
@@ -200,15 +220,14 @@ class DelayNode(Node):
         sub_qos, pub_qos = self._qos_pair()
         self._pub = self.create_publisher(msg_type, self._out, pub_qos)
         self.create_subscription(msg_type, self._in, self._on_message, sub_qos, raw=True)
-        if self._sim_clock:
-            self.create_timer(0.0005, self._release_due)
+        if self._sim_clock or self._loop == 'timer':
+            # sim time follows /clock through the executor; 'timer' is the executor path
+            self.create_timer(RELEASE_POLL_S, self._release_due)
         else:
-            # the release thread shares the GIL with the executor: hand it over every 100 us
-            # (default 5 ms) so a due release is not held behind a message callback
-            sys.setswitchinterval(min(sys.getswitchinterval(), 1e-4))
-            threading.Thread(
-                target=self._release_loop, name='delay_node-release', daemon=True
-            ).start()
+            self._runner = DeadlineRunner(
+                self._next_release_ns, self._release_due, 'delay-release',
+                on_error=self._on_release_error, **self._runner_options)
+            self._runner.start()
         self.get_logger().info(f'relaying {type_name} {self._in} -> {self._out}')
 
     def _qos_pair(self) -> tuple[QoSProfile, QoSProfile]:
@@ -241,6 +260,7 @@ class DelayNode(Node):
     # ----------------------------------------------------------- messages
     def _on_message(self, data: bytes) -> None:
         arrival = self._now_s()
+        earlier = False
         with self._lock:
             d = self._process.on_message(arrival)
             overflow = False
@@ -249,9 +269,14 @@ class DelayNode(Node):
                     overflow = True
                     self.overflow += 1
                 else:
+                    head = self._queue.next_release_s()
                     for r in d.release_s:
                         self._queue.push(r, data)
-                    self._lock.notify()
+                    earlier = head is None or min(d.release_s) < head
+        if earlier and self._runner is not None:
+            self._runner.wake()  # the release thread sleeps towards a later release
+        if not self._events_subscribed:
+            return
         ev = self._event_msg
         ev.data = [
             float(d.seq),
@@ -278,33 +303,20 @@ class DelayNode(Node):
             self._pub.publish(data)
             self.published += 1
 
-    def _release_loop(self) -> None:
-        """Wall/system clock: sleep until the next release, publish, repeat.
+    def _next_release_ns(self) -> int | None:
+        """Monotonic time (ns) of the next release, for the release thread."""
+        with self._lock:
+            head = self._queue.next_release_s()
+        if head is None:
+            return None
+        return time.monotonic_ns() + round((head - self._now_s()) * 1e9)
 
-        Condition.wait wakes up late by 0.1-1 ms under load, so it is used only until
-        RELEASE_SPIN_S before the release; the rest is short sleeps.
-        """
-        while rclpy.ok(context=self.context) and not self._closing:
-            with self._lock:
-                if not self._queue:
-                    self._lock.wait(timeout=0.1)
-                    continue
-                wait = self._queue.next_release_s() - self._now_s()
-                if wait > RELEASE_SPIN_S:
-                    self._lock.wait(timeout=min(wait - RELEASE_SPIN_S, 0.1))
-                    continue
-            while wait > 0.0:
-                time.sleep(min(wait, 5e-5))
-                head = self._queue.next_release_s()
-                wait = head - self._now_s() if head is not None else 0.0
-            with self._lock:
-                due = self._pop_due(self._now_s())
-            for data in due:
-                try:
-                    self._pub.publish(data)
-                except Exception:  # noqa: BLE001 - context shut down under us
-                    return
-                self.published += 1
+    def _on_release_error(self, exc: BaseException) -> None:
+        if not rclpy.ok(context=self.context) or self._closing:
+            return  # the context shut down under a publish: not a failure
+        self.callback_errors = getattr(self, 'callback_errors', 0) + 1
+        self.get_logger().error(f'release failed ({type(exc).__name__}: {exc}); the link runs '
+                                'on', throttle_duration_sec=1.0)
 
     def in_flight(self) -> int:
         with self._lock:
@@ -366,10 +378,13 @@ class DelayNode(Node):
             )
         )
 
+    def _check_event_subscribers(self) -> None:
+        self._events_subscribed = self._events.get_subscription_count() > 0
+
     def destroy_node(self) -> None:
         self._closing = True
-        with self._lock:
-            self._lock.notify_all()
+        if self._runner is not None:
+            self._runner.stop()
         super().destroy_node()
 
 

@@ -22,6 +22,7 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -32,7 +33,8 @@ from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor, run_refit_job
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
-from tissue_sim_ros.nodes.common.params import declare, run_node
+from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
+from tissue_sim_ros.nodes.common.realtime import LOOP_PARAMETERS, LoopRunner, runner_options
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
 
 
@@ -51,8 +53,7 @@ class PredictorNode(Node):
         self._mode = declare(
             self, 'mode', 'predictor', 'predictor (model-mediated) | direct', read_only=True
         )
-        declare(self, 'executor', 'auto',
-                'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', read_only=True)
+        loop_values = declare_all(self, LOOP_PARAMETERS)
         if self._mode not in MODES:
             raise ConfigurationError(
                 f'parameter mode = {self._mode!r}; expected one of {", ".join(MODES)}'
@@ -148,7 +149,13 @@ class PredictorNode(Node):
         self.create_subscription(
             PointStamped, '/master/slave_point', self._on_slave_point, qos_profile_sensor_data
         )
-        self.create_timer(self._step_s, self._on_tick)
+        self._runner = None
+        if self.get_parameter('use_sim_time').value:
+            self.create_timer(self._step_s, self._on_tick)  # sim time follows /clock
+        else:  # wall clock: feedback steps on a thread of their own at absolute deadlines
+            self._runner = LoopRunner(
+                self._step_s, self._on_tick, 'predictor-loop', on_error=self._on_loop_error,
+                **runner_options(loop_values, self.get_logger().warning))
         self.create_timer(1.0, self._publish_diagnostics)
         self._energy = Float64MultiArray()
         self._energy.layout.dim = [
@@ -158,6 +165,15 @@ class PredictorNode(Node):
             f'mode {self._mode}, passivity {"on" if passivity else "off"}; /master/pose + '
             '/master/wrench + /master/slave_point -> /master/feedback_wrench'
         )
+        if self._runner is not None:
+            self._runner.start()
+
+    def _on_loop_error(self, exc: BaseException) -> None:
+        if not rclpy.ok(context=self.context):
+            return  # shutting down: the context went before the loop stopped
+        self.callback_errors = getattr(self, 'callback_errors', 0) + 1
+        self.get_logger().error(f'feedback step failed ({type(exc).__name__}: {exc}); the loop '
+                                'runs on', throttle_duration_sec=1.0)
 
     # --------------------------------------------------------------- inputs
     def _along_normal(self, x: float, y: float, z: float) -> float:
@@ -270,6 +286,8 @@ class PredictorNode(Node):
         self._fit = (job, self._pool.submit(run_refit_job, job))
 
     def destroy_node(self) -> None:
+        if self._runner is not None:
+            self._runner.stop()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
         super().destroy_node()
@@ -297,6 +315,7 @@ class PredictorNode(Node):
             else f'{st["mode"]} feedback'
         )
         values = {k: v for k, v in st.items() if k != 'params'}
+        values['callback_errors'] = getattr(self, 'callback_errors', 0)
         values.update({f'param.{k}': v for k, v in st['params'].items()})
         self._diag_pub.publish(
             diagnostic_array(

@@ -35,7 +35,7 @@ from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
-from tissue_sim_ros.nodes.common.realtime import LoopRunner
+from tissue_sim_ros.nodes.common.realtime import LOOP_PARAMETERS, LoopRunner, runner_options
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
 
 
@@ -43,14 +43,6 @@ NODE_NAME = 'tissue_force_node'
 # catch-up steps in one diagnostics period below which 'loop late' is not reported
 LATE_STEPS_FLOOR = 25
 LIVE_GEOMETRY = ('surface_point_m', 'surface_normal')
-
-
-def _cpu_list(text: str) -> list[int]:
-    try:
-        return [int(c) for c in str(text).replace(' ', '').split(',') if c]
-    except ValueError:
-        raise ConfigurationError(
-            f"cpu_affinity = {text!r}; expected core numbers like '0,1'") from None
 
 
 def _qos(reliability: str) -> QoSProfile:
@@ -139,13 +131,7 @@ _PARAMETERS = {
     'qos_reliability': ('best_effort', 'best_effort (sensor data) | reliable', True, None, None),
     'loop': ('thread', 'thread (own thread, absolute deadlines) | timer (executor timer)', True,
              None, None),
-    'executor': ('auto', 'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', True,
-                 None, None),
-    'realtime_priority': (0, 'SCHED_FIFO priority of the loop thread (0: off)', True, 0, 99),
-    'cpu_affinity': ('', "cores of the loop thread, e.g. '1' or '0,1' ('' = any)", True, None,
-                     None),
-    'loop_spin_s': (0.0, 'the loop thread spins this long before each deadline (s)', True, 0.0,
-                    1e-3),
+    **LOOP_PARAMETERS,
     'publish_catchup_steps': (5, 'a late tick publishes every due step up to this many', True, 1,
                               1000),
 }
@@ -230,10 +216,8 @@ class TissueForceNode(Node):
         if values['loop'] == 'thread' and not self.get_parameter('use_sim_time').value:
             # wall clock: the loop runs on its own thread at absolute deadlines
             self._runner = LoopRunner(
-                step_s, self._on_tick, 'tissue_force_node-loop', spin_s=values['loop_spin_s'],
-                realtime_priority=values['realtime_priority'],
-                cpu_affinity=_cpu_list(values['cpu_affinity']), on_error=self._on_loop_error,
-                warn=self.get_logger().warning)
+                step_s, self._on_tick, 'tissue-loop', on_error=self._on_loop_error,
+                **runner_options(values, self.get_logger().warning))
         else:  # sim time follows /clock through the executor, as the golden bags need
             self._timer = self.create_timer(step_s, self._on_tick)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)

@@ -1,13 +1,18 @@
-"""The real-time loop runner and executor choice the three nodes share.
+"""The real-time loop runners and executor choice the three nodes share.
 
 An executor timer at 1 kHz costs tens to hundreds of microseconds per call in Jazzy's
 SingleThreadedExecutor (wait set rebuilt, a task per callback) and drifts late under load.
-:class:`LoopRunner` instead runs the loop on a thread of its own with absolute deadlines
-(``next += period``, never a relative sleep that accumulates), sleeps to ``spin_s`` before
-each deadline and waits the rest in a short spin; the executor (EventsExecutor where the
-installed rclpy has it) runs only subscriptions, services, parameters and diagnostics.
-What the loop does when it is late is the caller's: the ForceLoop runs every step due on
-the clock (catch-up, then resynchronisation), so the runner never bursts missed ticks.
+The runners instead run the loop on a thread of their own with absolute deadlines (never a
+relative sleep that accumulates): they sleep until ``spin_s`` before each deadline and wait
+the rest in a short spin; the executor (EventsExecutor where the installed rclpy has it)
+runs only subscriptions, services, parameters and diagnostics.
+
+* :class:`LoopRunner`: a fixed period (tissue_force_node's model steps, predictor_node's
+  feedback steps). What the loop does when it is late is the caller's: the ForceLoop runs
+  every step due on the clock (catch-up, then resynchronisation), so the runner never
+  bursts missed ticks.
+* :class:`DeadlineRunner`: the next deadline comes from the caller (delay_node's next
+  release); a callback that schedules an earlier one calls :meth:`DeadlineRunner.wake`.
 
 Hand-over between callbacks and loop: each node guards its state with one lock, taken by
 the callbacks to store an input and by the loop for one tick; no physics runs in callbacks.
@@ -15,16 +20,50 @@ the callbacks to store an input and by the loop for one tick; no physics runs in
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import sys
 import threading
 import time
-from typing import Callable
+from typing import Callable, Optional
 
 import rclpy
 import rclpy.executors
 
+from tissue_sim_ros.errors import ConfigurationError
+
 EXECUTORS = ('auto', 'events', 'single')
+#: timer slack of a loop thread (ns): Linux adds 50 us to every sleep of a normal thread
+TIMER_SLACK_NS = 1000
+_PR_SET_NAME, _PR_SET_TIMERSLACK = 15, 29
+
+#: the loop parameters every node with a runner declares (``declare_all`` table)
+LOOP_PARAMETERS = {
+    'executor': ('auto', 'auto | events (EventsExecutor) | single (SingleThreadedExecutor)', True,
+                 None, None),
+    'realtime_priority': (0, 'SCHED_FIFO priority of the loop thread (0: off)', True, 0, 99),
+    'cpu_affinity': ('', "cores of the loop thread, e.g. '1' or '0,1' ('' = any)", True, None,
+                     None),
+    'loop_spin_s': (0.0, 'the loop thread spins this long before each deadline (s)', True, 0.0,
+                    1e-3),
+}
+
+
+def cpu_list(text: str) -> list[int]:
+    """Parse a ``cpu_affinity`` parameter such as ``'0,1'`` into core numbers."""
+    try:
+        return [int(c) for c in str(text).replace(' ', '').split(',') if c]
+    except ValueError:
+        raise ConfigurationError(
+            f"cpu_affinity = {text!r}; expected core numbers like '0,1'") from None
+
+
+def runner_options(values: dict, warn: Callable[[str], None]) -> dict:
+    """Keyword arguments of a runner from the declared :data:`LOOP_PARAMETERS` values."""
+    return {'spin_s': float(values['loop_spin_s']),
+            'realtime_priority': int(values['realtime_priority']),
+            'cpu_affinity': cpu_list(values['cpu_affinity']), 'warn': warn}
 
 
 def events_executor_class():
@@ -44,8 +83,6 @@ def make_executor(kind: str, context=None):
     Jazzy's EventsExecutor ignores callback groups and runs async callbacks only from rclpy
     7.1.11; the nodes use neither.
     """
-    from tissue_sim_ros.errors import ConfigurationError
-
     if kind not in EXECUTORS:
         raise ConfigurationError(f"executor = {kind!r}; expected one of {', '.join(EXECUTORS)}")
     events = events_executor_class()
@@ -56,12 +93,32 @@ def make_executor(kind: str, context=None):
     return rclpy.executors.SingleThreadedExecutor(context=context)
 
 
+def _tune_os_thread(slack_ns: int, name: str) -> None:
+    """Shrink the calling thread's timer slack and give it its OS name (Linux only).
+
+    The OS name (15 bytes) is what ``top -H`` and ``ps -L`` show: the loop thread can be
+    told from the executor's.
+    """
+    if not sys.platform.startswith('linux'):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, int(slack_ns), 0, 0, 0)
+        libc.prctl(_PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # only the wake-up precision and the thread's name in top suffer
+
+
 def apply_thread_settings(realtime_priority: int, cpu_affinity,
                           warn: Callable[[str], None]) -> None:
     """Set SCHED_FIFO ``realtime_priority`` (0: off) and CPU affinity of the calling thread.
 
-    Where the OS refuses, ``warn`` gets one line and the thread runs on unchanged.
+    The thread's timer slack is also cut to :data:`TIMER_SLACK_NS` (median sleep overshoot
+    96 -> 47 us measured on this project's 2-core VM) and its OS name set to its Python name
+    (``top -H``). Where the OS refuses a setting, ``warn`` gets one line and the thread runs
+    on unchanged.
     """
+    _tune_os_thread(TIMER_SLACK_NS, threading.current_thread().name)
     if realtime_priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(realtime_priority)))
@@ -76,13 +133,11 @@ def apply_thread_settings(realtime_priority: int, cpu_affinity,
             warn(f'cpu_affinity {cpus}: refused ({exc}); running on any core')
 
 
-class LoopRunner:
-    """Call ``tick()`` every ``period_s`` on a thread of its own, at absolute deadlines.
+class _Runner:
+    """The thread, the precise wait and the error policy both runners share.
 
     Parameters
     ----------
-    period_s : float
-        Loop period (s).
     tick : callable
         Called once per deadline; an exception is counted in ``errors``, passed to
         ``on_error`` and the loop keeps its clock.
@@ -99,25 +154,24 @@ class LoopRunner:
 
     Attributes
     ----------
-    ticks, overruns, errors : int
-        Deadlines served; deadlines skipped because a tick ran past the next one; failed ticks.
+    ticks, errors : int
+        Ticks run; ticks that raised.
     lateness_ns : int
-        How late the running tick started after its deadline (ns): a caller can anchor its
-        step grid on the deadlines rather than on one tick's wake-up time.
+        How late the running tick started after its deadline (ns).
     """
 
-    def __init__(self, period_s: float, tick: Callable[[], None], name: str, spin_s: float = 1e-4,
+    def __init__(self, tick: Callable[[], None], name: str, spin_s: float = 0.0,
                  realtime_priority: int = 0, cpu_affinity=(),
                  on_error: Callable[[BaseException], None] = lambda exc: None,
                  warn: Callable[[str], None] = lambda msg: None) -> None:
-        self.period_ns = max(1, round(period_s * 1e9))
         self.spin_ns = max(0, round(spin_s * 1e9))
         self._tick, self._on_error, self._warn = tick, on_error, warn
         self._priority, self._affinity = int(realtime_priority), tuple(cpu_affinity or ())
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self.ticks = self.overruns = self.errors = 0
-        self.lateness_ns = 0  # of the tick running now, after its deadline
+        self.ticks = self.errors = 0
+        self.lateness_ns = 0
 
     def start(self) -> None:
         # the loop thread shares the GIL with the executor: let it take the GIL within
@@ -127,6 +181,7 @@ class LoopRunner:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
 
@@ -134,26 +189,105 @@ class LoopRunner:
     def running(self) -> bool:
         return self._thread.is_alive()
 
+    def _wait_until(self, deadline_ns: int, wakeable: bool = False) -> bool:
+        """Wait for ``deadline_ns`` (monotonic); False if woken first or stopping."""
+        while True:
+            wait = deadline_ns - time.monotonic_ns()
+            if wait <= self.spin_ns:
+                break
+            if self._wake.wait((wait - self.spin_ns) * 1e-9):
+                if self._stop.is_set():
+                    return False
+                if wakeable:
+                    self._wake.clear()
+                    return False
+                self._wake.clear()
+        while time.monotonic_ns() < deadline_ns:
+            pass  # the last spin_s: sleep wake-up latency is larger than that
+        return not self._stop.is_set()
+
+    def _run_tick(self, deadline_ns: int) -> None:
+        self.lateness_ns = time.monotonic_ns() - deadline_ns
+        try:
+            self._tick()
+        except Exception as exc:  # noqa: BLE001 - one failed tick must not stop the loop
+            self.errors += 1
+            self._on_error(exc)
+        self.ticks += 1
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+
+class LoopRunner(_Runner):
+    """Call ``tick()`` every ``period_s`` on a thread of its own, at absolute deadlines.
+
+    Parameters
+    ----------
+    period_s : float
+        Loop period (s).
+    tick, name, **options
+        As :class:`_Runner`.
+
+    Attributes
+    ----------
+    overruns : int
+        Deadlines skipped because a tick ran past the next one.
+    lateness_ns : int
+        How late the running tick started after its deadline (ns): a caller can anchor its
+        step grid on the deadlines rather than on one tick's wake-up time.
+    """
+
+    def __init__(self, period_s: float, tick: Callable[[], None], name: str, **options) -> None:
+        super().__init__(tick, name, **options)
+        self.period_ns = max(1, round(period_s * 1e9))
+        self.overruns = 0
+
     def _run(self) -> None:
         apply_thread_settings(self._priority, self._affinity, self._warn)
         period = self.period_ns
         deadline = time.monotonic_ns() + period
-        while not self._stop.is_set():
-            wait = deadline - time.monotonic_ns()
-            if wait > self.spin_ns:
-                time.sleep((wait - self.spin_ns) * 1e-9)
-            while time.monotonic_ns() < deadline:
-                pass  # the last ~100 us: sleep wake-up latency is larger than that
-            self.lateness_ns = time.monotonic_ns() - deadline
-            try:
-                self._tick()
-            except Exception as exc:  # noqa: BLE001 - one failed tick must not stop the loop
-                self.errors += 1
-                self._on_error(exc)
-            self.ticks += 1
+        while self._wait_until(deadline):
+            self._run_tick(deadline)
             deadline += period
             late = time.monotonic_ns() - deadline
             if late >= 0:  # the tick ran past the next deadline: do not burst; the loop catches up
                 skipped = late // period + 1
                 self.overruns += skipped
                 deadline += skipped * period
+
+
+class DeadlineRunner(_Runner):
+    """Call ``tick()`` at the deadlines ``next_deadline_ns()`` gives, on a thread of its own.
+
+    Parameters
+    ----------
+    next_deadline_ns : callable
+        Monotonic time (ns) of the next event, or None when nothing is scheduled; asked
+        after each tick and after each :meth:`wake`.
+    tick, name, **options
+        As :class:`_Runner`; ``tick`` does what is due at the current time.
+    idle_s : float
+        With nothing scheduled, ask again after this long (s) even without a wake.
+    """
+
+    def __init__(self, next_deadline_ns: Callable[[], Optional[int]], tick: Callable[[], None],
+                 name: str, idle_s: float = 0.1, **options) -> None:
+        super().__init__(tick, name, **options)
+        self._next = next_deadline_ns
+        self._idle_s = idle_s
+
+    def wake(self) -> None:
+        """Make the runner ask ``next_deadline_ns()`` again (an earlier event was scheduled)."""
+        self._wake.set()
+
+    def _run(self) -> None:
+        apply_thread_settings(self._priority, self._affinity, self._warn)
+        while not self._stop.is_set():
+            deadline = self._next()
+            if deadline is None:
+                self._wake.wait(self._idle_s)
+                self._wake.clear()
+                continue
+            if self._wait_until(deadline, wakeable=True):
+                self._run_tick(deadline)

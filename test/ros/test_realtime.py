@@ -1,0 +1,134 @@
+"""The loop runners: absolute deadlines, failures survived, wake-ups, clear errors."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from tissue_sim_ros.errors import ConfigurationError
+from tissue_sim_ros.nodes.common.realtime import (
+    cpu_list,
+    DeadlineRunner,
+    LoopRunner,
+    make_executor,
+    runner_options,
+)
+
+
+def _run_for(runner, seconds: float) -> None:
+    runner.start()
+    try:
+        time.sleep(seconds)
+    finally:
+        runner.stop()
+    assert not runner.running
+
+
+def test_loop_runner_keeps_absolute_deadlines_and_survives_failing_ticks():
+    starts, deadlines = [], []
+
+    def tick():
+        starts.append(time.monotonic_ns())
+        deadlines.append(starts[-1] - runner.lateness_ns)
+        if len(starts) % 50 == 0:
+            raise RuntimeError('injected')  # the loop must keep its clock
+        time.sleep(0.0005 if len(starts) % 7 else 0.0)  # half a period of work, now and then none
+
+    failures = []
+    runner = LoopRunner(0.002, tick, 'test-loop', on_error=failures.append)
+    _run_for(runner, 1.0)
+    assert runner.errors == len(failures) >= 5
+    assert all(isinstance(f, RuntimeError) for f in failures)
+    # absolute deadlines: the k-th tick starts at or after start + k * period, and the
+    # count keeps pace with the clock (relative sleeps would lose ~0.5 ms per tick: 20 %)
+    t = (starts[-1] - starts[0]) * 1e-9
+    assert len(starts) - 1 >= 0.97 * t / 0.002 - 2
+    # never early, and every deadline on the grid of the first (no drift)
+    assert all(s >= d for s, d in zip(starts, deadlines))
+    # (the tick reads the clock a few us after the runner took lateness_ns)
+    off = [(d - deadlines[0]) % 2_000_000 for d in deadlines]
+    assert max(min(r, 2_000_000 - r) for r in off) < 50_000
+
+
+def test_loop_runner_does_not_burst_after_an_overrun():
+    starts = []
+
+    def tick():
+        starts.append(time.monotonic_ns())
+        if len(starts) == 5:
+            time.sleep(0.05)  # 25 periods lost
+
+    runner = LoopRunner(0.002, tick, 'test-overrun')
+    _run_for(runner, 0.3)
+    assert runner.overruns >= 20
+    gaps = [b - a for a, b in zip(starts[5:], starts[6:])]
+    assert min(gaps) > 1_000_000  # the missed deadlines are skipped, not run back to back
+
+
+def test_deadline_runner_serves_each_deadline_and_wakes_for_an_earlier_one():
+    lock = threading.Lock()
+    due: list[int] = []
+    served: list[tuple[int, int]] = []
+
+    def next_deadline():
+        with lock:
+            return min(due) if due else None
+
+    def tick():
+        now = time.monotonic_ns()
+        with lock:
+            for d in [d for d in due if d <= now]:
+                due.remove(d)
+                served.append((d, now))
+
+    runner = DeadlineRunner(next_deadline, tick, 'test-deadline', idle_s=0.05)
+    runner.start()
+    try:
+        t0 = time.monotonic_ns()
+        with lock:
+            due.append(t0 + 300_000_000)  # far: the runner sleeps towards it
+        runner.wake()
+        time.sleep(0.02)
+        with lock:
+            due.append(t0 + 60_000_000)  # earlier: must be served first, on time
+        runner.wake()
+        time.sleep(0.4)
+    finally:
+        runner.stop()
+    assert [d for d, _ in served] == [t0 + 60_000_000, t0 + 300_000_000]
+    assert all(now >= d for d, now in served)
+    assert all(now - d < 20_000_000 for d, now in served)
+
+
+def test_runner_stops_promptly_while_idle():
+    runner = DeadlineRunner(lambda: None, lambda: None, 'test-idle', idle_s=10.0)
+    runner.start()
+    t = time.monotonic()
+    runner.stop()
+    assert not runner.running and time.monotonic() - t < 1.0
+
+
+def test_refused_realtime_priority_warns_once_and_runs_on():
+    warnings: list[str] = []
+    ticks = []
+    # priority 99 without CAP_SYS_NICE is refused; as root it is granted and there is nothing
+    # to warn: both must leave a running loop
+    runner = LoopRunner(0.002, lambda: ticks.append(1), 'test-rt', realtime_priority=99,
+                        cpu_affinity=[10_000], warn=warnings.append)
+    _run_for(runner, 0.1)
+    assert ticks
+    assert any('cpu_affinity' in w for w in warnings)  # no core 10000 on any machine here
+    assert len(warnings) <= 2
+
+
+def test_loop_options_give_clear_errors():
+    assert cpu_list('0, 1') == [0, 1] and cpu_list('') == []
+    with pytest.raises(ConfigurationError, match="cpu_affinity = 'a,b'"):
+        cpu_list('a,b')
+    opts = runner_options({'loop_spin_s': 1e-4, 'realtime_priority': 0, 'cpu_affinity': '1'},
+                          print)
+    assert opts['cpu_affinity'] == [1] and opts['spin_s'] == 1e-4
+    with pytest.raises(ConfigurationError, match='executor'):
+        make_executor('fast')
