@@ -15,6 +15,7 @@ ROS_WHEELS = [
     'ros-jazzy-std-msgs',
     'ros-jazzy-std-srvs',
     'ros-jazzy-diagnostic-msgs',
+    'ros-jazzy-visualization-msgs',
 ]
 
 # ament's linters as every ROS 2 Python package runs them (test_flake8.py, test_pep257.py),

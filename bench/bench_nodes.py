@@ -7,9 +7,13 @@ Run with the venv active:
 * tissue_force_node as its own process, a cross-process subscriber here: achieved rate,
   p50/p99/max period error (node side from its diagnostics, and arrival side here),
   caught-up steps, CPU %, pose -> wrench latency p99 (goal p99 period error <= 100 us,
-  latency p99 <= 1.5 ms).
-* delay_node at 1 kHz input with 50 ms delay: |applied - requested| p99 at the receiver
-  (goal <= 0.3 ms), CPU %.
+  latency p99 <= 1.0 ms; CPU <= 15 %).
+* delay_node at 1 kHz input with 50 ms delay: |applied - requested| p99 at the node and
+  end to end at the receiver (goal <= 0.3 ms), CPU %.
+
+Each runs the old path (executor timer) and the new one (loop thread) side by side, and
+prints medians and their ratio. ``--hog`` adds a CPU-bound process per core during every
+run; ``--realtime-priority 50`` adds the thread path with SCHED_FIFO priority 50.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -137,7 +142,8 @@ def bench_force_node(duration_s: float, params=()) -> dict:
             'p50': float(np.percentile(latency_ms, 50)),
             'p99': float(np.percentile(latency_ms, 99)),
         },
-        'goals': {'period_error_p99_us': 100.0, 'latency_p99_ms': 1.5},
+        'goals': {'period_error_p99_us': 100.0, 'arrival_p99_us': 300.0, 'latency_p99_ms': 1.0,
+                  'cpu_percent': 15.0},
     }
 
 
@@ -262,6 +268,16 @@ def _print_force(f: dict) -> None:
     )
 
 
+def _print_ratios(old: dict, new: dict) -> None:
+    for key, label in (('cpu_percent', 'CPU %'),
+                       ('node_p99_us', 'period error p99 at the node'),
+                       ('arrival_p99_us', 'period error p99 at the subscriber'),
+                       ('latency_p99_ms', 'pose->wrench latency p99 ms'),
+                       ('stamps_per_model_s', 'wrench stamps per second of model time')):
+        ratio = old[key] / new[key] if new[key] else float('nan')
+        print(f'  {label:<42} {old[key]:9.2f} -> {new[key]:9.2f}  (ratio {ratio:.2f})')
+
+
 def _medians(runs: list[dict]) -> dict:
     pick = {
         'cpu_percent': lambda f: f['cpu_percent'],
@@ -281,7 +297,19 @@ def main() -> None:
     ap.add_argument('--json')
     ap.add_argument('--runs', type=int, default=3, help='runs per loop path (medians reported)')
     ap.add_argument('--only', choices=('force', 'delay'), help='run one of the two benchmarks')
+    ap.add_argument('--hog', action='store_true',
+                    help='a CPU-bound process on every core during every run')
+    ap.add_argument('--realtime-priority', type=int, default=0,
+                    help='also run the thread path with this SCHED_FIFO priority')
     args = ap.parse_args()
+    if args.realtime_priority:
+        rt = [f'realtime_priority:={args.realtime_priority}']
+        FORCE_NODE_PATHS['thread-rt'] = FORCE_NODE_PATHS['thread'] + rt
+        DELAY_NODE_PATHS['thread-rt'] = DELAY_NODE_PATHS['thread'] + rt
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(os.cpu_count() or 1)] if args.hog else []
+    if hogs:
+        print(f'{len(hogs)} CPU hog(s) running (one per core)')
     rclpy.init()
     try:
         res = {'ros_domain_id': os.environ['ROS_DOMAIN_ID']}
@@ -297,15 +325,9 @@ def main() -> None:
             res['tissue_force_node'] = runs
             med = {name: _medians(r) for name, r in runs.items()}
             res['tissue_force_node_medians'] = med
-            old, new = med['timer'], med['thread']
-            print(f'medians over {args.runs} run(s), timer -> thread loop:')
-            for key, label in (('cpu_percent', 'CPU %'),
-                               ('node_p99_us', 'period error p99 at the node'),
-                               ('arrival_p99_us', 'period error p99 at the subscriber'),
-                               ('latency_p99_ms', 'pose->wrench latency p99 ms'),
-                               ('stamps_per_model_s', 'wrench stamps per second of model time')):
-                ratio = old[key] / new[key] if new[key] else float('nan')
-                print(f'  {label:<42} {old[key]:9.2f} -> {new[key]:9.2f}  (ratio {ratio:.2f})')
+            for new_name in [n for n in med if n != 'timer']:
+                print(f'medians over {args.runs} run(s), timer -> {new_name} loop:')
+                _print_ratios(med['timer'], med[new_name])
         if args.only != 'force':
             res['delay_node'] = {}
             for k in range(args.runs):
@@ -333,12 +355,15 @@ def main() -> None:
                 print(f'delay_node medians, {name} path: CPU {med[name]["cpu_percent"]:.0f} %, '
                       f'release error p99 {med[name]["release_p99_us"]:.0f} us')
             res['delay_node_medians'] = med
-            old, new = med['timer'], med['thread']
-            print('  ratios timer / thread: CPU '
-                  f'{old["cpu_percent"] / new["cpu_percent"]:.2f}, release error p99 '
-                  f'{old["release_p99_us"] / new["release_p99_us"]:.2f}')
+            for new_name in [n for n in med if n != 'timer']:
+                old, new = med['timer'], med[new_name]
+                print(f'  ratios timer / {new_name}: CPU '
+                      f'{old["cpu_percent"] / new["cpu_percent"]:.2f}, release error p99 '
+                      f'{old["release_p99_us"] / new["release_p99_us"]:.2f}')
     finally:
         rclpy.try_shutdown()
+        for h in hogs:
+            h.kill()
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(res, fh, indent=2)

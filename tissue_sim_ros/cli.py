@@ -66,23 +66,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
-    res = replay_bag(args.bag, tolerance_N=args.tolerance_n)
+    res = replay_bag(args.bag, tolerance_N=args.tolerance_n, mode=args.mode)
     print(f'{args.bag}: {res.summary()}')
+    for note in res.notes:
+        print(f'  note: {note}')
     if args.plot:
         print(f'plot: {plot_replay(res, args.plot)}')
     if args.json:
-        _write_json(
-            args.json,
-            {
-                'bag': str(args.bag),
-                'passed': res.passed,
-                'max_abs_N': res.max_abs_N,
-                'rms_N': res.rms_N,
-                'first_divergence_s': res.first_divergence_s,
-                'tolerance_N': res.tolerance_N,
-                'wrenches': int(res.time_s.size),
-            },
-        )
+        _write_json(args.json, {'bag': str(args.bag), **res.as_dict()})
     return 0 if res.passed else 1
 
 
@@ -107,7 +98,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
     try:
         cfg = fetch_node_config(node, ex, args.node, timeout_s=args.wait_node_s)
         if cfg is not None:
-            writer.custom_data = cfg.custom_data()
+            writer.custom_data.update(cfg.custom_data())
         elif not args.quiet:
             print(
                 f'tissue-sim record: {args.node} not found: no model in the bag (replay needs it)',
@@ -330,7 +321,11 @@ def build_parser() -> argparse.ArgumentParser:
         '--tolerance-n', type=float, default=1e-6, help='largest |replayed - recorded| force (N)'
     )
     r.add_argument('--plot', help='write a PNG of recorded vs replayed force')
-    r.add_argument('--json', help='write the comparison as JSON')
+    r.add_argument('--json', help='write the comparison as JSON (mode, max/RMS, first divergence)')
+    r.add_argument('--mode', choices=('auto', 'record', 'approximate'), default='auto',
+                   help='record: from the per-step record (exact; fail without one); '
+                        'approximate: from the recorded poses; auto (default): record where '
+                        'the bag has one')
     r.set_defaults(func=_cmd_replay)
     rc = sub.add_parser(
         'record', help='record the live tool/wrench/link topics into a rosbag2 MCAP bag'

@@ -4,6 +4,7 @@ tissue-sim record on a live graph: SIGINT closes a complete bag that replays; SI
 file readable up to its last flushed chunk.
 """
 
+import json
 import shutil
 import signal
 import subprocess
@@ -17,6 +18,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from tissue_sim_ros.core.io.bag_read import BagReader
 from tissue_sim_ros.core.io.replay import replay_bag
+from tissue_sim_ros.core.runtime.step_record import STEP_FIELDS, STEP_RECORD_VERSION
 
 
 def _exe(name, module):
@@ -54,20 +56,11 @@ def force_node():
     proc.wait(timeout=10)
 
 
-def _start_recorder(out):
+def _start_recorder(out, topics=('/tool/pose', '/tissue/wrench')):
     return subprocess.Popen(
         _exe('tissue-sim', 'tissue_sim_ros.cli')
-        + [
-            'record',
-            '--out',
-            str(out),
-            '--topic',
-            '/tool/pose',
-            '--topic',
-            '/tissue/wrench',
-            '--flush-period-s',
-            '0.1',
-        ],
+        + ['record', '--out', str(out), '--flush-period-s', '0.1']
+        + [a for t in topics for a in ('--topic', t)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -85,10 +78,10 @@ def _wait_line(proc, needle, timeout_s=60):
     pytest.fail('recorder did not start: ' + ''.join(lines))
 
 
-def test_sigint_gives_complete_bag_that_replays(ros, force_node, tmp_path):
-    rec = _start_recorder(tmp_path / 'live')
+def test_sigint_gives_complete_bag_that_replays_exactly(ros, force_node, tmp_path):
+    rec = _start_recorder(tmp_path / 'live', topics=())  # the default topics
     _wait_line(rec, 'recording')
-    time.sleep(1.0)  # discovery of both topics
+    time.sleep(1.0)  # discovery of the topics
     _drive(ros, 2.0)
     rec.send_signal(signal.SIGINT)
     out, _ = rec.communicate(timeout=30)
@@ -96,11 +89,17 @@ def test_sigint_gives_complete_bag_that_replays(ros, force_node, tmp_path):
     assert (tmp_path / 'live' / 'metadata.yaml').is_file()
     r = BagReader(tmp_path / 'live')
     assert r.custom_data['tissue_sim_ros.model'] == 'wiechert-nonlinear'
-    assert {'/tool/pose', '/tissue/wrench'} <= set(r.topics)
-    res = replay_bag(tmp_path / 'live', tolerance_N=1e-3)
-    # a live, wall-clock recording: pose arrival at the node and at the recorder can differ by
-    # a tick, so this is a loose check (golden bags, recorded in sim time, replay exactly)
-    assert res.recorded_N.max() > 0.1 and res.rms_N < 0.01 * res.recorded_N.max(), res.summary()
+    layout = json.loads(r.custom_data['tissue_sim_ros/step_record'])
+    assert layout['fields'] == list(STEP_FIELDS) and layout['version'] == STEP_RECORD_VERSION
+    assert {'/tool/pose', '/tissue/wrench', '/tissue/steps', '/tissue/loop_events'} <= set(
+        r.topics)
+    res = replay_bag(tmp_path / 'live', tolerance_N=1e-9)
+    # a live, wall-clock recording replays bit for bit from the node's per-step record
+    assert res.mode == 'record' and res.passed and res.max_abs_N == 0.0, res.summary()
+    assert res.recorded_N.max() > 0.1 and res.wire['n'] > 1000, res.summary()
+    # the poses alone (what the recorder saw) give only an approximate replay, and say so
+    approx = replay_bag(tmp_path / 'live', tolerance_N=1e-3, mode='approximate')
+    assert approx.mode == 'approximate' and approx.rms_N < 0.01 * approx.recorded_N.max()
 
 
 def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):

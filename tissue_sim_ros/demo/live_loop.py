@@ -21,9 +21,11 @@ from tissue_sim_ros.core.io.bag_write import BagWriter
 from tissue_sim_ros.core.mechanics import trajectories as P
 
 
-# What the node saw and did, and what each link did (the master-side streams are left out:
-# at 1 kHz each they would load the recorder and delay its log times).
-LINK_TOPICS = ('/tool/pose', '/tissue/wrench', '/forward_link/events', '/return_link/events')
+# What the node saw and did (its per-step record: exact replay; its markers: Foxglove), and
+# what each link did (the master-side streams are left out: at 1 kHz each they would load
+# the recorder and delay its log times).
+LINK_TOPICS = ('/tool/pose', '/tissue/wrench', '/tissue/steps', '/tissue/loop_events',
+               '/tissue/markers', '/forward_link/events', '/return_link/events')
 
 
 def _exe(name: str, module: str) -> list[str]:
@@ -118,7 +120,7 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
             cfg = fetch_node_config(driver, ex, timeout_s=2.0)
         if cfg is None:
             raise RuntimeError("tissue_force_node's parameters could not be read")
-        writer.custom_data = cfg.custom_data()
+        writer.custom_data.update(cfg.custom_data())
         proto = P.palpation()
         say(
             '  palpation (approach, ramp to 4 mm, hold, fast retract, re-contact) for'

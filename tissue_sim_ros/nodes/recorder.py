@@ -3,12 +3,15 @@
 Subscribes to the tool, wrench and link topics as serialized bytes, stores them
 unchanged with the core's BagWriter (log time = the node clock, so sim time works), and
 puts tissue_force_node's configuration into the bag's custom_data so ``tissue-sim replay``
-can rebuild it. Chunks are flushed every ``flush_period_s``: a recorder killed with
-SIGKILL leaves a file readable up to its last flushed chunk.
+can rebuild it. By default it also records the node's per-step record and loop events
+(``/tissue/steps``, ``/tissue/loop_events``: replay is then exact) and its markers.
+Chunks are flushed every ``flush_period_s``: a recorder killed with SIGKILL leaves a file
+readable up to its last flushed chunk.
 """
 
 from __future__ import annotations
 
+import json
 import time
 
 from rclpy.node import Node
@@ -16,6 +19,8 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from tissue_sim_ros.core.io.bag_write import BagWriter, qos_yaml
 from tissue_sim_ros.core.io.node_config import NodeConfig
+from tissue_sim_ros.core.io.replay import STEPS_TOPIC
+from tissue_sim_ros.core.runtime import step_record
 from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class
 from tissue_sim_ros.nodes.common.spin import spin_until
 
@@ -24,12 +29,19 @@ DEFAULT_TOPICS = (
     '/tool/pose',
     '/tool/twist',
     '/tissue/wrench',
+    '/tissue/steps',
+    '/tissue/loop_events',
+    '/tissue/markers',
     '/master/pose',
     '/master/wrench',
     '/forward_link/events',
     '/return_link/events',
     '/delay_node/events',
 )
+
+
+#: custom_data key of the step record's layout and version (core.runtime.step_record)
+STEP_RECORD_KEY = 'tissue_sim_ros/step_record'
 
 
 class Recorder(Node):
@@ -76,6 +88,9 @@ class Recorder(Node):
             )
             self._subscribed.add(topic)
             self.counts[topic] = 0
+            if topic == STEPS_TOPIC:  # say in the bag which layout the record has
+                self._writer.custom_data[STEP_RECORD_KEY] = json.dumps(
+                    step_record.describe_record())
         self._maybe_flush()
 
     def _on_message(self, topic: str, data: bytes) -> None:

@@ -4,6 +4,12 @@ Topics: /tool/pose (PoseStamped), /tool/twist (TwistStamped, optional) ->
 /tissue/wrench (WrenchStamped) and /tissue/tool_point (PointStamped: the tool position the
 model used for that wrench, same stamp; what a slave robot reports with its force; published
 while it has subscribers);
+/tissue/steps (Float64MultiArray: the per-step record of what the model consumed and
+produced, one row per model step, layout in core.runtime.step_record) and
+/tissue/loop_events (String, JSON: state snapshots, live parameter changes, resets, each
+with the step it preceded), both while subscribed (``tissue-sim record`` does), so a
+wall-clock bag replays exactly; /tissue/markers (MarkerArray: surface, indentation, force
+arrow; <= marker_rate_hz while subscribed);
 /diagnostics (DiagnosticArray); service ~/reset (Trigger).
 All physics is in tissue_sim_ros.core (Stepper / DistributedModel behind a ForceLoop);
 this module converts messages and parameters.
@@ -18,22 +24,27 @@ import sys
 import threading
 import time
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from tissue_sim_ros.core import compile_model, default_parameters, ParameterError, preset, Stepper
 from tissue_sim_ros.core.io.node_config import NodeConfig
 from tissue_sim_ros.core.io.paramfile import load_parameters
 from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+from tissue_sim_ros.core.runtime import step_record
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
+from tissue_sim_ros.nodes.common.markers import TissueMarkers
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.realtime import LOOP_PARAMETERS, LoopRunner, runner_options
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
@@ -134,6 +145,14 @@ _PARAMETERS = {
     **LOOP_PARAMETERS,
     'publish_catchup_steps': (5, 'a late tick publishes every due step up to this many', True, 1,
                               1000),
+    'record_steps': (True, 'publish /tissue/steps and /tissue/loop_events while subscribed',
+                     True, None, None),
+    'snapshot_period_s': (1.0, 'loop state snapshot period on /tissue/loop_events while '
+                          'recording (s)', True, 0.01, 3600.0),
+    'markers': (True, 'publish /tissue/markers (MarkerArray) while subscribed', True, None,
+                None),
+    'marker_rate_hz': (30.0, 'marker publish rate (Hz)', True, 0.1, 100.0),
+    'marker_scale_m_per_n': (0.01, 'force arrow length per newton (m/N)', False, 1e-6, 10.0),
 }
 
 
@@ -204,6 +223,8 @@ class TissueForceNode(Node):
         self._pub = self.create_publisher(WrenchStamped, '/tissue/wrench', qos)
         self._point_pub = self.create_publisher(PointStamped, '/tissue/tool_point', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._setup_record(values)
+        self._setup_markers(values)
         self.create_subscription(PoseStamped, '/tool/pose', self._on_pose, qos)
         self.create_subscription(TwistStamped, '/tool/twist', self._on_twist, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -229,6 +250,35 @@ class TissueForceNode(Node):
         )
         if self._runner is not None:
             self._runner.start()
+
+    def _setup_record(self, values: dict) -> None:
+        """Create the publishers of the step record and loop events (core.runtime.step_record)."""
+        self._record_enabled = bool(values['record_steps'])
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self._steps_pub = self.create_publisher(Float64MultiArray, '/tissue/steps', reliable)
+        # transient local: a recorder that subscribes after a snapshot still gets it
+        latched = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._events_pub = self.create_publisher(String, '/tissue/loop_events', latched)
+        self._steps_msg = Float64MultiArray()
+        self._steps_msg.layout.dim = [
+            MultiArrayDimension(label='steps', size=0, stride=0),
+            MultiArrayDimension(label=step_record.layout_label(), size=step_record.N_FIELDS,
+                                stride=step_record.N_FIELDS),
+        ]
+        self._steps_subscribed = False
+        self._snapshot_every = max(1, round(values['snapshot_period_s'] * values['rate_hz']))
+        self._last_snapshot_step: int | None = None
+        self._has_state = hasattr(self._loop.engine, 'state')
+
+    def _setup_markers(self, values: dict) -> None:
+        self._markers = TissueMarkers(values['marker_scale_m_per_n'])
+        self._markers_enabled = bool(values['markers'])
+        self._marker_pub = self.create_publisher(MarkerArray, '/tissue/markers', 10)
+        self._marker_every_ns = round(1e9 / values['marker_rate_hz'])
+        self._next_marker_ns = 0
+        self._markers_subscribed = False
+        self._last_position: tuple | None = None  # last accepted pose position (m)
 
     def _on_loop_error(self, exc: BaseException) -> None:
         if not rclpy.ok(context=self.context):
@@ -280,6 +330,7 @@ class TissueForceNode(Node):
                     self._reject(reason)
                 return
             self._pose_frame = msg.header.frame_id
+            self._last_position = (p.x, p.y, p.z)
 
     def _reject(self, reason: str) -> None:
         self._rejected_inputs += 1
@@ -297,11 +348,14 @@ class TissueForceNode(Node):
                 self._loop.on_twist(self._stamp_s(msg.header), (v.x, v.y, v.z))
 
     # ----------------------------------------------------------------- loop
-    def _apply_pending(self) -> None:
+    def _apply_pending(self) -> dict:
+        """Apply staged live changes between two steps; return what changed (loop events)."""
         pending, self._pending = self._pending, {}
+        applied: dict = {}
         if 'params' in pending:
             self._loop.engine.set_parameters(pending['params'])
             self.config = replace(self.config, params=pending['params'])
+            applied['params'] = pending['params'].values()
         if 'surface' in pending:
             self._loop.surface = pending['surface']
             self.config = replace(
@@ -313,10 +367,32 @@ class TissueForceNode(Node):
             if name in pending:
                 setattr(self._loop, name, float(pending[name]))
                 self.config = replace(self.config, **{name: float(pending[name])})
+                applied[name] = float(pending[name])
         if 'frame_id' in pending:
             self._frame_id = pending['frame_id']
         if pending.get('reset'):
             self._loop.reset()
+            applied['reset'] = True
+        return applied
+
+    def _loop_events(self) -> list[str]:
+        """Start/stop the step record; a snapshot when it starts and every snapshot period."""
+        recording = self._steps_subscribed and self._has_state
+        loop = self._loop
+        if not recording:
+            loop.record = None
+            self._last_snapshot_step = None
+            return []
+        if loop.record is None:
+            loop.record = []
+        last = self._last_snapshot_step
+        if last is not None and loop.steps - last < self._snapshot_every:
+            return []
+        self._last_snapshot_step = loop.steps
+        return [step_record.encode_event(
+            'state', loop.steps, engine_state=loop.engine.state().tolist(),
+            params=self.config.params.values(), start_ns=self._start_ns,
+            step_s=loop.step_s, **loop.snapshot())]
 
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
@@ -330,9 +406,14 @@ class TissueForceNode(Node):
                 # wake-up: later ticks, late by 0..1 step, then each find exactly one step due
                 self._start_ns = now_ns - (self._runner.lateness_ns if self._runner else 0)
                 self._loop.start(0.0)
+                self._last_snapshot_step = None  # a new step count: snapshot again
             self._last_now_ns = now_ns
+            # the snapshot first: it is the state before this tick's changes and steps
+            events = self._loop_events()
             if self._pending:
-                self._apply_pending()
+                applied = self._apply_pending()
+                if applied and self._loop.record is not None:
+                    events.append(step_record.encode_event('apply', self._loop.steps, **applied))
             r = self._loop.tick(self._rel_s(now_ns), self._publish_steps)
             if r.resynced_steps:
                 self.get_logger().warning(
@@ -342,27 +423,41 @@ class TissueForceNode(Node):
                     ' clock',
                     throttle_duration_sec=1.0,
                 )
-            if r.steps == 0:
+            rows = self._loop.record
+            if rows:
+                self._loop.record = []
+            if r.steps == 0 and not events:
                 return  # an early tick: no new model time, nothing new to publish
             self._unpublished_steps += r.unpublished_steps
             n = self._loop.surface.normal
             frame = self._frame_id or self._pose_frame
             outputs = r.outputs
-            point_wanted = self._point_subscribed
-            if point_wanted:
-                # the tool position the last step used: surface point moved by -depth along the
-                # normal
-                depth = self._loop.depth_at(r.model_time_s)
-                q, sp = self._point, self._loop.surface.point_m
-                ns_to_stamp(self._start_ns + round(r.model_time_s * 1e9), q.header.stamp)
-                q.header.frame_id = frame
-                q.point.x, q.point.y, q.point.z = (
-                    sp[0] - depth * n[0],
-                    sp[1] - depth * n[1],
-                    sp[2] - depth * n[2],
-                )
             start_ns = self._start_ns
+            point_wanted = self._point_subscribed and r.steps > 0
+            markers_wanted = (self._markers_subscribed and r.steps > 0
+                              and now_ns >= self._next_marker_ns)
+            if point_wanted or markers_wanted:
+                tip, depth = self._tool_tip(r.model_time_s)
+            if point_wanted:
+                q = self._point
+                ns_to_stamp(start_ns + round(r.model_time_s * 1e9), q.header.stamp)
+                q.header.frame_id = frame
+                q.point.x, q.point.y, q.point.z = tip
+            if markers_wanted:
+                self._next_marker_ns = now_ns + self._marker_every_ns
+                stamp = Time()
+                ns_to_stamp(start_ns + round(r.model_time_s * 1e9), stamp)
+                markers = self._markers.update(stamp, frame, self._loop.surface.point_m, n, tip,
+                                               depth, r.force_N)
         # publish outside the lock: callbacks may store inputs meanwhile
+        for text in events:
+            self._events_pub.publish(String(data=text))
+        if rows:
+            m = self._steps_msg
+            m.layout.dim[0].size = len(rows)
+            m.layout.dim[0].stride = len(rows) * step_record.N_FIELDS
+            m.data = step_record.pack_rows(rows)
+            self._steps_pub.publish(m)
         w = self._wrench
         w.header.frame_id = frame
         for model_time_s, force_N in outputs:
@@ -372,7 +467,26 @@ class TissueForceNode(Node):
             self._pub.publish(w)
         if point_wanted:
             self._point_pub.publish(q)
-        self._tick_wall_ns.append(time.perf_counter_ns())
+        if markers_wanted:
+            self._marker_pub.publish(markers)
+        if r.steps:
+            self._tick_wall_ns.append(time.perf_counter_ns())
+
+    def _tool_tip(self, model_time_s: float) -> tuple[tuple, float]:
+        """Return the tool tip the last step used (m) and its depth (m).
+
+        The last pose's position moved along the normal to the depth the model ran with
+        (extrapolation); before any pose, the surface point.
+        """
+        depth = self._loop.depth_at(model_time_s)
+        surface = self._loop.surface
+        n = surface.normal
+        if self._last_position is None:
+            sp = surface.point_m
+            return (sp[0] - depth * n[0], sp[1] - depth * n[1], sp[2] - depth * n[2]), depth
+        p = self._last_position
+        shift = depth - surface.depth_m(p)
+        return (p[0] - shift * n[0], p[1] - shift * n[1], p[2] - shift * n[2]), depth
 
     # ------------------------------------------------------------ services
     def _on_reset(self, request, response):
@@ -404,6 +518,8 @@ class TissueForceNode(Node):
             for p in params:
                 if p.name in ('max_force_n', 'extrapolate_max_s', 'twist_fresh_s', 'frame_id'):
                     staged[p.name] = p.value
+                if p.name == 'marker_scale_m_per_n':
+                    self._markers.scale_m_per_n = float(p.value)
         except (ParameterError, ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
@@ -464,6 +580,10 @@ class TissueForceNode(Node):
 
     def _check_point_subscribers(self) -> None:
         self._point_subscribed = self._point_pub.get_subscription_count() > 0
+        self._steps_subscribed = (self._record_enabled
+                                  and self._steps_pub.get_subscription_count() > 0)
+        self._markers_subscribed = (self._markers_enabled
+                                    and self._marker_pub.get_subscription_count() > 0)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:

@@ -231,3 +231,11 @@ class Stepper:
     def state(self) -> np.ndarray:
         """Return a copy of the kernel state: surface, contact flag, branch deformations."""
         return self._state.copy()
+
+    def set_state(self, state) -> None:
+        """Set the kernel state (a copy of :meth:`state`, e.g. a recorded snapshot)."""
+        new = np.asarray(state, dtype=float)
+        if new.shape != self._state.shape or not np.all(np.isfinite(new)):
+            raise InputError(f'state of shape {new.shape} (finite values expected, shape '
+                             f'{self._state.shape}); state kept')
+        self._state[:] = new

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Protocol as TypingProtocol
+from typing import Mapping, Protocol as TypingProtocol
 
 import numpy as np
 
+from tissue_sim_ros.core.runtime import step_record
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -191,7 +192,10 @@ class ForceLoop:
         # output fade factor in [0, 1]; with a timeout, output fades in with the first input
         self.gain = 0.0 if math.isfinite(self.input_timeout_s) else 1.0
         self.rejected: dict[str, int] = {}
+        self._rejected_seen = 0
         self._last_output_N = 0.0
+        #: a list to append one step-record row per model step to, or None (not recording)
+        self.record: list | None = None
 
     # ------------------------------------------------------------------ inputs
     def check_pose(self, stamp_s: float, position_m, now_s: float | None = None) -> str:
@@ -283,26 +287,64 @@ class ForceLoop:
         if due > 1:
             self.late_ticks += 1
             self.caught_up_steps += due - 1
-        f = self.force_N
         each = 0 < due <= publish_steps
         outputs = []
+        rec = self.record
         for k in range(max(due, 0)):
             self.steps += 1
-            f = self.engine.step(self.depth_at(self.model_time_s))
-            if each and k < due - 1:
-                # fade and slew advance by one step per published value
-                self._update_gain(self.model_time_s, self.step_s)
-                self.force_N = self._slew(self.gain * self.limit(f), self.step_s)
-                outputs.append((self.model_time_s, self.force_N))
-        if due > 0:
-            # the last step (or the only value of a long catch-up): after a stall the device
-            # sees the same bounded change per message, never a jump
-            self._update_gain(now_s, self.step_s)
-            self.force_N = self._slew(self.gain * self.limit(f), self.step_s)
-            outputs.append((self.model_time_s, self.force_N))
+            t = self.model_time_s
+            depth = self.depth_at(t)
+            f = self.engine.step(depth)
+            last = k == due - 1
+            if each or last:
+                # fade and slew advance by one step per published value; a long catch-up
+                # publishes only its last step: after a stall the device sees the same
+                # bounded change per message, never a jump
+                self._update_gain(now_s if last else t, self.step_s)
+                self.force_N = self.output(f)
+                outputs.append((t, self.force_N))
+            if rec is not None:
+                rec.append(self._row(t, depth, f, each or last, skipped if k == 0 else 0))
         steps = max(due, 0)
         return TickResult(self.force_N, self.model_time_s, steps, skipped, tuple(outputs),
                           steps - len(outputs))
+
+    def _row(self, t_s: float, depth_m: float, force_model_n: float, published: bool,
+             skipped: int) -> tuple:
+        """One row of the step record (see core.runtime.step_record.STEP_FIELDS)."""
+        flags = 0
+        if self._pose is None:
+            flags |= step_record.NO_INPUT
+        elif t_s > self._pose[0]:
+            flags |= step_record.EXTRAPOLATED
+        total = sum(self.rejected.values())
+        if total != self._rejected_seen:
+            flags |= step_record.REJECTED
+            self._rejected_seen = total
+        if self.gain < 1.0:
+            flags |= step_record.FADING
+        if skipped:
+            flags |= step_record.RESYNCED
+        if published:
+            flags |= step_record.PUBLISHED
+        return (float(self.steps), t_s, depth_m, self.depth_rate_at(t_s), force_model_n,
+                self.force_N if published else math.nan, self.gain, float(flags))
+
+    def output(self, force_n: float) -> float:
+        """Return the published force for the stepper's ``force_n``: limits, gain, slew (N)."""
+        return self._slew(self.gain * self.limit(force_n), self.step_s)
+
+    def snapshot(self) -> dict:
+        """Return what the output limits carry from step to step (part of a loop snapshot)."""
+        return {'gain': self.gain, 'force_N': self.force_N, 'last_output_N': self._last_output_N,
+                'max_force_n': self.max_force_n}
+
+    def restore(self, snapshot: Mapping) -> None:
+        """Set the output-limit state of :meth:`snapshot` (replay from a snapshot)."""
+        self.gain = float(snapshot['gain'])
+        self.force_N = float(snapshot['force_N'])
+        self._last_output_N = float(snapshot['last_output_N'])
+        self.max_force_n = float(snapshot['max_force_n'])
 
     def lag_s(self, now_s: float) -> float:
         """Return how far model time trails the clock (s).
