@@ -32,7 +32,7 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 import numpy as np  # noqa: E402
-from proc_stats import cpu_s, exe  # noqa: E402  (bench/, next to this script)
+from proc_stats import cpu_s, exe, thread_cpu_s  # noqa: E402  (bench/, next to this script)
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data, QoSProfile  # noqa: E402
@@ -47,6 +47,18 @@ def _spin_until(ex, cond, timeout_s):
     while time.monotonic() < end and not cond():
         ex.spin_once(timeout_sec=0.001)
     return cond()
+
+
+def _thread_percent(before: dict, after: dict, wall_s: float) -> dict:
+    """CPU % of one core per OS thread name over a run (where the time goes).
+
+    The loop threads name themselves (``tissue-loop``, ``delay-release``); ``python`` or the
+    script's name is the main thread, where the executor runs the callbacks; ``dds.*`` are
+    Fast DDS's.
+    """
+    out = {n: 100.0 * (after[n] - before.get(n, 0.0)) / wall_s for n in after}
+    return dict(sorted(((n, round(v, 1)) for n, v in out.items() if v >= 0.05),
+                       key=lambda kv: -kv[1]))
 
 
 #: the loop paths compared side by side: the executor timer (before) and the loop thread
@@ -85,7 +97,7 @@ def bench_force_node(duration_s: float, params=()) -> dict:
             raise RuntimeError('tissue_force_node published nothing')
         wrenches.clear()
         diags.clear()
-        cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
+        cpu0, wall0, threads0 = cpu_s(proc.pid), time.monotonic(), thread_cpu_s(proc.pid)
         sends = []
         pose = PoseStamped()
         t_next = time.monotonic()
@@ -101,7 +113,7 @@ def bench_force_node(duration_s: float, params=()) -> dict:
                 sends.append(t_ns)
                 t_next += 1e-3
             ex.spin_once(timeout_sec=0.0002)
-        cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
+        cpu1, wall1, threads1 = cpu_s(proc.pid), time.monotonic(), thread_cpu_s(proc.pid)
         _spin_until(ex, lambda: len(diags) > 0, 3.0)
     finally:
         proc.send_signal(signal.SIGINT)
@@ -138,6 +150,7 @@ def bench_force_node(duration_s: float, params=()) -> dict:
         'late_ticks': int(d.get('late_ticks', -1)),
         'resynced_steps': int(d.get('resynced_steps', -1)),
         'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+        'thread_cpu_percent': _thread_percent(threads0, threads1, wall1 - wall0),
         'pose_to_wrench_latency_ms': {
             'p50': float(np.percentile(latency_ms, 50)),
             'p99': float(np.percentile(latency_ms, 99)),
@@ -199,7 +212,7 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05, params=()) -> dic
             raise RuntimeError('delay_node did not come up')
         time.sleep(0.5)
         msg = PoseStamped()
-        cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
+        cpu0, wall0, threads0 = cpu_s(proc.pid), time.monotonic(), thread_cpu_s(proc.pid)
         t_next = time.monotonic()
         sent = 0
         print(
@@ -215,7 +228,7 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05, params=()) -> dic
                 sent += 1
                 t_next += 1e-3
             ex.spin_once(timeout_sec=0.0002)
-        cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
+        cpu1, wall1, threads1 = cpu_s(proc.pid), time.monotonic(), thread_cpu_s(proc.pid)
         _spin_until(ex, lambda: len(got) >= sent, 2 * delay_s + 1.0)
         diags.clear()
         _spin_until(ex, lambda: any('release_lateness_p99_us' in d for d in diags), 3.0)
@@ -240,6 +253,7 @@ def bench_delay_node(duration_s: float, delay_s: float = 0.05, params=()) -> dic
             'max': float(err_ms.max()),
         },
         'cpu_percent': 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+        'thread_cpu_percent': _thread_percent(threads0, threads1, wall1 - wall0),
         'goal_p99_ms': 0.3,
         'note': (
             "abs_error is end to end at the receiver (both DDS hops and this probe's executor);"
@@ -343,7 +357,9 @@ def main() -> None:
                         f' to end p50 {d["abs_error_ms"]["p50"]:.3f} ms p99'
                         f' {d["abs_error_ms"]["p99"]:.3f} ms max'
                         f' {d["abs_error_ms"]["max"]:.3f} ms;'
-                        f' CPU {d["cpu_percent"]:.0f} %', flush=True
+                        f' CPU {d["cpu_percent"]:.0f} % ('
+                        + ', '.join(f'{n} {v:.1f}' for n, v in d['thread_cpu_percent'].items())
+                        + ')', flush=True
                     )
             med = {}
             for name, runs in res['delay_node'].items():

@@ -119,10 +119,95 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_golden(args: argparse.Namespace) -> int:
+    if args.from_bag:
+        from tissue_sim_ros.core.io.regression import case_from_bag
+
+        if not args.name:
+            raise ConfigurationError('golden --from BAG needs --name NAME (the case to write)')
+        _say(args, f'checking {args.from_bag} and writing the regression case '
+                   f'{args.out}/{args.name} ...')
+        case = case_from_bag(args.from_bag, args.out, args.name, span_s=args.span_s,
+                             overwrite=args.overwrite)
+        _say(args, case.summary())
+        return 0
     from tissue_sim_ros.demo.golden import generate
 
     _say(args, f'recording golden bags from tissue_force_node (sim time) into {args.out}')
     generate(args.out, args.only or None, quiet=args.quiet)
+    return 0
+
+
+def _phantom_folders(paths: list[str]) -> list:
+    """Phantom folders among ``paths``: a folder with test CSVs, or a root holding such."""
+    from pathlib import Path
+
+    from tissue_sim_ros.core.io.data import DataError
+
+    out = []
+    for p in map(Path, paths):
+        if not p.is_dir():
+            raise DataError(f'{p}: not a folder (a phantom folder or the database root)')
+        if any(p.glob('*.csv')):
+            out.append(p)
+        else:
+            subs = sorted(d for d in p.iterdir() if d.is_dir() and any(d.glob('*.csv')))
+            if not subs:
+                raise DataError(f'{p}: no test CSVs in it or in its sub-folders')
+            out.extend(subs)
+    return out
+
+
+def _cmd_materials(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from tissue_sim_ros.core.identification.materials import characterise, STRESS_MEASURES
+    from tissue_sim_ros.core.io.data import DataError
+    from tissue_sim_ros.core.io.phantom import read_stress_strain_folder
+
+    published = None
+    pub_path = args.published
+    if pub_path is None:  # the database's own table beside the phantom folders
+        for d in map(Path, args.dirs):
+            for cand in (d / 'hyperelastic_parameters.json',
+                         d.parent / 'hyperelastic_parameters.json'):
+                if cand.is_file():
+                    pub_path = str(cand)
+                    break
+            if pub_path:
+                break
+    if pub_path:
+        try:
+            published = json.loads(Path(pub_path).read_text(encoding='utf-8'))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise DataError(f'{pub_path}: cannot read the published table: {exc}') from None
+    measures = STRESS_MEASURES if args.stress == 'both' else (args.stress,)
+    doc = {'stress': args.stress, 'published': pub_path, 'phantoms': {}}
+    folders = _phantom_folders(args.dirs)
+    for i, folder in enumerate(folders, 1):
+        tests = read_stress_strain_folder(folder)
+        entry = {}
+        for m in measures:
+            r = characterise(tests, m, published, name=folder.name)
+            entry[m] = r.as_dict()
+            worst = max((v.get('S_ratio_to_published', 0.0) for v in r.laws.values()),
+                        default=0.0)
+            repro = [v['reproduced_ratio'] for v in r.laws.values() if 'reproduced_ratio' in v]
+            _say(args, f'[{i}/{len(folders)}] {folder.name} ({m}, {len(tests)} tests, '
+                       f'{r.seconds:.1f} s): best law {r.best_law} (database: '
+                       f'{r.best_law_published or "-"}); '
+                       + (f'published S reproduced {min(repro):.4f}-{max(repro):.4f}x, ours '
+                          f'<= {worst:.4f}x published; ' if repro else '')
+                       + f"samples CV {r.specimens.get('cv_percent', float('nan')):.1f} %",
+                 flush=True)
+        doc['phantoms'][folder.name] = entry[measures[0]] if len(measures) == 1 else entry
+        if args.report:
+            from tissue_sim_ros.core.io.plots import materials_png
+
+            png = materials_png(tests, entry, Path(args.report) / f'{folder.name}.png')
+            _say(args, f'    figure: {png}')
+    _write_json(args.json, doc)
+    _say(args, f'wrote {args.json}')
     return 0
 
 
@@ -313,6 +398,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument('--quiet', action='store_true')
     s.set_defaults(func=_cmd_simulate)
+    mt = sub.add_parser('materials', help='fit the 11 finite-strain laws to phantom data, '
+                        'the database way; reproduce and compare with its published table')
+    mt.add_argument('dirs', nargs='+', metavar='DIR',
+                    help='phantom folder(s) of the database layout, or the database root')
+    mt.add_argument('--published', metavar='JSON', help="the database's "
+                    'hyperelastic_parameters.json (default: found beside the folders)')
+    mt.add_argument('--stress', choices=('engineering', 'true', 'both'), default='engineering')
+    mt.add_argument('--json', required=True, metavar='OUT', help='write the results here')
+    mt.add_argument('--report', metavar='DIR', help='write a figure per phantom here')
+    mt.add_argument('--quiet', action='store_true')
+    mt.set_defaults(func=_cmd_materials)
     r = sub.add_parser('replay', help='replay a bag against the core; exit 1 beyond tolerance')
     r.add_argument(
         'bag', help='bag directory or .mcap file recorded by tissue-sim record / golden'
@@ -349,6 +445,12 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser('golden', help='(re)generate the golden regression bags from the real node')
     g.add_argument('--out', default='test/data/golden')
     g.add_argument('--only', action='append', help='scenario name (repeatable)')
+    g.add_argument('--from', dest='from_bag', metavar='BAG',
+                   help='make a regression case from this live bag (tissue-sim record) instead')
+    g.add_argument('--name', help='name of the case --from writes')
+    g.add_argument('--span-s', type=float,
+                   help='keep this much model time of the --from bag (s; default all)')
+    g.add_argument('--overwrite', action='store_true', help='replace a case of that name')
     g.add_argument('--quiet', action='store_true')
     g.set_defaults(func=_cmd_golden)
     from tissue_sim_ros.core.identification.effects import EFFECT_IDS

@@ -152,6 +152,21 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     return link_statistics(bag_dir, sent)
 
 
+def _step_counts(bag_dir: Path) -> dict:
+    """Model steps, resynchronised (skipped) and unpublished steps, from the step record."""
+    from tissue_sim_ros.core.io.replay import read_step_record
+    from tissue_sim_ros.core.runtime.step_record import PUBLISHED
+
+    rows = read_step_record(bag_dir).rows
+    steps = np.unique(rows[:, 0].astype(np.int64))
+    flags = rows[:, 7].astype(np.int64)
+    return {
+        'model_steps': int(steps.size),
+        'resynced_steps': int(np.sum(np.diff(steps) - 1)) if steps.size > 1 else 0,
+        'unpublished_steps': int(np.sum((flags & PUBLISHED) == 0)),
+    }
+
+
 def link_statistics(bag_dir: Path, sent: int) -> dict:
     """Achieved rate and period jitter of the wrench stream, and the delays each link applied."""
     r = BagReader(bag_dir)
@@ -173,6 +188,7 @@ def link_statistics(bag_dir: Path, sent: int) -> dict:
     wt = np.array(wrench_t, dtype=np.int64)
     gaps_ms = np.diff(wt) / 1e6
     st = np.array(stamps, dtype=np.int64)
+    steps = _step_counts(bag_dir) if '/tissue/steps' in r.topics else {}
 
     def link(ev):
         a = np.array(ev) if ev else np.zeros((0, 6))
@@ -198,6 +214,7 @@ def link_statistics(bag_dir: Path, sent: int) -> dict:
         'period_ms_p99': float(np.percentile(gaps_ms, 99)) if gaps_ms.size else float('nan'),
         'period_ms_sd': float(np.std(gaps_ms)) if gaps_ms.size else float('nan'),
         'gaps_ms': gaps_ms,
+        **steps,
         'forward': link(fwd),
         'return': link(ret),
     }

@@ -23,12 +23,13 @@ import time
 import numpy as np
 
 from tissue_sim_ros.core import compile_model, parameter_set_named, preset, simulate
-from tissue_sim_ros.core.io.plots import curves_png
+from tissue_sim_ros.core.io.plots import curves_png, markers_png
 from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.distributed import DistributedModel
 from tissue_sim_ros.core.mechanics.models import linear_foster
 from tissue_sim_ros.core.mechanics.reference import reference_parallel
 from tissue_sim_ros.core.mechanics.transfer import ramp_response
+from tissue_sim_ros.errors import TissueSimError
 
 
 DATA_DIR = (
@@ -245,6 +246,10 @@ def step_live_loop(run: DemoRun) -> None:
         f' at 1 kHz, late ticks catch up); period at the recorder p50 {live["period_ms_p50"]:.3f}'
         f' ms, p99 {live["period_ms_p99"]:.3f} ms, sd {live["period_ms_sd"]:.3f} ms'
     )
+    if 'model_steps' in live:
+        run.say(f'    step record: {live["model_steps"]} model steps, {live["resynced_steps"]} '
+                f'resynced, {live["unpublished_steps"]} not on the wire (a catch-up beyond '
+                'publish_catchup_steps)')
     for name, link in (
         ('forward link /master/pose -> /tool/pose', f),
         ('return link /tissue/wrench -> /master/wrench', r),
@@ -268,14 +273,23 @@ def step_replay(run: DemoRun) -> None:
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
     from tissue_sim_ros.demo.golden import record_scenario, scenarios
 
-    res = replay_bag(run.outp / 'palpation_bag', tolerance_N=1e-2)
+    bag = run.outp / 'palpation_bag'
+    res = replay_bag(bag, tolerance_N=1e-6)
     run.say(f'    live bag (wall clock): {res.summary()}')
-    run.say(
-        '    (approximate by nature: the recorder logs a pose a little before or after the node'
-        ' used it, so a fast change can shift by a tick)'
-    )
+    for note in res.notes:
+        run.say(f'      note: {note}')
+    approx = replay_bag(bag, tolerance_N=1e-6, mode='approximate')
+    run.say(f'    the same bag from its poses alone (what an old bag allows): max |diff| '
+            f'{approx.max_abs_N:.3g} N, RMS {approx.rms_N:.3g} N')
+    run.ok &= res.passed
     png = plot_replay(res, run.outp / 'replay.png')
     run.html.append(f"<h2>Replay</h2><p>Live bag: {res.summary()}</p><img src='{png.name}'>")
+    try:
+        view = markers_png(bag, run.outp / 'markers.png')
+        run.say(f'    what RViz/Foxglove show of /tissue/markers: {view}')
+        run.html.append(f"<h2>Markers</h2><img src='{view.name}'>")
+    except TissueSimError as exc:
+        run.say(f'    markers: {exc}')
     protocol, link = scenarios()['recontact_latency']
     sim_bag = record_scenario(run.outp, 'sim_time_bag', protocol, link)
     gr = replay_bag(sim_bag, tolerance_N=1e-6)

@@ -12,6 +12,7 @@ used. Each file is one loading of one sample, from rest.
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 import math
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from tissue_sim_ros.core.io.data import DataError
 from tissue_sim_ros.core.io.experiment import Experiment
 
 
-__all__ = ['read_phantom_csv', 'read_phantom_folder', 'PHANTOM_CREDIT']
+__all__ = ['read_phantom_csv', 'read_phantom_folder', 'PHANTOM_CREDIT', 'StressStrainTest',
+           'read_stress_strain_csv', 'read_stress_strain_folder']
 
 PHANTOM_CREDIT = (
     'Dawood, A.B., Zhang, Z., Suulker, C., Osman, D., Abdulali, A., Angelmahr, M., Althoefer, K.'
@@ -79,3 +81,92 @@ def read_phantom_folder(
     if not files:
         raise DataError(f'{folder}: no files matching {pattern}')
     return [read_phantom_csv(f, every) for f in files]
+
+
+STRESS_STRAIN_COLUMNS = {
+    'eng_strain': 'Engineering Strain [-]', 'eng_stress_kPa': 'Engineering Stress (kPa)',
+    'true_strain': 'True Strain [-]', 'true_stress_kPa': 'True Stress (kPa)',
+}
+
+
+@dataclass(frozen=True)
+class StressStrainTest:
+    """One test of the database in its stress-strain columns (negative in compression).
+
+    Attributes
+    ----------
+    name, phantom, sample : str
+        File stem (``EF30_0T_A1``), phantom (``EF30_0T``) and sample (``A``).
+    order : int
+        Test number within the sample (1..5).
+    eng_strain, eng_stress_kPa, true_strain, true_stress_kPa : ndarray
+    diameter_m, height_m : float
+        Cylinder geometry from the metadata header.
+    """
+
+    name: str
+    phantom: str
+    sample: str
+    order: int
+    eng_strain: np.ndarray
+    eng_stress_kPa: np.ndarray
+    true_strain: np.ndarray
+    true_stress_kPa: np.ndarray
+    diameter_m: float
+    height_m: float
+
+
+def _metadata_mm(lines: list[str], key: str, path: Path) -> float:
+    for ln, line in enumerate(lines[:METADATA_LINES], start=1):
+        if line.lower().startswith(key.lower()):
+            text = line.split(':', 1)[1].strip().rstrip(';').strip().lower()
+            try:
+                return float(text.removesuffix('mm')) * 1e-3
+            except ValueError:
+                raise DataError(f'{path}:{ln}: {key} {text!r}: expected e.g. "50mm"') from None
+    raise DataError(f'{path}: no "{key}" in the {METADATA_LINES} metadata lines')
+
+
+def read_stress_strain_csv(path: str | Path) -> StressStrainTest:
+    """One database test in its stress-strain columns, with sample, order and geometry."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding='utf-8', errors='strict').splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f'{path}: cannot read: {exc}') from None
+    if len(lines) < METADATA_LINES + 3:
+        raise DataError(f'{path}: {len(lines)} lines; expected {METADATA_LINES} metadata '
+                        'lines, a header and data')
+    header = [h.strip() for h in lines[METADATA_LINES].split(',')]
+    idx = {k: header.index(v) for k, v in STRESS_STRAIN_COLUMNS.items() if v in header}
+    missing = [v for k, v in STRESS_STRAIN_COLUMNS.items() if k not in idx]
+    if missing:
+        raise DataError(f'{path}:{METADATA_LINES + 1}: header lacks {missing}; got {header}')
+    rows = []
+    for ln, row in enumerate(csv.reader(lines[METADATA_LINES + 1:]), start=METADATA_LINES + 2):
+        if not row:
+            continue
+        try:
+            vals = [float(row[idx[k]]) for k in STRESS_STRAIN_COLUMNS]
+        except (ValueError, IndexError):
+            raise DataError(f'{path}:{ln}: expected numbers in columns '
+                            f'{list(STRESS_STRAIN_COLUMNS.values())}, got {row}') from None
+        if not all(math.isfinite(v) for v in vals):
+            raise DataError(f'{path}:{ln}: non-finite value in {row}')
+        rows.append(vals)
+    a = np.array(rows)
+    stem = path.stem
+    phantom, _, tag = stem.rpartition('_')
+    sample, order = (tag[:1], int(tag[1:])) if tag[1:].isdigit() else (tag, 0)
+    return StressStrainTest(stem, phantom or stem, sample, order, a[:, 0], a[:, 1], a[:, 2],
+                            a[:, 3], _metadata_mm(lines, 'Cylinder Diameter', path),
+                            _metadata_mm(lines, 'Cylinder Height', path))
+
+
+def read_stress_strain_folder(folder: str | Path) -> list[StressStrainTest]:
+    """Every test of one phantom folder, in sample and test order."""
+    files = sorted(Path(folder).glob('*.csv'))
+    if not files:
+        raise DataError(f'{folder}: no test files (*.csv)')
+    tests = [read_stress_strain_csv(f) for f in files]
+    return sorted(tests, key=lambda t: (t.sample, t.order))

@@ -52,3 +52,139 @@ def curves_png(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return save_png(fig, path)
+
+
+MARKERS_TOPIC = '/tissue/markers'
+
+
+def _markers_of(path: str | Path, topic: str = MARKERS_TOPIC) -> list[tuple[float, dict]]:
+    """(stamp s, {marker namespace: marker}) of every MarkerArray in a bag."""
+    from tissue_sim_ros.core.io.bag_read import BagError, BagReader
+
+    reader = BagReader(path)
+    if topic not in reader.topics:
+        raise BagError(f'{path}: no {topic} (record with tissue-sim record while the node '
+                       'publishes markers)')
+    frames = []
+    for m in reader.messages([topic]):
+        ms = {mk.ns: mk for mk in m.message.markers}
+        if ms:
+            st = next(iter(ms.values())).header.stamp
+            frames.append((st.sec + st.nanosec * 1e-9, ms))
+    if not frames:
+        raise BagError(f'{path}: {topic} holds no markers')
+    return frames
+
+
+def markers_png(bag: str | Path, path: str | Path, n_frames: int = 4) -> Path:
+    """PNG of what RViz/Foxglove show from a bag's ``/tissue/markers``.
+
+    Side views (normal up, mm) at ``n_frames`` instants across the deepest indentation,
+    and the force-arrow length over time with those instants marked.
+    """
+    import numpy as np
+
+    frames = _markers_of(bag)
+    t0 = frames[0][0]
+    t = np.array([f[0] - t0 for f in frames])
+
+    def arrow_len(ms) -> float:
+        a = ms['tissue/force'].points
+        return float(np.linalg.norm([a[1].x - a[0].x, a[1].y - a[0].y, a[1].z - a[0].z]))
+
+    length_mm = np.array([arrow_len(ms) * 1e3 for _, ms in frames])
+    deepest = int(np.argmax(length_mm))
+    picks = sorted({int(i) for i in np.linspace(0, deepest, n_frames - 1).round()} | {
+        min(len(frames) - 1, deepest + (len(frames) - deepest) // 2)})
+    plt = _pyplot()
+    fig = plt.figure(figsize=(8.0, 5.2), dpi=110)
+    grid = fig.add_gridspec(2, len(picks), height_ratios=[1.4, 1.0])
+    for col, i in enumerate(picks):
+        ax = fig.add_subplot(grid[0, col])
+        ms = frames[i][1]
+        patch = ms['tissue/surface']
+        q = patch.pose.orientation
+        # the patch's local z is the normal (quaternion -> third rotation column)
+        n = np.array([2 * (q.x * q.z + q.w * q.y), 2 * (q.y * q.z - q.w * q.x),
+                      1 - 2 * (q.x * q.x + q.y * q.y)])
+        tang = np.cross(n, [0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0.0, 0.0])
+        tang /= np.linalg.norm(tang)
+        origin = np.array([patch.pose.position.x, patch.pose.position.y,
+                           patch.pose.position.z])
+
+        def side(p, origin=origin, tang=tang, n=n):
+            d = np.asarray(p) - origin
+            return d @ tang * 1e3, d @ n * 1e3
+
+        half = patch.scale.x * 0.5e3
+        ax.fill_between([-half, half], [-0.25, -0.25], [-8, -8], color='#f4b6b6', alpha=0.5)
+        ax.plot([-half, half], [0, 0], color='#c05050', lw=1.5, label='surface')
+        a, b = ms['tissue/force'].points
+        tip = side((a.x, a.y, a.z))
+        head = side((b.x, b.y, b.z))
+        dent = ms.get('tissue/indentation')
+        if dent is not None and dent.action == 0:  # ADD: in contact
+            ax.plot([tip[0], tip[0]], [tip[1], 0.0], color='#a02020', lw=4, alpha=0.8,
+                    solid_capstyle='butt', label='indentation')
+        ax.plot(*tip, 'ko', ms=4)
+        ax.annotate('', xy=head, xytext=tip,
+                    arrowprops={'arrowstyle': '->', 'color': '#1a66f2', 'lw': 2})
+        ax.set_xlim(-12, 12)
+        ax.set_ylim(-8, 16)
+        ax.set_aspect('equal')
+        ax.set_title(f't = {t[i]:.2f} s', fontsize=8)
+        ax.tick_params(labelsize=7)
+        if col == 0:
+            ax.set_ylabel('along the normal [mm]', fontsize=8)
+    ax = fig.add_subplot(grid[1, :])
+    ax.plot(t, length_mm, lw=1.2, color='#1a66f2')
+    for i in picks:
+        ax.axvline(t[i], color='0.6', lw=0.8, ls=':')
+    scale = frames[deepest][1]['tissue/force']
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('force arrow [mm]')
+    ax.grid(alpha=0.3)
+    fig.suptitle(f'/tissue/markers from {Path(bag).name}: surface patch, indentation, force '
+                 f'arrow ({scale.header.frame_id or "pose frame"})', fontsize=9)
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def materials_png(tests, entry: dict, path: str | Path) -> Path:
+    """PNG of one phantom: its tests, the mean curve and the best laws, per stress measure.
+
+    ``entry`` is ``{measure: PhantomResult.as_dict()}`` from ``tissue-sim materials``.
+    """
+    import numpy as np
+
+    from tissue_sim_ros.core.identification.materials import _model, mean_curve
+    from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, len(entry), figsize=(4.2 * len(entry), 5.6), dpi=110,
+                             squeeze=False, sharex='col')
+    for col, (measure, res) in enumerate(entry.items()):
+        curve = mean_curve(tests, measure)
+        top, bottom = axes[0, col], axes[1, col]
+        for y in curve.per_test_kPa:
+            top.plot(-curve.strain, -y, color='0.75', lw=0.6)
+        top.plot(-curve.strain, -curve.stress_kPa, 'k', lw=1.4, label='mean of the tests')
+        shown = [res['best_law']]
+        if res.get('best_law_published') and res['best_law_published'] not in shown:
+            shown.append(res['best_law_published'])
+        for law_id in shown:
+            law_ = LAWS[law_id]
+            law_res = res['laws'][law_id]
+            pred = _model(law_, curve)(list(law_res['parameters'].values()))
+            top.plot(-curve.strain, -pred, '--', lw=1.1,
+                     label=f"{law_id} (ours, S {law_res['S_kPa']:.3g} kPa)")
+            bottom.plot(-curve.strain, pred - curve.stress_kPa, lw=1.0, label=law_id)
+        top.set_title(f'{tests[0].phantom}: {measure} stress', fontsize=9)
+        top.set_ylabel('compressive stress [kPa]')
+        top.legend(fontsize=7)
+        top.grid(alpha=0.3)
+        bottom.set_xlabel(f'compressive {measure} strain [-]')
+        bottom.set_ylabel('law - mean [kPa]')
+        bottom.grid(alpha=0.3)
+        bottom.legend(fontsize=7)
+    return save_png(fig, path)

@@ -1,0 +1,71 @@
+"""The phantom database characterised with the 11 laws (reported, never asserted).
+
+Run with the venv active, where the project's shared data is present:
+
+    .venv/bin/python bench/bench_materials.py [--root ../shared/data/external/phantom-ecoflex]
+        [--json bench/results-materials.json]
+
+Per phantom and stress measure: the published S reproduced (ratio S at the published
+parameters / published S, min..max over the 11 laws), our fit against the published S
+(max ratio: <= 1 means at least as good for every law; min: the largest gain), the best law
+by AIC (ours, the database's), the A/B sample stiffness scatter (CV %) and the time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import time
+
+from tissue_sim_ros.core.identification.materials import characterise, STRESS_MEASURES
+from tissue_sim_ros.core.io.phantom import read_stress_strain_folder
+
+DEFAULT_ROOT = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'external' / (
+    'phantom-ecoflex')
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--root', type=Path, default=DEFAULT_ROOT)
+    ap.add_argument('--json')
+    args = ap.parse_args()
+    published = json.loads((args.root / 'hyperelastic_parameters.json').read_text())
+    folders = sorted(d for d in args.root.iterdir() if d.is_dir() and any(d.glob('*.csv')))
+    if not folders:
+        raise SystemExit(f'{args.root}: no phantom folders')
+    rows, out = [], {}
+    t_all = time.perf_counter()
+    print(f'{"phantom":<12}{"stress":<12}{"reproduced":>16}{"ours/published":>18}'
+          f'{"best (ours)":>14}{"best (db)":>17}{"CV %":>7}{"s":>6}')
+    for folder in folders:
+        tests = read_stress_strain_folder(folder)
+        for m in STRESS_MEASURES:
+            r = characterise(tests, m, published, name=folder.name)
+            repro = [v['reproduced_ratio'] for v in r.laws.values()]
+            ours = [v['S_ratio_to_published'] for v in r.laws.values()]
+            row = {'phantom': folder.name, 'stress': m, 'reproduced_min': min(repro),
+                   'reproduced_max': max(repro), 'ours_over_published_max': max(ours),
+                   'ours_over_published_min': min(ours), 'best_law': r.best_law,
+                   'best_law_published': r.best_law_published,
+                   'sample_cv_percent': r.specimens.get('cv_percent'), 'seconds': r.seconds}
+            rows.append(row)
+            out.setdefault(folder.name, {})[m] = r.as_dict()
+            print(f'{folder.name:<12}{m:<12}{min(repro):>8.4f}-{max(repro):.4f}'
+                  f'{min(ours):>9.3f}-{max(ours):.4f}{r.best_law:>14}'
+                  f'{r.best_law_published:>17}{row["sample_cv_percent"]:>7.1f}'
+                  f'{r.seconds:>6.1f}', flush=True)
+    total = time.perf_counter() - t_all
+    repro = [x for r in rows for x in (r['reproduced_min'], r['reproduced_max'])]
+    ours = [r['ours_over_published_max'] for r in rows]
+    print(f'{len(folders)} phantoms x {len(STRESS_MEASURES)} stress measures x 11 laws in '
+          f'{total:.1f} s: published S reproduced {min(repro):.4f}-{max(repro):.4f}x; ours '
+          f'<= {max(ours):.4f}x published for every law (goal <= 1.001)')
+    if args.json:
+        Path(args.json).write_text(json.dumps({'rows': rows, 'phantoms': out,
+                                               'seconds': total}, indent=1))
+        print(f'wrote {args.json}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,287 @@
+"""Characterise a phantom with the 11 finite-strain laws, the database's way and ours.
+
+The Tissue Phantom Material Database fits each law to the *mean curve* of a phantom's
+tests: every test's stress interpolated onto ``N_GRID`` equally spaced strains from the
+least-compressed test's largest strain magnitude to 0, then averaged; its ``S`` is
+``sqrt(SSE / (n - k - 1))`` there (found here: the published ``SSE / S**2`` is exactly
+``n - k - 1`` for every entry) and ``AIC = n ln(SSE / n) + 2 k`` (n = 1000). :func:`characterise`
+evaluates the published parameters on that curve (reproduce), fits every law itself
+(beat: linear laws in one linear solve; Ogden, Veronda-Westmann and Humphrey by variable
+projection, the moduli solved linearly for each set of exponents, exponents from a grid of
+starts refined by least squares), ranks the laws by AIC, and fits a stiffness scale per
+specimen (sample A/B) to the best law (how much the samples differ).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import itertools
+import math
+import time
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from tissue_sim_ros.core.io.phantom import StressStrainTest
+from tissue_sim_ros.core.mechanics.hyperelastic import DATABASE_NAMES, Law, LAWS
+from tissue_sim_ros.errors import ConfigurationError
+
+
+__all__ = ['N_GRID', 'STRESS_MEASURES', 'MeanCurve', 'mean_curve', 'LawFit', 'fit_law',
+           'characterise', 'published_table']
+
+N_GRID = 1000
+STRESS_MEASURES = ('engineering', 'true')
+
+
+@dataclass(frozen=True)
+class MeanCurve:
+    """A phantom's mean stress-strain curve on the database's grid.
+
+    Attributes
+    ----------
+    strain : ndarray
+        Engineering or true strain (negative in compression).
+    stress_kPa : ndarray
+        Mean stress of the tests (kPa, negative in compression).
+    stretch : ndarray
+        ``1 + strain`` (engineering) or ``exp(strain)`` (true).
+    measure : str
+        ``engineering`` or ``true``.
+    per_test_kPa : ndarray (tests, N_GRID)
+        Each test on the grid.
+    """
+
+    strain: np.ndarray
+    stress_kPa: np.ndarray
+    stretch: np.ndarray
+    measure: str
+    per_test_kPa: np.ndarray
+
+
+def mean_curve(tests: Sequence[StressStrainTest], measure: str = 'engineering',
+               n: int = N_GRID) -> MeanCurve:
+    """The database's mean curve of ``tests`` for stress ``measure``."""
+    if measure not in STRESS_MEASURES:
+        raise ConfigurationError(f"stress measure {measure!r}; expected 'engineering' or 'true'")
+    if not tests:
+        raise ConfigurationError('no tests to average')
+    pick = ((lambda t: (t.eng_strain, t.eng_stress_kPa)) if measure == 'engineering'
+            else (lambda t: (t.true_strain, t.true_stress_kPa)))
+    reach = min(float(np.max(np.abs(pick(t)[0]))) for t in tests)
+    grid = np.linspace(-reach, 0.0, n)
+    curves = []
+    for t in tests:
+        e, s = pick(t)
+        order = np.argsort(e, kind='stable')
+        curves.append(np.interp(grid, e[order], s[order]))
+    per = np.array(curves)
+    stretch = 1.0 + grid if measure == 'engineering' else np.exp(grid)
+    return MeanCurve(grid, per.mean(axis=0), stretch, measure, per)
+
+
+def _model(law_: Law, curve: MeanCurve) -> Callable[[Sequence[float]], np.ndarray]:
+    lam = curve.stretch
+    if curve.measure == 'engineering':
+        return lambda p: law_(lam, p)
+    return lambda p: lam * law_(lam, p)
+
+
+@dataclass
+class LawFit:
+    """One law on one curve.
+
+    Attributes
+    ----------
+    law : str
+    parameters : dict
+        Name -> value (kPa for moduli, dimensionless exponents).
+    S_kPa, SSE, AIC : float
+        The database's S, ``sqrt(SSE / (n - k - 1))`` (kPa), the sum of squares (kPa^2) and
+        its AIC.
+    """
+
+    law: str
+    parameters: dict
+    S_kPa: float
+    SSE: float
+    AIC: float
+
+
+def _score(law_: Law, y: np.ndarray, pred: np.ndarray, p) -> LawFit:
+    sse = float(np.sum((y - pred) ** 2))
+    n = y.size
+    aic = n * math.log(sse / n) + 2 * law_.k if sse > 0 else -math.inf
+    return LawFit(law_.id, dict(zip(law_.parameters, (float(v) for v in p))),
+                  math.sqrt(sse / (n - law_.k - 1)), sse, aic)
+
+
+def evaluate(law_: Law, curve: MeanCurve, p) -> LawFit:
+    """Score parameters ``p`` (database order) of ``law_`` on ``curve``."""
+    return _score(law_, curve.stress_kPa, _model(law_, curve)(p), p)
+
+
+def _linear_solve(columns: list[np.ndarray], y: np.ndarray) -> tuple[np.ndarray, float]:
+    a = np.column_stack(columns)
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    r = y - a @ coef
+    return coef, float(r @ r)
+
+
+def _moduli_for(law_: Law, curve: MeanCurve, exponents) -> tuple[np.ndarray, float]:
+    """Best moduli for fixed exponents (the stress is linear in them); and the SSE."""
+    model = _model(law_, curve)
+    y = curve.stress_kPa
+    if law_.id.startswith('ogden'):
+        n = law_.n_exponents
+        cols = [model([1.0 if j == i else 0.0 for j in range(n)] + list(exponents))
+                for i in range(n)]
+        return _linear_solve(cols, y)
+    # Veronda-Westmann / Humphrey: stress = C1 * g(C2)
+    col = model([1.0, exponents[0]])
+    return _linear_solve([col], y)
+
+
+def _exponent_starts(law_: Law) -> list[tuple]:
+    if law_.id.startswith('ogden'):
+        n = law_.n_exponents
+        grid = {1: np.linspace(-20.0, 20.0, 81), 2: np.linspace(-16.0, 16.0, 33),
+                3: np.linspace(-12.0, 12.0, 13)}[n]
+        grid = grid[np.abs(grid) > 1e-9]
+        # exponents in increasing order: the terms commute, the rest repeats a start
+        return [c for c in itertools.combinations(grid, n)]
+    return [(c,) for c in np.concatenate([-np.geomspace(5.0, 1e-3, 25),
+                                          np.geomspace(1e-3, 5.0, 25)])]
+
+
+def fit_law(law_: Law, curve: MeanCurve, refine: int = 6) -> LawFit:
+    """Least-squares fit of ``law_`` to ``curve`` (global for linear laws; multi-start else).
+
+    Parameters
+    ----------
+    refine : int
+        Nonlinear laws: how many of the best grid starts are refined by least squares.
+    """
+    y = curve.stress_kPa
+    model = _model(law_, curve)
+    if law_.linear:
+        cols = [model([1.0 if j == i else 0.0 for j in range(law_.k)]) for i in range(law_.k)]
+        coef, _ = _linear_solve(cols, y)
+        return _score(law_, y, model(coef), coef)
+    starts = []
+    with np.errstate(over='ignore', invalid='ignore'):
+        for e in _exponent_starts(law_):
+            _, sse = _moduli_for(law_, curve, e)
+            if math.isfinite(sse):
+                starts.append((sse, e))
+    starts.sort(key=lambda s: s[0])
+    best = None
+
+    def resid(e):
+        with np.errstate(over='ignore', invalid='ignore'):
+            coef, _ = _moduli_for(law_, curve, e)
+            r = y - model(_parameters(law_, coef, e))
+        return np.where(np.isfinite(r), r, 1e6)
+
+    for _, e in starts[:refine]:
+        sol = least_squares(resid, np.asarray(e, dtype=float), method='lm', xtol=1e-14,
+                            ftol=1e-14, gtol=1e-14, max_nfev=4000)
+        coef, _ = _moduli_for(law_, curve, sol.x)
+        p = _parameters(law_, coef, sol.x)
+        fit = _score(law_, y, model(p), p)
+        if math.isfinite(fit.SSE) and (best is None or fit.SSE < best.SSE):
+            best = fit
+    return best
+
+
+def _parameters(law_: Law, moduli, exponents) -> list[float]:
+    if law_.id.startswith('ogden'):
+        return list(moduli) + list(exponents)
+    return [float(moduli[0]), float(exponents[0])]
+
+
+def published_table(database: Mapping, measure: str, phantom: str) -> dict:
+    """``{law id: {"parameters": [...], "S", "AIC"}}`` of one phantom in the database JSON."""
+    try:
+        entries = database[measure][phantom]
+    except KeyError:
+        return {}
+    return {DATABASE_NAMES[name]: v for name, v in entries.items() if name in DATABASE_NAMES}
+
+
+@dataclass
+class PhantomResult:
+    """What :func:`characterise` found on one phantom (the JSON contract's entry)."""
+
+    name: str
+    measure: str
+    laws: dict = field(default_factory=dict)
+    best_law: str = ''
+    best_law_published: str | None = None
+    specimens: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def as_dict(self) -> dict:
+        return {'measure': self.measure, 'laws': self.laws, 'best_law': self.best_law,
+                'best_law_published': self.best_law_published, 'specimens': self.specimens,
+                'seconds': self.seconds}
+
+
+def _specimens(tests: Sequence[StressStrainTest], curve: MeanCurve, law_: Law,
+               p: dict) -> dict:
+    """Stiffness scale per sample against the best law, and their scatter (CV %)."""
+    pred = _model(law_, curve)(list(p.values()))
+    out = {}
+    for sample in sorted({t.sample for t in tests}):
+        rows = [i for i, t in enumerate(tests) if t.sample == sample]
+        y = curve.per_test_kPa[rows]
+        scales = [float(r @ pred / (pred @ pred)) for r in y]
+        out[sample] = {'tests': len(rows), 'scale': float(np.mean(scales)),
+                       'scale_by_test': scales}
+    scales = np.array([v['scale'] for v in out.values()])
+    summary = {'samples': out}
+    if scales.size > 1:
+        summary['cv_percent'] = float(100.0 * np.std(scales, ddof=1) / np.mean(scales))
+    return summary
+
+
+def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering',
+                 published: Mapping | None = None, name: str | None = None) -> PhantomResult:
+    """Fit every law to a phantom's mean curve; compare with the published table.
+
+    Parameters
+    ----------
+    tests : sequence of StressStrainTest
+        All tests of one phantom.
+    measure : str
+        ``engineering`` or ``true`` stress.
+    published : mapping, optional
+        The database's ``hyperelastic_parameters.json`` (parsed).
+    name : str, optional
+        Phantom name (default: the tests').
+    """
+    t0 = time.perf_counter()
+    name = name or tests[0].phantom
+    curve = mean_curve(tests, measure)
+    pub = published_table(published or {}, measure, name)
+    res = PhantomResult(name, measure)
+    fits = {}
+    for law_id, law_ in LAWS.items():
+        fit = fit_law(law_, curve)
+        fits[law_id] = fit
+        entry = {'parameters': fit.parameters, 'S_kPa': fit.S_kPa, 'AIC': fit.AIC}
+        if law_id in pub:
+            at = evaluate(law_, curve, pub[law_id]['parameters'])
+            entry.update(S_at_published_kPa=at.S_kPa, S_published_kPa=pub[law_id]['S'],
+                         AIC_published=pub[law_id]['AIC'],
+                         S_ratio_to_published=fit.S_kPa / pub[law_id]['S'],
+                         reproduced_ratio=at.S_kPa / pub[law_id]['S'])
+        res.laws[law_id] = entry
+    res.best_law = min(fits, key=lambda k: fits[k].AIC)
+    if pub:
+        res.best_law_published = min(pub, key=lambda k: pub[k]['AIC'])
+    best = fits[res.best_law]
+    res.specimens = _specimens(tests, curve, LAWS[res.best_law], best.parameters)
+    res.seconds = time.perf_counter() - t0
+    return res
