@@ -62,7 +62,7 @@ class MeanCurve:
 
 def mean_curve(tests: Sequence[StressStrainTest], measure: str = 'engineering',
                n: int = N_GRID) -> MeanCurve:
-    """The database's mean curve of ``tests`` for stress ``measure``."""
+    """Return the database's mean curve of ``tests`` for stress ``measure``."""
     if measure not in STRESS_MEASURES:
         raise ConfigurationError(f"stress measure {measure!r}; expected 'engineering' or 'true'")
     if not tests:
@@ -150,7 +150,7 @@ def _exponent_starts(law_: Law) -> list[tuple]:
                 3: np.linspace(-12.0, 12.0, 13)}[n]
         grid = grid[np.abs(grid) > 1e-9]
         # exponents in increasing order: the terms commute, the rest repeats a start
-        return [c for c in itertools.combinations(grid, n)]
+        return list(itertools.combinations(grid, n))
     return [(c,) for c in np.concatenate([-np.geomspace(5.0, 1e-3, 25),
                                           np.geomspace(1e-3, 5.0, 25)])]
 

@@ -155,8 +155,6 @@ def materials_png(tests, entry: dict, path: str | Path) -> Path:
 
     ``entry`` is ``{measure: PhantomResult.as_dict()}`` from ``tissue-sim materials``.
     """
-    import numpy as np
-
     from tissue_sim_ros.core.identification.materials import _model, mean_curve
     from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 

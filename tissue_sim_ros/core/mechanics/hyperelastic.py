@@ -136,7 +136,7 @@ DATABASE_NAMES = {
 
 
 def law(law_id: str) -> Law:
-    """The law of id ``law_id``; a clear error naming the ids otherwise."""
+    """Return the law of id ``law_id``; a clear error naming the ids otherwise."""
     try:
         return LAWS[law_id]
     except KeyError:
@@ -150,5 +150,5 @@ def engineering_stress(law_id: str, lam, p) -> np.ndarray:
 
 
 def true_stress(law_id: str, lam, p) -> np.ndarray:
-    """True (Cauchy) stress ``lam * sigma_eng`` of ``law_id`` at stretch ``lam``."""
+    """Return the true (Cauchy) stress ``lam * sigma_eng`` of ``law_id`` at ``lam``."""
     return np.asarray(lam, dtype=float) * law(law_id)(lam, p)
