@@ -389,10 +389,7 @@ class TissueForceNode(Node):
         if last is not None and loop.steps - last < self._snapshot_every:
             return []
         self._last_snapshot_step = loop.steps
-        return [step_record.encode_event(
-            'state', loop.steps, engine_state=loop.engine.state().tolist(),
-            params=self.config.params.values(), start_ns=self._start_ns,
-            step_s=loop.step_s, **loop.snapshot())]
+        return [step_record.state_event(loop, self.config.params.values(), self._start_ns)]
 
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
@@ -413,7 +410,7 @@ class TissueForceNode(Node):
             if self._pending:
                 applied = self._apply_pending()
                 if applied and self._loop.record is not None:
-                    events.append(step_record.encode_event('apply', self._loop.steps, **applied))
+                    events.append(step_record.apply_event(self._loop.steps, applied))
             r = self._loop.tick(self._rel_s(now_ns), self._publish_steps)
             if r.resynced_steps:
                 self.get_logger().warning(

@@ -296,8 +296,8 @@ def replay_record(record: StepRecord, cfg: NodeConfig, recorded: NodeConfig | No
                                             if bad.size else None))
     notes = list(rep.notes)
     if rep.skipped_rows:
-        notes.append(f'{rep.skipped_rows} recorded step(s) before the first state snapshot '
-                     'not replayed')
+        notes.append(f'{rep.skipped_rows} recorded step(s) not replayed (before the first state '
+                     'snapshot, or after a gap before the next one)')
     return ReplayResult(t - t[0] if t.size else t, rep.recorded_N, rep.replayed_N, tolerance_N,
                         cfg, mode='record', wire=wire, notes=notes)
 

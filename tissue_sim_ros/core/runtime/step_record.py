@@ -29,7 +29,8 @@ from tissue_sim_ros.errors import TissueSimError
 __all__ = [
     'STEP_RECORD_VERSION', 'STEP_FIELDS', 'FLAGS', 'EXTRAPOLATED', 'NO_INPUT', 'REJECTED',
     'FADING', 'RESYNCED', 'PUBLISHED', 'StepRecordError', 'pack_rows', 'unpack_rows',
-    'layout_label', 'encode_event', 'decode_event', 'StepReplay', 'replay_steps',
+    'layout_label', 'encode_event', 'decode_event', 'state_event', 'apply_event', 'StepReplay',
+    'replay_steps',
     'describe_record',
 ]
 
@@ -115,6 +116,22 @@ def decode_event(text: str, where: str = 'loop event') -> dict:
     return ev
 
 
+def state_event(loop, params: Mapping[str, float], start_ns: int | None) -> str:
+    """Return a ``state`` snapshot of ``loop`` (a ForceLoop whose engine has ``state()``).
+
+    ``params`` are the values the engine runs with; ``start_ns`` the clock time of model
+    time 0 (what the wrench stamps count from).
+    """
+    return encode_event('state', loop.steps, engine_state=loop.engine.state().tolist(),
+                        params=dict(params), start_ns=start_ns, step_s=loop.step_s,
+                        **loop.snapshot())
+
+
+def apply_event(after_step: int, applied: Mapping) -> str:
+    """Return an ``apply`` event: live ``params``, ``max_force_n``, ``reset`` before a step."""
+    return encode_event('apply', after_step, **applied)
+
+
 def describe_record() -> dict:
     """Layout and version, as stored in a bag's custom_data."""
     return {'version': STEP_RECORD_VERSION, 'fields': list(STEP_FIELDS), 'flags': FLAGS}
@@ -137,10 +154,11 @@ class StepReplay:
     first_step : int
         Step of the snapshot replay started from.
     skipped_rows : int
-        Recorded rows before the first usable snapshot (not replayed).
+        Recorded rows not replayed (before the first usable snapshot, or between a gap and
+        the next snapshot).
     missing_steps : int
-        Steps absent from the record inside the replayed span that are not resyncs (a
-        recorder that lost messages): replay stops at the first gap.
+        Steps absent from the record that are not resyncs (a recorder that lost
+        messages): replay stops at a gap and resumes from the next snapshot after it.
     """
 
     step: np.ndarray
@@ -190,62 +208,70 @@ def replay_steps(rows: np.ndarray, events: list[dict],
                    key=lambda e: e['after_step'])
     applies = sorted((e for e in events if e['kind'] == 'apply'), key=lambda e: e['after_step'])
     steps = rows[:, 0].astype(np.int64)
-    # the first snapshot whose next step is in the record: replay starts there
-    snap = next((s for s in snaps if np.any(steps == s['after_step'] + 1)), None)
+    present = set(steps.tolist())
+
+    def next_snapshot(min_step: int):
+        """Return the first snapshot replay can start from at or after ``min_step``."""
+        return next((s for s in snaps if s['after_step'] + 1 >= min_step
+                     and s['after_step'] + 1 in present), None)
+
+    snap = next_snapshot(int(steps.min()) if steps.size else 0)
     if snap is None:
         raise StepRecordError(
             'no loop state snapshot before a recorded step: the record cannot be replayed '
             f'exactly ({len(snaps)} snapshot(s), steps {steps.min() if steps.size else "-"}..'
             f'{steps.max() if steps.size else "-"})')
+    first_step = int(snap['after_step']) + 1
 
     def scaled(params: Mapping[str, float]) -> dict:
         return {k: float(v) * scale.get(k, 1.0) for k, v in params.items()}
 
-    engine = make_engine(scaled(snap['params']))
-    engine.set_state(np.asarray(snap['engine_state'], dtype=float))
-    limits = make_limits(snap)
-    start = int(np.searchsorted(steps, snap['after_step'] + 1))
-    applies = [a for a in applies if a['after_step'] >= snap['after_step']]
-    rep = np.empty(len(rows) - start)
-    out_idx, out_rep = [], []
-    ai = 0
-    prev = snap['after_step']
+    done_idx, rep, out_idx, out_rep, notes = [], [], [], [], []
     missing = 0
-    n_done = 0
-    for i in range(start, len(rows)):
-        row = rows[i]
-        k = int(row[0])
-        if k != prev + 1 and not (int(row[7]) & RESYNCED):
-            missing = k - prev - 1
-            break
-        while ai < len(applies) and applies[ai]['after_step'] < k:
-            a = applies[ai]
-            if 'params' in a:
-                engine.set_values(scaled(a['params']))
-            if 'max_force_n' in a:
-                limits.max_force_n = float(a['max_force_n'])
-            if a.get('reset'):
-                engine.reset()
-                limits.force_N = 0.0
-                limits._last_output_N = 0.0
-            ai += 1
-        f = engine.step(float(row[2]))
-        rep[n_done] = f
-        n_done += 1
-        if not math.isnan(row[5]):
-            limits.gain = float(row[6])
-            out_idx.append(i)
-            out_rep.append(limits.output(f))
-        prev = k
-    done = slice(start, start + n_done)
+    while snap is not None:
+        # one segment: from a snapshot to the end of the record or to the first gap
+        engine = make_engine(scaled(snap['params']))
+        engine.set_state(np.asarray(snap['engine_state'], dtype=float))
+        limits = make_limits(snap)
+        seg = [a for a in applies if a['after_step'] >= snap['after_step']]
+        ai = 0
+        prev = snap['after_step']
+        gap_at = None
+        for i in range(int(np.searchsorted(steps, prev + 1)), len(rows)):
+            row = rows[i]
+            k = int(row[0])
+            if k != prev + 1 and not (int(row[7]) & RESYNCED):
+                gap_at = k
+                missing += k - prev - 1
+                notes.append(f'{k - prev - 1} step(s) missing from the record after step '
+                             f'{prev} (lost by the recorder?): replay resumes at the next '
+                             'snapshot')
+                break
+            while ai < len(seg) and seg[ai]['after_step'] < k:
+                a = seg[ai]
+                if 'params' in a:
+                    engine.set_values(scaled(a['params']))
+                if 'max_force_n' in a:
+                    limits.max_force_n = float(a['max_force_n'])
+                if a.get('reset'):
+                    engine.reset()
+                    limits.force_N = 0.0
+                    limits._last_output_N = 0.0
+                ai += 1
+            f = engine.step(float(row[2]))
+            done_idx.append(i)
+            rep.append(f)
+            if not math.isnan(row[5]):
+                limits.gain = float(row[6])
+                out_idx.append(i)
+                out_rep.append(limits.output(f))
+            prev = k
+        snap = next_snapshot(gap_at) if gap_at is not None else None
+    done = np.array(done_idx, dtype=np.int64)
     out_idx = np.array(out_idx, dtype=np.int64)
-    notes = []
-    if missing:
-        notes.append(f'{missing} step(s) missing from the record after step {prev}: replay '
-                     'stopped there')
     return StepReplay(
-        step=steps[done], recorded_N=rows[done, 4], replayed_N=rep[:n_done],
+        step=steps[done], recorded_N=rows[done, 4], replayed_N=np.array(rep),
         out_step=steps[out_idx] if out_idx.size else np.array([], np.int64),
         out_recorded_N=rows[out_idx, 5] if out_idx.size else np.array([]),
-        out_replayed_N=np.array(out_rep), first_step=int(snap['after_step']) + 1,
-        skipped_rows=start, missing_steps=missing, notes=notes)
+        out_replayed_N=np.array(out_rep), first_step=first_step,
+        skipped_rows=len(rows) - done.size, missing_steps=missing, notes=notes)
