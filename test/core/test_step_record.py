@@ -90,11 +90,11 @@ def _write_bag(path, cfg, ticks, events, wrenches, drop_tick=None):
             'kind': e['kind'], 'after_step': e['after_step'],
             **{k: v for k, v in e.items() if k not in ('kind', 'after_step', 'version')}})})
     for ns, f in wrenches:
-        w.write('/tissue/wrench', ns, {'header': {'stamp': {'sec': ns // 10**9,
-                                                          'nanosec': ns % 10**9},
-                                                 'frame_id': ''},
-                                      'wrench': {'force': {'x': 0.0, 'y': 0.0, 'z': f},
-                                                 'torque': {'x': 0.0, 'y': 0.0, 'z': 0.0}}})
+        stamp = {'sec': ns // 10**9, 'nanosec': ns % 10**9}
+        w.write('/tissue/wrench', ns, {
+            'header': {'stamp': stamp, 'frame_id': ''},
+            'wrench': {'force': {'x': 0.0, 'y': 0.0, 'z': f},
+                       'torque': {'x': 0.0, 'y': 0.0, 'z': 0.0}}})
     w.close()
     return path
 
