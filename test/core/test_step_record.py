@@ -56,7 +56,7 @@ def _drive(seed=0, seconds=3.0):
             loop.reset()
             applied['reset'], reset_done = True, True
         if applied:
-            events.append(sr.apply_event(loop.steps, applied))
+            events.append(sr.apply_event(loop, applied))
         if not 0.7 < now < 0.95:  # an input gap: fade out, then back in
             depth = 3e-3 * abs(math.sin(math.pi * now / 1.3))
             if not jumped and now > 0.5:

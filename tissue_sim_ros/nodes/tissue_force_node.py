@@ -410,7 +410,7 @@ class TissueForceNode(Node):
             if self._pending:
                 applied = self._apply_pending()
                 if applied and self._loop.record is not None:
-                    events.append(step_record.apply_event(self._loop.steps, applied))
+                    events.append(step_record.apply_event(self._loop, applied))
             r = self._loop.tick(self._rel_s(now_ns), self._publish_steps)
             if r.resynced_steps:
                 self.get_logger().warning(

@@ -122,14 +122,17 @@ def state_event(loop, params: Mapping[str, float], start_ns: int | None) -> str:
     ``params`` are the values the engine runs with; ``start_ns`` the clock time of model
     time 0 (what the wrench stamps count from).
     """
-    return encode_event('state', loop.steps, engine_state=loop.engine.state().tolist(),
-                        params=dict(params), start_ns=start_ns, step_s=loop.step_s,
-                        **loop.snapshot())
+    return encode_event('state', loop.steps, model_time_s=loop.model_time_s,
+                        engine_state=loop.engine.state().tolist(), params=dict(params),
+                        start_ns=start_ns, step_s=loop.step_s, **loop.snapshot())
 
 
-def apply_event(after_step: int, applied: Mapping) -> str:
-    """Return an ``apply`` event: live ``params``, ``max_force_n``, ``reset`` before a step."""
-    return encode_event('apply', after_step, **applied)
+def apply_event(loop, applied: Mapping) -> str:
+    """Return an ``apply`` event: live ``params``, ``max_force_n``, ``reset`` before a step.
+
+    Stamped with the loop's step count and model time (s) at which they took effect.
+    """
+    return encode_event('apply', loop.steps, model_time_s=loop.model_time_s, **applied)
 
 
 def describe_record() -> dict:
