@@ -280,6 +280,8 @@ def _print_force(f: dict) -> None:
         f' p50 {f["pose_to_wrench_latency_ms"]["p50"]:.2f} ms p99'
         f' {f["pose_to_wrench_latency_ms"]["p99"]:.2f} ms (goal p99 <= 1.0 ms)', flush=True
     )
+    threads = ', '.join(f'{n} {v:.1f} %' for n, v in f['thread_cpu_percent'].items())
+    print(f'  CPU by thread: {threads}')
 
 
 def _print_ratios(old: dict, new: dict) -> None:
