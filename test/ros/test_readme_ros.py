@@ -6,6 +6,7 @@ executes: the package's lib/tissue_sim_ros/<executable> with the workspace envir
 the ros2 CLI itself is not part of the pip wheels).
 """
 
+import json
 import os
 from pathlib import Path
 import shlex
@@ -45,7 +46,7 @@ def _cli(args, cwd, timeout=600):
 
 def test_readme_bag_commands_run_as_written(ros, tmp_path):
     cmds = _commands(_block('## Bags (rosbag2 MCAP)'))
-    assert [shlex.split(c)[1] for c in cmds] == ['record', 'replay', 'golden']
+    assert [shlex.split(c)[1] for c in cmds] == ['record', 'replay', 'golden', 'golden']
     exe = shutil.which('tissue_force_node')
     node = subprocess.Popen(
         [exe] if exe else [sys.executable, '-m', 'tissue_sim_ros.nodes.tissue_force_node'],
@@ -84,10 +85,15 @@ def test_readme_bag_commands_run_as_written(ros, tmp_path):
         node.wait(timeout=10)
     r = _cli(shlex.split(cmds[1])[1:], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
+    assert 'record mode' in r.stdout and 'exact' in r.stdout, r.stdout
     assert (tmp_path / 'r.png').is_file()
-    r = _cli(shlex.split(cmds[2])[1:], tmp_path)
+    assert json.loads((tmp_path / 'r.json').read_text())['mode'] == 'record'
+    r = _cli(shlex.split(cmds[2])[1:], tmp_path)  # the live bag as a regression case
     assert r.returncode == 0, r.stdout + r.stderr
-    assert len(list((tmp_path / 'test' / 'data' / 'golden').glob('*/metadata.yaml'))) == 5
+    r = _cli(shlex.split(cmds[3])[1:], tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    golden = tmp_path / 'test' / 'data' / 'golden'
+    assert len(list(golden.glob('*/metadata.yaml'))) == 6 and (golden / 'my_rig').is_dir()
 
 
 def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_install, tmp_path):
