@@ -258,8 +258,9 @@ def summarise(
         for k in n1
         if k.startswith('ticks running ')
     }
-    published = sum(hist.values())
     steps = int(n1['steps']) - int(n0['steps'])
+    # every due step of a tick is published up to publish_catchup_steps; the rest counted
+    published = steps - (int(n1.get('unpublished_steps', 0)) - int(n0.get('unpublished_steps', 0)))
     wall = last['t_s'] - first['t_s']
     lags = [float(s['node'].get('model_lag_ms', 'nan')) for s in samples[1:]] + [
         float(n1.get('model_lag_ms', 'nan'))
