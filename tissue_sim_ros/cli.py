@@ -202,7 +202,7 @@ def _cmd_materials(args: argparse.Namespace) -> int:
                  flush=True)
         doc['phantoms'][folder.name] = entry[measures[0]] if len(measures) == 1 else entry
         if args.report:
-            from tissue_sim_ros.core.io.plots import materials_png
+            from tissue_sim_ros.core.identification.report import materials_png
 
             png = materials_png(tests, entry, Path(args.report) / f'{folder.name}.png')
             _say(args, f'    figure: {png}')

@@ -170,3 +170,41 @@ def write_report(
         encoding='utf-8',
     )
     return path
+
+
+def materials_png(tests, entry: dict, path: str | Path) -> Path:
+    """PNG of one phantom: its tests, the mean curve and the best laws, per stress measure.
+
+    ``entry`` is ``{measure: PhantomResult.as_dict()}`` from ``tissue-sim materials``.
+    """
+    from tissue_sim_ros.core.identification.materials import _model, mean_curve
+    from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, len(entry), figsize=(4.2 * len(entry), 5.6), dpi=110,
+                             squeeze=False, sharex='col')
+    for col, (measure, res) in enumerate(entry.items()):
+        curve = mean_curve(tests, measure)
+        top, bottom = axes[0, col], axes[1, col]
+        for y in curve.per_test_kPa:
+            top.plot(-curve.strain, -y, color='0.75', lw=0.6)
+        top.plot(-curve.strain, -curve.stress_kPa, 'k', lw=1.4, label='mean of the tests')
+        shown = [res['best_law']]
+        if res.get('best_law_published') and res['best_law_published'] not in shown:
+            shown.append(res['best_law_published'])
+        for law_id in shown:
+            law_ = LAWS[law_id]
+            law_res = res['laws'][law_id]
+            pred = _model(law_, curve)(list(law_res['parameters'].values()))
+            top.plot(-curve.strain, -pred, '--', lw=1.1,
+                     label=f"{law_id} (ours, S {law_res['S_kPa']:.3g} kPa)")
+            bottom.plot(-curve.strain, pred - curve.stress_kPa, lw=1.0, label=law_id)
+        top.set_title(f'{tests[0].phantom}: {measure} stress', fontsize=9)
+        top.set_ylabel('compressive stress [kPa]')
+        top.legend(fontsize=7)
+        top.grid(alpha=0.3)
+        bottom.set_xlabel(f'compressive {measure} strain [-]')
+        bottom.set_ylabel('law - mean [kPa]')
+        bottom.grid(alpha=0.3)
+        bottom.legend(fontsize=7)
+    return save_png(fig, path)
