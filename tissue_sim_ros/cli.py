@@ -127,7 +127,7 @@ def _cmd_golden(args: argparse.Namespace) -> int:
         _say(args, f'checking {args.from_bag} and writing the regression case '
                    f'{args.out}/{args.name} ...')
         case = case_from_bag(args.from_bag, args.out, args.name, span_s=args.span_s,
-                             overwrite=args.overwrite)
+                             start_s=args.start_s, overwrite=args.overwrite)
         _say(args, case.summary())
         return 0
     from tissue_sim_ros.demo.golden import generate
@@ -450,6 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--name', help='name of the case --from writes')
     g.add_argument('--span-s', type=float,
                    help='keep this much model time of the --from bag (s; default all)')
+    g.add_argument('--start-s', type=float, default=0.0,
+                   help='start the --from case at the first state snapshot after this much '
+                        'model time (s)')
     g.add_argument('--overwrite', action='store_true', help='replace a case of that name')
     g.add_argument('--quiet', action='store_true')
     g.set_defaults(func=_cmd_golden)

@@ -143,7 +143,7 @@ _PARAMETERS = {
     'loop': ('thread', 'thread (own thread, absolute deadlines) | timer (executor timer)', True,
              None, None),
     **LOOP_PARAMETERS,
-    'publish_catchup_steps': (5, 'a late tick publishes every due step up to this many', True, 1,
+    'publish_catchup_steps': (10, 'a late tick publishes every due step up to this many', True, 1,
                               1000),
     'record_steps': (True, 'publish /tissue/steps and /tissue/loop_events while subscribed',
                      True, None, None),

@@ -2,7 +2,8 @@
 
 A field bag (``tissue-sim record`` on a user's rig) that has the node's per-step record
 replays exactly (core.io.replay, record mode). :func:`case_from_bag` checks that, keeps
-what replay needs (the record, the loop events, the wrenches; optionally a span of it),
+what replay needs (the record and the loop events, which hold the model's and the output
+force of every step; optionally a span of it),
 writes it as a small zstd MCAP bag with the same configuration, and checks that the copy
 replays exactly and that a 1 % change of each model constant fails it.
 """
@@ -18,7 +19,7 @@ import numpy as np
 from tissue_sim_ros.core.io.bag_read import BagError, BagReader
 from tissue_sim_ros.core.io.bag_write import BagWriter
 from tissue_sim_ros.core.io.replay import (
-    LOOP_EVENTS_TOPIC, read_step_record, replay_bag, STEPS_TOPIC, WRENCH_TOPIC)
+    LOOP_EVENTS_TOPIC, read_step_record, replay_bag, STEPS_TOPIC)
 from tissue_sim_ros.core.runtime import step_record
 
 
@@ -26,7 +27,7 @@ __all__ = ['RegressionCase', 'case_from_bag', 'SENSITIVE_PARAMETERS']
 
 #: the constants a regression case must notice a 1 % change of
 SENSITIVE_PARAMETERS = ('k0', 'k1', 'kappa0', 'kappa1', 'b1')
-KEPT_TOPICS = (STEPS_TOPIC, LOOP_EVENTS_TOPIC, WRENCH_TOPIC)
+KEPT_TOPICS = (STEPS_TOPIC, LOOP_EVENTS_TOPIC)
 
 
 @dataclass
@@ -60,22 +61,28 @@ class RegressionCase:
                 f'change moves it by {worst:.3g} N')
 
 
-def _span_start_step(record, span_s: float | None) -> tuple[int, int]:
-    """First and last step kept: from the first replayable snapshot, ``span_s`` long."""
+def _span_start_step(record, span_s: float | None, start_s: float = 0.0) -> tuple[int, int]:
+    """Return the first and last step kept.
+
+    From the first replayable snapshot at or after ``start_s`` of model time (s),
+    ``span_s`` long.
+    """
     steps = record.rows[:, 0].astype(np.int64)
+    step_s = next(e['step_s'] for e in record.events if e['kind'] == 'state')
     snaps = sorted(e['after_step'] for e in record.events
                    if e['kind'] == 'state' and 'engine_state' in e)
-    first = next((s for s in snaps if np.any(steps == s + 1)), None)
+    first = next((s for s in snaps if s * step_s >= start_s - 1e-9 and np.any(steps == s + 1)),
+                 None)
     if first is None:
-        raise BagError('no state snapshot before a recorded step: not replayable exactly')
-    step_s = next(e['step_s'] for e in record.events if e['kind'] == 'state')
+        raise BagError(f'no state snapshot at or after {start_s:g} s before a recorded step: '
+                       'not replayable exactly from there')
     last = int(steps.max()) if span_s is None else first + max(1, round(span_s / step_s))
     return first, last
 
 
 def case_from_bag(bag: str | Path, out_dir: str | Path, name: str,
-                  span_s: float | None = None, tolerance_N: float = 1e-9,
-                  overwrite: bool = False) -> RegressionCase:
+                  span_s: float | None = None, start_s: float = 0.0,
+                  tolerance_N: float = 1e-9, overwrite: bool = False) -> RegressionCase:
     """Write the regression case ``out_dir/name`` from the live bag ``bag``.
 
     Parameters
@@ -86,6 +93,9 @@ def case_from_bag(bag: str | Path, out_dir: str | Path, name: str,
         Where the case goes (e.g. ``test/data/golden``) and its name.
     span_s : float, optional
         Keep only this much model time from the first snapshot on (s), for a small case.
+    start_s : float
+        Start at the first state snapshot at or after this model time (s; snapshots come
+        every ``snapshot_period_s`` of the node, 1 s by default).
     tolerance_N : float
         Largest replay difference the copy may show (N).
     overwrite : bool
@@ -102,7 +112,7 @@ def case_from_bag(bag: str | Path, out_dir: str | Path, name: str,
         raise BagError(f'{bag}: does not replay exactly ({res.summary()}): not a regression '
                        'case; a physics change since it was recorded?')
     record = read_step_record(bag)
-    first, last = _span_start_step(record, span_s)
+    first, last = _span_start_step(record, span_s, start_s)
     dest = Path(out_dir) / name
     if dest.exists():
         if not overwrite:
@@ -114,21 +124,14 @@ def case_from_bag(bag: str | Path, out_dir: str | Path, name: str,
     for t in KEPT_TOPICS:
         info = reader.topics[t]
         writer.add_topic(t, info.type, info.offered_qos_profiles)
-    step_ns = round(next(e['step_s'] for e in record.events if e['kind'] == 'state') * 1e9)
-    start_ns = next(e['start_ns'] for e in record.events if e['kind'] == 'state')
     for m in reader.messages(list(KEPT_TOPICS)):
         if m.topic == STEPS_TOPIC:
             rows = step_record.unpack_rows(m.message.data)
             if rows[:, 0].max() <= first or rows[:, 0].min() > last:
                 continue
-        elif m.topic == LOOP_EVENTS_TOPIC:
+        else:
             after = step_record.decode_event(m.message.data)['after_step']
             if not first <= after < last:
-                continue
-        else:
-            k = round((m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec
-                       - start_ns) / step_ns)
-            if not first < k <= last:
                 continue
         writer.write(m.topic, m.log_time_ns, m.data, m.publish_time_ns)
     writer.close()

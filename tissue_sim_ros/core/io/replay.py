@@ -187,8 +187,9 @@ def replay_bag(
             except step_record.StepRecordError as exc:
                 reason = f'the step record cannot be replayed: {exc}'
         else:
-            reason = (f'no {STEPS_TOPIC} record in the bag (an older or third-party bag): '
-                      'poses as the recorder saw them, not as the node used them')
+            reason = (f'no {STEPS_TOPIC} record in the bag (a sim-time golden bag, an older or a '
+                      'third-party one): from the recorded poses, exact in sim time, '
+                      'approximate for a wall-clock bag')
         if mode == 'record':
             raise BagError(f'{path}: record mode impossible: {reason}')
     else:
