@@ -94,8 +94,17 @@ def markers_png(bag: str | Path, path: str | Path, n_frames: int = 4) -> Path:
 
     length_mm = np.array([arrow_len(ms) * 1e3 for _, ms in frames])
     deepest = int(np.argmax(length_mm))
-    picks = sorted({int(i) for i in np.linspace(0, deepest, n_frames - 1).round()} | {
-        min(len(frames) - 1, deepest + (len(frames) - deepest) // 2)})
+    peak = length_mm[deepest]
+    # instants worth a look: loading, the largest force, the end of the hold, a re-contact
+    loading = int(np.argmax(length_mm >= 0.5 * peak))
+    hold_end = int(np.flatnonzero(length_mm >= 0.8 * peak)[-1])
+    later = np.flatnonzero((np.arange(length_mm.size) > hold_end) & (length_mm < 0.1 * peak))
+    picks = {loading, deepest, hold_end}
+    if later.size:
+        rest = length_mm[later[0]:]
+        picks.add(int(later[0] + np.argmax(rest)) if rest.max() > 0.05 * peak else
+                  int(later[0]))
+    picks = sorted(picks)[:n_frames]
     plt = _pyplot()
     fig = plt.figure(figsize=(8.0, 5.2), dpi=110)
     grid = fig.add_gridspec(2, len(picks), height_ratios=[1.4, 1.0])
