@@ -121,6 +121,36 @@ M = [
         '            raise\n',
         ['test/ros/test_node_base.py'],
     ),
+    (
+        'exact replay ignores resets',
+        'tissue_sim_ros/core/runtime/step_record.py',
+        "                if a.get('reset'):",
+        "                if a.get('reset') and False:",
+        ['test/core/test_step_record.py'],
+    ),
+    (
+        'exact replay ignores the recorded gain',
+        'tissue_sim_ros/core/runtime/step_record.py',
+        '                limits.gain = float(row[6])',
+        '                limits.gain = 1.0',
+        ['test/core/test_step_record.py'],
+    ),
+    (
+        'Mooney-Rivlin-3 third term as C11',
+        'tissue_sim_ros/core/mechanics/hyperelastic.py',
+        '        _from_energy(lambda i1, i2, p: p[0] + 2.0 * p[2] * (i1 - 3.0),\n'
+        '                     lambda i1, i2, p: p[1]), True),',
+        '        _from_energy(lambda i1, i2, p: p[0] + p[2] * (i2 - 3.0),\n'
+        '                     lambda i1, i2, p: p[1] + p[2] * (i1 - 3.0)), True),',
+        ['test/core/test_materials.py::test_stress_is_the_derivative_of_the_strain_energy'],
+    ),
+    (
+        'markers arrow not scaled',
+        'tissue_sim_ros/nodes/common/markers.py',
+        '        length = max(force_n, 0.0) * self.scale_m_per_n',
+        '        length = max(force_n, 0.0) * 0.01',
+        ['test/ros/test_markers.py'],
+    ),
 ]
 only = sys.argv[1:]
 for name, f, a, b, tests in M:

@@ -31,7 +31,7 @@ def test_loop_runner_keeps_absolute_deadlines_and_survives_failing_ticks():
 
     def tick():
         starts.append(time.monotonic_ns())
-        deadlines.append(starts[-1] - runner.lateness_ns)
+        deadlines.append(runner.deadline_ns)
         if len(starts) % 50 == 0:
             raise RuntimeError('injected')  # the loop must keep its clock
         time.sleep(0.0005 if len(starts) % 7 else 0.0)  # half a period of work, now and then none
@@ -41,30 +41,38 @@ def test_loop_runner_keeps_absolute_deadlines_and_survives_failing_ticks():
     _run_for(runner, 1.0)
     assert runner.errors == len(failures) >= 5
     assert all(isinstance(f, RuntimeError) for f in failures)
-    # absolute deadlines: the k-th tick starts at or after start + k * period, and the
-    # count keeps pace with the clock (relative sleeps would lose ~0.5 ms per tick: 20 %)
-    t = (starts[-1] - starts[0]) * 1e-9
-    assert len(starts) - 1 >= 0.97 * t / 0.002 - 2
-    # never early, and every deadline on the grid of the first (no drift)
+    # absolute deadlines: every deadline on the grid of the first (no drift), never early,
+    # and every grid point either served or counted as skipped (nothing lost unnoticed)
+    period = 2_000_000
+    assert all((d - deadlines[0]) % period == 0 for d in deadlines)
     assert all(s >= d for s, d in zip(starts, deadlines))
-    # (the tick reads the clock a few us after the runner took lateness_ns)
-    off = [(d - deadlines[0]) % 2_000_000 for d in deadlines]
-    assert max(min(r, 2_000_000 - r) for r in off) < 50_000
+    # (skips counted after the last recorded tick, before stop, may add a few)
+    assert 0 <= len(starts) - 1 + runner.overruns - (deadlines[-1] - deadlines[0]) // period <= 5
+    # it keeps pace with the clock: the last tick served a deadline of the last few periods
+    assert starts[-1] - deadlines[-1] < 10 * period
+    assert runner.overruns <= 0.1 * len(starts)  # the work is half a period: mostly on time
 
 
 def test_loop_runner_does_not_burst_after_an_overrun():
-    starts = []
+    starts, deadlines = [], []
 
     def tick():
         starts.append(time.monotonic_ns())
+        deadlines.append(runner.deadline_ns)
         if len(starts) == 5:
             time.sleep(0.05)  # 25 periods lost
 
     runner = LoopRunner(0.002, tick, 'test-overrun')
     _run_for(runner, 0.3)
     assert runner.overruns >= 20
-    gaps = [b - a for a, b in zip(starts[5:], starts[6:])]
-    assert min(gaps) > 1_000_000  # the missed deadlines are skipped, not run back to back
+    # the missed deadlines are skipped, not run back to back: the tick after the overrun
+    # serves a deadline after the overrun ended; every grid point is served or counted
+    period = 2_000_000
+    assert deadlines[5] >= starts[4] + 50_000_000 - period
+    assert all((b - a) % period == 0 for a, b in zip(deadlines, deadlines[1:]))
+    assert (deadlines[5] - deadlines[4]) // period >= 25
+    assert 0 <= len(starts) - 1 + runner.overruns - (deadlines[-1] - deadlines[0]) // period <= 5
+    assert len(starts) <= 0.3 / 0.002 - 20  # no burst of the 25 lost ticks
 
 
 def test_deadline_runner_serves_each_deadline_and_wakes_for_an_earlier_one():

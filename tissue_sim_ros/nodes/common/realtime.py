@@ -158,6 +158,8 @@ class _Runner:
         Ticks run; ticks that raised.
     lateness_ns : int
         How late the running tick started after its deadline (ns).
+    deadline_ns : int
+        The running tick's deadline (monotonic ns).
     """
 
     def __init__(self, tick: Callable[[], None], name: str, spin_s: float = 0.0,
@@ -172,6 +174,7 @@ class _Runner:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.ticks = self.errors = 0
         self.lateness_ns = 0
+        self.deadline_ns = 0
 
     def start(self) -> None:
         # the loop thread shares the GIL with the executor: let it take the GIL within
@@ -207,6 +210,7 @@ class _Runner:
         return not self._stop.is_set()
 
     def _run_tick(self, deadline_ns: int) -> None:
+        self.deadline_ns = deadline_ns
         self.lateness_ns = time.monotonic_ns() - deadline_ns
         try:
             self._tick()
