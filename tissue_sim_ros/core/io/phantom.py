@@ -34,9 +34,12 @@ PHANTOM_CREDIT = (
 METADATA_LINES = 7
 
 
-def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
-    """One phantom test as an Experiment in SI units (every ``every``-th row)."""
-    path = Path(path)
+def _read_columns(path: Path, columns: list[str]) -> tuple[list[str], np.ndarray]:
+    """Return the file's lines and its data rows in ``columns`` (header names), checked.
+
+    Errors name the file and line: unreadable, too short, a missing column, a value that
+    is not a finite number.
+    """
     try:
         lines = path.read_text(encoding='utf-8', errors='strict').splitlines()
     except (OSError, UnicodeDecodeError) as exc:
@@ -47,27 +50,31 @@ def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
             ' data'
         )
     header = [h.strip() for h in lines[METADATA_LINES].split(',')]
-    want = {'Time (s)': None, 'Compression (mm)': None, 'Load (N)': None}
-    for i, h in enumerate(header):
-        if h in want:
-            want[h] = i
-    missing = [k for k, v in want.items() if v is None]
+    missing = [c for c in columns if c not in header]
     if missing:
         raise DataError(f'{path}:{METADATA_LINES + 1}: header lacks {missing}; got {header}')
+    idx = [header.index(c) for c in columns]
     rows = []
     for ln, row in enumerate(csv.reader(lines[METADATA_LINES + 1:]), start=METADATA_LINES + 2):
         if not row:
             continue
         try:
-            vals = [float(row[want[k]]) for k in want]
+            vals = [float(row[i]) for i in idx]
         except (ValueError, IndexError):
             raise DataError(
-                f'{path}:{ln}: expected numbers in columns {list(want)}, got {row}'
+                f'{path}:{ln}: expected numbers in columns {columns}, got {row}'
             ) from None
         if not all(math.isfinite(v) for v in vals):
             raise DataError(f'{path}:{ln}: non-finite value in {row}')
         rows.append(vals)
-    a = np.array(rows)[::every]
+    return lines, np.array(rows)
+
+
+def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
+    """One phantom test as an Experiment in SI units (every ``every``-th row)."""
+    path = Path(path)
+    _, rows = _read_columns(path, ['Time (s)', 'Compression (mm)', 'Load (N)'])
+    a = rows[::every]
     t, d, f = a[:, 0], a[:, 1] * 1e-3, a[:, 2]
     keep = np.concatenate([[True], np.diff(t) > 0])
     return Experiment(path.stem, 'compression', 0, t[keep] - t[0], d[keep], f[keep], str(path))
@@ -130,31 +137,7 @@ def _metadata_mm(lines: list[str], key: str, path: Path) -> float:
 def read_stress_strain_csv(path: str | Path) -> StressStrainTest:
     """One database test in its stress-strain columns, with sample, order and geometry."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding='utf-8', errors='strict').splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f'{path}: cannot read: {exc}') from None
-    if len(lines) < METADATA_LINES + 3:
-        raise DataError(f'{path}: {len(lines)} lines; expected {METADATA_LINES} metadata '
-                        'lines, a header and data')
-    header = [h.strip() for h in lines[METADATA_LINES].split(',')]
-    idx = {k: header.index(v) for k, v in STRESS_STRAIN_COLUMNS.items() if v in header}
-    missing = [v for k, v in STRESS_STRAIN_COLUMNS.items() if k not in idx]
-    if missing:
-        raise DataError(f'{path}:{METADATA_LINES + 1}: header lacks {missing}; got {header}')
-    rows = []
-    for ln, row in enumerate(csv.reader(lines[METADATA_LINES + 1:]), start=METADATA_LINES + 2):
-        if not row:
-            continue
-        try:
-            vals = [float(row[idx[k]]) for k in STRESS_STRAIN_COLUMNS]
-        except (ValueError, IndexError):
-            raise DataError(f'{path}:{ln}: expected numbers in columns '
-                            f'{list(STRESS_STRAIN_COLUMNS.values())}, got {row}') from None
-        if not all(math.isfinite(v) for v in vals):
-            raise DataError(f'{path}:{ln}: non-finite value in {row}')
-        rows.append(vals)
-    a = np.array(rows)
+    lines, a = _read_columns(path, list(STRESS_STRAIN_COLUMNS.values()))
     stem = path.stem
     phantom, _, tag = stem.rpartition('_')
     sample, order = (tag[:1], int(tag[1:])) if tag[1:].isdigit() else (tag, 0)
