@@ -96,7 +96,10 @@ def _cmd_record(args: argparse.Namespace) -> int:
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     try:
-        cfg = fetch_node_config(node, ex, args.node, timeout_s=args.wait_node_s)
+        cfg, until = None, time.monotonic() + args.wait_node_s
+        while cfg is None and time.monotonic() < until:  # a busy node may miss one request
+            cfg = fetch_node_config(node, ex, args.node,
+                                    timeout_s=max(0.1, until - time.monotonic()))
         if cfg is not None:
             writer.custom_data.update(cfg.custom_data())
         elif not args.quiet:

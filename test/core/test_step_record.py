@@ -161,3 +161,15 @@ def test_a_field_bag_becomes_a_small_regression_case(run, tmp_path):
         case_from_bag(bag, tmp_path / 'golden', 'field_case')
     with pytest.raises(BagError, match='does not exercise'):
         case_from_bag(bag, tmp_path / 'golden', 'too_short', span_s=0.01)
+
+
+def test_record_mode_needs_no_parameter_values_in_custom_data(run, tmp_path):
+    # seen in CI: under load the recorder's parameter listing went unanswered and the bag's
+    # configuration had no parameter values; the record's snapshots hold them all
+    from tissue_sim_ros.core.mechanics.params import parameter_set
+
+    cfg, ticks, events, wrenches = run
+    bare = dataclasses.replace(cfg, params=parameter_set(cfg.params.name, []))
+    bag = _write_bag(tmp_path / 'bare', bare, ticks, events, wrenches)
+    res = replay_bag(bag, tolerance_N=1e-12)
+    assert res.mode == 'record' and res.exact, res.summary()

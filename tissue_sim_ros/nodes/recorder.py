@@ -121,8 +121,10 @@ def fetch_node_config(
         )
 
     listed = call(client.list_parameters(prefixes=['tissue'], depth=0))
-    names = NodeConfig.ros_parameter_names()
-    names += [n for n in (listed.result.names if listed else []) if n.startswith('tissue.')]
+    tissue = [n for n in (listed.result.names if listed else []) if n.startswith('tissue.')]
+    if not tissue:  # an unanswered listing: no partial configuration without the model's values
+        return None
+    names = NodeConfig.ros_parameter_names() + tissue
     got = call(client.get_parameters(names))
     if got is None:
         return None

@@ -26,6 +26,8 @@ import numpy as np
 
 from tissue_sim_ros.core.io.bag_read import BagError, BagReader
 from tissue_sim_ros.core.io.node_config import NodeConfig
+from tissue_sim_ros.core.mechanics.models import template_parameter
+from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterSet
 from tissue_sim_ros.core.mechanics.presets import preset
 from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.runtime import step_record
@@ -138,17 +140,25 @@ def _stamp_ns(header) -> int:
 
 
 class _ReplayEngine:
-    """The node's point-contact Stepper behind the interface replay_steps drives."""
+    """The node's point-contact Stepper behind the interface replay_steps drives.
+
+    The parameter values come from the record itself (snapshots and live changes hold all
+    of them), built the way the node's configuration is built from its ROS parameters, so
+    a bag whose custom_data lacks them still replays.
+    """
 
     def __init__(self, cfg: NodeConfig, values) -> None:
-        self._base = cfg.params
-        self.stepper = Stepper(preset(cfg.model), cfg.params.with_values(values),
-                               step_s=cfg.step_s)
+        self._model, self._name = preset(cfg.model), cfg.params.name
+        self.stepper = Stepper(self._model, self._params(values), step_s=cfg.step_s)
         self.step, self.reset, self.set_state = (
             self.stepper.step, self.stepper.reset, self.stepper.set_state)
 
+    def _params(self, values) -> ParameterSet:
+        return parameter_set(self._name, [template_parameter(n, float(v), False)
+                                          for n, v in values.items()])
+
     def set_values(self, values) -> None:
-        self.stepper.set_parameters(self._base.with_values(values))
+        self.stepper.set_parameters(self._params(values))
 
 
 def replay_bag(
@@ -269,8 +279,8 @@ def replay_record(record: StepRecord, cfg: NodeConfig, recorded: NodeConfig | No
     rows, events, wrenches = record.rows, record.events, record.wrenches
     recorded = recorded or cfg
 
-    def make_limits(snapshot):
-        loop = cfg.build_loop()
+    def make_limits(snapshot, engine):
+        loop = cfg.build_loop(engine.stepper)
         loop.restore(snapshot)
         return loop
 

@@ -178,7 +178,7 @@ class StepReplay:
 
 def replay_steps(rows: np.ndarray, events: list[dict],
                  make_engine: Callable[[Mapping[str, float]], object],
-                 make_limits: Callable[[Mapping], object],
+                 make_limits: Callable[[Mapping, object], object],
                  scale: Mapping[str, float] | None = None) -> StepReplay:
     """Replay recorded steps from the first snapshot on; return both force series.
 
@@ -192,8 +192,9 @@ def replay_steps(rows: np.ndarray, events: list[dict],
         ``make_engine(params)`` -> an engine with ``step``, ``reset``, ``set_state`` and
         ``set_values`` (params by name), the same stepper the node ran.
     make_limits : callable
-        ``make_limits(snapshot)`` -> an object with ``gain``, ``max_force_n``,
-        ``_last_output_N`` and ``output(force_N)`` (the loop's limits: the node's ForceLoop).
+        ``make_limits(snapshot, engine)`` -> an object with ``gain``, ``max_force_n``,
+        ``_last_output_N`` and ``output(force_N)`` (the loop's limits: the node's ForceLoop
+        around ``engine``).
     scale : mapping, optional
         Factor per parameter name applied to every recorded value (a perturbed replay).
 
@@ -235,7 +236,7 @@ def replay_steps(rows: np.ndarray, events: list[dict],
         # one segment: from a snapshot to the end of the record or to the first gap
         engine = make_engine(scaled(snap['params']))
         engine.set_state(np.asarray(snap['engine_state'], dtype=float))
-        limits = make_limits(snap)
+        limits = make_limits(snap, engine)
         seg = [a for a in applies if a['after_step'] >= snap['after_step']]
         ai = 0
         prev = snap['after_step']
