@@ -47,6 +47,7 @@ setup(
             'data/*.md',
             'data/phantom/*',
             'data/phantom/*/*.csv',
+            'data/presets/*.json',
             'core/io/msgdefs.json',
         ]
     },

@@ -40,6 +40,7 @@ from tissue_sim_ros.core import compile_model, default_parameters, ParameterErro
 from tissue_sim_ros.core.io.node_config import NodeConfig
 from tissue_sim_ros.core.io.paramfile import load_parameters
 from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+from tissue_sim_ros.core.mechanics.presets import model_for_set
 from tissue_sim_ros.core.runtime import step_record
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.errors import ConfigurationError
@@ -71,7 +72,8 @@ def _qos(reliability: str) -> QoSProfile:
 # name: (default, description, read_only, lo, hi); the loop's settings, see NodeConfig
 _PARAMETERS = {
     'rate_hz': (1000.0, 'loop and model step rate (Hz)', True, 1.0, 20000.0),
-    'model': ('wiechert-nonlinear', 'model preset', True, None, None),
+    'model': ('', "model preset; '' = the one the parameter set is for (ecoflex-*: its"
+              " finite-strain law), else wiechert-nonlinear", True, None, None),
     'params': (
         'takacs-nonlinear',
         "parameter set name or YAML file; '' = the preset's defaults",
@@ -156,6 +158,12 @@ _PARAMETERS = {
 }
 
 
+def default_model(values: dict) -> str:
+    """The model the node's parameter set asks for (``ecoflex-*``), else wiechert-nonlinear."""
+    spec = values['distributed_params'] if values['contact'] == 'distributed' else values['params']
+    return model_for_set(spec) or 'wiechert-nonlinear'
+
+
 def _engine(model, values: dict, step_s: float):
     """Return the engine the parameters ask for: point Stepper or distributed line indenter."""
     contact = values['contact']
@@ -177,7 +185,12 @@ class TissueForceNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        values = declare_all(self, _PARAMETERS)
+        values = declare_all(self, {k: v for k, v in _PARAMETERS.items() if k != 'model'})
+        # the model's default follows the parameter set, so `params:=ecoflex-00-30` alone runs
+        # the real material; declared with the resolved name, which is what a bag records
+        default, desc, read_only, lo, hi = _PARAMETERS['model']
+        values['model'] = declare(self, 'model', default_model(values), desc,
+                                  read_only=read_only, lo=lo, hi=hi) or default_model(values)
         self._frame_id = values['frame_id']
         self._expected_frame = values['expected_frame_id']
         self._model = preset(values['model'])

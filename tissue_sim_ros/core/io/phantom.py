@@ -23,7 +23,8 @@ from tissue_sim_ros.core.io.experiment import Experiment
 
 
 __all__ = ['read_phantom_csv', 'read_phantom_folder', 'PHANTOM_CREDIT', 'StressStrainTest',
-           'read_stress_strain_csv', 'read_stress_strain_folder']
+           'read_stress_strain_csv', 'read_stress_strain_folder', 'BundledCurve',
+           'read_mean_curve_csv']
 
 PHANTOM_CREDIT = (
     'Dawood, A.B., Zhang, Z., Suulker, C., Osman, D., Abdulali, A., Angelmahr, M., Althoefer, K.'
@@ -153,3 +154,57 @@ def read_stress_strain_folder(folder: str | Path) -> list[StressStrainTest]:
         raise DataError(f'{folder}: no test files (*.csv)')
     tests = [read_stress_strain_csv(f) for f in files]
     return sorted(tests, key=lambda t: (t.sample, t.order))
+
+
+@dataclass(frozen=True)
+class BundledCurve:
+    """A phantom's mean engineering stress-strain curve as bundled with the package.
+
+    Attributes
+    ----------
+    phantom : str
+        Database folder name (``EF30_0T``).
+    eng_strain, eng_stress_kPa, sd_kPa : ndarray
+        Strain (negative in compression), mean stress and its standard deviation between
+        tests (kPa).
+    meta : dict
+        The header's ``# key: value`` lines (geometry, tests, sample scales, source).
+    """
+
+    phantom: str
+    eng_strain: np.ndarray
+    eng_stress_kPa: np.ndarray
+    sd_kPa: np.ndarray
+    meta: dict
+
+
+def read_mean_curve_csv(path: str | Path) -> BundledCurve:
+    """Read a bundled mean curve (``# key: json`` header lines, then three columns)."""
+    import json
+
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding='utf-8').splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f'{path}: cannot read: {exc}') from None
+    meta, rows = {}, []
+    for ln, line in enumerate(lines, start=1):
+        if line.startswith('#'):
+            key, _, value = line[1:].partition(':')
+            try:
+                meta[key.strip()] = json.loads(value)
+            except ValueError:
+                raise DataError(f'{path}:{ln}: header value of {key.strip()!r} is not JSON: '
+                                f'{value.strip()!r}') from None
+        elif line.strip() and not line.startswith('eng_strain'):
+            try:
+                row = [float(v) for v in line.split(',')]
+            except ValueError:
+                raise DataError(f'{path}:{ln}: expected three numbers, got {line!r}') from None
+            if len(row) != 3 or not all(math.isfinite(v) for v in row):
+                raise DataError(f'{path}:{ln}: expected three finite numbers, got {line!r}')
+            rows.append(row)
+    if len(rows) < 10:
+        raise DataError(f'{path}: {len(rows)} data rows; expected a curve (>= 10)')
+    a = np.array(rows)
+    return BundledCurve(meta.get('phantom', path.stem), a[:, 0], a[:, 1], a[:, 2], meta)

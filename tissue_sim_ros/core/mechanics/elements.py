@@ -8,6 +8,9 @@ element compressed by ``x`` (m, positive into the tissue):
   exponential spring ``f = k x exp(kappa |x|)`` (Eq. 10.16 read as a secant stiffness
   ``k(x) = k exp(kappa x)``, extended odd-symmetrically to ``x < 0``; docs/errata.md E5).
 * :class:`Damper`: ``f = b dx/dt`` (Eq. 10.2).
+* :class:`FiniteStrainSpring`: an incompressible block of area ``A0`` and height ``H0`` in
+  uniaxial compression, ``f = -A0 sigma_eng(1 - x / H0)`` with one of the 11 strain-energy
+  laws of hyperelastic.py (an equilibrium element: not inside Maxwell branches).
 * :class:`Parallel`: same deformation, forces add.
 * :class:`Series`: same force, deformations add.
 """
@@ -24,6 +27,7 @@ __all__ = [
     'Spring',
     'Damper',
     'OnsetSpring',
+    'FiniteStrainSpring',
     'Parallel',
     'Series',
     'Element',
@@ -69,6 +73,21 @@ class OnsetSpring:
 
 
 @dataclass(frozen=True)
+class FiniteStrainSpring:
+    """A finite-strain (hyperelastic) block: ``f = -A0 sigma_eng(lam)``, ``lam = 1 - x / H0``.
+
+    ``law`` is a law id of hyperelastic.py (``ogden-3``, ``yeoh-2``, ...); ``moduli`` names
+    its parameters in the law's order (Pa for moduli, dimensionless exponents); ``area``
+    (m^2; 1 for a per-m^2 set) and ``height`` (m) name the block's geometry parameters.
+    """
+
+    law: str
+    moduli: tuple
+    area: str = 'A0_m2'
+    height: str = 'H0_m'
+
+
+@dataclass(frozen=True)
 class Parallel:
     """Elements sharing one deformation; their forces add."""
 
@@ -90,16 +109,17 @@ class Series:
         object.__setattr__(self, 'children', tuple(children))
 
 
-Element = Union[Spring, Damper, OnsetSpring, Parallel, Series]
+Element = Union[Spring, Damper, OnsetSpring, FiniteStrainSpring, Parallel, Series]
 
 
 def _check_children(kind: str, children: tuple) -> None:
     if len(children) < 2:
         raise ConfigurationError(f'{kind} needs at least two elements, got {len(children)}')
     for c in children:
-        if not isinstance(c, (Spring, Damper, OnsetSpring, Parallel, Series)):
+        if not isinstance(c, (Spring, Damper, OnsetSpring, FiniteStrainSpring, Parallel, Series)):
             raise TypeError(
-                f'{kind} element must be Spring, Damper, OnsetSpring, Parallel or Series, '
+                f'{kind} element must be Spring, Damper, OnsetSpring, FiniteStrainSpring, '
+                'Parallel or Series, '
                 f'got {type(c).__name__}'
             )
 
@@ -115,6 +135,8 @@ def parameter_names(element: Element) -> tuple[str, ...]:
             out.extend(n for n in (e.k, e.onset) if n not in out)
         elif isinstance(e, Damper):
             out.extend(n for n in (e.b, e.exponent) if n is not None and n not in out)
+        elif isinstance(e, FiniteStrainSpring):
+            out.extend(n for n in (*e.moduli, e.area, e.height) if n not in out)
         else:
             for c in e.children:
                 visit(c)
@@ -129,7 +151,7 @@ def is_linear(element: Element) -> bool:
         return element.is_linear
     if isinstance(element, Damper):
         return element.exponent is None
-    if isinstance(element, OnsetSpring):
+    if isinstance(element, (OnsetSpring, FiniteStrainSpring)):
         return False
     return all(is_linear(c) for c in element.children)
 
@@ -142,9 +164,11 @@ def describe(element: Element) -> str:
         return element.b if element.exponent is None else f'{element.b}^{element.exponent}'
     if isinstance(element, OnsetSpring):
         return f'{element.k}*(x-{element.onset})^2+'
+    if isinstance(element, FiniteStrainSpring):
+        return f'{element.law}({",".join(element.moduli)})'
     sep = ' | ' if isinstance(element, Parallel) else ' - '
     parts = [
-        describe(c) if isinstance(c, (Spring, Damper, OnsetSpring)) else f'({describe(c)})'
+        describe(c) if isinstance(c, (Spring, Damper, OnsetSpring, FiniteStrainSpring)) else f'({describe(c)})'
         for c in element.children
     ]
     return sep.join(parts)

@@ -22,11 +22,12 @@ from typing import Callable
 
 import numpy as np
 
-from tissue_sim_ros.errors import UnknownNameError
+from tissue_sim_ros.core.mechanics import kernels
+from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
 
 __all__ = ['Law', 'LAWS', 'law', 'invariants', 'engineering_stress', 'true_stress',
-           'DATABASE_NAMES']
+           'strain_energy', 'kernel_coefficients', 'DATABASE_NAMES']
 
 
 def invariants(lam):
@@ -152,3 +153,58 @@ def engineering_stress(law_id: str, lam, p) -> np.ndarray:
 def true_stress(law_id: str, lam, p) -> np.ndarray:
     """Return the true (Cauchy) stress ``lam * sigma_eng`` of ``law_id`` at ``lam``."""
     return np.asarray(lam, dtype=float) * law(law_id)(lam, p)
+
+
+def strain_energy(law_id: str, lam, p) -> np.ndarray:
+    """Strain energy density W (unit of the moduli) at uniaxial stretch ``lam``.
+
+    Written from each law's energy, not from its stress, so that ``dW/dlam`` (which is the
+    engineering stress in incompressible uniaxial stress) is an independent check of
+    :func:`engineering_stress` and of the kernel.
+    """
+    lam = np.asarray(lam, dtype=float)
+    p = [float(v) for v in p]
+    i1, i2 = invariants(lam)
+    x, y = i1 - 3.0, i2 - 3.0
+    if law_id == 'neo-hookean':
+        return 0.5 * p[0] * x
+    if law_id.startswith('mooney-rivlin'):
+        return p[0] * x + p[1] * y + (p[2] * x**2 if law_id.endswith('3') else 0.0)
+    if law_id.startswith('yeoh'):
+        return sum(c * x ** (k + 1) for k, c in enumerate(p))
+    if law_id.startswith('ogden'):
+        n = len(p) // 2
+        return sum(mu / a * (lam**a + 2.0 * lam ** (-a / 2.0) - 3.0)
+                   for mu, a in zip(p[:n], p[n:]))
+    if law_id == 'veronda-westmann':
+        return p[0] * (np.exp(p[1] * x) - 1.0) - 0.5 * p[0] * p[1] * y
+    if law_id == 'humphrey':
+        return p[0] * (np.exp(p[1] * x) - 1.0)
+    law(law_id)  # raises for an unknown id
+    raise AssertionError(law_id)
+
+
+def kernel_coefficients(law_id: str, p) -> tuple[int, list[float]]:
+    """The kernel's (family, 6 coefficients) of ``law_id`` with parameters ``p`` (Pa, -).
+
+    Families and coefficient order are those of ``kernels.hyper_stress``.
+    """
+    p = [float(v) for v in p]
+    law_ = law(law_id)
+    if len(p) != law_.k:
+        raise ConfigurationError(
+            f'{law_id} takes {law_.k} parameters {law_.parameters}, got {len(p)}')
+    c = [0.0] * 6
+    if law_id.startswith('ogden'):
+        n = law_.n_exponents
+        c[:n], c[3:3 + n] = p[:n], p[n:]
+        return kernels.FAMILY_OGDEN, c
+    if law_id in ('veronda-westmann', 'humphrey'):
+        c[:3] = p[0], p[1], 1.0 if law_id == 'veronda-westmann' else 0.0
+        return kernels.FAMILY_EXPONENTIAL, c
+    named = dict(zip(law_.parameters, p))
+    if law_id == 'neo-hookean':
+        named = {'C10': 0.5 * p[0]}
+    c[:4] = (named.get('C10', 0.0), named.get('C01', 0.0), named.get('C20', 0.0),
+             named.get('C30', 0.0))
+    return kernels.FAMILY_INVARIANT, c

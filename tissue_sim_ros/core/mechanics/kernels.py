@@ -24,10 +24,12 @@ Time discretisation (fixed step h, depth linear within a step):
   the tissue's own dynamics and the force is exactly 0.
 
 Parameter vector ``p``: ``[ne, nb, c, bonded, k_e(ne), kappa_e(ne), onset_e(ne), k_i(nb),
-kappa_i(nb),
-b_i(nb), n_i(nb)]``; ``bonded = 1`` glues the tool to the surface (bilateral: the tissue may
-pull); ``onset_e >= 0`` makes an equilibrium element a gated quadratic spring (eq_force);
-``n_i != 1`` makes a branch dashpot a power law (force b v_ref (|u|/v_ref)^n).
+kappa_i(nb), b_i(nb), n_i(nb), nh, nh x (family, A0, H0, c0..c5)]``; ``bonded = 1`` glues
+the tool to the surface (bilateral: the tissue may pull); ``onset_e >= 0`` makes an
+equilibrium element a gated quadratic spring (eq_force); ``n_i != 1`` makes a branch
+dashpot a power law (force b v_ref (|u|/v_ref)^n); the ``nh`` trailing blocks are
+finite-strain equilibrium springs (hyper_force: an incompressible cylinder of area A0 and
+height H0 in uniaxial stress, law family and coefficients as in hyperelastic.py).
 State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
 with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
 """
@@ -58,6 +60,20 @@ POWER_FORCE_FLOOR_N = 1e-12
 POWER_DELTA_MAX = 0.05
 POWER_D_FLOOR_M = 1e-4
 POWER_SUBSTEPS_MAX = 256
+# Finite-strain springs: block layout and law families (coefficients c0..c5, in Pa):
+# invariant  W1 = C10 + 2 C20 x + 3 C30 x^2, W2 = C01 (x = I1 - 3): c = C10, C01, C20, C30;
+# ogden      sigma = sum mu_i (lam^(a_i - 1) - lam^(-a_i/2 - 1)): c = mu1..mu3, a1..a3;
+# exponential W1 = C1 C2 exp(C2 x), W2 = -w C1 C2 / 2: c = C1, C2, w (1 Veronda-Westmann,
+#             0 Humphrey).
+HYPER_SLOTS = 9
+FAMILY_INVARIANT = 0
+FAMILY_OGDEN = 1
+FAMILY_EXPONENTIAL = 2
+# Outside this stretch range the force continues along its tangent (finite for any input;
+# 90 % compression is beyond any indentation these laws are fitted to).
+LAM_MIN = 0.1
+LAM_MAX = 3.0
+LAM_DIFF = 1e-6
 STATE_X0 = 0
 STATE_CONTACT = 1
 STATE_D = 2
@@ -96,6 +112,62 @@ def eq_force(k, kappa, onset, x):
         s = x - onset
         return k * s * s if s > 0.0 else 0.0
     return spring_force(k, kappa, x)
+
+
+@njit(cache=True, error_model='numpy')
+def hyper_stress(family, c, o, lam):
+    """Engineering stress (Pa) of a finite-strain law at stretch lam (coefficients c[o:o+6])."""
+    if family == FAMILY_OGDEN:
+        s = 0.0
+        for i in range(3):
+            mu = c[o + i]
+            if mu != 0.0:
+                a = c[o + 3 + i]
+                s += mu * (lam ** (a - 1.0) - lam ** (-0.5 * a - 1.0))
+        return s
+    i1 = lam * lam + 2.0 / lam
+    x = i1 - 3.0
+    if family == FAMILY_INVARIANT:
+        w1 = c[o] + 2.0 * c[o + 2] * x + 3.0 * c[o + 3] * x * x
+        w2 = c[o + 1]
+    else:
+        g = c[o] * c[o + 1]
+        w1 = g * math.exp(min(c[o + 1] * x, EXP_ARG_MAX))
+        w2 = -0.5 * c[o + 2] * g
+    return 2.0 * (lam - 1.0 / (lam * lam)) * (w1 + w2 / lam)
+
+
+@njit(cache=True, error_model='numpy')
+def hyper_force(p, o, x):
+    """Force (N, positive in compression) of the finite-strain block at p[o:] at depth x (m).
+
+    ``F = -A0 sigma_eng(1 - x / H0)``; beyond [LAM_MIN, LAM_MAX] along the tangent.
+    """
+    family = int(p[o])
+    area = p[o + 1]
+    height = p[o + 2]
+    lam = 1.0 - x / height
+    if lam < LAM_MIN or lam > LAM_MAX:
+        edge = LAM_MIN if lam < LAM_MIN else LAM_MAX
+        s0 = hyper_stress(family, p, o + 3, edge)
+        ds = (hyper_stress(family, p, o + 3, edge + LAM_DIFF)
+              - hyper_stress(family, p, o + 3, edge - LAM_DIFF)) / (2.0 * LAM_DIFF)
+        return -area * (s0 + ds * (lam - edge))
+    return -area * hyper_stress(family, p, o + 3, lam)
+
+
+@njit(cache=True, inline='always', error_model='numpy')
+def hyper_total(p, x):
+    """Sum of the finite-strain blocks' forces (N) at depth x (m)."""
+    ne = int(p[0])
+    nb = int(p[1])
+    o = P_HEAD + 3 * ne + 4 * nb
+    if o >= p.size:
+        return 0.0
+    f = 0.0
+    for j in range(int(p[o])):
+        f += hyper_force(p, o + 1 + HYPER_SLOTS * j, x)
+    return f
 
 
 @njit(cache=True, inline='always', error_model='numpy')
@@ -216,6 +288,7 @@ def _trial_force(p, s, x_end, h):
     f = c * v
     for e in range(ne):
         f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x_end)
+    f += hyper_total(p, x_end)
     base = P_HEAD + 3 * ne
     for i in range(nb):
         k = p[base + i]
@@ -326,6 +399,7 @@ def rest(p, s, depth_m):
     f = 0.0
     for e in range(ne):
         f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x0)
+    f += hyper_total(p, x0)
     base = P_HEAD + 3 * ne
     for i in range(nb):
         e = _exp_of(p[base + nb + i], x0)

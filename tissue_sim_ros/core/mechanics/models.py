@@ -21,6 +21,7 @@ from tissue_sim_ros.core.mechanics.elements import (
     Damper,
     describe,
     Element,
+    FiniteStrainSpring,
     is_linear,
     OnsetSpring,
     Parallel,
@@ -28,7 +29,8 @@ from tissue_sim_ros.core.mechanics.elements import (
     Series,
     Spring,
 )
-from tissue_sim_ros.core.mechanics.kernels import P_HEAD
+from tissue_sim_ros.core.mechanics.hyperelastic import kernel_coefficients
+from tissue_sim_ros.core.mechanics.kernels import HYPER_SLOTS, P_HEAD
 from tissue_sim_ros.core.mechanics.params import (
     damping,
     exponent,
@@ -88,7 +90,7 @@ class CompiledModel:
     ----------
     model : Model
     params : ParameterSet
-    vector : ndarray, shape (4 + 3 ne + 4 nb,)
+    vector : ndarray, shape (4 + 3 ne + 4 nb + 1 + 9 nh,)
         Kernel parameter vector (layout in kernels.py).
     n_equilibrium, n_branches : int
     """
@@ -139,6 +141,17 @@ class CompiledModel:
             (float(self.vector[P_HEAD + e]), float(self.vector[P_HEAD + ne + e]))
             for e in range(ne)
         ]
+
+    def finite_strain_blocks(self) -> list[tuple[int, float, float, tuple]]:
+        """(family, A0 m^2, H0 m, 6 coefficients) per finite-strain element (kernels.py)."""
+        o = P_HEAD + 3 * self.n_equilibrium + 4 * self.n_branches
+        v = self.vector
+        out = []
+        for j in range(int(v[o])):
+            b = o + 1 + HYPER_SLOTS * j
+            out.append((int(v[b]), float(v[b + 1]), float(v[b + 2]),
+                        tuple(float(x) for x in v[b + 3:b + HYPER_SLOTS])))
+        return out
 
     def equilibrium_onsets(self) -> list[float]:
         """Onset depth (m) per equilibrium element; negative for a regular spring."""
@@ -226,11 +239,19 @@ def _as_branch(element: Element) -> tuple[Spring, Damper] | None:
 NO_ONSET = -1.0  # kernel marker: a regular (ungated) equilibrium spring
 
 
+def _finite_strain_block(part: FiniteStrainSpring, params: ParameterSet) -> list[float]:
+    family, coef = kernel_coefficients(part.law, [params.value(n) for n in part.moduli])
+    return [float(family), params.value(part.area), params.value(part.height), *coef]
+
+
 def _direct_form(element: Element, params: ParameterSet):
     eq_k, eq_kappa, eq_on, c = [], [], [], 0.0
     br_k, br_kappa, br_b, br_n = [], [], [], []
+    hyper = []
     for part in _flatten_parallel(element):
-        if isinstance(part, Spring):
+        if isinstance(part, FiniteStrainSpring):
+            hyper.append(_finite_strain_block(part, params))
+        elif isinstance(part, Spring):
             eq_k.append(params.value(part.k))
             eq_kappa.append(params.value(part.kappa) if part.kappa else 0.0)
             eq_on.append(NO_ONSET)
@@ -253,10 +274,10 @@ def _direct_form(element: Element, params: ParameterSet):
             br_kappa.append(params.value(spring.kappa) if spring.kappa else 0.0)
             br_b.append(params.value(damper.b))
             br_n.append(params.value(damper.exponent) if damper.exponent else 1.0)
-    return eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n
+    return eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper
 
 
-def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n) -> np.ndarray:
+def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n, hyper) -> np.ndarray:
     return np.array(
         [
             len(eq_k),
@@ -270,6 +291,8 @@ def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n) -> np.nd
             *br_kappa,
             *br_b,
             *br_n,
+            len(hyper),
+            *(v for block in hyper for v in block),
         ],
         dtype=float,
     )
@@ -305,16 +328,17 @@ def compile_model(
             raise ConfigurationError(
                 f"model '{model.name}' ({describe(model.element)}): exponential springs are"
                 ' supported in parallel arrangements of springs, dampers and spring-damper'
-                ' branches only'
+                ' branches only, finite-strain springs as equilibrium (parallel) elements only'
             )
         form = foster_form(*impedance(model.element, params))
         direct = _from_foster(form)
-    eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n = direct
-    if not eq_k and not br_k and c == 0.0:
+    eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper = direct
+    if not eq_k and not br_k and not hyper and c == 0.0:
         raise ConfigurationError(f"model '{model.name}' has no element that carries force")
     if contact not in ('unilateral', 'bonded'):
         raise ConfigurationError(f"contact = {contact!r}; expected 'unilateral' or 'bonded'")
-    vector = _pack(eq_k, eq_kappa, eq_on, c, contact == 'bonded', br_k, br_kappa, br_b, br_n)
+    vector = _pack(eq_k, eq_kappa, eq_on, c, contact == 'bonded', br_k, br_kappa, br_b, br_n,
+                   hyper)
     return CompiledModel(model, params, vector, len(eq_k), len(br_k))
 
 
@@ -331,6 +355,7 @@ def _from_foster(form: FosterForm):
         [0.0] * nb,
         list(form.branch_b_ns_per_m),
         [1.0] * nb,
+        [],
     )
 
 
@@ -341,6 +366,7 @@ def linear_foster(compiled: CompiledModel) -> FosterForm:
         or any(kappa != 0.0 for _, kappa, _ in compiled.branches())
         or any(on >= 0.0 for on in compiled.equilibrium_onsets())
         or any(n != 1.0 for n in compiled.branch_exponents())
+        or compiled.finite_strain_blocks()
     ):
         raise ConfigurationError(
             f"model '{compiled.model.name}' is nonlinear: no closed-form response"

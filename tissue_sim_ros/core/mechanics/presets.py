@@ -11,10 +11,19 @@ branches, as in the seed.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 import re
 
-from tissue_sim_ros.core.mechanics.elements import Damper, Parallel, Series, Spring
-from tissue_sim_ros.core.mechanics.models import Model, template_parameter
+from tissue_sim_ros.core.mechanics.elements import (
+    Damper,
+    FiniteStrainSpring,
+    Parallel,
+    Series,
+    Spring,
+)
+from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
+from tissue_sim_ros.core.mechanics.models import Model, register_parameter_kind, template_parameter
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
@@ -25,6 +34,9 @@ __all__ = [
     'preset',
     'parameter_set_named',
     'default_parameters',
+    'model_for_set',
+    'ecoflex_presets',
+    'finite_strain',
 ]
 
 SEED = 'Takacs, Rudas, Haidegger: Models for safe and efficient tool-tissue interactions'
@@ -43,6 +55,32 @@ def generalized_maxwell(n_branches: int) -> Model:
         f'generalized-maxwell-{n_branches}',
         Parallel(Spring('k0'), *(_branch(i) for i in range(1, n_branches + 1))),
         f'linear spring k0 parallel to {n_branches} Maxwell branches',
+    )
+
+
+# Finite-strain laws: parameter h_<name> of the database's name (moduli in Pa, exponents -),
+# and the block's geometry.
+FINITE_STRAIN_PREFIX = 'h_'
+for _law in LAWS.values():
+    for _i, _name in enumerate(_law.parameters):
+        _exponent = (_i >= _law.k - _law.n_exponents if _law.n_exponents
+                     else _law.id in ('veronda-westmann', 'humphrey') and _name == 'C2')
+        register_parameter_kind(
+            FINITE_STRAIN_PREFIX + _name, '-' if _exponent else 'Pa',
+            -100.0 if _exponent else -1e9, 100.0 if _exponent else 1e9,
+            'finite-strain law exponent' if _exponent else 'finite-strain law modulus')
+register_parameter_kind('A0_m2', 'm^2', 1e-8, 10.0,
+                        'loaded area of the finite-strain block (1 for a per-m^2 set)')
+register_parameter_kind('H0_m', 'm', 1e-4, 1.0, 'height (thickness) of the finite-strain block')
+
+
+def finite_strain(law_id: str) -> Model:
+    """A finite-strain block alone: ``hyperelastic-<law id>`` (elastic; no viscous part)."""
+    law_ = LAWS[law_id]
+    return Model(
+        f'hyperelastic-{law_id}',
+        FiniteStrainSpring(law_id, tuple(FINITE_STRAIN_PREFIX + n for n in law_.parameters)),
+        f'{law_id} finite-strain block of area A0_m2 and height H0_m: {law_.formula}',
     )
 
 
@@ -74,6 +112,8 @@ _PRESETS = {
         'exponential springs k*x*exp(kappa*|x|), two Maxwell branches (Eq. 10.16-10.18)',
     ),
 }
+
+_PRESETS.update({f'hyperelastic-{law_id}': finite_strain(law_id) for law_id in LAWS})
 
 PRESET_NAMES = tuple(_PRESETS) + ('generalized-maxwell-<N>',)
 
@@ -150,10 +190,46 @@ _SETS = {
     ),
 }
 
+# Real materials (scripts/fit_presets.py, from the bundled phantom curves): a finite-strain
+# law per pure Ecoflex grade, per specimen (the 50 x 30 mm cylinder under a platen) and per
+# m^2 of a 30 mm thick block (distributed contact).
+ECOFLEX_FILE = Path(__file__).resolve().parent.parent.parent / 'data' / 'presets' / 'ecoflex.json'
+_SET_MODELS: dict[str, str] = {}
+
+
+def ecoflex_presets() -> dict:
+    """The ``ecoflex-*`` descriptions (law, parameters, fit error, scatter, provenance)."""
+    return json.loads(ECOFLEX_FILE.read_text(encoding='utf-8'))
+
+
+def _ecoflex(name: str, entry: dict, per_area: bool):
+    values = entry['parameters_per_m2' if per_area else 'parameters']
+    basis = ('per m^2 of a block of thickness H0_m (A0_m2 = 1)' if per_area
+             else 'per specimen: the 50 x 30 mm cylinder under a flat platen')
+    return lambda: _set(
+        name, values, per_area,
+        f"{entry['law']} fitted to {entry['phantom']} of the Tissue Phantom Material Database"
+        f" (CC BY 4.0), {basis}; S {entry['S_kPa']:.3g} kPa, samples differ by"
+        f" {entry['sample_scale_cv_percent']:.2g} % (CV); viscous part {entry['viscous']}")
+
+
+for _name, _entry in ecoflex_presets().items():
+    for _suffix, _per_area in (('', False), ('-per-m2', True)):
+        _SETS[_name + _suffix] = _ecoflex(_name + _suffix, _entry, _per_area)
+        _SET_MODELS[_name + _suffix] = _entry['model']
+
 PARAMETER_SET_NAMES = tuple(_SETS)
 
 # Which set a preset uses when none is given.
 _DEFAULT_SET = {'wiechert-linear': 'takacs-linear', 'wiechert-nonlinear': 'takacs-nonlinear'}
+for _set_name, _model in _SET_MODELS.items():
+    if not _set_name.endswith('-per-m2'):
+        _DEFAULT_SET.setdefault(_model, _set_name)
+
+
+def model_for_set(name: str) -> str | None:
+    """The model preset a named parameter set is made for (``ecoflex-*``), else None."""
+    return _SET_MODELS.get(name)
 
 
 def parameter_set_named(name: str) -> ParameterSet:
@@ -177,6 +253,11 @@ def default_parameters(model: Model) -> ParameterSet:
     """
     if model.name in _DEFAULT_SET:
         return parameter_set_named(_DEFAULT_SET[model.name])
+    if model.name.startswith('hyperelastic-'):
+        raise ParameterError(
+            f"no default parameters for '{model.name}'; the real-material sets are "
+            + ', '.join(f'{s} ({m})' for s, m in _SET_MODELS.items() if not s.endswith('-per-m2'))
+            + '; fit another law with `tissue-sim materials`')
     values = {}
     for i, n in enumerate(model.parameter_names):
         if n.startswith('kappa'):
