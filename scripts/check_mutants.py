@@ -151,6 +151,20 @@ M = [
         '        length = max(force_n, 0.0) * 0.01',
         ['test/ros/test_markers.py'],
     ),
+    (
+        'finite-strain W2 term times lam',
+        'tissue_sim_ros/core/mechanics/kernels.py',
+        '    return 2.0 * (lam - 1.0 / (lam * lam)) * (w1 + w2 / lam)',
+        '    return 2.0 * (lam - 1.0 / (lam * lam)) * (w1 + w2 * lam)',
+        ['test/core/test_finite_strain.py'],
+    ),
+    (
+        'finite-strain block left out of the step',
+        'tissue_sim_ros/core/mechanics/kernels.py',
+        '    f += hyper_total(p, x_end)',
+        '    f += 0.0 * hyper_total(p, x_end)',
+        ['test/core/test_finite_strain.py'],
+    ),
 ]
 only = sys.argv[1:]
 for name, f, a, b, tests in M:

@@ -34,8 +34,8 @@ OUT = ROOT / 'tissue_sim_ros' / 'data' / 'presets' / 'ecoflex.json'
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--database', default=str(ROOT.parent / 'shared' / 'data' / 'external'
-                                               / 'phantom-ecoflex'))
+    default_db = ROOT.parent / 'shared' / 'data' / 'external' / 'phantom-ecoflex'
+    ap.add_argument('--database', default=str(default_db))
     args = ap.parse_args()
     db = Path(args.database)
     CURVES.mkdir(parents=True, exist_ok=True)

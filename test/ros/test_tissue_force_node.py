@@ -12,7 +12,7 @@ from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from tissue_sim_ros.core import parameter_set_named, preset, simulate
+from tissue_sim_ros.core import parameter_set_named, preset, simulate, Stepper
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
 
 # every test here runs on both executors the node supports
@@ -157,3 +157,27 @@ def test_distributed_contact_node(ros):
     assert node.config.params.per_area and node._loop.engine.n_cells == 50
     bad = node.set_parameters([Parameter('tissue.k0', value=-5.0)])[0]
     assert not bad.successful
+
+
+def test_real_material_preset_runs_by_its_name_alone(ros):
+    # `-p params:=ecoflex-00-30` picks its model (the fitted finite-strain law); the model
+    # parameter holds the resolved name, which is what a recorder stores
+    node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
+        Parameter('params', value='ecoflex-00-30'), Parameter('max_force_n', value=500.0),
+        Parameter('max_force_rate_n_per_s', value=1e6)]))
+    assert node.get_parameter('model').value == 'hyperelastic-ogden-2'
+    assert node.config.model == 'hyperelastic-ogden-2'
+    assert node.config.params.value('H0_m') == pytest.approx(0.03)
+    probe = ros.node('probe')
+    pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
+    pose = PoseStamped()
+    pose.pose.position.z = -6e-3  # 20 % strain of the 30 mm cylinder
+    stepper = Stepper(preset('hyperelastic-ogden-2'), parameter_set_named('ecoflex-00-30'))
+    expect = stepper.step(6e-3)
+
+    def pressed():
+        pub.publish(pose)
+        return abs(node._loop.force_N - expect) < 1e-6 * expect
+
+    assert ros.spin_until(pressed, 5.0), (node._loop.force_N, expect)
+    assert 30.0 < expect < 80.0  # the phantom's own load at 6 mm is ~50 N

@@ -72,8 +72,8 @@ def _qos(reliability: str) -> QoSProfile:
 # name: (default, description, read_only, lo, hi); the loop's settings, see NodeConfig
 _PARAMETERS = {
     'rate_hz': (1000.0, 'loop and model step rate (Hz)', True, 1.0, 20000.0),
-    'model': ('', "model preset; '' = the one the parameter set is for (ecoflex-*: its"
-              " finite-strain law), else wiechert-nonlinear", True, None, None),
+    'model': ('', "model preset; '' = the one the parameter set is for (ecoflex-*: its "
+              'finite-strain law), else wiechert-nonlinear', True, None, None),
     'params': (
         'takacs-nonlinear',
         "parameter set name or YAML file; '' = the preset's defaults",
@@ -159,7 +159,7 @@ _PARAMETERS = {
 
 
 def default_model(values: dict) -> str:
-    """The model the node's parameter set asks for (``ecoflex-*``), else wiechert-nonlinear."""
+    """Return the model the parameter set asks for (``ecoflex-*``), else wiechert-nonlinear."""
     spec = values['distributed_params'] if values['contact'] == 'distributed' else values['params']
     return model_for_set(spec) or 'wiechert-nonlinear'
 

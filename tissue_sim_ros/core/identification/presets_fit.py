@@ -18,8 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_sim_ros.core.identification.materials import (
+    characterise,
+    fit_law,
+    mean_curve,
+    MeanCurve,
+)
 from tissue_sim_ros.core.io.phantom import read_mean_curve_csv, read_stress_strain_folder
-from tissue_sim_ros.core.identification.materials import characterise, fit_law, MeanCurve
 from tissue_sim_ros.core.mechanics.hyperelastic import engineering_stress, LAWS
 
 
@@ -52,7 +57,8 @@ def cancellation_ratio(law_id: str, p) -> float:
     """
     p = [float(v) for v in p]
     h = 1e-6
-    e0 = (engineering_stress(law_id, 1.0 + h, p) - engineering_stress(law_id, 1.0 - h, p)) / (2 * h)
+    e0 = (engineering_stress(law_id, 1.0 + h, p)
+          - engineering_stress(law_id, 1.0 - h, p)) / (2 * h)
     return float(sum(abs(m) for m in _moduli(law_id, p)) / max(abs(float(e0)), 1e-300))
 
 
@@ -60,7 +66,6 @@ def export_mean_curve(folder: str | Path, out: str | Path, points: int = BUNDLED
     """Write the mean engineering curve of a database phantom folder, with its scatter."""
     tests = read_stress_strain_folder(folder)
     res = characterise(tests, 'engineering')
-    from tissue_sim_ros.core.identification.materials import mean_curve
     curve = mean_curve(tests, 'engineering')
     idx = np.unique(np.linspace(0, curve.strain.size - 1, points).round().astype(int))
     sd = curve.per_test_kPa.std(axis=0, ddof=1)
@@ -87,7 +92,7 @@ def export_mean_curve(folder: str | Path, out: str | Path, points: int = BUNDLED
 
 
 def bundled_curve(path: str | Path) -> tuple[MeanCurve, dict]:
-    """A bundled mean curve as a :class:`MeanCurve` (engineering), and its header."""
+    """Return a bundled mean curve as a :class:`MeanCurve` (engineering), and its header."""
     c = read_mean_curve_csv(path)
     return MeanCurve(c.eng_strain, c.eng_stress_kPa, 1.0 + c.eng_strain, 'engineering',
                      c.eng_stress_kPa[None, :]), c.meta

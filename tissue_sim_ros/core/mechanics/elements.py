@@ -168,7 +168,7 @@ def describe(element: Element) -> str:
         return f'{element.law}({",".join(element.moduli)})'
     sep = ' | ' if isinstance(element, Parallel) else ' - '
     parts = [
-        describe(c) if isinstance(c, (Spring, Damper, OnsetSpring, FiniteStrainSpring)) else f'({describe(c)})'
+        describe(c) if not isinstance(c, (Parallel, Series)) else f'({describe(c)})'
         for c in element.children
     ]
     return sep.join(parts)

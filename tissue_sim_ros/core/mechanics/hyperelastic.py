@@ -185,7 +185,7 @@ def strain_energy(law_id: str, lam, p) -> np.ndarray:
 
 
 def kernel_coefficients(law_id: str, p) -> tuple[int, list[float]]:
-    """The kernel's (family, 6 coefficients) of ``law_id`` with parameters ``p`` (Pa, -).
+    """Return the kernel's (family, 6 coefficients) of ``law_id`` with parameters ``p`` (Pa, -).
 
     Families and coefficient order are those of ``kernels.hyper_stress``.
     """

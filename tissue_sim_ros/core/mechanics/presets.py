@@ -75,7 +75,7 @@ register_parameter_kind('H0_m', 'm', 1e-4, 1.0, 'height (thickness) of the finit
 
 
 def finite_strain(law_id: str) -> Model:
-    """A finite-strain block alone: ``hyperelastic-<law id>`` (elastic; no viscous part)."""
+    """Return a finite-strain block alone: ``hyperelastic-<law id>`` (elastic; no viscous part)."""
     law_ = LAWS[law_id]
     return Model(
         f'hyperelastic-{law_id}',
@@ -198,7 +198,7 @@ _SET_MODELS: dict[str, str] = {}
 
 
 def ecoflex_presets() -> dict:
-    """The ``ecoflex-*`` descriptions (law, parameters, fit error, scatter, provenance)."""
+    """Return the ``ecoflex-*`` descriptions (law, parameters, fit error, scatter, provenance)."""
     return json.loads(ECOFLEX_FILE.read_text(encoding='utf-8'))
 
 
@@ -228,7 +228,7 @@ for _set_name, _model in _SET_MODELS.items():
 
 
 def model_for_set(name: str) -> str | None:
-    """The model preset a named parameter set is made for (``ecoflex-*``), else None."""
+    """Return the model preset a named parameter set is made for (``ecoflex-*``), else None."""
     return _SET_MODELS.get(name)
 
 

@@ -12,6 +12,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from tissue_sim_ros.core.mechanics.elements import FiniteStrainSpring, Parallel
+from tissue_sim_ros.core.mechanics.hyperelastic import strain_energy
 from tissue_sim_ros.core.mechanics.models import CompiledModel
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.trajectories import Protocol
@@ -48,6 +50,30 @@ def _solve_segment(
     return sol.y[:, : int(mask.sum())].T, sol.y[:, -1]
 
 
+def _finite_strain_forces(compiled: CompiledModel) -> list:
+    """Finite-strain elements as functions x -> force (N), from their strain energy.
+
+    ``F = -A0 dW/dlam`` at ``lam = 1 - x / H0`` by a central difference of the energy
+    (incompressible uniaxial stress: the engineering stress is dW/dlam), which shares no
+    code with the kernel's stress formulas.
+    """
+    element = compiled.model.element
+    parts = element.children if isinstance(element, Parallel) else (element,)
+    params = compiled.params
+    out = []
+    for part in parts:
+        if isinstance(part, FiniteStrainSpring):
+            p = [params.value(n) for n in part.moduli]
+            a0, h0 = params.value(part.area), params.value(part.height)
+
+            def force(x, law=part.law, p=p, a0=a0, h0=h0, d=1e-5):
+                lam = 1.0 - x / h0
+                return -a0 * float(strain_energy(law, lam + d, p)
+                                   - strain_energy(law, lam - d, p)) / (2.0 * d)
+            out.append(force)
+    return out
+
+
 def reference_parallel(
     compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray, rtol: float = RTOL
 ) -> np.ndarray:
@@ -58,6 +84,7 @@ def reference_parallel(
     """
     eq = compiled.equilibrium_springs()
     onsets = compiled.equilibrium_onsets()
+    finite = _finite_strain_forces(compiled)
     br = compiled.branches()
     ns = compiled.branch_exponents()
     c = compiled.equilibrium_damper_ns_per_m()
@@ -73,6 +100,7 @@ def reference_parallel(
 
     def static_force(x0, xs):
         f = sum(eq_force(k, kap, on, x0) for (k, kap), on in zip(eq, onsets))
+        f += sum(fs(x0) for fs in finite)
         return f + sum(_g(k, kap, x0 - xi) for (k, kap, _), xi in zip(br, xs))
 
     def surface(t, xs):
