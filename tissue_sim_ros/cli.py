@@ -203,6 +203,13 @@ def _cmd_materials(args: argparse.Namespace) -> int:
                           f'<= {worst:.4f}x published; ' if repro else '')
                        + f"samples CV {r.specimens.get('cv_percent', float('nan')):.1f} %",
                  flush=True)
+        first = entry[measures[0]]
+        _say(args, f"    specimens: {first['specimens']['summary']}")
+        if first['identifiability']['not_identifiable']:
+            _say(args, '    not identifiable from this protocol ('
+                       f"{first['identifiability']['protocol']}): "
+                       + '; '.join(f'{k} (needs {v})' for k, v in
+                                   first['identifiability']['not_identifiable'].items()))
         doc['phantoms'][folder.name] = entry[measures[0]] if len(measures) == 1 else entry
         if args.report:
             from tissue_sim_ros.core.identification.report import materials_png

@@ -8,8 +8,10 @@ least-compressed test's largest strain magnitude to 0, then averaged; its ``S`` 
 evaluates the published parameters on that curve (reproduce), fits every law itself
 (beat: linear laws in one linear solve; Ogden, Veronda-Westmann and Humphrey by variable
 projection, the moduli solved linearly for each set of exponents, exponents from a grid of
-starts refined by least squares), ranks the laws by AIC, and fits a stiffness scale per
-specimen (sample A/B) to the best law (how much the samples differ).
+starts refined by least squares), ranks the laws by AIC, refits every law on all tests in
+force-depth (``F = A0 sigma_eng(1 - d / H0)``, each test its own samples), scores the
+specimen effects (specimens.py: samples that differ, drift with test order) and says what
+the protocol cannot identify (protocol.py).
 """
 
 from __future__ import annotations
@@ -23,6 +25,12 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from tissue_sim_ros.core.identification.protocol import (
+    not_identifiable,
+    protocol_coverage,
+    VISCOUS_PART,
+)
+from tissue_sim_ros.core.identification.specimens import force_depth, specimen_effects
 from tissue_sim_ros.core.io.phantom import StressStrainTest
 from tissue_sim_ros.core.mechanics.hyperelastic import DATABASE_NAMES, Law, LAWS
 from tissue_sim_ros.errors import ConfigurationError
@@ -220,34 +228,65 @@ class PhantomResult:
     best_law: str = ''
     best_law_published: str | None = None
     specimens: dict = field(default_factory=dict)
+    force_depth: dict = field(default_factory=dict)
+    identifiability: dict = field(default_factory=dict)
     seconds: float = 0.0
 
     def as_dict(self) -> dict:
         return {'measure': self.measure, 'laws': self.laws, 'best_law': self.best_law,
                 'best_law_published': self.best_law_published, 'specimens': self.specimens,
+                'force_depth': self.force_depth, 'identifiability': self.identifiability,
                 'seconds': self.seconds}
 
 
-def _specimens(tests: Sequence[StressStrainTest], curve: MeanCurve, law_: Law,
-               p: dict) -> dict:
-    """Stiffness scale per sample against the best law, and their scatter (CV %)."""
-    pred = _model(law_, curve)(list(p.values()))
-    out = {}
-    for sample in sorted({t.sample for t in tests}):
-        rows = [i for i, t in enumerate(tests) if t.sample == sample]
-        y = curve.per_test_kPa[rows]
-        scales = [float(r @ pred / (pred @ pred)) for r in y]
-        out[sample] = {'tests': len(rows), 'scale': float(np.mean(scales)),
-                       'scale_by_test': scales}
-    scales = np.array([v['scale'] for v in out.values()])
-    summary = {'samples': out}
-    if scales.size > 1:
-        summary['cv_percent'] = float(100.0 * np.std(scales, ddof=1) / np.mean(scales))
-    return summary
+def fit_force_depth(tests: Sequence[StressStrainTest], law_: Law, start: Sequence[float],
+                    max_nfev: int = 200) -> dict:
+    """Fit ``law_`` on every sample of every test in force-depth (N), from ``start`` (kPa).
+
+    Returns ``{"parameters", "S_N", "rmse_N", "n"}``: ``S_N = sqrt(SSE / (n - k - 1))`` over
+    all tests' samples (each test with its own area and height).
+    """
+    data = [(1.0 + t.eng_strain, force_depth(t)[1], -1e3 * math.pi * t.diameter_m**2 / 4.0)
+            for t in tests]
+    y = np.concatenate([f for _, f, _ in data])
+
+    def model(p):
+        return np.concatenate([a * law_(lam, p) for lam, _, a in data])
+
+    if law_.linear:
+        cols = [model([1.0 if j == i else 0.0 for j in range(law_.k)]) for i in range(law_.k)]
+        p, _ = _linear_solve(cols, y)
+    else:
+        def resid(p):
+            with np.errstate(over='ignore', invalid='ignore'):
+                r = y - model(p)
+            return np.where(np.isfinite(r), r, 1e6)
+
+        sol = least_squares(resid, np.asarray(start, dtype=float), method='lm',
+                            max_nfev=max_nfev * (law_.k + 1))
+        p = sol.x if np.sum(resid(sol.x) ** 2) <= np.sum(resid(start) ** 2) else start
+    r = y - model(p)
+    sse = float(r @ r)
+    return {'parameters': dict(zip(law_.parameters, (float(v) for v in p))),
+            'S_N': math.sqrt(sse / (y.size - law_.k - 1)), 'rmse_N': math.sqrt(sse / y.size),
+            'n': int(y.size)}
+
+
+def identifiability(tests: Sequence[StressStrainTest]) -> dict:
+    """What the tests' protocol can decide: coverage and the not-identifiable effects."""
+    histories = [(t.time_s if t.time_s is not None else np.arange(t.eng_strain.size),
+                  -t.eng_strain * t.height_m) for t in tests]
+    cov = protocol_coverage(histories, repeated=sum(1 for t in tests if t.order > 1))
+    missing = not_identifiable(cov)
+    if not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
+        missing = {'viscous_part': VISCOUS_PART[1], **missing}
+    return {'coverage': cov.as_dict(), 'protocol': cov.describe(),
+            'not_identifiable': missing}
 
 
 def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering',
-                 published: Mapping | None = None, name: str | None = None) -> PhantomResult:
+                 published: Mapping | None = None, name: str | None = None,
+                 with_force_depth: bool = True) -> PhantomResult:
     """Fit every law to a phantom's mean curve; compare with the published table.
 
     Parameters
@@ -260,6 +299,8 @@ def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering'
         The database's ``hyperelastic_parameters.json`` (parsed).
     name : str, optional
         Phantom name (default: the tests').
+    with_force_depth : bool
+        Also refit every law on all tests in force-depth (engineering measure only).
     """
     t0 = time.perf_counter()
     name = name or tests[0].phantom
@@ -282,6 +323,12 @@ def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering'
     if pub:
         res.best_law_published = min(pub, key=lambda k: pub[k]['AIC'])
     best = fits[res.best_law]
-    res.specimens = _specimens(tests, curve, LAWS[res.best_law], best.parameters)
+    res.specimens = specimen_effects(tests, LAWS[res.best_law], list(best.parameters.values()))
+    if measure == 'engineering' and with_force_depth:
+        res.force_depth = {
+            law_id: fit_force_depth(tests, LAWS[law_id], list(fits[law_id].parameters.values()))
+            for law_id in LAWS}
+        res.force_depth['best_law'] = min(LAWS, key=lambda k: res.force_depth[k]['S_N'])
+    res.identifiability = identifiability(tests)
     res.seconds = time.perf_counter() - t0
     return res

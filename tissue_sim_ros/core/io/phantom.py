@@ -110,6 +110,8 @@ class StressStrainTest:
     eng_strain, eng_stress_kPa, true_strain, true_stress_kPa : ndarray
     diameter_m, height_m : float
         Cylinder geometry from the metadata header.
+    time_s : ndarray or None
+        Time of each row (s).
     """
 
     name: str
@@ -122,6 +124,7 @@ class StressStrainTest:
     true_stress_kPa: np.ndarray
     diameter_m: float
     height_m: float
+    time_s: np.ndarray | None = None
 
 
 def _metadata_mm(lines: list[str], key: str, path: Path) -> float:
@@ -138,13 +141,13 @@ def _metadata_mm(lines: list[str], key: str, path: Path) -> float:
 def read_stress_strain_csv(path: str | Path) -> StressStrainTest:
     """One database test in its stress-strain columns, with sample, order and geometry."""
     path = Path(path)
-    lines, a = _read_columns(path, list(STRESS_STRAIN_COLUMNS.values()))
+    lines, a = _read_columns(path, list(STRESS_STRAIN_COLUMNS.values()) + ['Time (s)'])
     stem = path.stem
     phantom, _, tag = stem.rpartition('_')
     sample, order = (tag[:1], int(tag[1:])) if tag[1:].isdigit() else (tag, 0)
     return StressStrainTest(stem, phantom or stem, sample, order, a[:, 0], a[:, 1], a[:, 2],
                             a[:, 3], _metadata_mm(lines, 'Cylinder Diameter', path),
-                            _metadata_mm(lines, 'Cylinder Height', path))
+                            _metadata_mm(lines, 'Cylinder Height', path), a[:, 4])
 
 
 def read_stress_strain_folder(folder: str | Path) -> list[StressStrainTest]:
