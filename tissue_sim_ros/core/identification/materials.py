@@ -273,7 +273,7 @@ def fit_force_depth(tests: Sequence[StressStrainTest], law_: Law, start: Sequenc
 
 
 def identifiability(tests: Sequence[StressStrainTest]) -> dict:
-    """What the tests' protocol can decide: coverage and the not-identifiable effects."""
+    """Return what the tests' protocol can decide: coverage and the not-identifiable effects."""
     histories = [(t.time_s if t.time_s is not None else np.arange(t.eng_strain.size),
                   -t.eng_strain * t.height_m) for t in tests]
     cov = protocol_coverage(histories, repeated=sum(1 for t in tests if t.order > 1))

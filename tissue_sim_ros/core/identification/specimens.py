@@ -171,8 +171,8 @@ def _summary(out: dict, best: str, law_err: float, spec_err: float, drift_err: f
     parts.append(f'tests scatter by {out["test_cv_percent"]:.1f} % (CV)')
     ranked = sorted([('the law', law_err), ('the sample-to-sample difference', spec_err),
                      ('the drift between tests of a sample', drift_err)], key=lambda x: -x[1])
-    parts.append('largest force error: ' + ', then '.join(f'{n} ({v:.2f} N RMS)'
-                                                         for n, v in ranked))
+    parts.append('largest force error: '
+                 + ', then '.join(f'{n} ({v:.2f} N RMS)' for n, v in ranked))
     verdict = ('no specimen effect is significant and predictive' if best == 'none'
                else f'best explanation of the test-to-test differences: {best}')
     return '; '.join(parts) + '; ' + verdict + '.'
