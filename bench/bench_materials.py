@@ -8,7 +8,10 @@ Run with the venv active, where the project's shared data is present:
 Per phantom and stress measure: the published S reproduced (ratio S at the published
 parameters / published S, min..max over the 11 laws), our fit against the published S
 (max ratio: <= 1 means at least as good for every law; min: the largest gain), the best law
-by AIC (ours, the database's), the A/B sample stiffness scatter (CV %) and the time.
+by AIC (ours, the database's), the A/B sample stiffness scatter (CV %) and the time. Then,
+per phantom (engineering stress, all tests in force-depth): the best law on all tests, the
+specimen explanation the scoring recommends, and the force errors it separates (the law's,
+the samples', the drift between tests), largest first.
 """
 
 from __future__ import annotations
@@ -56,6 +59,25 @@ def main() -> None:
                   f'{r.best_law_published:>17}{row["sample_cv_percent"]:>7.1f}'
                   f'{r.seconds:>6.1f}', flush=True)
     total = time.perf_counter() - t_all
+    print()
+    print(f'{"phantom":<12}{"best law (F-d)":>16}{"S_N":>7}{"specimen effect":>22}'
+          f'{"A/B %":>7}{"law N":>7}{"samples N":>10}{"drift N":>8}  largest')
+    for name, entry in out.items():
+        sp = entry['engineering']['specimens']
+        fd = entry['engineering']['force_depth']
+        err = sp['force_error']
+        scales = [v['scale'] for v in sp['samples'].values()]
+        parts = {'law': err['law_N'], 'samples': err['specimen_N'],
+                 'drift': err['test_to_test_N']}
+        largest = max(parts, key=parts.get)
+        print(f'{name:<12}{fd["best_law"]:>16}{fd[fd["best_law"]]["S_N"]:>7.2f}'
+              f'{sp["recommended"]:>22}{100 * (max(scales) - min(scales)):>7.1f}'
+              f'{err["law_N"]:>7.2f}{err["specimen_N"]:>10.2f}{err["test_to_test_N"]:>8.2f}'
+              f'  {largest}')
+        rows_by = [r for r in rows if r['phantom'] == name and r['stress'] == 'engineering']
+        rows_by[0].update(specimen_effect=sp['recommended'], largest_error=largest,
+                          force_depth_best_law=fd['best_law'])
+    print()
     repro = [x for r in rows for x in (r['reproduced_min'], r['reproduced_max'])]
     ours = [r['ours_over_published_max'] for r in rows]
     print(f'{len(folders)} phantoms x {len(STRESS_MEASURES)} stress measures x 11 laws in '

@@ -9,7 +9,8 @@ pure Ecoflex phantom (EF10_0T, EF30_0T, EF50_0T; all 10 tests) to
 ``tissue_sim_ros/data/phantom/mean_curves/`` (small: 200 strains each, with the scatter
 between tests and the per-sample stiffness scales in its header). It then fits the
 presets from those bundled curves, so the presets can be re-made (and are checked by the
-tests) from what the package ships, and writes ``tissue_sim_ros/data/presets/ecoflex.json``.
+tests) from what the package ships, writes ``tissue_sim_ros/data/presets/ecoflex.json`` and
+the README's figure ``docs/ecoflex_presets.png`` (each preset stepped as the node runs it).
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ def main() -> None:
         print(f"{name}: {p['law']} (best by AIC: {p['best_law_by_AIC']}), S {p['S_kPa']:.3f} kPa,"
               f" sample scale CV {p['sample_scale_cv_percent']:.2f} %")
     print(f'wrote {OUT.relative_to(ROOT)}')
+    from tissue_sim_ros.core.identification.report import presets_png
+    png = presets_png(CURVES, ROOT / 'docs' / 'ecoflex_presets.png')
+    print(f'wrote {png.relative_to(ROOT)}')
 
 
 if __name__ == '__main__':

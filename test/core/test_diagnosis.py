@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 
 from tissue_sim_ros.core.identification.diagnosis import (
+    applicable_effects,
     diagnose,
     diagnose_iteratively,
     estimate_noise,
+    protocol_limits,
 )
 from tissue_sim_ros.core.identification.effects import EFFECT_IDS, EFFECTS, ModelSpec
 from tissue_sim_ros.core.identification.synth import (
@@ -228,3 +230,26 @@ def test_held_out_gate_refuses_strong_evidence_that_predicts_left_out_data_worse
     assert 'held-out' in why and '-4854.2' in why and 'significantly' not in why
     recommended, why = _recommend(spec, base, 0.0041, failures, [_candidate(0.010)], 0.020)
     assert recommended == 'contact_offset' and 'held-out prediction error 0.01 N vs 0.02 N' in why
+
+
+def test_phantom_protocol_limits_are_declared_not_tried():
+    # loading-only ramps at one rate: relaxation, rate dependence, residual stress and sensor
+    # dynamics cannot be decided; they are reported with the experiment that would, and the
+    # diagnosis does not try (or recommend) them; repeated loadings make damage testable
+    from tissue_sim_ros.core.io.phantom import read_phantom_folder
+
+    data = read_phantom_folder(PHANTOM / 'EF30_0T', every=8)
+    assert [e.label for e in data] == ['EF30_0T_A/A1', 'EF30_0T_A/A2', 'EF30_0T_B/B1']
+    assert [e.index_in_specimen for e in data] == [0, 1, 0]
+    spec = ModelSpec('wiechert-linear', ('progressive_stiffness',))
+    limits = protocol_limits(spec, data)
+    assert set(limits) == {'viscous_part', 'extra_relaxation', 'rate_dependent_damping',
+                           'sensor_lag'}  # residual_stress: the spec already has k0
+    assert 'rates' in limits['rate_dependent_damping']
+    tried = applicable_effects(spec, data)
+    assert not set(tried) & set(limits) and 'damage_softening' in tried
+    d = diagnose(spec, data, effects=None, starts=1)
+    assert d.not_identifiable == limits
+    assert d.recommended not in limits
+    assert 'Not identifiable from this protocol' in d.explanation
+    assert d.to_json()['not_identifiable'] == limits

@@ -10,6 +10,10 @@
    of the systematic residual it removes and where.
 4. Recommend the best effect only when the evidence is significant against the noise;
    otherwise say the residual is consistent with noise and recommend nothing.
+
+Effects the protocol cannot decide (protocol.py: no hold, one rate, no unloading, ...) are
+not tried: they are reported as *not identifiable from this protocol*, with the experiment
+that would identify them, never as absent.
 """
 
 from __future__ import annotations
@@ -24,6 +28,11 @@ from typing import Callable
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
+from tissue_sim_ros.core.identification.protocol import (
+    not_identifiable,
+    protocol_coverage,
+    VISCOUS_PART,
+)
 from tissue_sim_ros.core.identification.fitting import (
     contribution_flags,
     element_contributions,
@@ -41,6 +50,8 @@ __all__ = [
     'diagnose',
     'Diagnosis',
     'diagnose_iteratively',
+    'applicable_effects',
+    'protocol_limits',
 ]
 
 log = logging.getLogger(__name__)
@@ -161,16 +172,24 @@ def systematic_rms(experiments: list[Experiment], residuals: list[np.ndarray]) -
     return float(math.sqrt(np.mean(sq)))
 
 
-def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
-    """Catalog effects that can extend ``spec`` for these data."""
-    out = []
-    for eid, eff in EFFECTS.items():
-        if eid in spec.effects or not eff.applicable(spec):
-            continue
-        if eid == 'damage_softening' and not any(e.index_in_specimen > 0 for e in experiments):
-            continue  # needs repeated loadings of a specimen
-        out.append(eid)
+def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
+    """``{effect or "viscous_part": experiment that would identify it}`` for these data."""
+    cov = protocol_coverage([(e.time_s, e.depth_m) for e in experiments],
+                            repeated=sum(1 for e in experiments if e.index_in_specimen > 0))
+    out = not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
+                                 if eid not in spec.effects and eff.applicable(spec)])
+    viscous = bool(spec.build().model.parameter_names and any(
+        n.startswith('b') for n in spec.build().model.parameter_names))
+    if viscous and not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
+        out = {'viscous_part': VISCOUS_PART[1], **out}
     return out
+
+
+def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
+    """Catalog effects that can extend ``spec`` and that these data can identify."""
+    limits = protocol_limits(spec, experiments)
+    return [eid for eid, eff in EFFECTS.items()
+            if eid not in spec.effects and eff.applicable(spec) and eid not in limits]
 
 
 @dataclass
@@ -188,6 +207,7 @@ class Diagnosis:
     explanation: str
     fits: dict = field(default_factory=dict, repr=False)
     elapsed_s: float = 0.0
+    not_identifiable: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {
@@ -207,6 +227,7 @@ class Diagnosis:
             'candidates': self.candidates,
             'recommended': self.recommended,
             'explanation': self.explanation,
+            'not_identifiable': self.not_identifiable,
             'elapsed_s': self.elapsed_s,
         }
 
@@ -320,6 +341,11 @@ def diagnose(
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
             c['cv_rmse_N'] = cv
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
+    limits = protocol_limits(spec, experiments)
+    if limits:
+        why += (' Not identifiable from this protocol (not tried, not absent): '
+                + '; '.join(f'{k.replace("_", " ")} (needs {v})' for k, v in limits.items())
+                + '.')
     say(why)
     return Diagnosis(
         spec,
@@ -333,6 +359,7 @@ def diagnose(
         why,
         fits,
         time.perf_counter() - t0,
+        limits,
     )
 
 

@@ -10,6 +10,8 @@ import html
 import math
 from pathlib import Path
 
+import numpy as np
+
 from tissue_sim_ros.core.io.plots import _pyplot, save_png
 
 
@@ -208,3 +210,56 @@ def materials_png(tests, entry: dict, path: str | Path) -> Path:
         bottom.grid(alpha=0.3)
         bottom.legend(fontsize=7)
     return save_png(fig, path)
+
+
+def presets_png(curves_dir: str | Path, path: str | Path, step_s: float = 1e-3) -> Path:
+    """PNG: force-depth of each ``ecoflex-*`` preset as the node runs it, against its data.
+
+    The data are the bundled mean curves (+- one standard deviation between the tests); the
+    preset's force is what a :class:`Stepper` of the preset returns along a 10 mm/min ramp
+    of the 50 x 30 mm specimen, i.e. exactly what tissue_force_node publishes.
+    """
+    from tissue_sim_ros.core.identification.presets_fit import bundled_curve, PRESET_OF
+    from tissue_sim_ros.core.mechanics.presets import ecoflex_presets, parameter_set_named, preset
+    from tissue_sim_ros.core.mechanics.simulate import Stepper
+
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), dpi=110, sharex=True,
+                                      gridspec_kw={'height_ratios': [2.2, 1]})
+    presets = ecoflex_presets()
+    for (phantom, name), color in zip(PRESET_OF.items(), ('C0', 'C1', 'C2')):
+        entry = presets[name]
+        curve, meta = bundled_curve(Path(curves_dir) / f'{phantom}.csv')
+        area = math.pi * meta['diameter_m'] ** 2 / 4.0
+        depth_mm = -curve.strain * meta['height_m'] * 1e3
+        force = -curve.stress_kPa * 1e3 * area
+        sd = np.asarray(read_sd(curves_dir, phantom)) * 1e3 * area
+        top.fill_between(depth_mm, force - sd, force + sd, color=color, alpha=0.25, lw=0)
+        top.plot(depth_mm, force, color=color, lw=1.0,
+                 label=f'{phantom} data (mean of {len(meta["tests"])} tests, +-1 sd)')
+        stepper = Stepper(preset(entry['model']), parameter_set_named(name), step_s=step_s)
+        speed = meta['speed_m_per_s']
+        n = int(round(depth_mm[0] * 1e-3 / speed / step_s))
+        d = np.arange(1, n + 1) * speed * step_s
+        f = np.array([stepper.step(x) for x in d])
+        top.plot(d * 1e3, f, '--', color='k', lw=0.9)
+        bottom.plot(depth_mm, np.interp(depth_mm, d * 1e3, f) - force, color=color,
+                    label=f"{name}: {entry['law']}, S {entry['S_kPa']:.2g} kPa")
+    top.plot([], [], '--', color='k', lw=0.9, label='preset in tissue_force_node (1 kHz steps)')
+    top.set_ylabel('force [N]')
+    top.set_title('ecoflex-* presets against the phantom data (Tissue Phantom Material DB)',
+                  fontsize=9)
+    top.legend(fontsize=7)
+    top.grid(alpha=0.3)
+    bottom.set_xlabel('platen depth [mm] (30 mm tall, 50 mm wide cylinder)')
+    bottom.set_ylabel('preset - data [N]')
+    bottom.legend(fontsize=7)
+    bottom.grid(alpha=0.3)
+    return save_png(fig, path)
+
+
+def read_sd(curves_dir: str | Path, phantom: str) -> np.ndarray:
+    """Return the between-test standard deviation (kPa) of a bundled mean curve."""
+    from tissue_sim_ros.core.io.phantom import read_mean_curve_csv
+
+    return read_mean_curve_csv(Path(curves_dir) / f'{phantom}.csv').sd_kPa

@@ -71,24 +71,41 @@ def _read_columns(path: Path, columns: list[str]) -> tuple[list[str], np.ndarray
     return lines, np.array(rows)
 
 
+def _sample_and_order(stem: str) -> tuple[str, str, int]:
+    """(phantom, sample, test number) of a database file stem ``EF30_0T_A1``; else (stem, '', 0)."""
+    phantom, _, tag = stem.rpartition('_')
+    if phantom and len(tag) >= 2 and tag[0].isalpha() and tag[1:].isdigit():
+        return phantom, tag[0], int(tag[1:])
+    return stem, '', 0
+
+
 def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
-    """One phantom test as an Experiment in SI units (every ``every``-th row)."""
+    """One phantom test as an Experiment in SI units (every ``every``-th row).
+
+    A database file ``EF30_0T_A3`` is the third loading of specimen ``EF30_0T_A`` (sample A):
+    specimen ``EF30_0T_A``, name ``A3``, ``index_in_specimen`` 2; other names are one
+    loading of their own specimen.
+    """
     path = Path(path)
     _, rows = _read_columns(path, ['Time (s)', 'Compression (mm)', 'Load (N)'])
     a = rows[::every]
     t, d, f = a[:, 0], a[:, 1] * 1e-3, a[:, 2]
     keep = np.concatenate([[True], np.diff(t) > 0])
-    return Experiment(path.stem, 'compression', 0, t[keep] - t[0], d[keep], f[keep], str(path))
+    phantom, sample, order = _sample_and_order(path.stem)
+    specimen, name, index = ((f'{phantom}_{sample}', f'{sample}{order}', order - 1) if sample
+                             else (path.stem, 'compression', 0))
+    return Experiment(specimen, name, index, t[keep] - t[0], d[keep], f[keep], str(path))
 
 
 def read_phantom_folder(
     folder: str | Path, pattern: str = '*.csv', every: int = 1
 ) -> list[Experiment]:
-    """Every test file of one phantom folder (e.g. EF30_0T), each its own specimen."""
+    """Every test file of one phantom folder (e.g. EF30_0T), in specimen and test order."""
     files = sorted(Path(folder).glob(pattern))
     if not files:
         raise DataError(f'{folder}: no files matching {pattern}')
-    return [read_phantom_csv(f, every) for f in files]
+    exps = [read_phantom_csv(f, every) for f in files]
+    return sorted(exps, key=lambda e: (e.specimen, e.index_in_specimen))
 
 
 STRESS_STRAIN_COLUMNS = {
@@ -143,9 +160,8 @@ def read_stress_strain_csv(path: str | Path) -> StressStrainTest:
     path = Path(path)
     lines, a = _read_columns(path, list(STRESS_STRAIN_COLUMNS.values()) + ['Time (s)'])
     stem = path.stem
-    phantom, _, tag = stem.rpartition('_')
-    sample, order = (tag[:1], int(tag[1:])) if tag[1:].isdigit() else (tag, 0)
-    return StressStrainTest(stem, phantom or stem, sample, order, a[:, 0], a[:, 1], a[:, 2],
+    phantom, sample, order = _sample_and_order(stem)
+    return StressStrainTest(stem, phantom, sample, order, a[:, 0], a[:, 1], a[:, 2],
                             a[:, 3], _metadata_mm(lines, 'Cylinder Diameter', path),
                             _metadata_mm(lines, 'Cylinder Height', path), a[:, 4])
 
