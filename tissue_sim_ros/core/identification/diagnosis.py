@@ -28,17 +28,17 @@ from typing import Callable
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
-from tissue_sim_ros.core.identification.protocol import (
-    not_identifiable,
-    protocol_coverage,
-    VISCOUS_PART,
-)
 from tissue_sim_ros.core.identification.fitting import (
     contribution_flags,
     element_contributions,
     fit,
     FIT_MAX_STEP_S,
     FitResult,
+)
+from tissue_sim_ros.core.identification.protocol import (
+    not_identifiable,
+    protocol_coverage,
+    VISCOUS_PART,
 )
 from tissue_sim_ros.core.io.experiment import Experiment
 

@@ -72,7 +72,7 @@ def _read_columns(path: Path, columns: list[str]) -> tuple[list[str], np.ndarray
 
 
 def _sample_and_order(stem: str) -> tuple[str, str, int]:
-    """(phantom, sample, test number) of a database file stem ``EF30_0T_A1``; else (stem, '', 0)."""
+    """Return (phantom, sample, test number) of a file stem ``EF30_0T_A1``, else (stem, '', 0)."""
     phantom, _, tag = stem.rpartition('_')
     if phantom and len(tag) >= 2 and tag[0].isalpha() and tag[1:].isdigit():
         return phantom, tag[0], int(tag[1:])
