@@ -20,7 +20,7 @@ from tissue_sim_ros.core.identification.diagnosis import (
     estimate_noise,
     protocol_limits,
 )
-from tissue_sim_ros.core.identification.effects import EFFECT_IDS, EFFECTS, ModelSpec
+from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
 from tissue_sim_ros.core.identification.synth import (
     seed_experiment_protocols,
     synthesize,
@@ -30,12 +30,15 @@ from tissue_sim_ros.core.identification.synth import (
 
 
 PHANTOM = Path(__file__).resolve().parents[2] / 'tissue_sim_ros' / 'data' / 'phantom'
+# effects synth can hide in its own data (the others need specimen geometry or several
+# specimens: tested below on data made for them)
+SYNTH_EFFECTS = tuple(TRUE_EFFECT_VALUES)
 
 # Varied cases: noise, protocol depth and the size of the hidden effect differ per effect.
 CASES = {
     eid: (noise, depth, scale)
     for eid, noise, depth, scale in zip(
-        EFFECT_IDS,
+        SYNTH_EFFECTS,
         [0.003, 0.005, 0.004, 0.006, 0.003, 0.004, 0.005, 0.003, 0.004],
         [1.0, 0.9, 1.1, 1.0, 0.95, 1.05, 1.0, 0.9, 1.1],
         [1.0, 1.2, 0.8, 1.1, 0.9, 1.2, 0.8, 1.1, 0.9],
@@ -47,7 +50,7 @@ def _base_for(effect):
     return ModelSpec('maxwell' if effect == 'residual_stress' else 'wiechert-linear')
 
 
-@pytest.mark.parametrize('effect', EFFECT_IDS)
+@pytest.mark.parametrize('effect', SYNTH_EFFECTS)
 def test_hidden_effect_is_recommended_first_and_closes_the_gap(effect):
     noise, depth_scale, scale = CASES[effect]
     base = _base_for(effect)
@@ -60,7 +63,7 @@ def test_hidden_effect_is_recommended_first_and_closes_the_gap(effect):
     data, _ = synthesize(
         truth_spec,
         noise_N=noise,
-        seed=EFFECT_IDS.index(effect),
+        seed=SYNTH_EFFECTS.index(effect),
         params=truth,
         protocols=seed_experiment_protocols(depth_scale),
     )

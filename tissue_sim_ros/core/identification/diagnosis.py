@@ -27,7 +27,12 @@ from typing import Callable
 
 import numpy as np
 
-from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
+from tissue_sim_ros.core.identification.effects import (
+    effect_of,
+    EFFECTS,
+    ModelSpec,
+    split_effect,
+)
 from tissue_sim_ros.core.identification.fitting import (
     contribution_flags,
     element_contributions,
@@ -176,8 +181,9 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
     """``{effect or "viscous_part": experiment that would identify it}`` for these data."""
     cov = protocol_coverage([(e.time_s, e.depth_m) for e in experiments],
                             repeated=sum(1 for e in experiments if e.index_in_specimen > 0))
+    have = {split_effect(e)[0] for e in spec.effects}
     out = not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
-                                 if eid not in spec.effects and eff.applicable(spec)])
+                                 if eid not in have and eff.applicable(spec)])
     viscous = bool(spec.build().model.parameter_names and any(
         n.startswith('b') for n in spec.build().model.parameter_names))
     if viscous and not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
@@ -185,11 +191,67 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
     return out
 
 
+FORMS_TRIED = 2  # finite-strain laws fitted in full (the most promising ones)
+SHORT_FIT_NFEV = 40  # model evaluations of the short fit that ranks the forms
+
+
+def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
+                        spec: ModelSpec | None = None) -> list[str]:
+    """Return the ``n`` most promising finite-strain laws (forms) for these data.
+
+    Every law is fitted to the loading data read as elastic (the database's way); laws
+    whose moduli cancel (presets_fit.cancellation_ratio) are left out, as they fit by
+    cancellation and extrapolate badly. With ``spec``, the rest are ranked by a short fit
+    of ``spec`` + the law (the viscous part shares the force, so the elastic reading alone
+    ranks laws wrongly on rate-dependent data). Empty when the specimen geometry is unknown.
+    """
+    from tissue_sim_ros.core.identification.fitting import specimen_geometry
+    from tissue_sim_ros.core.identification.materials import fit_law, MeanCurve
+    from tissue_sim_ros.core.identification.presets_fit import cancellation_ratio, MAX_CANCELLATION
+    from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
+    from tissue_sim_ros.errors import ConfigurationError
+
+    try:
+        geo = specimen_geometry(experiments)
+    except ConfigurationError:
+        return []
+    d = np.concatenate([e.depth_m for e in experiments])
+    f = np.concatenate([e.force_N for e in experiments])
+    keep = (d > 0) & (d < 0.95 * geo['H0_m'])
+    strain = -d[keep] / geo['H0_m']
+    stress = -f[keep] / geo['A0_m2'] / 1e3
+    curve = MeanCurve(strain, stress, 1.0 + strain, 'engineering', stress[None, :])
+    scored = []
+    for law_id, law_ in LAWS.items():
+        fitted = fit_law(law_, curve, refine=2)
+        if cancellation_ratio(law_id, list(fitted.parameters.values())) <= MAX_CANCELLATION:
+            scored.append((fitted.AIC, law_id))
+    ranked = sorted(scored)
+    if spec is not None and len(ranked) > n:
+        ranked = sorted(
+            (fit(spec.plus(f'finite_strain:{law_id}'), experiments, starts=1,
+                 max_nfev=SHORT_FIT_NFEV, uncertainty=False).rss, law_id)
+            for _, law_id in ranked)
+    return [f'finite_strain:{law_id}' for _, law_id in ranked[:n]]
+
+
 def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
-    """Catalog effects that can extend ``spec`` and that these data can identify."""
+    """Catalog effects (with their forms) that can extend ``spec`` and these data identify."""
     limits = protocol_limits(spec, experiments)
-    return [eid for eid, eff in EFFECTS.items()
-            if eid not in spec.effects and eff.applicable(spec) and eid not in limits]
+    have = {split_effect(e)[0] for e in spec.effects}
+    out = []
+    for eid, eff in EFFECTS.items():
+        if eid in have or not eff.applicable(spec) or eid in limits:
+            continue
+        if eid == 'finite_strain':
+            out += finite_strain_forms(experiments, spec=spec)
+        elif eid == 'specimen_stiffness':
+            specimens = sorted({e.specimen for e in experiments})
+            if len(specimens) > 1:
+                out.append(f'specimen_stiffness:{",".join(specimens)}')
+        else:
+            out.append(eid)
+    return out
 
 
 @dataclass
@@ -363,6 +425,28 @@ def diagnose(
     )
 
 
+FORM_TIE_BIC = 10.0  # other forms within this BIC of the best are not ruled out
+
+
+def _rival_forms(best: dict, cands: list) -> str:
+    """Say which other forms of the winning effect the data cannot tell from it."""
+    kind, form = split_effect(best['effect'])
+    if not form:
+        return ''
+    rivals = [c for c in cands if c is not best and split_effect(c['effect'])[0] == kind]
+    if not rivals:
+        return ''
+    tied = [c for c in rivals if c['delta_bic'] - best['delta_bic'] < FORM_TIE_BIC]
+    text = ', '.join(f"{split_effect(c['effect'])[1]} (dBIC"
+                     f" {c['delta_bic'] - best['delta_bic']:+.1f}, RMSE {c['rmse_N']:.3g} N)"
+                     for c in rivals)
+    if tied:
+        return (f' Form: {form}; the data do not rule out '
+                + ', '.join(split_effect(c['effect'])[1] for c in tied)
+                + f' (within {FORM_TIE_BIC:g} of its BIC). Other forms tried: {text}.')
+    return f' Form: {form}, ahead of {text}.'
+
+
 def _recommend(spec, base, noise, failures, cands, base_cv):
     ratio = base.rmse_N / noise if noise > 0 else math.inf
     best = cands[0] if cands else None
@@ -379,7 +463,7 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
     # held-out experiments must be predicted better too (guards against fitting noise)
     cv_ok = math.isnan(best['cv_rmse_N']) or math.isnan(base_cv) or best['cv_rmse_N'] < base_cv
     if significant and cv_ok:
-        eff = EFFECTS[best['effect']]
+        eff = effect_of(best['effect'])
         where = ', '.join(best['regions_cleared_where'][:4]) or 'throughout'
         cv = (
             f'; held-out prediction error {best["cv_rmse_N"]:.3g} N vs {base_cv:.3g} N'
@@ -394,7 +478,7 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
                 f' {-best["delta_bic"]:.0f}{cv}, removes {best["systematic_removed"] * 100:.0f} %'
                 f' of the systematic residual and clears {best["regions_cleared"]} of'
                 f' {len(failures)} failure regions ({where}). Why: {eff.physics} Signature:'
-                f' {eff.signature}'
+                f' {eff.signature}{_rival_forms(best, cands)}'
             ),
         )
     if significant:  # the evidence disagrees: say which check failed

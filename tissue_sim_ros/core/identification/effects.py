@@ -7,6 +7,10 @@ An effect either transforms the element tree (structural: new or changed element
 kernel integrates) or wraps the simulation (input shift, parameter scaling per loading,
 output filter, sensor offset). The diagnosis engine only uses this interface:
 ``EFFECTS[id].applicable(spec)`` and ``ModelSpec(base, effects).build()``.
+
+An effect may come in *forms*, written ``id:form`` in a spec: ``finite_strain:ogden-2``
+replaces the equilibrium spring by the Ogden-2 law on the specimen's geometry (the 11
+finite-strain laws are alternative forms of stiffening; the evidence picks one).
 """
 
 from __future__ import annotations
@@ -22,11 +26,13 @@ from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics.elements import (
     Damper,
     Element,
+    FiniteStrainSpring,
     OnsetSpring,
     Parallel,
     Series,
     Spring,
 )
+from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 from tissue_sim_ros.core.mechanics.models import (
     compile_model,
     Model,
@@ -34,11 +40,12 @@ from tissue_sim_ros.core.mechanics.models import (
     template_parameter,
 )
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
-from tissue_sim_ros.core.mechanics.presets import preset
+from tissue_sim_ros.core.mechanics.presets import FINITE_STRAIN_PREFIX, preset
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
 
-__all__ = ['Effect', 'EFFECTS', 'EFFECT_IDS', 'ModelSpec', 'BuiltModel']
+__all__ = ['Effect', 'EFFECTS', 'EFFECT_IDS', 'ModelSpec', 'BuiltModel', 'split_effect',
+           'effect_of']
 
 # The wrapper effects' parameters (unit, lower, upper, description).
 for _name, _kind in {
@@ -51,6 +58,8 @@ for _name, _kind in {
     'offset': ('m', -0.01, 0.01, 'surface position error: contact starts at depth = offset'),
     'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the first-order force sensor'),
     'bias': ('N', -1000.0, 1000.0, 'force sensor offset'),
+    **{f'sscale{_i}': ('-', 0.2, 5.0, f'stiffness of specimen {_i} relative to the first')
+       for _i in range(2, 65)},
 }.items():
     register_parameter_kind(_name, *_kind)
 
@@ -76,6 +85,7 @@ class Effect:
     literature: str
     kind: str
     applicable: Callable[['ModelSpec'], bool] = field(repr=False, compare=False)
+    forms: tuple = ()
 
 
 def _springs(e: Element) -> list[Spring]:
@@ -136,6 +146,26 @@ def _rate(e: Element) -> Element:
     )
 
 
+def _finite_strain(e: Element, law_id: str) -> Element:
+    """Replace the linear equilibrium spring by the finite-strain law ``law_id``."""
+    law_ = LAWS[law_id]
+    block = FiniteStrainSpring(law_id, tuple(FINITE_STRAIN_PREFIX + n for n in law_.parameters))
+    children = list(_children(e))
+    i = next(j for j, c in enumerate(children) if isinstance(c, Spring) and c.is_linear)
+    children[i] = block
+    return Parallel(*children) if len(children) > 1 else block
+
+
+def _has_linear_equilibrium_spring(e: Element) -> bool:
+    return any(isinstance(c, Spring) and c.is_linear for c in _children(e)) and not any(
+        isinstance(c, FiniteStrainSpring) for c in _children(e))
+
+
+# structural effects with forms: id -> transform(element, form)
+STRUCTURAL_FORMS: dict[str, Callable[[Element, str], Element]] = {
+    'finite_strain': _finite_strain,
+}
+
 STRUCTURAL: dict[str, Callable[[Element], Element]] = {
     'progressive_stiffness': _progressive,
     'extra_relaxation': _extra_branch,
@@ -143,6 +173,9 @@ STRUCTURAL: dict[str, Callable[[Element], Element]] = {
     'lateral_tension': _lateral,
     'rate_dependent_damping': _rate,
 }
+
+
+ANY_FORM = '*'  # a form made from the data (specimen_stiffness: the specimens' names)
 
 
 def _tree(spec: 'ModelSpec') -> Element:
@@ -212,6 +245,21 @@ EFFECTS: dict[str, Effect] = {
             lambda s: 'damage_softening' not in s.effects,
         ),
         Effect(
+            'specimen_stiffness',
+            'Specimens that differ in stiffness',
+            'Samples of one material are never identical (cast, cure, geometry, temperature):'
+            ' each specimen has its own factor on every stiffness and damping (the first is'
+            ' the reference), which scales its force; written specimen_stiffness:NAME1,NAME2,'
+            '... with the specimens in the data.',
+            'Residual of one sign on every loading of one specimen and of the other sign on'
+            ' another, growing with the force.',
+            'Any characterisation with more than one sample; Dawood et al. (2026) (A and B'
+            ' samples of each phantom).',
+            'wrapper',
+            lambda s: not any(split_effect(e)[0] == 'specimen_stiffness' for e in s.effects),
+            (ANY_FORM,),
+        ),
+        Effect(
             'contact_offset',
             'Unknown surface position (contact offset)',
             'The zero of the depth axis is not the tissue surface: contact starts later (or'
@@ -244,6 +292,21 @@ EFFECTS: dict[str, Effect] = {
             lambda s: 'force_bias' not in s.effects,
         ),
         Effect(
+            'finite_strain',
+            'Finite-strain (hyperelastic) stiffening law',
+            'At tens of percent strain a soft solid stiffens by its geometry and its network'
+            ' (incompressible, F = A0 sigma_eng(1 - d/H0)); each strain-energy law (Neo-Hookean,'
+            ' Mooney-Rivlin, Yeoh, Ogden, Veronda-Westmann, Humphrey) is a form of this'
+            " stiffening, written in the specimen's own area and height.",
+            'Convex force-depth residual growing with strain on every loading, like'
+            " progressive stiffness; the law that fits it names the material's kind of"
+            ' stiffening.',
+            'Ogden (1972); Yeoh (1993); Dawood et al. (2026), Tissue Phantom Material Database.',
+            'structural',
+            lambda s: _has_linear_equilibrium_spring(_tree(s)),
+            tuple(LAWS),
+        ),
+        Effect(
             'rate_dependent_damping',
             'Rate-dependent (power-law) damping',
             'Tissue viscosity is shear-thinning: dashpot force grows like |v|^n with n < 1, not'
@@ -264,12 +327,33 @@ EFFECTS: dict[str, Effect] = {
     ]
 }
 EFFECT_IDS = tuple(EFFECTS)
+
+
+def split_effect(effect: str) -> tuple[str, str]:
+    """``"finite_strain:ogden-2"`` -> ``("finite_strain", "ogden-2")``; no form -> ``""``."""
+    base, _, form = effect.partition(':')
+    return base, form
+
+
+def effect_of(effect: str) -> Effect:
+    """Return the catalog entry of an effect id, with or without its form."""
+    return EFFECTS[split_effect(effect)[0]]
+
+
 WRAPPERS = {
     'damage_softening': 'damage',
     'contact_offset': 'offset',
     'sensor_lag': 'tau_sensor',
     'force_bias': 'bias',
 }
+
+
+def _is_stiffness(name: str) -> bool:
+    """Return true for parameters a stiffness scale multiplies: k*, finite-strain moduli."""
+    if name.startswith('k') and not name.startswith('kappa'):
+        return True
+    return (name.startswith(FINITE_STRAIN_PREFIX)
+            and template_parameter(name, 1.0, False).unit == 'Pa')
 
 
 @dataclass(frozen=True)
@@ -282,7 +366,24 @@ class BuiltModel:
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        return self.model.parameter_names + tuple(WRAPPERS[w] for w in self.wrappers)
+        names = self.model.parameter_names
+        for w in self.wrappers:
+            base, form = split_effect(w)
+            if base == 'specimen_stiffness':
+                names += tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
+            else:
+                names += (WRAPPERS[w],)
+        return names
+
+    def specimen_scales(self, values: dict) -> dict:
+        """``{specimen: stiffness scale}`` of the specimen_stiffness effect (first = 1)."""
+        for w in self.wrappers:
+            base, form = split_effect(w)
+            if base == 'specimen_stiffness':
+                names = form.split(',')
+                return {n: 1.0 if i == 0 else values[f'sscale{i + 1}']
+                        for i, n in enumerate(names)}
+        return {}
 
     def split(self, params: ParameterSet) -> tuple[ParameterSet, dict]:
         """(tree parameters, wrapper values)."""
@@ -299,19 +400,19 @@ class BuiltModel:
         out = []
         damage = wrap.get('damage', 0.0)
         base_values = tree.values()
+        specimen_scale = self.specimen_scales(wrap)
         compiled_cache = {}
         for ex in experiments:
             n = ex.index_in_specimen if 'damage_softening' in self.wrappers else 0
-            if n not in compiled_cache:
-                scale = (1.0 - damage) ** n
+            scale = (1.0 - damage) ** n
+            if scale not in compiled_cache:
                 vals = {
-                    k: v * scale if (k.startswith('k') and not k.startswith('kappa')) else v
-                    for k, v in base_values.items()
+                    k: v * scale if _is_stiffness(k) else v for k, v in base_values.items()
                 }
-                compiled_cache[n] = compile_model(
-                    self.model, tree.with_values(vals) if n else tree
+                compiled_cache[scale] = compile_model(
+                    self.model, tree.with_values(vals) if scale != 1.0 else tree
                 )
-            p = compiled_cache[n].vector
+            p = compiled_cache[scale].vector
             depth = ex.depth_m - wrap.get('offset', 0.0)
             f = np.empty(ex.time_s.size)
             surface = np.empty(ex.time_s.size)
@@ -319,7 +420,9 @@ class BuiltModel:
             kernels.simulate_history(p, ex.time_s, depth, max_step_s, f, surface, contact)
             if 'sensor_lag' in self.wrappers:
                 f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
-            out.append(f + wrap.get('bias', 0.0))
+            # a specimen factor scales every stiffness and damping alike (area, or a uniform
+            # modulus change): exactly the force, for any model in parallel form
+            out.append(f * specimen_scale.get(ex.specimen, 1.0) + wrap.get('bias', 0.0))
         return out
 
 
@@ -334,12 +437,22 @@ class ModelSpec:
     effects: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        unknown = [e for e in self.effects if e not in EFFECTS]
+        unknown = [e for e in self.effects if split_effect(e)[0] not in EFFECTS]
         if unknown:
             raise UnknownNameError(
                 f'unknown effect(s) {unknown}; catalog: {", ".join(EFFECT_IDS)}'
             )
-        if len(set(self.effects)) != len(self.effects):
+        for e in self.effects:
+            base, form = split_effect(e)
+            forms = EFFECTS[base].forms
+            if forms and form not in forms and not (forms == (ANY_FORM,) and form):
+                raise UnknownNameError(
+                    f'effect {e!r}: {base} needs a form, {base}:FORM with FORM one of'
+                    f' {", ".join(forms)}')
+            if form and not forms:
+                raise ConfigurationError(f'effect {e!r}: {base} has no forms')
+        bases = [split_effect(e)[0] for e in self.effects]
+        if len(set(bases)) != len(bases):
             raise ConfigurationError(f'effect listed twice in {self.effects}')
         preset(self.base)  # raises for an unknown preset
 
@@ -366,7 +479,7 @@ class ModelSpec:
         return cls(str(doc['model']), tuple(str(e) for e in effects))
 
     def plus(self, effect: str) -> 'ModelSpec':
-        if effect in self.effects:
+        if split_effect(effect)[0] in {split_effect(e)[0] for e in self.effects}:
             raise ConfigurationError(f'effect {effect!r} is already in {self.name}')
         return replace(self, effects=self.effects + (effect,))
 
@@ -374,7 +487,10 @@ class ModelSpec:
         element = preset(self.base).element
         wrappers = []
         for e in self.effects:
-            if e in STRUCTURAL:
+            base, form = split_effect(e)
+            if base in STRUCTURAL_FORMS:
+                element = STRUCTURAL_FORMS[base](element, form)
+            elif e in STRUCTURAL:
                 element = STRUCTURAL[e](element)
             else:
                 wrappers.append(e)

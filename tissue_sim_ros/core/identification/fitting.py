@@ -23,6 +23,7 @@ from scipy.optimize import least_squares, minimize
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
+from tissue_sim_ros.core.mechanics.presets import FINITE_STRAIN_PREFIX
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -30,6 +31,9 @@ __all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions']
 
 log = logging.getLogger(__name__)
 SIGNED = {'offset', 'bias'}
+#: finite-strain law parameters (moduli and exponents may have either sign)
+SIGNED_PREFIX = FINITE_STRAIN_PREFIX
+GEOMETRY = ('A0_m2', 'H0_m')
 #: Default largest integration step of fits (s). Linear branches are exact for the
 #: piecewise-linear depth between samples at any step, exponential springs sub-step on
 #: kappa |dd| and power-law dashpots on the relative deformation change; this cap bounds the
@@ -52,7 +56,11 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
     names = built.parameter_names
     nonlinear = any(n.startswith('kappa') for n in names)
     guess = {}
+    if any(n.startswith(FINITE_STRAIN_PREFIX) for n in names):
+        guess.update(finite_strain_guess(built, experiments))
     for n in names:
+        if n in guess:
+            continue
         if n.startswith('kappa'):
             guess[n] = 2.0 / dmax
         elif n == 'klat':
@@ -69,6 +77,8 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
             guess[n] = 0.02
         elif n == 'bias':
             guess[n] = 0.0
+        elif n.startswith('sscale'):
+            guess[n] = 1.0
         elif n.startswith('k'):
             i = int(n[1:] or 0) if n[1:].isdigit() else 0
             guess[n] = (0.3 if i == 0 else 0.4) * k_scale * (math.exp(-2.0) if nonlinear else 1.0)
@@ -78,6 +88,52 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
             tau = dur * 0.03 * 8.0 ** (i - 1)  # 3 %, 24 %, ... of the record
             guess[n] = max(k * tau, 1e-9)
     return guess
+
+
+def specimen_geometry(experiments: list[Experiment]) -> dict:
+    """``{"A0_m2", "H0_m"}`` shared by the experiments; a clear error if unknown or unequal."""
+    geo = {(e.area_m2, e.height_m) for e in experiments}
+    if any(a is None or h is None for a, h in geo):
+        missing = [e.label for e in experiments if e.area_m2 is None or e.height_m is None]
+        raise ConfigurationError(
+            f'a finite-strain law needs the specimen area and height; unknown for {missing}')
+    (a0, h0), *others = sorted(geo)
+    if any(abs(a - a0) > 0.01 * a0 or abs(h - h0) > 0.01 * h0 for a, h in others):
+        raise ConfigurationError(
+            f'experiments of different geometry {sorted(geo)} (m^2, m): fit them separately')
+    return {'A0_m2': float(a0), 'H0_m': float(h0)}
+
+
+def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
+    """Start values of a finite-strain law: its quasi-static fit to the loading data.
+
+    Every sample in contact is read as elastic (stress = force / A0 at stretch 1 - d/H0)
+    and the law fitted to them the database's way (materials.fit_law: linear laws exactly,
+    the others by variable projection); moduli in Pa.
+    """
+    from tissue_sim_ros.core.identification.materials import fit_law, MeanCurve
+    from tissue_sim_ros.core.mechanics.elements import FiniteStrainSpring, Parallel
+    from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
+
+    geo = specimen_geometry(experiments)
+    el = built.model.element
+    block = next(c for c in (el.children if isinstance(el, Parallel) else (el,))
+                 if isinstance(c, FiniteStrainSpring))
+    d = np.concatenate([e.depth_m for e in experiments])
+    f = np.concatenate([e.force_N for e in experiments])
+    keep = (d > 0) & (d < 0.95 * geo['H0_m'])
+    order = np.argsort(-d[keep])
+    strain = -d[keep][order] / geo['H0_m']
+    stress = -f[keep][order] / geo['A0_m2'] / 1e3
+    curve = MeanCurve(strain, stress, 1.0 + strain, 'engineering', stress[None, :])
+    law_ = LAWS[block.law]
+    fitted = fit_law(law_, curve, refine=2)
+    moduli = law_.k - law_.n_exponents if law_.n_exponents else (
+        1 if block.law in ('veronda-westmann', 'humphrey') else law_.k)
+    out = {**geo}
+    for i, (name, value) in enumerate(zip(block.moduli, fitted.parameters.values())):
+        out[name] = value * 1e3 if i < moduli else value
+    return out
 
 
 @dataclass
@@ -146,7 +202,7 @@ class _Transform:
     def __init__(self, template: ParameterSet, free: list[str]):
         self.template = template
         self.free = free
-        self.log = [n not in SIGNED for n in free]
+        self.log = [n not in SIGNED and not n.startswith(SIGNED_PREFIX) for n in free]
         lo, hi = [], []
         for n, is_log in zip(free, self.log):
             p = template[n]
@@ -192,8 +248,13 @@ class _Problem:
     ) -> None:
         self.spec, self.experiments, self.max_step_s = spec, experiments, max_step_s
         self.built = spec.build()
+        if GEOMETRY[0] in self.built.parameter_names:
+            # the specimen's geometry is data, never a fit parameter
+            fixed = {**specimen_geometry(experiments), **(fixed or {})}
         self.guess = initial_guess(self.built, experiments)
-        self.guess.update(init or {})
+        names = set(self.built.parameter_names)
+        # a warm start may come from a model with other elements (k0 replaced by a law)
+        self.guess.update({k: v for k, v in (init or {}).items() if k in names})
         self.guess.update(fixed or {})
         self.template = parameters_for(self.built, self.guess)
         self.free = [n for n in self.built.parameter_names if n not in (fixed or {})]

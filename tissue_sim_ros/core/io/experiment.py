@@ -19,6 +19,9 @@ class Experiment:
     time_s, depth_m, force_N : ndarray, shape (n,)
     source : str
         File (and line) it came from, for messages.
+    area_m2, height_m : float or None
+        Specimen geometry where known (loaded area, m^2; height, m): what a finite-strain
+        law needs to turn stress into force.
     """
 
     specimen: str
@@ -28,6 +31,8 @@ class Experiment:
     depth_m: np.ndarray
     force_N: np.ndarray
     source: str = ''
+    area_m2: float | None = None
+    height_m: float | None = None
 
     @property
     def label(self) -> str:

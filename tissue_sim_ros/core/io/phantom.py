@@ -87,14 +87,17 @@ def read_phantom_csv(path: str | Path, every: int = 1) -> Experiment:
     loading of their own specimen.
     """
     path = Path(path)
-    _, rows = _read_columns(path, ['Time (s)', 'Compression (mm)', 'Load (N)'])
+    lines, rows = _read_columns(path, ['Time (s)', 'Compression (mm)', 'Load (N)'])
     a = rows[::every]
     t, d, f = a[:, 0], a[:, 1] * 1e-3, a[:, 2]
     keep = np.concatenate([[True], np.diff(t) > 0])
     phantom, sample, order = _sample_and_order(path.stem)
     specimen, name, index = ((f'{phantom}_{sample}', f'{sample}{order}', order - 1) if sample
                              else (path.stem, 'compression', 0))
-    return Experiment(specimen, name, index, t[keep] - t[0], d[keep], f[keep], str(path))
+    diameter = _metadata_mm(lines, 'Cylinder Diameter', path)
+    height = _metadata_mm(lines, 'Cylinder Height', path)
+    return Experiment(specimen, name, index, t[keep] - t[0], d[keep], f[keep], str(path),
+                      math.pi * diameter**2 / 4.0, height)
 
 
 def read_phantom_folder(
