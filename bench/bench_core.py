@@ -24,11 +24,13 @@ from tissue_sim_ros.core import compile_model, parameter_set_named, preset, simu
 from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.distributed import DistributedModel
+from tissue_sim_ros.core.mechanics.presets import model_for_set
 
 
-def bench_step(n: int = 200_000) -> dict:
-    st = Stepper(preset('wiechert-nonlinear'), parameter_set_named('takacs-nonlinear'))
-    depth = 2e-3 + 2e-3 * np.sin(np.linspace(0, 40 * np.pi, n))
+def bench_step(n: int = 200_000, model: str = 'wiechert-nonlinear',
+               params: str = 'takacs-nonlinear', amplitude_m: float = 2e-3) -> dict:
+    st = Stepper(preset(model), parameter_set_named(params))
+    depth = amplitude_m + amplitude_m * np.sin(np.linspace(0, 40 * np.pi, n))
     st.step(0.0)
     samples = np.empty(n)
     clock = time.perf_counter_ns
@@ -165,6 +167,12 @@ def main() -> None:
         f' p99 {s["stepper_step_us_p99"]:.2f} us (goal <= 5 us; kernel alone'
         f' {s["kernel_step_us_median"]:.2f} us)'
     )
+    for name in ('ecoflex-00-30', 'ecoflex-00-10'):
+        f = bench_step(model=model_for_set(name), params=name, amplitude_m=8e-3)
+        res[f'step_{name}'] = f
+        print(f'Stepper.step ({name}, {model_for_set(name)}, 0-16 mm): median '
+              f'{f["stepper_step_us_median"]:.2f} us, p99 {f["stepper_step_us_p99"]:.2f} us'
+              f' (goal <= 5 us; kernel alone {f["kernel_step_us_median"]:.2f} us)')
     res['distributed'] = bench_distributed()
     print(
         'distributed verification run (Table 10.2, 6 mm, 100 cells; seed 0.5-1.5 s per run, goal'

@@ -165,6 +165,22 @@ M = [
         '    f += 0.0 * hyper_total(p, x_end)',
         ['test/core/test_finite_strain.py'],
     ),
+    (
+        'systematic-removal gate off',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '    if significant and cv_ok and not material:',
+        '    if False:',
+        ['test/core/test_diagnosis.py'
+         '::test_strong_bic_for_a_change_of_nothing_is_not_recommended'],
+    ),
+    (
+        'specimen factor not applied',
+        'tissue_sim_ros/core/identification/effects.py',
+        "            out.append(f * specimen_scale.get(ex.specimen, 1.0) + wrap.get('bias', 0.0))",
+        "            out.append(f + wrap.get('bias', 0.0))",
+        ['test/core/test_effect_forms.py'
+         '::test_specimen_factor_is_every_stiffness_and_damping_scaled'],
+    ),
 ]
 only = sys.argv[1:]
 for name, f, a, b, tests in M:

@@ -115,12 +115,15 @@ def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
         assert (tmp_path / 'demo' / 'palpation_bag' / 'metadata.yaml').is_file()
     else:
         assert 'skipped: rclpy is not installed' in out
-    # the bundled data: both hidden effects found, then nothing; the phantom: progressive stiffness
+    # the bundled data: both hidden effects found, then nothing; the phantom: a stiffening law
+    # (a finite-strain form or the exponential springs) first, then its two samples differ
     assert (
         'wiechert-linear+lateral_tension+sensor_lag' in out
         or 'wiechert-linear+sensor_lag+lateral_tension' in out
     )
-    assert 'wiechert-linear+progressive_stiffness' in out
+    assert ('wiechert-linear+finite_strain:' in out
+            or 'wiechert-linear+progressive_stiffness' in out)
+    assert '+specimen_stiffness:EF30_0T_A,EF30_0T_B' in out
     assert (tmp_path / 'demo' / 'diagnosis_synthetic' / 'index.html').is_file()
 
 

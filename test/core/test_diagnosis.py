@@ -256,3 +256,22 @@ def test_phantom_protocol_limits_are_declared_not_tried():
     assert d.recommended not in limits
     assert 'Not identifiable from this protocol' in d.explanation
     assert d.to_json()['not_identifiable'] == limits
+
+
+def test_strong_bic_for_a_change_of_nothing_is_not_recommended():
+    # a residual 30x the noise and correlated: BIC calls any small change "very strong";
+    # an effect that removes < 5 % of the systematic residual and clears no region is not
+    # recommended (switching this gate off must fail here), one that removes more is
+    from types import SimpleNamespace
+
+    from tissue_sim_ros.core.identification.diagnosis import _recommend
+
+    base = SimpleNamespace(rmse_N=0.677)
+    cand = {'effect': 'contact_offset', 'rmse_N': 0.675, 'delta_bic': -44.3, 'cv_rmse_N': 0.767,
+            'systematic_removed': 0.004, 'regions_cleared': 0, 'regions_cleared_where': []}
+    spec = ModelSpec('wiechert-linear', ('progressive_stiffness',))
+    rec, why = _recommend(spec, base, 0.0204, [{'experiment': 'x'}], [cand], 0.768)
+    assert rec is None and 'removes only 0.4 %' in why and 'not recommended' in why
+    rec, _ = _recommend(spec, base, 0.0204, [{'experiment': 'x'}],
+                        [dict(cand, systematic_removed=0.3)], 0.768)
+    assert rec == 'contact_offset'

@@ -66,6 +66,12 @@ REGION_SIGMAS = 4.0  # moving mean beyond this many standard errors is systemati
 BIC_SIGNIFICANT = -10.0  # "very strong" evidence on the Kass-Raftery scale
 NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
 CV_TOP = 3  # candidates that get the leave-one-experiment-out check
+# residual-bootstrap refits for the baseline's standard errors where its covariance is
+# unreliable: enough for the order of magnitude the report shows (fit's default is 20)
+BOOTSTRAP_DRAWS = 8
+# an effect is recommended only if it removes at least this fraction of the systematic
+# residual power, or clears a failure region
+MIN_SYSTEMATIC_REMOVED = 0.05
 
 
 def estimate_noise(experiments: list[Experiment]) -> float:
@@ -325,7 +331,7 @@ def diagnose(
         f'fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, '
         f'{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N'
     )
-    base = fit(spec, experiments, starts=starts)
+    base = fit(spec, experiments, starts=starts, bootstrap=BOOTSTRAP_DRAWS)
     contrib = element_contributions(spec, base.params, experiments)
     base.flags.extend(contribution_flags(contrib))
     failures = [
@@ -462,6 +468,23 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
         )
     # held-out experiments must be predicted better too (guards against fitting noise)
     cv_ok = math.isnan(best['cv_rmse_N']) or math.isnan(base_cv) or best['cv_rmse_N'] < base_cv
+    # and the effect must explain a part of what is systematic: with a residual far above
+    # the noise and correlated, BIC finds "very strong" evidence for a change of nothing
+    material = (best['systematic_removed'] >= MIN_SYSTEMATIC_REMOVED
+                or best['regions_cleared'] > 0)
+    if significant and cv_ok and not material:
+        return (
+            None,
+            (
+                f'{best["effect"]} passes BIC (dBIC {best["delta_bic"]:+.1f}) and the held-out'
+                f' check, but removes only {best["systematic_removed"] * 100:.1f} % of the'
+                f' systematic residual and clears no failure region (RMSE {base.rmse_N:.3g} ->'
+                f' {best["rmse_N"]:.3g} N): not recommended. The residual of {spec.name}'
+                f' ({base.rmse_N / noise:.1f}x the noise estimate) is systematic and correlated,'
+                ' so BIC overstates the evidence for any small change; what remains needs an'
+                ' effect that is not in the catalog.'
+            ),
+        )
     if significant and cv_ok:
         eff = effect_of(best['effect'])
         where = ', '.join(best['regions_cleared_where'][:4]) or 'throughout'
