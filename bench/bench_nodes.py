@@ -13,7 +13,8 @@ Run with the venv active:
 
 Each runs the old path (executor timer) and the new one (loop thread) side by side, and
 prints medians and their ratio. ``--hog`` adds a CPU-bound process per core during every
-run; ``--realtime-priority 50`` adds the thread path with SCHED_FIFO priority 50.
+run; ``--realtime-priority 50`` adds the thread path with SCHED_FIFO priority 50;
+``--force-params params:=ecoflex-00-30`` runs the force node with another tissue.
 """
 
 from __future__ import annotations
@@ -313,11 +314,16 @@ def main() -> None:
     ap.add_argument('--json')
     ap.add_argument('--runs', type=int, default=3, help='runs per loop path (medians reported)')
     ap.add_argument('--only', choices=('force', 'delay'), help='run one of the two benchmarks')
+    ap.add_argument('--force-params', nargs='*', default=[], metavar='NAME:=VALUE',
+                    help='extra tissue_force_node parameters for every run, e.g. '
+                         'params:=ecoflex-00-30 max_force_n:=500.0')
     ap.add_argument('--hog', action='store_true',
                     help='a CPU-bound process on every core during every run')
     ap.add_argument('--realtime-priority', type=int, default=0,
                     help='also run the thread path with this SCHED_FIFO priority')
     args = ap.parse_args()
+    for name in FORCE_NODE_PATHS:
+        FORCE_NODE_PATHS[name] = FORCE_NODE_PATHS[name] + list(args.force_params)
     if args.realtime_priority:
         rt = [f'realtime_priority:={args.realtime_priority}']
         FORCE_NODE_PATHS['thread-rt'] = FORCE_NODE_PATHS['thread'] + rt

@@ -211,8 +211,8 @@ def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
     of ``spec`` + the law (the viscous part shares the force, so the elastic reading alone
     ranks laws wrongly on rate-dependent data). Empty when the specimen geometry is unknown.
     """
-    from tissue_sim_ros.core.identification.fitting import specimen_geometry
-    from tissue_sim_ros.core.identification.materials import fit_law, MeanCurve
+    from tissue_sim_ros.core.identification.fitting import elastic_curve, specimen_geometry
+    from tissue_sim_ros.core.identification.materials import fit_law
     from tissue_sim_ros.core.identification.presets_fit import cancellation_ratio, MAX_CANCELLATION
     from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
     from tissue_sim_ros.errors import ConfigurationError
@@ -221,12 +221,7 @@ def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
         geo = specimen_geometry(experiments)
     except ConfigurationError:
         return []
-    d = np.concatenate([e.depth_m for e in experiments])
-    f = np.concatenate([e.force_N for e in experiments])
-    keep = (d > 0) & (d < 0.95 * geo['H0_m'])
-    strain = -d[keep] / geo['H0_m']
-    stress = -f[keep] / geo['A0_m2'] / 1e3
-    curve = MeanCurve(strain, stress, 1.0 + strain, 'engineering', stress[None, :])
+    curve = elastic_curve(experiments, geo)
     scored = []
     for law_id, law_ in LAWS.items():
         fitted = fit_law(law_, curve, refine=2)

@@ -104,6 +104,22 @@ def specimen_geometry(experiments: list[Experiment]) -> dict:
     return {'A0_m2': float(a0), 'H0_m': float(h0)}
 
 
+def elastic_curve(experiments: list[Experiment], geo: dict):
+    """Return every in-contact sample read as elastic: a stress-strain curve (kPa, -).
+
+    Engineering strain ``-d / H0`` and stress ``-F / A0`` (compression negative), as a
+    :class:`materials.MeanCurve` the law fits take.
+    """
+    from tissue_sim_ros.core.identification.materials import MeanCurve
+
+    d = np.concatenate([e.depth_m for e in experiments])
+    f = np.concatenate([e.force_N for e in experiments])
+    keep = (d > 0) & (d < 0.95 * geo['H0_m'])
+    strain = -d[keep] / geo['H0_m']
+    stress = -f[keep] / geo['A0_m2'] / 1e3
+    return MeanCurve(strain, stress, 1.0 + strain, 'engineering', stress[None, :])
+
+
 def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
     """Start values of a finite-strain law: its quasi-static fit to the loading data.
 
@@ -111,7 +127,7 @@ def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dic
     and the law fitted to them the database's way (materials.fit_law: linear laws exactly,
     the others by variable projection); moduli in Pa.
     """
-    from tissue_sim_ros.core.identification.materials import fit_law, MeanCurve
+    from tissue_sim_ros.core.identification.materials import fit_law
     from tissue_sim_ros.core.mechanics.elements import FiniteStrainSpring, Parallel
     from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 
@@ -119,13 +135,7 @@ def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dic
     el = built.model.element
     block = next(c for c in (el.children if isinstance(el, Parallel) else (el,))
                  if isinstance(c, FiniteStrainSpring))
-    d = np.concatenate([e.depth_m for e in experiments])
-    f = np.concatenate([e.force_N for e in experiments])
-    keep = (d > 0) & (d < 0.95 * geo['H0_m'])
-    order = np.argsort(-d[keep])
-    strain = -d[keep][order] / geo['H0_m']
-    stress = -f[keep][order] / geo['A0_m2'] / 1e3
-    curve = MeanCurve(strain, stress, 1.0 + strain, 'engineering', stress[None, :])
+    curve = elastic_curve(experiments, geo)
     law_ = LAWS[block.law]
     fitted = fit_law(law_, curve, refine=2)
     moduli = law_.k - law_.n_exponents if law_.n_exponents else (
