@@ -275,3 +275,57 @@ def test_strong_bic_for_a_change_of_nothing_is_not_recommended():
     rec, _ = _recommend(spec, base, 0.0204, [{'experiment': 'x'}],
                         [dict(cand, systematic_removed=0.3)], 0.768)
     assert rec == 'contact_offset'
+
+
+def _ar1(rng, n, sigma, rho):
+    """AR(1) sensor noise of standard deviation sigma and lag-1 correlation rho."""
+    w = rng.normal(0.0, sigma * np.sqrt(1.0 - rho**2), n)
+    e = np.empty(n)
+    e[0] = rng.normal(0.0, sigma)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + w[i]
+    return e
+
+
+@pytest.mark.parametrize('rho', [0.0, 0.5, 0.7])
+def test_coloured_noise_is_measured_from_the_data_under_a_moving_signal(rho):
+    from tissue_sim_ros.core.identification.diagnosis import coloured_noise, estimate_noise
+    from tissue_sim_ros.core.io.experiment import Experiment
+
+    rng = np.random.default_rng(int(rho * 10))
+    t = np.linspace(0.0, 80.0, 5000)
+    signal = 0.5 * np.sin(t / 5.0) + 0.01 * t + 0.2 * np.minimum(t, 20.0)
+    data = [Experiment('s', f'e{i}', i, t, 1e-4 * t, signal + _ar1(rng, t.size, 0.003, rho))
+            for i in range(4)]
+    sigma, got = coloured_noise(data)
+    assert sigma == pytest.approx(0.003, rel=0.15)
+    assert got == pytest.approx(rho, abs=0.1)
+    if rho >= 0.5:  # what the white-noise estimate misses
+        assert estimate_noise(data) < 0.8 * 0.003
+
+
+@pytest.mark.parametrize('seed, rho', [(1, 0.6), (2, 0.7), (3, 0.85)])
+def test_no_discovery_on_clean_data_with_coloured_noise(seed, rho):
+    base = ModelSpec('wiechert-linear')
+    data, _ = synthesize(base, noise_N=0.0, seed=seed)
+    rng = np.random.default_rng(seed)
+    data = [e.with_force(e.force_N + _ar1(rng, e.force_N.size, 0.003, rho)) for e in data]
+    d = diagnose(base, data, starts=2)
+    assert d.recommended is None, d.explanation
+    assert d.noise_rho == pytest.approx(rho, abs=0.15)
+    # measured: within 30 % up to rho 0.7; beyond, the running median takes the slow part
+    # of the noise for signal and the level comes out high (never low: no false discovery)
+    assert d.noise_N == pytest.approx(0.003, rel=0.3 if rho <= 0.7 else 0.5)
+    assert 'Noise is coloured' in d.explanation and 'consistent with noise' in d.explanation
+
+
+@pytest.mark.parametrize('effect', ['lateral_tension', 'progressive_stiffness'])
+def test_hidden_effect_found_through_coloured_noise(effect):
+    base = ModelSpec('wiechert-linear')
+    truth_spec = base.plus(effect)
+    data, _ = synthesize(truth_spec, noise_N=0.0, seed=5)
+    rng = np.random.default_rng(5)
+    data = [e.with_force(e.force_N + _ar1(rng, e.force_N.size, 0.003, 0.7)) for e in data]
+    d = diagnose(base, data, starts=2)
+    assert d.recommended == effect, d.explanation
+    assert d.candidates[0]['rmse_N'] <= 1.3 * 0.003

@@ -87,6 +87,51 @@ def estimate_noise(experiments: list[Experiment]) -> float:
     return float(np.median(vals)) if vals else math.nan
 
 
+RHO_COLOURED = 0.2  # lag-1 correlation of the noise above which it is treated as coloured
+
+
+SLOPE_WINDOW = 21  # samples of the running median that takes the signal's slope out
+SLOPE_CORRECTION = 1.0272  # white noise: MAD of first differences / MAD of them minus the median
+
+
+def coloured_noise(experiments: list[Experiment],
+                   residuals: list[np.ndarray] | None = None) -> tuple[float, float]:
+    """Return (sigma N, lag-1 correlation rho) of AR(1) noise in the measured forces.
+
+    For AR(1) noise ``e`` of standard deviation sigma, ``var(de) = 2 sigma^2 (1 - rho)`` and
+    ``var(d2e) = 2 sigma^2 (1 - rho)(3 - rho)``: their ratio is ``3 - rho`` (3 for white
+    noise, which the second-difference estimate of :func:`estimate_noise` assumes; for
+    rho = 0.7 that estimate is 0.48 sigma). Robust (MAD) variances of the second
+    differences and of the first differences with the local slope (a running median)
+    taken out, of the measured forces or, better, of a fit's ``residuals`` (measured -
+    model: the signal's curvature gone, a missing effect's slow part taken out by the
+    running median); rho clipped to [0, 0.95].
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    d1s, d2s = [], []
+    series = residuals if residuals is not None else [e.force_N for e in experiments]
+    for f in series:
+        if f.size < 3 * SLOPE_WINDOW:
+            continue
+        d1 = np.diff(f)
+        slope = np.median(sliding_window_view(d1, SLOPE_WINDOW), axis=1)
+        half = SLOPE_WINDOW // 2
+        d1s.append(d1[half:half + slope.size] - slope)
+        d2s.append(np.diff(f, 2))
+    if not d1s:
+        return math.nan, 0.0
+    d1, d2 = np.concatenate(d1s), np.concatenate(d2s)
+    s1 = 1.4826 * float(np.median(np.abs(d1 - np.median(d1))))
+    s2 = 1.4826 * float(np.median(np.abs(d2 - np.median(d2))))
+    if s1 <= 0.0:
+        return 0.0, 0.0
+    # the running median also takes out a little of the noise's own first difference:
+    # calibrated on white noise (ratio 3 -> rho 0), see the tests
+    rho = min(max(3.0 - (s2 / (s1 * SLOPE_CORRECTION)) ** 2, 0.0), 0.95)
+    return s1 * SLOPE_CORRECTION / math.sqrt(2.0 * (1.0 - rho)), rho
+
+
 def phase_labels(e: Experiment) -> np.ndarray:
     """Return 'loading', 'hold' or 'unloading' per sample, from the depth rate."""
     rate = np.gradient(e.depth_m, e.time_s)
@@ -271,6 +316,7 @@ class Diagnosis:
     fits: dict = field(default_factory=dict, repr=False)
     elapsed_s: float = 0.0
     not_identifiable: dict = field(default_factory=dict)
+    noise_rho: float = 0.0
 
     def to_json(self) -> dict:
         return {
@@ -284,6 +330,7 @@ class Diagnosis:
                 'params': {p.name: p.value for p in self.baseline.params},
             },
             'noise_N': self.noise_N,
+            'noise_lag1_correlation': self.noise_rho,
             'phases': self.phases,
             'failures': self.failures,
             'runs_test_z': self.runs_z,
@@ -329,8 +376,21 @@ def diagnose(
     base = fit(spec, experiments, starts=starts, bootstrap=BOOTSTRAP_DRAWS)
     contrib = element_contributions(spec, base.params, experiments)
     base.flags.extend(contribution_flags(contrib))
+    # coloured sensor noise: the second-difference estimate is too low, a moving mean of
+    # correlated noise wanders further, and BIC counts correlated samples as independent
+    sigma_r, rho = coloured_noise(experiments, base.residuals)
+    if rho > RHO_COLOURED and sigma_r > noise:
+        say(f'coloured noise: lag-1 correlation {rho:.2f}, noise {sigma_r:.3g} N (white-noise'
+            f' estimate {noise:.3g} N); evidence counted on {(1 - rho) / (1 + rho):.2f} of the'
+            ' samples')
+        noise = sigma_r
+    else:
+        rho = 0.0
+    region_noise = noise * math.sqrt((1.0 + rho) / (1.0 - rho))
+    bic_scale = (1.0 - rho) / (1.0 + rho)
     failures = [
-        f for e, r in zip(experiments, base.residuals) for f in failure_regions(e, r, noise)
+        f for e, r in zip(experiments, base.residuals)
+        for f in failure_regions(e, r, region_noise)
     ]
     runs = {e.label: runs_test_z(r) for e, r in zip(experiments, base.residuals)}
     phases = phase_table(experiments, base.residuals)
@@ -358,7 +418,7 @@ def diagnose(
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         for eid, cspec, f in pool.map(try_effect, candidates_ids):
             fits[eid] = f
-            say(f'  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {f.bic - base.bic:+.1f}')
+            say(f'  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}')
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
@@ -372,7 +432,7 @@ def diagnose(
                 and r2['t_end_s'] >= reg['t_start_s']
                 for e, r in zip(experiments, f.residuals)
                 if e.label == reg['experiment']
-                for r2 in failure_regions(e, r, noise)
+                for r2 in failure_regions(e, r, region_noise)
             )
         ]
         cands.append(
@@ -380,7 +440,7 @@ def diagnose(
                 'effect': eid,
                 'rmse_N': f.rmse_N,
                 'cv_rmse_N': math.nan,
-                'delta_bic': f.bic - base.bic,
+                'delta_bic': (f.bic - base.bic) * bic_scale,
                 'systematic_removed': removed,
                 'regions_cleared': len(cleared),
                 'regions_cleared_where': sorted(
@@ -404,6 +464,9 @@ def diagnose(
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
             c['cv_rmse_N'] = cv
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
+    if rho:
+        why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
+               f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
     limits = protocol_limits(spec, experiments)
     if limits:
         why += (' Not identifiable from this protocol (not tried, not absent): '
@@ -423,6 +486,7 @@ def diagnose(
         fits,
         time.perf_counter() - t0,
         limits,
+        rho,
     )
 
 
