@@ -183,8 +183,9 @@ def materials_png(tests, entry: dict, path: str | Path) -> Path:
     from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 
     plt = _pyplot()
-    fig, axes = plt.subplots(2, len(entry), figsize=(4.2 * len(entry), 5.6), dpi=110,
-                             squeeze=False, sharex='col')
+    ncol = len(entry) + 1
+    fig, axes = plt.subplots(2, ncol, figsize=(4.2 * ncol, 5.6), dpi=110, squeeze=False)
+    _specimen_panels(axes[0, -1], axes[1, -1], tests, next(iter(entry.values())))
     for col, (measure, res) in enumerate(entry.items()):
         curve = mean_curve(tests, measure)
         top, bottom = axes[0, col], axes[1, col]
@@ -210,6 +211,31 @@ def materials_png(tests, entry: dict, path: str | Path) -> Path:
         bottom.grid(alpha=0.3)
         bottom.legend(fontsize=7)
     return save_png(fig, path)
+
+
+def _specimen_panels(top, bottom, tests, res: dict) -> None:
+    """Per-test stiffness scale by test order, per sample (95 % CI); the force errors."""
+    sp = res.get('specimens') or {}
+    by_test = sp.get('scale_by_test', {})
+    for k, (sample, s) in enumerate(sorted(sp.get('samples', {}).items())):
+        orders = [t.order for t in tests if t.sample == sample]
+        scales = [by_test[t.name] for t in tests if t.sample == sample]
+        top.plot(orders, scales, 'o-', color=f'C{k}', label=f'sample {sample}')
+        lo, hi = s['ci95']
+        if np.isfinite(lo) and np.isfinite(hi):
+            top.axhspan(lo, hi, color=f'C{k}', alpha=0.15, lw=0)
+    top.axhline(1.0, color='0.5', lw=0.8)
+    top.set_xlabel('test order within its sample')
+    top.set_ylabel('stiffness scale vs shared law [-]')
+    top.set_title(f"specimens: best explanation {sp.get('recommended', '-')}", fontsize=9)
+    top.legend(fontsize=7)
+    top.grid(alpha=0.3)
+    err = sp.get('force_error', {})
+    names = [('law', 'law_N'), ('samples', 'specimen_N'), ('drift', 'test_to_test_N')]
+    bottom.bar([n for n, _ in names], [err.get(k, 0.0) for _, k in names], color='C2')
+    bottom.set_ylabel('force error it causes [N RMS]')
+    bottom.set_title('which error is largest', fontsize=9)
+    bottom.grid(alpha=0.3, axis='y')
 
 
 def presets_png(curves_dir: str | Path, path: str | Path, step_s: float = 1e-3) -> Path:
