@@ -58,9 +58,7 @@ def _published():
 
 def _set(law_id, p_kpa, area=AREA_M2, height=HEIGHT_M, extra=None):
     law_ = LAWS[law_id]
-    moduli = law_.k - law_.n_exponents if law_.n_exponents else (
-        1 if law_id in ('veronda-westmann', 'humphrey') else law_.k)
-    values = {f'h_{n}': v * 1e3 if i < moduli else v
+    values = {f'h_{n}': v * 1e3 if i < law_.n_moduli else v
               for i, (n, v) in enumerate(zip(law_.parameters, p_kpa))}
     values.update(A0_m2=area, H0_m=height, **(extra or {}))
     return parameter_set('t', [template_parameter(n, v, False) for n, v in values.items()])
@@ -140,9 +138,7 @@ def test_preset_reproduces_its_bundled_curve_and_is_the_fit_of_it(name):
     curve, meta = bundled_curve(CURVES / f"{entry['phantom']}.csv")
     law_ = LAWS[entry['law']]
     p = [entry['parameters'][f'h_{n}'] for n in law_.parameters]
-    p_kpa = [v / 1e3 if abs(v) > 100 or n.startswith(('mu', 'C')) and not (
-        entry['law'] in ('veronda-westmann', 'humphrey') and n == 'C2') else v
-        for n, v in zip(law_.parameters, p)]
+    p_kpa = [v / 1e3 if i < law_.n_moduli else v for i, v in enumerate(p)]
     at = evaluate(law_, curve, p_kpa)
     assert at.S_kPa == pytest.approx(entry['S_kPa'], rel=1e-6)
     assert at.S_kPa < 0.01 * np.max(np.abs(curve.stress_kPa))  # within 1 % of the peak stress

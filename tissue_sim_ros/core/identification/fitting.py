@@ -138,11 +138,9 @@ def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dic
     curve = elastic_curve(experiments, geo)
     law_ = LAWS[block.law]
     fitted = fit_law(law_, curve, refine=2)
-    moduli = law_.k - law_.n_exponents if law_.n_exponents else (
-        1 if block.law in ('veronda-westmann', 'humphrey') else law_.k)
     out = {**geo}
     for i, (name, value) in enumerate(zip(block.moduli, fitted.parameters.values())):
-        out[name] = value * 1e3 if i < moduli else value
+        out[name] = value * 1e3 if i < law_.n_moduli else value  # kPa -> Pa
     return out
 
 

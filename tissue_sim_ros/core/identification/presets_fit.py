@@ -42,12 +42,7 @@ VISCOUS_NOTE = ('not identified by this data: loading only, one rate (10 mm/min)
 
 
 def _moduli(law_id: str, p: list[float]) -> list[float]:
-    law_ = LAWS[law_id]
-    if law_.n_exponents:
-        return p[:law_.k - law_.n_exponents]
-    if law_id in ('veronda-westmann', 'humphrey'):
-        return p[:1]
-    return p
+    return list(p)[:LAWS[law_id].n_moduli]
 
 
 def cancellation_ratio(law_id: str, p) -> float:

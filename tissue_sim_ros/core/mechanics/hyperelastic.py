@@ -94,6 +94,13 @@ class Law:
     def k(self) -> int:
         return len(self.parameters)
 
+    @property
+    def n_moduli(self) -> int:
+        """How many leading parameters are moduli (stress unit); the rest are exponents."""
+        if self.n_exponents:
+            return self.k - self.n_exponents
+        return 1 if self.id in ('veronda-westmann', 'humphrey') else self.k
+
     def __call__(self, lam, p) -> np.ndarray:
         return self.stress(lam, tuple(float(v) for v in p))
 

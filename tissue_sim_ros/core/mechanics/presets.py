@@ -63,8 +63,7 @@ def generalized_maxwell(n_branches: int) -> Model:
 FINITE_STRAIN_PREFIX = 'h_'
 for _law in LAWS.values():
     for _i, _name in enumerate(_law.parameters):
-        _exponent = (_i >= _law.k - _law.n_exponents if _law.n_exponents
-                     else _law.id in ('veronda-westmann', 'humphrey') and _name == 'C2')
+        _exponent = _i >= _law.n_moduli
         register_parameter_kind(
             FINITE_STRAIN_PREFIX + _name, '-' if _exponent else 'Pa',
             -100.0 if _exponent else -1e9, 100.0 if _exponent else 1e9,
