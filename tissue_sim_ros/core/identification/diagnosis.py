@@ -235,14 +235,14 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
     have = {split_effect(e)[0] for e in spec.effects}
     out = not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
                                  if eid not in have and eff.applicable(spec)])
-    viscous = bool(spec.build().model.parameter_names and any(
-        n.startswith('b') for n in spec.build().model.parameter_names))
+    viscous = any(n.startswith('b') for n in spec.build().model.parameter_names)
     if viscous and not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
         out = {'viscous_part': VISCOUS_PART[1], **out}
     return out
 
 
 FORMS_TRIED = 2  # finite-strain laws fitted in full (the most promising ones)
+MAX_SPECIMENS = 64  # specimen_stiffness has a factor sscale2..sscale64 (effects.py)
 SHORT_FIT_NFEV = 40  # model evaluations of the short fit that ranks the forms
 
 
@@ -293,7 +293,7 @@ def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[s
             out += finite_strain_forms(experiments, spec=spec)
         elif eid == 'specimen_stiffness':
             specimens = sorted({e.specimen for e in experiments})
-            if len(specimens) > 1:
+            if 1 < len(specimens) <= MAX_SPECIMENS:
                 out.append(f'specimen_stiffness:{",".join(specimens)}')
         else:
             out.append(eid)
