@@ -126,3 +126,36 @@ def test_hidden_finite_strain_law_is_named_by_its_form(law_id):
     assert f'Form: {d.recommended.split(":")[1]}' in d.explanation
     # without the geometry the law cannot be written in force: no form is offered
     assert finite_strain_forms([replace(e, area_m2=None) for e in data]) == []
+
+
+def test_damage_force_form_scales_the_whole_force_per_loading():
+    # stated physics: the n-th loading's force is (1 - D)^n of the undamaged one, springs
+    # and dampers alike; checked against the kernel with every k and b scaled
+    data, truth = _two_specimens(1.0, 0.0, 0)
+    spec = BASE.plus('damage_softening:force')
+    built = spec.build()
+    got = built.simulate(parameters_for(built, dict(truth.values(), damage=0.1)), data, 1e-3)
+    for e, g in zip(data, got):
+        ref = BASE.build().simulate(_scaled(truth, 0.9 ** e.index_in_specimen), [e], 1e-3)[0]
+        np.testing.assert_allclose(g, ref, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('factor, seed', [(0.88, 21), (0.92, 22)])
+def test_softening_of_the_whole_force_is_named_by_its_form(factor, seed):
+    # the issue's case: a constant force factor per loading, made here by scaling each
+    # loading's simulated force (not by the effect); the stiffness-only form cannot reach
+    # the noise, the force form does, and the verdict says which form won
+    truth = true_parameters(BASE)
+    clean, _ = synthesize(BASE, 0.0, seed, truth)
+    rng = np.random.default_rng(seed)
+    noise = 0.004
+    data = [e.with_force(e.force_N * factor ** e.index_in_specimen
+                         + rng.normal(0.0, noise, e.force_N.size)) for e in clean]
+    forms = [c for c in applicable_effects(BASE, data) if c.startswith('damage_softening')]
+    assert forms == ['damage_softening', 'damage_softening:force']
+    d = diagnose(BASE, data, effects=forms + ['force_bias'], starts=1)
+    assert d.recommended == 'damage_softening:force', d.explanation
+    by = {c['effect']: c for c in d.candidates}
+    assert by['damage_softening:force']['rmse_N'] <= 1.3 * noise
+    assert by['damage_softening:force']['params']['damage'] == pytest.approx(1 - factor, rel=0.05)
+    assert 'Form: force, ahead of stiffness' in d.explanation

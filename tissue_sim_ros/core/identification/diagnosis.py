@@ -295,6 +295,8 @@ def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[s
             specimens = sorted({e.specimen for e in experiments})
             if 1 < len(specimens) <= MAX_SPECIMENS:
                 out.append(f'specimen_stiffness:{",".join(specimens)}')
+        elif eff.default_form:  # the default form under the plain id, then the others
+            out += [eid] + [f'{eid}:{f}' for f in eff.forms if f != eff.default_form]
         else:
             out.append(eid)
     return out
@@ -493,21 +495,26 @@ def diagnose(
 FORM_TIE_BIC = 10.0  # other forms within this BIC of the best are not ruled out
 
 
+def _form_of(effect: str) -> str:
+    """Return the form of an effect id, the catalog's default form where none is written."""
+    kind, form = split_effect(effect)
+    return form or EFFECTS[kind].default_form
+
+
 def _rival_forms(best: dict, cands: list) -> str:
-    """Say which other forms of the winning effect the data cannot tell from it."""
-    kind, form = split_effect(best['effect'])
-    if not form:
-        return ''
+    """Say which form of the winning effect won, and which others the data cannot rule out."""
+    kind = split_effect(best['effect'])[0]
+    form = _form_of(best['effect'])
     rivals = [c for c in cands if c is not best and split_effect(c['effect'])[0] == kind]
-    if not rivals:
+    if not form or not rivals:
         return ''
     tied = [c for c in rivals if c['delta_bic'] - best['delta_bic'] < FORM_TIE_BIC]
-    text = ', '.join(f"{split_effect(c['effect'])[1]} (dBIC"
+    text = ', '.join(f"{_form_of(c['effect'])} (dBIC"
                      f" {c['delta_bic'] - best['delta_bic']:+.1f}, RMSE {c['rmse_N']:.3g} N)"
                      for c in rivals)
     if tied:
         return (f' Form: {form}; the data do not rule out '
-                + ', '.join(split_effect(c['effect'])[1] for c in tied)
+                + ', '.join(_form_of(c['effect']) for c in tied)
                 + f' (within {FORM_TIE_BIC:g} of its BIC). Other forms tried: {text}.')
     return f' Form: {form}, ahead of {text}.'
 

@@ -86,6 +86,7 @@ class Effect:
     kind: str
     applicable: Callable[['ModelSpec'], bool] = field(repr=False, compare=False)
     forms: tuple = ()
+    default_form: str = ''
 
 
 def _springs(e: Element) -> list[Spring]:
@@ -236,13 +237,16 @@ EFFECTS: dict[str, Effect] = {
             'damage_softening',
             'Damage softening between loadings',
             'Repeated loading of a specimen breaks structure (Mullins-like softening): each'
-            ' loading of the same specimen is softer; stiffness scales by (1 - D)^n for its n-th'
-            ' earlier loading.',
+            ' loading of the same specimen is softer by (1 - D)^n for its n-th earlier'
+            ' loading; form stiffness (default): the springs soften, the dampers do not;'
+            ' form force: springs and dampers alike, i.e. the whole force.',
             'Residual whose sign changes with the loading order within a specimen: early loadings'
             ' too soft, later ones too stiff.',
             f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
             'wrapper',
-            lambda s: 'damage_softening' not in s.effects,
+            lambda s: 'damage_softening' not in {split_effect(e)[0] for e in s.effects},
+            ('stiffness', 'force'),
+            'stiffness',
         ),
         Effect(
             'specimen_stiffness',
@@ -372,7 +376,7 @@ class BuiltModel:
             if base == 'specimen_stiffness':
                 names += tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
             else:
-                names += (WRAPPERS[w],)
+                names += (WRAPPERS[base],)
         return names
 
     def specimen_scales(self, values: dict) -> dict:
@@ -401,10 +405,14 @@ class BuiltModel:
         damage = wrap.get('damage', 0.0)
         base_values = tree.values()
         specimen_scale = self.specimen_scales(wrap)
+        damage_form = next((split_effect(w)[1] or EFFECTS['damage_softening'].default_form
+                            for w in self.wrappers if split_effect(w)[0] == 'damage_softening'),
+                           None)
         compiled_cache = {}
         for ex in experiments:
-            n = ex.index_in_specimen if 'damage_softening' in self.wrappers else 0
-            scale = (1.0 - damage) ** n
+            n = ex.index_in_specimen if damage_form else 0
+            force_scale = (1.0 - damage) ** n if damage_form == 'force' else 1.0
+            scale = (1.0 - damage) ** n if damage_form == 'stiffness' else 1.0
             if scale not in compiled_cache:
                 vals = {
                     k: v * scale if _is_stiffness(k) else v for k, v in base_values.items()
@@ -422,7 +430,8 @@ class BuiltModel:
                 f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
             # a specimen factor scales every stiffness and damping alike (area, or a uniform
             # modulus change): exactly the force, for any model in parallel form
-            out.append(f * specimen_scale.get(ex.specimen, 1.0) + wrap.get('bias', 0.0))
+            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale
+                       + wrap.get('bias', 0.0))
         return out
 
 
@@ -445,6 +454,8 @@ class ModelSpec:
         for e in self.effects:
             base, form = split_effect(e)
             forms = EFFECTS[base].forms
+            if form == '' and EFFECTS[base].default_form:
+                continue
             if forms and form not in forms and not (forms == (ANY_FORM,) and form):
                 raise UnknownNameError(
                     f'effect {e!r}: {base} needs a form, {base}:FORM with FORM one of'

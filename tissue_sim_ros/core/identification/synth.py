@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for, split_effect
 from tissue_sim_ros.core.identification.fitting import initial_guess
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics import trajectories as P
@@ -98,8 +98,9 @@ def true_parameters(spec: ModelSpec, base_values: dict | None = None, scale: dic
     values = dict(default_parameters(preset(spec.base)).values())
     values.update(SYNTH_BASE_VALUES.get(spec.base, {}))
     values.update(base_values or {})
-    for e in spec.effects:
-        for k, v in TRUE_EFFECT_VALUES[e].items():
+    kinds = [split_effect(e)[0] for e in spec.effects]  # the values serve every form
+    for e in kinds:
+        for k, v in TRUE_EFFECT_VALUES.get(e, {}).items():
             (
                 values.setdefault(k, v)
                 if k.startswith(('k', 'b')) and k in values
@@ -108,7 +109,7 @@ def true_parameters(spec: ModelSpec, base_values: dict | None = None, scale: dic
     for n in built.parameter_names:
         if n not in values:
             values[n] = TRUE_EFFECT_VALUES.get(
-                next((e for e in spec.effects if n in TRUE_EFFECT_VALUES[e]), ''), {}
+                next((e for e in kinds if n in TRUE_EFFECT_VALUES.get(e, {})), ''), {}
             ).get(n, initial_guess(built, [_dummy()])[n])
     for k, f in (scale or {}).items():
         values[k] *= f
