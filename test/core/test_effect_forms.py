@@ -159,3 +159,30 @@ def test_softening_of_the_whole_force_is_named_by_its_form(factor, seed):
     assert by['damage_softening:force']['rmse_N'] <= 1.3 * noise
     assert by['damage_softening:force']['params']['damage'] == pytest.approx(1 - factor, rel=0.05)
     assert 'Form: force, ahead of stiffness' in d.explanation
+
+
+def test_drift_form_of_the_force_bias():
+    # stated physics: bias + bias_rate * t from each experiment's start, also off contact
+    data, truth = _two_specimens(1.0, 0.0, 0)
+    built = BASE.plus('force_bias:drift').build()
+    got = built.simulate(parameters_for(built, dict(truth.values(), bias=0.01,
+                                                    bias_rate=2e-4)), data, 1e-3)
+    plain = BASE.build().simulate(truth, data, 1e-3)
+    for e, g, p in zip(data, got, plain):
+        np.testing.assert_allclose(g - p, 0.01 + 2e-4 * (e.time_s - e.time_s[0]), atol=1e-12)
+
+
+def test_drifting_sensor_is_named_by_its_form():
+    truth = true_parameters(BASE)
+    clean, _ = synthesize(BASE, 0.0, 31, truth)
+    rng = np.random.default_rng(31)
+    noise, rate = 0.004, 3e-4  # 3 mN per 10 s
+    data = [e.with_force(e.force_N + 0.005 + rate * (e.time_s - e.time_s[0])
+                         + rng.normal(0.0, noise, e.force_N.size)) for e in clean]
+    d = diagnose(BASE, data, effects=['force_bias', 'force_bias:drift', 'contact_offset'],
+                 starts=1)
+    assert d.recommended == 'force_bias:drift', d.explanation
+    best = d.candidates[0]
+    assert best['rmse_N'] <= 1.3 * noise
+    assert best['params']['bias_rate'] == pytest.approx(rate, rel=0.1)
+    assert 'Form: drift, ahead of constant' in d.explanation

@@ -58,6 +58,8 @@ for _name, _kind in {
     'offset': ('m', -0.01, 0.01, 'surface position error: contact starts at depth = offset'),
     'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the first-order force sensor'),
     'bias': ('N', -1000.0, 1000.0, 'force sensor offset'),
+    'bias_rate': ('N/s', -10.0, 10.0, 'force sensor drift (offset change per second of an'
+                  ' experiment)'),
     **{f'sscale{_i}': ('-', 0.2, 5.0, f'stiffness of specimen {_i} relative to the first')
        for _i in range(2, 65)},
 }.items():
@@ -289,11 +291,16 @@ EFFECTS: dict[str, Effect] = {
         Effect(
             'force_bias',
             'Force-sensor offset',
-            'An unzeroed or drifting sensor adds a constant force.',
-            'Constant residual, also where the tool is out of contact.',
-            'F/T sensor practice: tare before each experiment.',
+            'An unzeroed or drifting sensor adds a force: form constant (default) an offset;'
+            " form drift an offset plus a drift linear in each experiment's time (tared at"
+            ' its start, drifting from there: bias + bias_rate t).',
+            'Constant residual, also where the tool is out of contact (drift: growing with'
+            ' time in every experiment).',
+            'F/T sensor practice: tare before each experiment; thermal drift of strain gauges.',
             'wrapper',
-            lambda s: 'force_bias' not in s.effects,
+            lambda s: 'force_bias' not in {split_effect(e)[0] for e in s.effects},
+            ('constant', 'drift'),
+            'constant',
         ),
         Effect(
             'finite_strain',
@@ -375,6 +382,8 @@ class BuiltModel:
             base, form = split_effect(w)
             if base == 'specimen_stiffness':
                 names += tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
+            elif base == 'force_bias' and form == 'drift':
+                names += ('bias', 'bias_rate')
             else:
                 names += (WRAPPERS[base],)
         return names
@@ -430,8 +439,8 @@ class BuiltModel:
                 f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
             # a specimen factor scales every stiffness and damping alike (area, or a uniform
             # modulus change): exactly the force, for any model in parallel form
-            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale
-                       + wrap.get('bias', 0.0))
+            bias = wrap.get('bias', 0.0) + wrap.get('bias_rate', 0.0) * (ex.time_s - ex.time_s[0])
+            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale + bias)
         return out
 
 

@@ -30,7 +30,7 @@ from tissue_sim_ros.errors import ConfigurationError
 __all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions']
 
 log = logging.getLogger(__name__)
-SIGNED = {'offset', 'bias'}
+SIGNED = {'offset', 'bias', 'bias_rate'}
 #: finite-strain law parameters (moduli and exponents may have either sign)
 SIGNED_PREFIX = FINITE_STRAIN_PREFIX
 GEOMETRY = ('A0_m2', 'H0_m')
@@ -75,7 +75,7 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
             guess[n] = 0.0
         elif n == 'tau_sensor':
             guess[n] = 0.02
-        elif n == 'bias':
+        elif n in ('bias', 'bias_rate'):
             guess[n] = 0.0
         elif n.startswith('sscale'):
             guess[n] = 1.0
