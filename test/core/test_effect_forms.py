@@ -56,8 +56,11 @@ def test_effect_forms_are_validated():
         ModelSpec('wiechert-linear', ('finite_strain',))
     with pytest.raises(UnknownNameError, match='ogden-2'):
         ModelSpec('wiechert-linear', ('finite_strain:ogden-9',))
-    with pytest.raises(ConfigurationError, match='no forms'):
+    with pytest.raises(UnknownNameError, match="unknown form 'x' of force_bias.*drift"):
         ModelSpec('wiechert-linear', ('force_bias:x',))
+    with pytest.raises(ConfigurationError, match='no forms'):
+        ModelSpec('wiechert-linear', ('contact_offset:x',))
+    assert ModelSpec('wiechert-linear', ('force_bias',)).build().parameter_names[-1] == 'bias'
     with pytest.raises(ConfigurationError, match='twice'):
         ModelSpec('wiechert-linear', ('finite_strain:yeoh-2', 'finite_strain:yeoh-3'))
 

@@ -467,8 +467,9 @@ class ModelSpec:
                 continue
             if forms and form not in forms and not (forms == (ANY_FORM,) and form):
                 raise UnknownNameError(
-                    f'effect {e!r}: {base} needs a form, {base}:FORM with FORM one of'
-                    f' {", ".join(forms)}')
+                    (f'effect {e!r}: unknown form {form!r} of {base}' if form
+                     else f'effect {e!r}: {base} needs a form')
+                    + f'; write {base}:FORM with FORM one of {", ".join(forms)}')
             if form and not forms:
                 raise ConfigurationError(f'effect {e!r}: {base} has no forms')
         bases = [split_effect(e)[0] for e in self.effects]
