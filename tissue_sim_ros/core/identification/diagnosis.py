@@ -65,7 +65,9 @@ WINDOW = 25  # samples of the moving mean (0.4 s at 62.5 Hz)
 REGION_SIGMAS = 4.0  # moving mean beyond this many standard errors is systematic
 BIC_SIGNIFICANT = -10.0  # "very strong" evidence on the Kass-Raftery scale
 NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
-CV_TOP = 3  # candidates that get the leave-one-experiment-out check
+# candidates that get the leave-one-experiment-out check: the recommendation looks at the
+# best one only, and each check is one refit per experiment (most of a round's time)
+CV_TOP = 1
 # residual-bootstrap refits for the baseline's standard errors where its covariance is
 # unreliable: enough for the order of magnitude the report shows (fit's default is 20)
 BOOTSTRAP_DRAWS = 8
@@ -453,8 +455,8 @@ def diagnose(
         )
     cands.sort(key=lambda c: c['delta_bic'])
     base_cv = math.nan
-    if cands and len(experiments) >= 2:
-        say(f'leave-one-experiment-out check of the best {min(CV_TOP, len(cands))}')
+    if cands and len(experiments) >= 2 and cands[0]['delta_bic'] < BIC_SIGNIFICANT:
+        say(f'leave-one-experiment-out check of the best {min(CV_TOP, len(cands))} candidate(s)')
         jobs = [(spec, base.params.values())] + [
             (spec.plus(c['effect']), c['params']) for c in cands[:CV_TOP]
         ]
