@@ -161,7 +161,7 @@ _PARAMETERS = {
 def default_model(values: dict) -> str:
     """Return the model the parameter set asks for (``ecoflex-*``), else wiechert-nonlinear."""
     spec = values['distributed_params'] if values['contact'] == 'distributed' else values['params']
-    return model_for_set(spec) or 'wiechert-nonlinear'
+    return model_for_set(spec, 'wiechert-nonlinear')
 
 
 def _engine(model, values: dict, step_s: float):

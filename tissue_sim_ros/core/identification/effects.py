@@ -26,6 +26,7 @@ from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics.elements import (
     Damper,
     Element,
+    finite_strain_springs,
     FiniteStrainSpring,
     OnsetSpring,
     Parallel,
@@ -160,8 +161,8 @@ def _finite_strain(e: Element, law_id: str) -> Element:
 
 
 def _has_linear_equilibrium_spring(e: Element) -> bool:
-    return any(isinstance(c, Spring) and c.is_linear for c in _children(e)) and not any(
-        isinstance(c, FiniteStrainSpring) for c in _children(e))
+    return (any(isinstance(c, Spring) and c.is_linear for c in _children(e))
+            and not finite_strain_springs(e))
 
 
 # structural effects with forms: id -> transform(element, form)

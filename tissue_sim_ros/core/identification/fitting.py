@@ -128,13 +128,11 @@ def finite_strain_guess(built: BuiltModel, experiments: list[Experiment]) -> dic
     the others by variable projection); moduli in Pa.
     """
     from tissue_sim_ros.core.identification.materials import fit_law
-    from tissue_sim_ros.core.mechanics.elements import FiniteStrainSpring, Parallel
+    from tissue_sim_ros.core.mechanics.elements import finite_strain_springs
     from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 
     geo = specimen_geometry(experiments)
-    el = built.model.element
-    block = next(c for c in (el.children if isinstance(el, Parallel) else (el,))
-                 if isinstance(c, FiniteStrainSpring))
+    block = finite_strain_springs(built.model.element)[0]
     curve = elastic_curve(experiments, geo)
     law_ = LAWS[block.law]
     fitted = fit_law(law_, curve, refine=2)

@@ -246,8 +246,7 @@ def fit_force_depth(tests: Sequence[StressStrainTest], law_: Law, start: Sequenc
     Returns ``{"parameters", "S_N", "rmse_N", "n"}``: ``S_N = sqrt(SSE / (n - k - 1))`` over
     all tests' samples (each test with its own area and height).
     """
-    data = [(1.0 + t.eng_strain, force_depth(t)[1], -1e3 * math.pi * t.diameter_m**2 / 4.0)
-            for t in tests]
+    data = [(1.0 + t.eng_strain, force_depth(t)[1], -1e3 * t.area_m2) for t in tests]
     y = np.concatenate([f for _, f, _ in data])
 
     def model(p):

@@ -36,13 +36,11 @@ SCALE_MODELS = ('none', 'specimen', 'order_trend', 'mullins', 'specimen+order_tr
 
 def force_depth(test: StressStrainTest) -> tuple[np.ndarray, np.ndarray]:
     """Depth (m) and force (N, compression positive) of a test from its stress-strain columns."""
-    area = math.pi * test.diameter_m**2 / 4.0
-    return -test.eng_strain * test.height_m, -test.eng_stress_kPa * 1e3 * area
+    return -test.eng_strain * test.height_m, -test.eng_stress_kPa * 1e3 * test.area_m2
 
 
 def _law_force(law_: Law, p, test: StressStrainTest) -> np.ndarray:
-    area = math.pi * test.diameter_m**2 / 4.0
-    return -1e3 * area * law_(1.0 + test.eng_strain, p)
+    return -1e3 * test.area_m2 * law_(1.0 + test.eng_strain, p)
 
 
 def test_scales(tests: Sequence[StressStrainTest], law_: Law, p) -> tuple[np.ndarray, dict]:

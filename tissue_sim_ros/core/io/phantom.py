@@ -146,6 +146,11 @@ class StressStrainTest:
     height_m: float
     time_s: np.ndarray | None = None
 
+    @property
+    def area_m2(self) -> float:
+        """Loaded (end-face) area of the cylinder (m^2)."""
+        return math.pi * self.diameter_m**2 / 4.0
+
 
 def _metadata_mm(lines: list[str], key: str, path: Path) -> float:
     for ln, line in enumerate(lines[:METADATA_LINES], start=1):

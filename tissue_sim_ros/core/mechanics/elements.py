@@ -32,6 +32,8 @@ __all__ = [
     'Series',
     'Element',
     'parameter_names',
+    'parallel_parts',
+    'finite_strain_springs',
     'describe',
 ]
 
@@ -143,6 +145,18 @@ def parameter_names(element: Element) -> tuple[str, ...]:
 
     visit(element)
     return tuple(out)
+
+
+def parallel_parts(element: Element) -> list[Element]:
+    """Return the elements a tree holds in parallel, nested Parallels flattened."""
+    if isinstance(element, Parallel):
+        return [p for c in element.children for p in parallel_parts(c)]
+    return [element]
+
+
+def finite_strain_springs(element: Element) -> list[FiniteStrainSpring]:
+    """Return the finite-strain springs among a tree's parallel elements."""
+    return [p for p in parallel_parts(element) if isinstance(p, FiniteStrainSpring)]
 
 
 def is_linear(element: Element) -> bool:

@@ -24,7 +24,7 @@ from tissue_sim_ros.core.mechanics.elements import (
     FiniteStrainSpring,
     is_linear,
     OnsetSpring,
-    Parallel,
+    parallel_parts,
     parameter_names,
     Series,
     Spring,
@@ -217,15 +217,6 @@ def _check_names(model: Model, params: ParameterSet) -> None:
         )
 
 
-def _flatten_parallel(element: Element) -> list[Element]:
-    if isinstance(element, Parallel):
-        out: list[Element] = []
-        for c in element.children:
-            out.extend(_flatten_parallel(c))
-        return out
-    return [element]
-
-
 def _as_branch(element: Element) -> tuple[Spring, Damper] | None:
     if isinstance(element, Series) and len(element.children) == 2:
         a, b = element.children
@@ -248,7 +239,7 @@ def _direct_form(element: Element, params: ParameterSet):
     eq_k, eq_kappa, eq_on, c = [], [], [], 0.0
     br_k, br_kappa, br_b, br_n = [], [], [], []
     hyper = []
-    for part in _flatten_parallel(element):
+    for part in parallel_parts(element):
         if isinstance(part, FiniteStrainSpring):
             hyper.append(_finite_strain_block(part, params))
         elif isinstance(part, Spring):

@@ -226,9 +226,9 @@ for _set_name, _model in _SET_MODELS.items():
         _DEFAULT_SET.setdefault(_model, _set_name)
 
 
-def model_for_set(name: str) -> str | None:
-    """Return the model preset a named parameter set is made for (``ecoflex-*``), else None."""
-    return _SET_MODELS.get(name)
+def model_for_set(name: str, default: str | None = None) -> str | None:
+    """Return the model preset a named parameter set is made for (``ecoflex-*``), else default."""
+    return _SET_MODELS.get(name, default)
 
 
 def parameter_set_named(name: str) -> ParameterSet:

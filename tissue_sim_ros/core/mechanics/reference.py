@@ -12,7 +12,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from tissue_sim_ros.core.mechanics.elements import FiniteStrainSpring, Parallel
+from tissue_sim_ros.core.mechanics.elements import finite_strain_springs
 from tissue_sim_ros.core.mechanics.hyperelastic import strain_energy
 from tissue_sim_ros.core.mechanics.models import CompiledModel
 from tissue_sim_ros.core.mechanics.params import ParameterSet
@@ -57,20 +57,17 @@ def _finite_strain_forces(compiled: CompiledModel) -> list:
     (incompressible uniaxial stress: the engineering stress is dW/dlam), which shares no
     code with the kernel's stress formulas.
     """
-    element = compiled.model.element
-    parts = element.children if isinstance(element, Parallel) else (element,)
     params = compiled.params
     out = []
-    for part in parts:
-        if isinstance(part, FiniteStrainSpring):
-            p = [params.value(n) for n in part.moduli]
-            a0, h0 = params.value(part.area), params.value(part.height)
+    for part in finite_strain_springs(compiled.model.element):
+        p = [params.value(n) for n in part.moduli]
+        a0, h0 = params.value(part.area), params.value(part.height)
 
-            def force(x, law=part.law, p=p, a0=a0, h0=h0, d=1e-5):
-                lam = 1.0 - x / h0
-                return -a0 * float(strain_energy(law, lam + d, p)
-                                   - strain_energy(law, lam - d, p)) / (2.0 * d)
-            out.append(force)
+        def force(x, law=part.law, p=p, a0=a0, h0=h0, d=1e-5):
+            lam = 1.0 - x / h0
+            return -a0 * float(strain_energy(law, lam + d, p)
+                               - strain_energy(law, lam - d, p)) / (2.0 * d)
+        out.append(force)
     return out
 
 
