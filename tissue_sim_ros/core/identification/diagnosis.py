@@ -40,11 +40,7 @@ from tissue_sim_ros.core.identification.fitting import (
     FIT_MAX_STEP_S,
     FitResult,
 )
-from tissue_sim_ros.core.identification.protocol import (
-    not_identifiable,
-    protocol_coverage,
-    VISCOUS_PART,
-)
+from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
 from tissue_sim_ros.core.io.experiment import Experiment
 
 
@@ -235,12 +231,9 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
     cov = protocol_coverage([(e.time_s, e.depth_m) for e in experiments],
                             repeated=sum(1 for e in experiments if e.index_in_specimen > 0))
     have = {split_effect(e)[0] for e in spec.effects}
-    out = not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
-                                 if eid not in have and eff.applicable(spec)])
     viscous = any(n.startswith('b') for n in spec.build().model.parameter_names)
-    if viscous and not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
-        out = {'viscous_part': VISCOUS_PART[1], **out}
-    return out
+    return not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
+                                  if eid not in have and eff.applicable(spec)], viscous)
 
 
 FORMS_TRIED = 2  # finite-strain laws fitted in full (the most promising ones)

@@ -25,11 +25,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from tissue_sim_ros.core.identification.protocol import (
-    not_identifiable,
-    protocol_coverage,
-    VISCOUS_PART,
-)
+from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
 from tissue_sim_ros.core.identification.specimens import force_depth, specimen_effects
 from tissue_sim_ros.core.io.phantom import StressStrainTest
 from tissue_sim_ros.core.mechanics.hyperelastic import DATABASE_NAMES, Law, LAWS
@@ -276,11 +272,8 @@ def identifiability(tests: Sequence[StressStrainTest]) -> dict:
     histories = [(t.time_s if t.time_s is not None else np.arange(t.eng_strain.size),
                   -t.eng_strain * t.height_m) for t in tests]
     cov = protocol_coverage(histories, repeated=sum(1 for t in tests if t.order > 1))
-    missing = not_identifiable(cov)
-    if not (cov.holds or len(cov.loading_rates_m_per_s) > 1 or cov.unloadings):
-        missing = {'viscous_part': VISCOUS_PART[1], **missing}
     return {'coverage': cov.as_dict(), 'protocol': cov.describe(),
-            'not_identifiable': missing}
+            'not_identifiable': not_identifiable(cov, viscous=True)}
 
 
 def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering',

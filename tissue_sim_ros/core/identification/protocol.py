@@ -130,6 +130,14 @@ VISCOUS_PART = ('the viscous (rate- and time-dependent) part of the model',
                 'a hold at depth, a second loading rate or an unloading ramp')
 
 
-def not_identifiable(coverage: Coverage, effects: Sequence[str] = tuple(NEEDS)) -> dict:
-    """``{effect: experiment that would identify it}`` for effects these data cannot decide."""
-    return {e: NEEDS[e][1] for e in effects if e in NEEDS and not NEEDS[e][0](coverage)}
+def not_identifiable(coverage: Coverage, effects: Sequence[str] = tuple(NEEDS),
+                     viscous: bool = False) -> dict:
+    """``{effect: experiment that would identify it}`` for effects these data cannot decide.
+
+    With ``viscous`` (a model that has dampers), ``"viscous_part"`` comes first when the data
+    have no hold, one loading rate and no unloading.
+    """
+    out = {e: NEEDS[e][1] for e in effects if e in NEEDS and not NEEDS[e][0](coverage)}
+    timeless = not (coverage.holds or len(coverage.loading_rates_m_per_s) > 1
+                    or coverage.unloadings)
+    return {'viscous_part': VISCOUS_PART[1], **out} if viscous and timeless else out
