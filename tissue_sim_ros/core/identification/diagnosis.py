@@ -230,7 +230,7 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
     """``{effect or "viscous_part": experiment that would identify it}`` for these data."""
     cov = protocol_coverage([(e.time_s, e.depth_m) for e in experiments],
                             repeated=sum(1 for e in experiments if e.index_in_specimen > 0))
-    have = {split_effect(e)[0] for e in spec.effects}
+    have = spec.kinds
     viscous = any(n.startswith('b') for n in spec.build().model.parameter_names)
     return not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
                                   if eid not in have and eff.applicable(spec)], viscous)
@@ -279,7 +279,7 @@ def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
 def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
     """Catalog effects (with their forms) that can extend ``spec`` and these data identify."""
     limits = protocol_limits(spec, experiments)
-    have = {split_effect(e)[0] for e in spec.effects}
+    have = spec.kinds
     out = []
     for eid, eff in EFFECTS.items():
         if eid in have or not eff.applicable(spec) or eid in limits:

@@ -247,7 +247,7 @@ EFFECTS: dict[str, Effect] = {
             ' too soft, later ones too stiff.',
             f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
             'wrapper',
-            lambda s: 'damage_softening' not in {split_effect(e)[0] for e in s.effects},
+            lambda s: 'damage_softening' not in s.kinds,
             ('stiffness', 'force'),
             'stiffness',
         ),
@@ -263,7 +263,7 @@ EFFECTS: dict[str, Effect] = {
             'Any characterisation with more than one sample; Dawood et al. (2026) (A and B'
             ' samples of each phantom).',
             'wrapper',
-            lambda s: not any(split_effect(e)[0] == 'specimen_stiffness' for e in s.effects),
+            lambda s: 'specimen_stiffness' not in s.kinds,
             (ANY_FORM,),
         ),
         Effect(
@@ -299,7 +299,7 @@ EFFECTS: dict[str, Effect] = {
             ' time in every experiment).',
             'F/T sensor practice: tare before each experiment; thermal drift of strain gauges.',
             'wrapper',
-            lambda s: 'force_bias' not in {split_effect(e)[0] for e in s.effects},
+            lambda s: 'force_bias' not in s.kinds,
             ('constant', 'drift'),
             'constant',
         ),
@@ -360,6 +360,15 @@ WRAPPERS = {
 }
 
 
+def _wrapper_parameters(kind: str, form: str) -> tuple[str, ...]:
+    """Return the parameters a wrapper effect of this form adds."""
+    if kind == 'specimen_stiffness':  # a factor per specimen but the first
+        return tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
+    if kind == 'force_bias' and form == 'drift':
+        return ('bias', 'bias_rate')
+    return (WRAPPERS[kind],)
+
+
 def _is_stiffness(name: str) -> bool:
     """Return true for parameters a stiffness scale multiplies: k*, finite-strain moduli."""
     if name.startswith('k') and not name.startswith('kappa'):
@@ -378,19 +387,11 @@ class BuiltModel:
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        names = self.model.parameter_names
-        for w in self.wrappers:
-            base, form = split_effect(w)
-            if base == 'specimen_stiffness':
-                names += tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
-            elif base == 'force_bias' and form == 'drift':
-                names += ('bias', 'bias_rate')
-            else:
-                names += (WRAPPERS[base],)
-        return names
+        return self.model.parameter_names + tuple(
+            n for w in self.wrappers for n in _wrapper_parameters(*split_effect(w)))
 
     def specimen_scales(self, values: dict) -> dict:
-        """``{specimen: stiffness scale}`` of the specimen_stiffness effect (first = 1)."""
+        """``{specimen: force factor}`` of the specimen_stiffness effect (first = 1)."""
         for w in self.wrappers:
             base, form = split_effect(w)
             if base == 'specimen_stiffness':
@@ -473,14 +474,18 @@ class ModelSpec:
                     + f'; write {base}:FORM with FORM one of {", ".join(forms)}')
             if form and not forms:
                 raise ConfigurationError(f'effect {e!r}: {base} has no forms')
-        bases = [split_effect(e)[0] for e in self.effects]
-        if len(set(bases)) != len(bases):
+        if len(self.kinds) != len(self.effects):
             raise ConfigurationError(f'effect listed twice in {self.effects}')
         preset(self.base)  # raises for an unknown preset
 
     @property
     def name(self) -> str:
         return self.base + ''.join(f'+{e}' for e in self.effects)
+
+    @property
+    def kinds(self) -> frozenset:
+        """The catalog ids of the effects, without their forms."""
+        return frozenset(split_effect(e)[0] for e in self.effects)
 
     @classmethod
     def from_yaml(cls, path) -> 'ModelSpec':
@@ -501,7 +506,7 @@ class ModelSpec:
         return cls(str(doc['model']), tuple(str(e) for e in effects))
 
     def plus(self, effect: str) -> 'ModelSpec':
-        if split_effect(effect)[0] in {split_effect(e)[0] for e in self.effects}:
+        if split_effect(effect)[0] in self.kinds:
             raise ConfigurationError(f'effect {effect!r} is already in {self.name}')
         return replace(self, effects=self.effects + (effect,))
 

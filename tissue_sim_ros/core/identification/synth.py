@@ -98,7 +98,7 @@ def true_parameters(spec: ModelSpec, base_values: dict | None = None, scale: dic
     values = dict(default_parameters(preset(spec.base)).values())
     values.update(SYNTH_BASE_VALUES.get(spec.base, {}))
     values.update(base_values or {})
-    kinds = [split_effect(e)[0] for e in spec.effects]  # the values serve every form
+    kinds = [split_effect(e)[0] for e in spec.effects]  # in order; the values serve every form
     for e in kinds:
         for k, v in TRUE_EFFECT_VALUES.get(e, {}).items():
             (
