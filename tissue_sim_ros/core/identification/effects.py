@@ -484,7 +484,7 @@ class ModelSpec:
 
     @property
     def kinds(self) -> frozenset:
-        """The catalog ids of the effects, without their forms."""
+        """Return the catalog ids of the effects, without their forms."""
         return frozenset(split_effect(e)[0] for e in self.effects)
 
     @classmethod

@@ -148,7 +148,7 @@ class StressStrainTest:
 
     @property
     def area_m2(self) -> float:
-        """Loaded (end-face) area of the cylinder (m^2)."""
+        """Return the loaded (end-face) area of the cylinder (m^2)."""
         return math.pi * self.diameter_m**2 / 4.0
 
 
