@@ -8,6 +8,8 @@ rate, sampled at the seed's 62.5 Hz DAQ rate, Gaussian noise added.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for, split_effect
@@ -17,12 +19,17 @@ from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
 
 
-__all__ = ['seed_experiment_protocols', 'synthesize', 'TRUE_EFFECT_VALUES', 'DAQ_RATE_HZ']
+__all__ = ['seed_experiment_protocols', 'synthesize', 'TRUE_EFFECT_VALUES', 'DAQ_RATE_HZ',
+           'ar1_noise', 'load_hold_unload']
 
 DAQ_RATE_HZ = 62.5
 
 
-def _load_hold_unload(rate_m_per_s: float, depth_m: float, hold_s: float, name: str) -> P.Protocol:
+def load_hold_unload(rate_m_per_s: float, depth_m: float, hold_s: float, name: str) -> P.Protocol:
+    """Return a ramp at ``rate_m_per_s`` (m/s) to ``depth_m`` (m), a hold and an unloading.
+
+    0.3 s at rest before and after; the unloading at the loading rate.
+    """
     t_in = depth_m / rate_m_per_s
     knots = np.array(
         [
@@ -42,10 +49,10 @@ def seed_experiment_protocols(depth_scale: float = 1.0, hold_s: float = 8.0) -> 
     """Return the four experiments of one synthetic specimen (see module docstring)."""
     mm_min = P.MM_PER_MIN
     return [
-        _load_hold_unload(20 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp20'),
-        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100'),
-        _load_hold_unload(750 * mm_min, 4.0e-3 * depth_scale, 2.5 * hold_s, 'step750'),
-        _load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100-repeat'),
+        load_hold_unload(20 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp20'),
+        load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100'),
+        load_hold_unload(750 * mm_min, 4.0e-3 * depth_scale, 2.5 * hold_s, 'step750'),
+        load_hold_unload(100 * mm_min, 3.6e-3 * depth_scale, hold_s, 'ramp100-repeat'),
     ]
 
 
@@ -121,6 +128,24 @@ def _dummy() -> Experiment:
     return Experiment('', '', 0, t, t * 4e-4, t * 0.1)
 
 
+def ar1_noise(rng: np.random.Generator, n: int, sigma_N: float, rho: float) -> np.ndarray:
+    """Return ``n`` samples of stationary AR(1) noise of standard deviation ``sigma_N`` (N).
+
+    ``e[i] = rho e[i-1] + sqrt(1 - rho^2) sigma w[i]`` with white Gaussian ``w``, started
+    from the stationary distribution: lag-1 correlation ``rho`` between samples (a sensor
+    filter or a drifting amplifier sampled faster than it settles).
+    """
+    if not 0.0 <= rho < 1.0:
+        raise ValueError(f'noise lag-1 correlation rho = {rho!r}: expected 0 <= rho < 1')
+    w = rng.normal(0.0, sigma_N, n)
+    if rho == 0.0 or n == 0:
+        return w
+    from scipy.signal import lfilter
+
+    w[1:] *= math.sqrt(1.0 - rho * rho)
+    return lfilter([1.0], [1.0, -rho], w)
+
+
 def synthesize(
     spec: ModelSpec,
     noise_N: float = 0.005,
@@ -129,8 +154,12 @@ def synthesize(
     protocols: list[P.Protocol] | None = None,
     specimen: str = 'S1',
     rate_hz: float = DAQ_RATE_HZ,
+    noise_rho: float = 0.0,
 ) -> tuple[list[Experiment], object]:
     """Experiments simulated with ``spec`` (its effects hidden in the data) plus noise.
+
+    ``noise_N`` is the noise's standard deviation (N), ``noise_rho`` its lag-1 correlation
+    between samples (0: white; see :func:`ar1_noise`), ``rate_hz`` the sampling rate.
 
     Returns
     -------
@@ -146,6 +175,6 @@ def synthesize(
         exps.append(Experiment(specimen, proto.name, i, t, depth, np.zeros_like(t), 'synthetic'))
     clean = spec.build().simulate(params, exps, max_step_s=1e-3)
     rng = np.random.default_rng(seed)
-    out = [e.with_force(f + rng.normal(0.0, noise_N, f.size), f'synthetic {spec.name}')
+    out = [e.with_force(f + ar1_noise(rng, f.size, noise_N, noise_rho), f'synthetic {spec.name}')
            for e, f in zip(exps, clean)]
     return out, params

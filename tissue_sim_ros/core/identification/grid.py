@@ -1,0 +1,251 @@
+"""A matrix of synthetic cases with hidden effects, and how the diagnosis does on each.
+
+A *cell* is one dataset: a base regime (model and its true parameters), a protocol (four
+experiments on one specimen), a noise (level, colour, sampling rate) and a hidden effect
+(or none: a clean control, where the base model is the truth). :func:`run_cell` makes the
+data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and scores it:
+
+* hidden effect: *hit* when the recommendation is that effect (any form), *declared* when
+  the diagnosis lists it as not identifiable from the protocol (the right answer for a
+  protocol that cannot show it), otherwise a miss; the refit with the true effect is
+  reported as a ratio to the true noise;
+* clean: a *false discovery* when anything is recommended.
+
+The regimes differ where the diagnosis was tuned: the seed's base values (0.3 s and 100 s
+branches), Table 10.1's own linear set (173 s and 196 s: two branches a fit cannot tell
+apart), Table 10.1's nonlinear set (385 s and 3.2 h: slow, near-unidentifiable branches)
+and a nonlinear tissue with fast branches (0.6 s, 60 s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import itertools
+import math
+import time
+from typing import Callable, Iterable
+
+import numpy as np
+
+from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec, split_effect
+from tissue_sim_ros.core.identification.fitting import fit
+from tissue_sim_ros.core.identification.synth import (
+    DAQ_RATE_HZ,
+    load_hold_unload,
+    seed_experiment_protocols,
+    SYNTH_BASE_VALUES,
+    synthesize,
+    true_parameters,
+)
+from tissue_sim_ros.core.mechanics import trajectories as P
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+
+
+__all__ = ['REGIMES', 'PROTOCOLS', 'NOISES', 'Cell', 'cells', 'run_cell', 'summarise',
+           'grid_effects', 'SMALL_GRID', 'LARGE_GRID']
+
+
+def _table_values(set_name: str) -> dict:
+    return {p.name: p.value for p in parameter_set_named(set_name)}
+
+
+# name -> (base model, true base values, what it stands for)
+REGIMES: dict[str, tuple[str, Callable[[], dict], str]] = {
+    'seed-linear': ('wiechert-linear', lambda: dict(SYNTH_BASE_VALUES['wiechert-linear']),
+                    'linear Wiechert, branches 0.3 s and 100 s (the seed-sized specimen)'),
+    'table10.1-linear': ('wiechert-linear', lambda: _table_values('takacs-linear'),
+                         'Table 10.1 linear set: branches 173 s and 196 s (not separable)'),
+    'fast-nonlinear': ('wiechert-nonlinear',
+                       lambda: dict(SYNTH_BASE_VALUES['wiechert-nonlinear']),
+                       'nonlinear Wiechert, fast branches 0.6 s and 60 s'),
+    'table10.1-nonlinear': ('wiechert-nonlinear', lambda: _table_values('takacs-nonlinear'),
+                            'Table 10.1 nonlinear set: slow branches 385 s and 3.2 h'),
+}
+
+_MM_MIN = P.MM_PER_MIN
+
+
+def _step_holds() -> list[P.Protocol]:
+    # near-steps (750 mm/min) to three depths and the last one again: one rate only
+    return [load_hold_unload(750 * _MM_MIN, d * 1e-3, 15.0, f'step{d:g}mm' + tag)
+            for d, tag in ((2.5, ''), (3.5, ''), (4.0, ''), (4.0, '-repeat'))]
+
+
+def _ramps() -> list[P.Protocol]:
+    # ramps at three rates to one depth, and the middle rate repeated
+    return [load_hold_unload(r * _MM_MIN, 3.6e-3, 8.0, f'ramp{r:g}' + tag)
+            for r, tag in ((10, ''), (50, ''), (250, ''), (50, '-repeat'))]
+
+
+def _depth_sequence() -> list[P.Protocol]:
+    # one rate (100 mm/min), deeper each time: 2, 3, 4, 5 mm
+    return [load_hold_unload(100 * _MM_MIN, d * 1e-3, 8.0, f'depth{d:g}mm') for d in (2, 3, 4, 5)]
+
+
+PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
+    'seed': seed_experiment_protocols,
+    'step-holds': _step_holds,
+    'ramps': _ramps,
+    'depth-sequence': _depth_sequence,
+}
+
+# name -> (standard deviation N, lag-1 correlation, sampling rate Hz)
+NOISES: dict[str, tuple[float, float, float]] = {
+    'white': (4e-3, 0.0, DAQ_RATE_HZ),
+    'ar1-0.7': (3e-3, 0.7, DAQ_RATE_HZ),
+    'white-50Hz': (4e-3, 0.0, 50.0),
+    'ar1-0.7-250Hz': (3e-3, 0.7, 250.0),
+    'ar1-0.5-1kHz': (3e-3, 0.5, 1000.0),
+}
+
+# effects synth cannot hide in one specimen without geometry (finite strain needs the
+# specimen's area and height, specimen_stiffness two specimens): their own tests cover them
+NOT_IN_GRID = ('finite_strain', 'specimen_stiffness')
+
+
+def grid_effects(base: str) -> list[str]:
+    """Return the catalog effects (default forms) a grid hides in data of model ``base``."""
+    spec = ModelSpec(base)
+    return [eid for eid, eff in EFFECTS.items()
+            if eid not in NOT_IN_GRID and eff.applicable(spec)]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One synthetic dataset of the grid (``effect`` None: a clean control)."""
+
+    regime: str
+    protocol: str
+    noise: str
+    effect: str | None
+    seed: int = 0
+
+    @property
+    def label(self) -> str:
+        """Return a one-line name of the cell."""
+        return (f'{self.regime}/{self.protocol}/{self.noise}/{self.effect or "clean"}'
+                f'#{self.seed}')
+
+
+def cells(regimes: Iterable[str], protocols: Iterable[str], noises: Iterable[str],
+          effects: Iterable[str | None] | None = None, seeds: Iterable[int] = (0,)) -> list[Cell]:
+    """Return the cells of a grid: every combination (``effects`` None: all of each base's)."""
+    out = []
+    for r, p, n, s in itertools.product(regimes, protocols, noises, seeds):
+        effs = list(effects) if effects is not None else [None] + grid_effects(REGIMES[r][0])
+        for e in effs:
+            if e is None or split_effect(e)[0] in grid_effects(REGIMES[r][0]):
+                out.append(Cell(r, p, n, e, s))
+    return out
+
+
+def _seed_of(cell: Cell) -> int:
+    # a different noise draw per cell, the same on every run
+    text = cell.label
+    return (cell.seed * 1_000_003 + sum((i + 1) * ord(c) for i, c in enumerate(text))) % 2**31
+
+
+def cell_data(cell: Cell):
+    """Return (experiments, truth ParameterSet, true spec, noise sd N) of a cell."""
+    base, values, _ = REGIMES[cell.regime]
+    truth_spec = ModelSpec(base, (cell.effect,) if cell.effect else ())
+    sigma, rho, rate = NOISES[cell.noise]
+    truth = true_parameters(truth_spec, base_values=values())
+    data, _ = synthesize(truth_spec, sigma, _seed_of(cell), truth, PROTOCOLS[cell.protocol](),
+                         rate_hz=rate, noise_rho=rho)
+    return data, truth, truth_spec, sigma
+
+
+def effect_size(cell: Cell) -> float:
+    """RMS (N) of what the hidden effect changes in the clean force, over the noise sd."""
+    if cell.effect is None:
+        return 0.0
+    data, truth, truth_spec, sigma = cell_data(cell)
+    with_ = truth_spec.build().simulate(truth, data, 1e-3)
+    base = ModelSpec(truth_spec.base)
+    base_truth = {n: truth[n].value for n in base.build().parameter_names}
+    from tissue_sim_ros.core.identification.effects import parameters_for
+
+    without = base.build().simulate(parameters_for(base.build(), base_truth, 'truth'), data,
+                                    1e-3)
+    d = np.concatenate([a - b for a, b in zip(with_, without)])
+    return float(np.sqrt(np.mean(d * d))) / sigma
+
+
+def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
+    """Diagnose one cell; return its outcome and figures (see module docstring)."""
+    from tissue_sim_ros.core.identification.diagnosis import diagnose
+
+    data, truth, truth_spec, sigma = cell_data(cell)
+    spec = ModelSpec(truth_spec.base)
+    t0 = time.perf_counter()
+    d = diagnose(spec, data, starts=starts, workers=workers)
+    seconds = time.perf_counter() - t0
+    rec = d.recommended
+    row = {
+        'cell': cell.label, 'regime': cell.regime, 'protocol': cell.protocol,
+        'noise': cell.noise, 'effect': cell.effect, 'seed': cell.seed,
+        'samples': int(sum(e.time_s.size for e in data)),
+        'recommended': rec, 'seconds': seconds,
+        'baseline_over_noise': d.baseline.rmse_N / sigma,
+        'noise_estimate_over_true': d.noise_N / sigma,
+        'rho_estimate': d.noise_rho,
+        'explanation': d.explanation,
+    }
+    if cell.effect is None:
+        row['outcome'] = 'false discovery' if rec else 'clean'
+        return row
+    kind = split_effect(cell.effect)[0]
+    if rec is not None and split_effect(rec)[0] == kind:
+        row['outcome'] = 'hit'
+    elif rec is None and kind in d.not_identifiable:
+        row['outcome'] = 'declared not identifiable'
+    else:
+        row['outcome'] = 'miss'
+    refit = d.fits.get(cell.effect)
+    if refit is None and kind not in d.not_identifiable:
+        refit = fit(spec.plus(cell.effect), data, starts=max(1, starts - 1),
+                    init=d.baseline.params.values(), uncertainty=False)
+    row['refit_over_noise'] = refit.rmse_N / sigma if refit is not None else math.nan
+    return row
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Return hit rate, false-discovery rate, refit/noise and time over ``rows``."""
+    hidden = [r for r in rows if r['effect'] is not None]
+    judged = [r for r in hidden if r['outcome'] != 'declared not identifiable']
+    clean = [r for r in rows if r['effect'] is None]
+    refits = [r['refit_over_noise'] for r in hidden
+              if not math.isnan(r.get('refit_over_noise', math.nan))]
+    return {
+        'cells': len(rows),
+        'hidden': len(hidden),
+        'hits': sum(r['outcome'] == 'hit' for r in judged),
+        'judged': len(judged),
+        'declared_not_identifiable': len(hidden) - len(judged),
+        'hit_rate': (sum(r['outcome'] == 'hit' for r in judged) / len(judged)
+                     if judged else math.nan),
+        'clean': len(clean),
+        'false_discoveries': sum(r['outcome'] == 'false discovery' for r in clean),
+        'clean_rate': (sum(r['outcome'] == 'clean' for r in clean) / len(clean)
+                       if clean else math.nan),
+        'refit_over_noise_max': max(refits) if refits else math.nan,
+        'refits_within_1.3': sum(x <= 1.3 for x in refits),
+        'refits': len(refits),
+        'seconds_median': float(np.median([r['seconds'] for r in rows])) if rows else math.nan,
+        'seconds_max': max((r['seconds'] for r in rows), default=math.nan),
+    }
+
+
+# the CI grid: one cell of each hard case the issue found, plus clean controls
+SMALL_GRID = [
+    Cell('table10.1-nonlinear', 'seed', 'white', 'contact_offset'),
+    Cell('seed-linear', 'step-holds', 'white', 'damage_softening:force'),
+    Cell('seed-linear', 'seed', 'ar1-0.7', None),
+    Cell('table10.1-linear', 'ramps', 'white', None),
+    Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7', 'lateral_tension'),
+    Cell('seed-linear', 'ramps', 'ar1-0.7-250Hz', 'sensor_lag'),
+]
+
+# the bench grid: every regime x protocol x (white, coloured) x every effect and a control
+LARGE_GRID = cells(REGIMES, PROTOCOLS, ('white', 'ar1-0.7'))
