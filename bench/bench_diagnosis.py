@@ -1,6 +1,12 @@
 """Fitting and diagnosis figures (reported, never asserted).
 
     .venv/bin/python bench/bench_diagnosis.py [--json bench/results-diagnosis.json]
+    .venv/bin/python bench/bench_diagnosis.py --grid large [--json G.json]
+
+* ``--grid small|large``: the effects x regimes x noise matrix of
+  ``identification.grid`` (hidden effect named first, false discoveries on clean cells,
+  refit with the true effect / noise, seconds per diagnose), one line per cell as it
+  finishes and a table per regime and noise.
 
 * nonlinear Wiechert fitted to 4 experiments (synthetic seed protocols, 62.5 Hz):
   goal <= 2 s; reported for 1 and 3 starts.
@@ -30,7 +36,11 @@ PHANTOM = Path(__file__).resolve().parents[1] / 'tissue_sim_ros' / 'data' / 'pha
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--json')
+    ap.add_argument('--grid', choices=('small', 'large'))
     args = ap.parse_args()
+    if args.grid:
+        run_grid(args.grid, args.json)
+        return
     res = {}
     spec = ModelSpec('wiechert-nonlinear')
     data, _ = synthesize(spec, noise_N=0.005, seed=1)
@@ -76,6 +86,42 @@ def main() -> None:
     )
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
+
+
+def run_grid(which: str, json_path: str | None) -> None:
+    """Diagnose every cell of a grid; print per cell, per regime x noise and overall."""
+    from tissue_sim_ros.core.identification import grid as G
+
+    todo = G.SMALL_GRID if which == 'small' else G.LARGE_GRID
+    rows = []
+    t0 = time.perf_counter()
+    for i, cell in enumerate(todo):
+        r = G.run_cell(cell)
+        rows.append(r)
+        print(f'[{i + 1}/{len(todo)} {time.perf_counter() - t0:5.0f} s] {cell.label:<62}'
+              f' {r["outcome"]:<26} rec {r["recommended"]}  refit/noise'
+              f' {r.get("refit_over_noise", float("nan")):.2f}  {r["seconds"]:.1f} s', flush=True)
+        if json_path:
+            Path(json_path).write_text(json.dumps(rows, indent=1, default=float))
+    print()
+    print(f'{"regime":<22}{"noise":<16}{"hits":>9}{"clean":>8}{"absorbed":>9}{"not id.":>8}'
+          f'{"refit/noise max":>16}{"s median":>10}')
+    for reg in dict.fromkeys(r['regime'] for r in rows):
+        for noise in dict.fromkeys(r['noise'] for r in rows):
+            sub = [r for r in rows if r['regime'] == reg and r['noise'] == noise]
+            if sub:
+                _table_row(reg, noise, G.summarise(sub))
+    _table_row('all', '', G.summarise(rows))
+    for r in rows:
+        if r['outcome'] in ('miss', 'false discovery'):
+            print(f'{r["outcome"]}: {r["cell"]}: {r["explanation"][:400]}')
+
+
+def _table_row(regime: str, noise: str, s: dict) -> None:
+    print(f'{regime:<22}{noise:<16}{s["hits"]:>4}/{s["judged"]:<4}'
+          f'{s["clean"] - s["false_discoveries"]:>4}/{s["clean"]:<3}{s["absorbed"]:>9}'
+          f'{s["declared_not_identifiable"]:>8}{s["refit_over_noise_max"]:>16.2f}'
+          f'{s["seconds_median"]:>10.1f}')
 
 
 if __name__ == '__main__':

@@ -43,8 +43,10 @@ M = [
     (
         'sensor_lag uses tau**2',
         'tissue_sim_ros/core/identification/effects.py',
-        "f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])",
-        "f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'] ** 2)",
+        "                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])\n"
+        "                if lag_form == 'second':",
+        "                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'] ** 2)\n"
+        "                if lag_form == 'second':",
         ['test/core/test_effect_references.py'],
     ),
     (
@@ -176,10 +178,34 @@ M = [
     (
         'specimen factor not applied',
         'tissue_sim_ros/core/identification/effects.py',
-        "            out.append(f * specimen_scale.get(ex.specimen, 1.0) + wrap.get('bias', 0.0))",
-        "            out.append(f + wrap.get('bias', 0.0))",
+        '            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale + bias)',
+        '            out.append(f * force_scale + bias)',
         ['test/core/test_effect_forms.py'
          '::test_specimen_factor_is_every_stiffness_and_damping_scaled'],
+    ),
+    (
+        'second-order sensor lag is one lag',
+        'tissue_sim_ros/core/identification/effects.py',
+        "                if lag_form == 'second':\n"
+        "                    f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])",
+        '                if False:\n'
+        '                    pass',
+        ['test/core/test_effect_references.py'],
+    ),
+    (
+        'mullins softening counts loadings',
+        'tissue_sim_ros/core/identification/effects.py',
+        '                scale = 1.0 - damage * earlier[i]',
+        '                scale = (1.0 - damage) ** n',
+        ['test/core/test_effect_references.py'],
+    ),
+    (
+        'held-out folds leave one experiment out',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '        which = (np.arange(n) // block) % folds',
+        '        which = np.full(n, experiments.index(e) % folds)',
+        ['test/core/test_diagnosis_grid.py'
+         '::test_held_out_check_scores_the_effect_not_the_slow_base'],
     ),
 ]
 only = sys.argv[1:]

@@ -311,16 +311,30 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
+    from tissue_sim_ros.core.identification import grid
     from tissue_sim_ros.core.identification.effects import ModelSpec
-    from tissue_sim_ros.core.identification.synth import synthesize
+    from tissue_sim_ros.core.identification.synth import synthesize, true_parameters
     from tissue_sim_ros.core.io.data import write_measurements_csv
 
-    spec = ModelSpec(args.model, tuple(args.hidden_effect or ()))
-    data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed)
+    model, base_values = args.model, None
+    if args.regime:
+        regime_model, make_values, _ = grid.REGIMES[args.regime]
+        if args.model not in (None, regime_model):
+            raise ConfigurationError(f'--regime {args.regime} is a {regime_model} tissue; '
+                                     f'--model {args.model} contradicts it')
+        model, base_values = regime_model, make_values()
+    spec = ModelSpec(model or 'wiechert-linear', tuple(args.hidden_effect or ()))
+    truth = true_parameters(spec, base_values=base_values)
+    protocols = grid.PROTOCOLS[args.protocol]()
+    data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed, params=truth,
+                             protocols=protocols, rate_hz=args.rate_hz,
+                             noise_rho=args.noise_rho)
     write_measurements_csv(args.out, data)
     hidden = ', '.join(spec.effects) or 'none'
-    _say(args, f'{args.out}: {len(data)} experiments, {sum(e.time_s.size for e in data)} samples '
-               f'of {spec.name} + noise {args.noise:g} N (hidden: {hidden})')
+    colour = f', lag-1 correlation {args.noise_rho:g}' if args.noise_rho else ''
+    _say(args, f'{args.out}: {len(data)} experiments ({args.protocol}), '
+               f'{sum(e.time_s.size for e in data)} samples at {args.rate_hz:g} Hz of '
+               f'{spec.name} + noise {args.noise:g} N{colour} (hidden: {hidden})')
     return 0
 
 
@@ -467,6 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--quiet', action='store_true')
     g.set_defaults(func=_cmd_golden)
     from tissue_sim_ros.core.identification.effects import EFFECT_IDS
+    from tissue_sim_ros.core.identification.grid import PROTOCOLS as GRID_PROTOCOLS
+    from tissue_sim_ros.core.identification.grid import REGIMES as GRID_REGIMES
 
     for name, func, helptext in (
         ('fit', _cmd_fit, 'fit a model (+ effects) to measurements'),
@@ -505,9 +521,18 @@ def build_parser() -> argparse.ArgumentParser:
             )
         q.set_defaults(func=func)
     y = sub.add_parser('synth', help='measurement-like data with hidden effects')
-    y.add_argument('--model', default='wiechert-linear')
+    y.add_argument('--model', default=None, help='base model (default wiechert-linear, or '
+                   "the regime's)")
+    y.add_argument('--regime', choices=sorted(GRID_REGIMES),
+                   help='base values: '
+                   + '; '.join(f'{k}: {v[2]}' for k, v in GRID_REGIMES.items()))
+    y.add_argument('--protocol', default='seed', choices=sorted(GRID_PROTOCOLS),
+                   help='four experiments of one specimen (default: the seed protocols)')
     y.add_argument('--hidden-effect', action='append', choices=EFFECT_IDS)
     y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
+    y.add_argument('--noise-rho', type=float, default=0.0,
+                   help='lag-1 correlation of the noise between samples (0: white; AR(1))')
+    y.add_argument('--rate-hz', type=float, default=62.5, help='sampling rate (Hz)')
     y.add_argument('--seed', type=int, default=0)
     y.add_argument('--out', required=True)
     y.add_argument('--quiet', action='store_true')

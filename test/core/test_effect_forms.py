@@ -155,7 +155,7 @@ def test_softening_of_the_whole_force_is_named_by_its_form(factor, seed):
     data = [e.with_force(e.force_N * factor ** e.index_in_specimen
                          + rng.normal(0.0, noise, e.force_N.size)) for e in clean]
     forms = [c for c in applicable_effects(BASE, data) if c.startswith('damage_softening')]
-    assert forms == ['damage_softening', 'damage_softening:force']
+    assert forms == ['damage_softening', 'damage_softening:force', 'damage_softening:mullins']
     d = diagnose(BASE, data, effects=forms + ['force_bias'], starts=1)
     assert d.recommended == 'damage_softening:force', d.explanation
     by = {c['effect']: c for c in d.candidates}

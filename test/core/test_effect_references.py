@@ -86,3 +86,51 @@ def test_damage_softening_scales_each_later_loading_by_its_stated_factor():
     for n, f in enumerate(out):
         (softer,) = _force((), dict(VALUES, k0=VALUES['k0'] * 0.8**n), [ex])
         assert f == pytest.approx(softer, rel=1e-12, abs=1e-15)
+
+
+def test_second_order_sensor_lag_is_the_critically_damped_ode_it_states():
+    """tau^2 y'' + 2 tau y' + y = F: against solve_ivp and its step response.
+
+    During the hold F is constant, so y approaches it as 1 - (1 + s/tau) exp(-s/tau) (s the
+    time since the step; 1 - 2/e at s = tau), not as a first-order 1 - exp(-s/tau).
+    """
+    ex = _ramp_hold()
+    (f_true,) = _force((), VALUES, [ex])
+    (f_lag,) = _force(('sensor_lag:second',), dict(VALUES, tau_sensor=TAU_S), [ex])
+
+    def rhs(s, y):
+        force = np.interp(s, ex.time_s, f_true)
+        return [y[1], (force - y[0] - 2.0 * TAU_S * y[1]) / TAU_S**2]
+
+    ref = solve_ivp(rhs, (0.0, 2.0), [f_true[0], 0.0], t_eval=ex.time_s, rtol=1e-10,
+                    atol=1e-12, max_step=1e-3)
+    assert np.max(np.abs(f_lag - ref.y[0])) < 1e-5 * f_true.max()
+    # a unit force step from rest (1 N reached over the first 1 ms sample interval, i.e. a
+    # step 0.5 ms late to second order): 1 - 2/e of the way at t = tau
+    t = np.linspace(0.0, 1.0, 1001)
+    step = Experiment('s', 'step', 0, t, np.where(t > 0, 1e-3, 0.0), np.zeros_like(t))
+    built = ModelSpec('kelvin-voigt', ('sensor_lag:second',)).build()
+    (unit,) = built.simulate(
+        parameters_for(built, {'k0': 1000.0, 'b0': 1e-9, 'tau_sensor': TAU_S}), [step], 1e-3)
+    s = t - 0.5e-3
+    expected = 1.0 - (1.0 + s / TAU_S) * np.exp(-s / TAU_S)
+    assert unit[1:] == pytest.approx(expected[1:], abs=2e-5)
+    at_tau = np.interp(TAU_S + 0.5e-3, t, unit)  # linear between samples: O(1e-6) here
+    assert at_tau == pytest.approx(1.0 - 2.0 / math.e, abs=2e-5)
+
+
+def test_mullins_softening_follows_the_deepest_earlier_loading():
+    """Form mullins: loading n's springs are 1 - D m/M of the virgin ones.
+
+    m the deepest earlier loading of the specimen, M its deepest loading: a sequence of
+    2, 4, 3 and 4 mm loadings softens by 0, D 2/4, D and D (not (1 - D)^n).
+    """
+    ex = _ramp_hold()
+    depths = [2e-3, 4e-3, 3e-3, 4e-3]
+    loadings = [Experiment('s', f'l{n}', n, ex.time_s, ex.depth_m / 1e-3 * d, ex.force_N)
+                for n, d in enumerate(depths)]
+    damage = 0.3
+    out = _force(('damage_softening:mullins',), dict(VALUES, damage=damage), loadings)
+    for f, lo, factor in zip(out, loadings, [1.0, 1.0 - damage * 0.5, 0.7, 0.7]):
+        (softer,) = _force((), dict(VALUES, k0=VALUES['k0'] * factor), [lo])
+        assert f == pytest.approx(softer, rel=1e-12, abs=1e-15)

@@ -6,7 +6,8 @@
    4 standard errors of the noise, plus a runs test), with time span, depth range, rate and
    sign (model too stiff / too soft).
 3. For every applicable effect of the catalog: fit model + effect (warm start), score by
-   BIC and, for the best few, by leave-one-experiment-out prediction error; measure how much
+   BIC and, for the best, by its error on held-out samples (interleaved time blocks of
+   every experiment, parameters the data do not determine kept fixed); measure how much
    of the systematic residual it removes and where.
 4. Recommend the best effect only when the evidence is significant against the noise;
    otherwise say the residual is consistent with noise and recommend nothing.
@@ -18,7 +19,6 @@ that would identify them, never as absent.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 import logging
 import math
@@ -37,9 +37,9 @@ from tissue_sim_ros.core.identification.fitting import (
     contribution_flags,
     element_contributions,
     fit,
-    FIT_MAX_STEP_S,
     FitResult,
 )
+from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
 from tissue_sim_ros.core.io.experiment import Experiment
 
@@ -64,6 +64,10 @@ NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothin
 # candidates that get the leave-one-experiment-out check: the recommendation looks at the
 # best one only, and each check is one refit per experiment (most of a round's time)
 CV_TOP = 1
+# iterations per start of a candidate fit, per parameter (+1): warm-started at the base's
+# optimum, a candidate converges in a few; the rest is the base's undetermined parameters
+# crawling along their valley (a third of a diagnosis' time at the fit's default of 30)
+CANDIDATE_NFEV = 15
 # residual-bootstrap refits for the baseline's standard errors where its covariance is
 # unreliable: enough for the order of magnitude the report shows (fit's default is 20)
 BOOTSTRAP_DRAWS = 8
@@ -242,7 +246,7 @@ SHORT_FIT_NFEV = 40  # model evaluations of the short fit that ranks the forms
 
 
 def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
-                        spec: ModelSpec | None = None) -> list[str]:
+                        spec: ModelSpec | None = None, workers: int = 1) -> list[str]:
     """Return the ``n`` most promising finite-strain laws (forms) for these data.
 
     Every law is fitted to the loading data read as elastic (the database's way); laws
@@ -269,15 +273,25 @@ def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
             scored.append((fitted.AIC, law_id))
     ranked = sorted(scored)
     if spec is not None and len(ranked) > n:
-        ranked = sorted(
-            (fit(spec.plus(f'finite_strain:{law_id}'), experiments, starts=1,
-                 max_nfev=SHORT_FIT_NFEV, uncertainty=False).rss, law_id)
-            for _, law_id in ranked)
+        laws = [law_id for _, law_id in ranked]
+        rss = parallel_map(_short_fit_rss, [(spec.plus(f'finite_strain:{law_id}'), experiments)
+                                            for law_id in laws], workers)
+        ranked = sorted(zip(rss, laws))
     return [f'finite_strain:{law_id}' for _, law_id in ranked[:n]]
 
 
-def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[str]:
-    """Catalog effects (with their forms) that can extend ``spec`` and these data identify."""
+def _short_fit_rss(job) -> float:
+    """Residual sum of squares of a short fit of (spec, experiments) (a parallel_map job)."""
+    spec, experiments = job
+    return fit(spec, experiments, starts=1, max_nfev=SHORT_FIT_NFEV, uncertainty=False).rss
+
+
+def applicable_effects(spec: ModelSpec, experiments: list[Experiment],
+                       workers: int = 1) -> list[str]:
+    """Catalog effects (with their forms) that can extend ``spec`` and these data identify.
+
+    ``workers``: processes for the short fits that rank the finite-strain laws.
+    """
     limits = protocol_limits(spec, experiments)
     have = spec.kinds
     out = []
@@ -285,7 +299,7 @@ def applicable_effects(spec: ModelSpec, experiments: list[Experiment]) -> list[s
         if eid in have or not eff.applicable(spec) or eid in limits:
             continue
         if eid == 'finite_strain':
-            out += finite_strain_forms(experiments, spec=spec)
+            out += finite_strain_forms(experiments, spec=spec, workers=workers)
         elif eid == 'specimen_stiffness':
             specimens = sorted({e.specimen for e in experiments})
             if 1 < len(specimens) <= MAX_SPECIMENS:
@@ -339,19 +353,121 @@ class Diagnosis:
         }
 
 
-def _loo_cv(spec: ModelSpec, experiments: list[Experiment], init: dict, max_nfev: int) -> float:
-    """Leave-one-experiment-out prediction RMSE (mean over held-out experiments, N)."""
-    if len(experiments) < 2:
-        return math.nan
-    errs = []
-    for i in range(len(experiments)):
-        train = experiments[:i] + experiments[i + 1:]
-        f = fit(spec, train, starts=1, init=init, max_nfev=max_nfev, uncertainty=False)
-        pred = spec.build().simulate(f.params, [experiments[i]], FIT_MAX_STEP_S)[
-            0
-        ]  # as the fit steps
-        errs.append(float(np.sqrt(np.mean((experiments[i].force_N - pred) ** 2))))
-    return float(np.mean(errs))
+def _fit_candidate(job) -> FitResult:
+    """Fit ``spec`` + one effect, warm-started from the baseline (a parallel_map job)."""
+    spec, eid, experiments, starts, init = job
+    cspec = spec.plus(eid)
+    names = cspec.build().parameter_names
+    added = [n for n in names if n not in init]
+    return fit(cspec, experiments, starts=starts, init=init, uncertainty=False,
+               perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1))
+
+
+CV_FOLDS = 4  # held-out folds; each holds out every 4th time block of every experiment
+CV_BLOCK_WINDOWS = 2  # a block lasts at least this many moving-mean windows
+# a parameter whose relative standard error exceeds this is not determined by the data: the
+# held-out refits keep it at its full-data value (else the check scores its wandering)
+CV_FIX_RELATIVE_SE = 1.0
+# the held-out gain must be consistent (paired t over the held-out blocks, HeldOut) or
+# large: an effect acting after steps only (sensor lag) wins a few blocks by a lot
+CV_T_MIN = 2.0
+CV_LARGE_GAIN = 0.10  # held-out RMSE this fraction below the base's
+
+
+def held_out_folds(experiments: list[Experiment], folds: int = CV_FOLDS) -> list[list[np.ndarray]]:
+    """Return, per fold, per experiment, the held-out samples (boolean masks).
+
+    Interleaved time blocks (block ``i`` of an experiment is held out in fold ``i mod
+    folds``), so every fold trains on every experiment, kind of loading and phase: the
+    check asks whether a model predicts unseen samples, not whether a fit on three kinds
+    of experiment extrapolates to a fourth (which, with slow branches, fails for the right
+    model too). Blocks of at least ``CV_BLOCK_WINDOWS`` moving-mean windows keep
+    correlated noise from leaking across a fold's edges.
+    """
+    out: list[list[np.ndarray]] = [[] for _ in range(folds)]
+    for e in experiments:
+        n = e.time_s.size
+        block = max(CV_BLOCK_WINDOWS * WINDOW, math.ceil(n / (10 * folds)))
+        which = (np.arange(n) // block) % folds
+        for k in range(folds):
+            out[k].append(which == k)
+    return out
+
+
+def undetermined(result: FitResult) -> list[str]:
+    """Return the positive parameters of a fit whose relative standard error exceeds 1."""
+    out = []
+    for p in result.params:
+        se = result.std_error.get(p.name, math.nan)
+        if p.value > 0 and math.isfinite(se) and se > CV_FIX_RELATIVE_SE * p.value:
+            out.append(p.name)
+    return out
+
+
+def _held_out_job(job) -> np.ndarray:
+    """Fit one fold's training samples; return the mean squared error of each held-out block.
+
+    A parallel_map job; blocks in experiment order, then time order.
+    """
+    spec, experiments, values, fixed_names, held_out, max_nfev = job
+    fixed = {n: values[n] for n in fixed_names if n in values}
+    f = fit(spec, experiments, starts=1, init=values, fixed=fixed, max_nfev=max_nfev,
+            uncertainty=False, sample_mask=[~m for m in held_out])
+    out = []
+    for r, m in zip(f.residuals, held_out):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], m.astype(np.int8), [0]])))
+        out += [float(np.mean(r[i:j] ** 2)) for i, j in zip(edges[::2], edges[1::2])]
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """A model's error on held-out samples.
+
+    Attributes
+    ----------
+    rmse_N : float
+        Root mean square error over all held-out blocks (N).
+    block_mse_N2 : ndarray
+        Mean squared error of each held-out block (N^2), the same blocks for every model.
+    """
+
+    rmse_N: float
+    block_mse_N2: np.ndarray
+
+    def improvement_t(self, other: 'HeldOut') -> float:
+        """Paired t statistic of how much better this model predicts the blocks than ``other``.
+
+        Blocks are the units (each a fresh part of the record the fit did not see): the
+        mean per-block drop of the squared error over its standard error. Large and
+        positive only when the improvement is consistent, not one lucky block.
+        """
+        d = other.block_mse_N2 - self.block_mse_N2
+        if d.size < 2:
+            return math.nan
+        sd = float(np.std(d, ddof=1))
+        if sd == 0.0:
+            return math.inf if float(np.mean(d)) > 0 else 0.0
+        return float(np.mean(d)) / (sd / math.sqrt(d.size))
+
+
+def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Experiment],
+                    fixed_names: list[str], workers: int) -> list[HeldOut]:
+    """Return each model's :class:`HeldOut` error on the folds of :func:`held_out_folds`.
+
+    ``models``: (spec, full-data fitted values); every model is refitted on the same
+    folds, warm-started from its values, with ``fixed_names`` kept at them.
+    """
+    folds = held_out_folds(experiments)
+    jobs = [(s_, experiments, v_, fixed_names, mask, 10 * (len(v_) + 1))
+            for s_, v_ in models for mask in folds]
+    blocks = parallel_map(_held_out_job, jobs, workers)
+    k = len(folds)
+    out = []
+    for i in range(len(models)):
+        mse = np.concatenate(blocks[i * k:(i + 1) * k])
+        out.append(HeldOut(float(math.sqrt(np.mean(mse))), mse))
+    return out
 
 
 def diagnose(
@@ -360,17 +476,25 @@ def diagnose(
     effects: list[str] | None = None,
     starts: int = 3,
     progress: Callable[[str], None] | None = None,
-    workers: int = 2,
+    workers: int | None = None,
+    init: dict | None = None,
 ) -> Diagnosis:
-    """Diagnose ``spec`` on ``experiments`` against the effect catalog (or ``effects``)."""
+    """Diagnose ``spec`` on ``experiments`` against the effect catalog (or ``effects``).
+
+    ``workers``: processes for the independent fits (None: every core this process may use);
+    ``init``: a further start of the baseline fit (the previous round's winning candidate),
+    tried besides the data-scaled ones.
+    """
     t0 = time.perf_counter()
+    workers = default_workers() if workers is None else workers
     say = progress or (lambda msg: None)
     noise = estimate_noise(experiments)
     say(
         f'fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, '
         f'{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N'
     )
-    base = fit(spec, experiments, starts=starts, bootstrap=BOOTSTRAP_DRAWS)
+    base = fit(spec, experiments, starts=starts, bootstrap=BOOTSTRAP_DRAWS, workers=workers,
+               also_from=[init] if init else None)
     contrib = element_contributions(spec, base.params, experiments)
     base.flags.extend(contribution_flags(contrib))
     # coloured sensor noise: the second-difference estimate is too low, a moving mean of
@@ -393,29 +517,23 @@ def diagnose(
     phases = phase_table(experiments, base.residuals)
     base_sys = systematic_rms(experiments, base.residuals)
     candidates_ids = [
-        e for e in (effects or applicable_effects(spec, experiments)) if e not in spec.effects
+        e for e in (effects or applicable_effects(spec, experiments, workers))
+        if e not in spec.effects
     ]
     say(
         f'baseline RMSE {base.rmse_N:.4g} N ({base.rmse_N / noise:.2f}x noise), {len(failures)}'
         f' failure regions; trying {len(candidates_ids)} effects'
     )
 
-    def try_effect(eid: str):
-        cspec = spec.plus(eid)
-        f = fit(
-            cspec,
-            experiments,
-            starts=max(1, starts - 1),
-            init=base.params.values(),
-            uncertainty=False,
-        )
-        return eid, cspec, f
-
     fits = {}
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        for eid, cspec, f in pool.map(try_effect, candidates_ids):
-            fits[eid] = f
-            say(f'  + {eid:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}')
+
+    def report(job, f):
+        fits[job[1]] = f
+        say(f'  + {job[1]:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}')
+
+    jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values())
+            for eid in candidates_ids]
+    parallel_map(_fit_candidate, jobs, workers, report)
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
@@ -437,6 +555,7 @@ def diagnose(
                 'effect': eid,
                 'rmse_N': f.rmse_N,
                 'cv_rmse_N': math.nan,
+                'cv_improvement_t': math.nan,
                 'delta_bic': (f.bic - base.bic) * bic_scale,
                 'systematic_removed': removed,
                 'regions_cleared': len(cleared),
@@ -448,18 +567,18 @@ def diagnose(
         )
     cands.sort(key=lambda c: c['delta_bic'])
     base_cv = math.nan
-    if cands and len(experiments) >= 2 and cands[0]['delta_bic'] < BIC_SIGNIFICANT:
-        say(f'leave-one-experiment-out check of the best {min(CV_TOP, len(cands))} candidate(s)')
-        jobs = [(spec, base.params.values())] + [
-            (spec.plus(c['effect']), c['params']) for c in cands[:CV_TOP]
-        ]
-        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            cvs = list(
-                pool.map(lambda j: _loo_cv(j[0], experiments, j[1], 10 * (len(j[1]) + 1)), jobs)
-            )
-        base_cv = cvs[0]
+    if cands and cands[0]['delta_bic'] < BIC_SIGNIFICANT:
+        fixed_names = undetermined(base)
+        say(f'held-out check of the best {min(CV_TOP, len(cands))} candidate(s):'
+            f' {CV_FOLDS} folds of interleaved time blocks'
+            + (f', {", ".join(fixed_names)} kept (not determined)' if fixed_names else ''))
+        models = [(spec, base.params.values())] + [
+            (spec.plus(c['effect']), c['params']) for c in cands[:CV_TOP]]
+        cvs = held_out_errors(models, experiments, fixed_names, workers)
+        base_cv = cvs[0].rmse_N
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
-            c['cv_rmse_N'] = cv
+            c['cv_rmse_N'] = cv.rmse_N
+            c['cv_improvement_t'] = cv.improvement_t(cvs[0])
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
@@ -527,8 +646,14 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
                 ' with significant evidence): nothing to add.'
             ),
         )
-    # held-out experiments must be predicted better too (guards against fitting noise)
-    cv_ok = math.isnan(best['cv_rmse_N']) or math.isnan(base_cv) or best['cv_rmse_N'] < base_cv
+    # held-out samples must be predicted better too, and consistently over the blocks
+    # (guards against fitting noise: a marginal effect wins a few blocks by chance)
+    cv_t = best.get('cv_improvement_t', math.nan)
+    cv_better = (math.isnan(best['cv_rmse_N']) or math.isnan(base_cv)
+                 or best['cv_rmse_N'] < base_cv)
+    cv_consistent = (math.isnan(cv_t) or cv_t >= CV_T_MIN
+                     or best['cv_rmse_N'] <= (1.0 - CV_LARGE_GAIN) * base_cv)
+    cv_ok = cv_better and cv_consistent
     # and the effect must explain a part of what is systematic: with a residual far above
     # the noise and correlated, BIC finds "very strong" evidence for a change of nothing
     material = (best['systematic_removed'] >= MIN_SYSTEMATIC_REMOVED
@@ -551,6 +676,7 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
         where = ', '.join(best['regions_cleared_where'][:4]) or 'throughout'
         cv = (
             f'; held-out prediction error {best["cv_rmse_N"]:.3g} N vs {base_cv:.3g} N'
+            + (f' (better block by block, t = {cv_t:.1f})' if math.isfinite(cv_t) else '')
             if not math.isnan(best['cv_rmse_N'])
             else ''
         )
@@ -565,16 +691,29 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
                 f' {eff.signature}{_rival_forms(best, cands)}'
             ),
         )
-    if significant:  # the evidence disagrees: say which check failed
+    if significant and cv_better:  # the evidence disagrees: say which check failed
+        return (
+            None,
+            (
+                f'{best["effect"]} has strong evidence on the fitted data (dBIC'
+                f' {best["delta_bic"]:+.1f}, RMSE {base.rmse_N:.3g} -> {best["rmse_N"]:.3g} N) and'
+                f' predicts held-out time blocks a little better ({best["cv_rmse_N"]:.3g} N vs'
+                f' {base_cv:.3g} N), but neither consistently (block by block the gain has t ='
+                f' {cv_t:.1f}, needs {CV_T_MIN:g}) nor by much (needs {CV_LARGE_GAIN:.0%} lower),'
+                ' so it is not recommended. A small gain won on a few blocks is what fitting'
+                ' noise or a neighbouring effect looks like.'
+            ),
+        )
+    if significant:
         return (
             None,
             (
                 f'{best["effect"]} has strong evidence on the fitted data (dBIC'
                 f' {best["delta_bic"]:+.1f}, RMSE {base.rmse_N:.3g} -> {best["rmse_N"]:.3g} N) but'
-                ' fails the held-out check: it predicts left-out experiments worse'
-                f' ({best["cv_rmse_N"]:.3g} N) than {spec.name} does ({base_cv:.3g} N), so it is'
-                ' not recommended. Either it fits noise or specimen variation, or the base'
-                ' parameters are not determined by these experiments.'
+                ' fails the held-out check: refitted without every 4th time block of each'
+                f' experiment, it predicts those samples worse ({best["cv_rmse_N"]:.3g} N)'
+                f' than {spec.name} does ({base_cv:.3g} N), so it is not recommended: it fits'
+                ' the noise of the samples it sees, not a trend the others share.'
             ),
         )
     return (
@@ -597,10 +736,14 @@ def diagnose_iteratively(
 ) -> list[Diagnosis]:
     """Diagnose, add the recommended effect, repeat until nothing is recommended."""
     rounds = []
+    init = None
     for _ in range(max_rounds):
-        d = diagnose(spec, experiments, starts=starts, progress=progress)
+        d = diagnose(spec, experiments, starts=starts, progress=progress, init=init)
         rounds.append(d)
         if d.recommended is None:
             break
         spec = spec.plus(d.recommended)
+        # the next baseline also starts where the winning candidate ended (the data-scaled
+        # starts alone landed above that candidate's error on EF30_25T)
+        init = next(c['params'] for c in d.candidates if c['effect'] == d.recommended)
     return rounds

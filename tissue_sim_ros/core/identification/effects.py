@@ -57,7 +57,7 @@ for _name, _kind in {
         'stiffness lost per earlier loading of the same specimen (fraction)',
     ),
     'offset': ('m', -0.01, 0.01, 'surface position error: contact starts at depth = offset'),
-    'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the first-order force sensor'),
+    'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the force sensor (of each stage)'),
     'bias': ('N', -1000.0, 1000.0, 'force sensor offset'),
     'bias_rate': ('N/s', -10.0, 10.0, 'force sensor drift (offset change per second of an'
                   ' experiment)'),
@@ -242,13 +242,16 @@ EFFECTS: dict[str, Effect] = {
             'Repeated loading of a specimen breaks structure (Mullins-like softening): each'
             ' loading of the same specimen is softer by (1 - D)^n for its n-th earlier'
             ' loading; form stiffness (default): the springs soften, the dampers do not;'
-            ' form force: springs and dampers alike, i.e. the whole force.',
+            ' form force: springs and dampers alike, i.e. the whole force; form mullins:'
+            ' the springs soften by 1 - D m/M, m the deepest earlier loading of the'
+            ' specimen and M its deepest loading in the data (softening set by the largest'
+            ' strain seen before, not by how often it was loaded).',
             'Residual whose sign changes with the loading order within a specimen: early loadings'
             ' too soft, later ones too stiff.',
             f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
             'wrapper',
             lambda s: 'damage_softening' not in s.kinds,
-            ('stiffness', 'force'),
+            ('stiffness', 'force', 'mullins'),
             'stiffness',
         ),
         Effect(
@@ -280,14 +283,18 @@ EFFECTS: dict[str, Effect] = {
         ),
         Effect(
             'sensor_lag',
-            'First-order force-sensor dynamics',
-            'Force sensors and their filters low-pass the force; a first-order lag with time'
-            ' constant tau.',
+            'Force-sensor dynamics (first or second order)',
+            'Force sensors and their filters low-pass the force: form first (default) a'
+            ' first-order lag with time constant tau (tau df/dt = F - f); form second a'
+            " critically damped second-order one, two such lags in series (tau^2 f'' +"
+            " 2 tau f' + f = F).",
             'Residual after fast changes (steps, reversals): measured force lags the model, sign'
             ' following the rate of change.',
             'ATI Nano17 / DAQ filter documentation; any F/T sensor datasheet.',
             'wrapper',
-            lambda s: 'sensor_lag' not in s.effects,
+            lambda s: 'sensor_lag' not in s.kinds,
+            ('first', 'second'),
+            'first',
         ),
         Effect(
             'force_bias',
@@ -377,6 +384,24 @@ def _is_stiffness(name: str) -> bool:
             and template_parameter(name, 1.0, False).unit == 'Pa')
 
 
+def _deepest_earlier(experiments: list[Experiment]) -> list[float]:
+    """Return, per experiment, the deepest earlier loading of its specimen over its deepest.
+
+    Earlier: a smaller ``index_in_specimen`` among the experiments given (the first loading
+    has 0); deepest: the largest depth of any of the specimen's loadings given (m/m).
+    """
+    deepest: dict = {}
+    for e in experiments:
+        deepest[e.specimen] = max(deepest.get(e.specimen, 0.0), float(np.max(e.depth_m)))
+    out = []
+    for e in experiments:
+        m = max((float(np.max(o.depth_m)) for o in experiments
+                 if o.specimen == e.specimen and o.index_in_specimen < e.index_in_specimen),
+                default=0.0)
+        out.append(m / deepest[e.specimen] if deepest[e.specimen] > 0 else 0.0)
+    return out
+
+
 @dataclass(frozen=True)
 class BuiltModel:
     """A spec turned into an element tree plus the wrapper effects around it."""
@@ -420,10 +445,15 @@ class BuiltModel:
                             for w in self.wrappers if split_effect(w)[0] == 'damage_softening'),
                            None)
         compiled_cache = {}
-        for ex in experiments:
+        lag_form = next((split_effect(w)[1] or EFFECTS['sensor_lag'].default_form
+                         for w in self.wrappers if split_effect(w)[0] == 'sensor_lag'), None)
+        earlier = _deepest_earlier(experiments) if damage_form == 'mullins' else None
+        for i, ex in enumerate(experiments):
             n = ex.index_in_specimen if damage_form else 0
             force_scale = (1.0 - damage) ** n if damage_form == 'force' else 1.0
             scale = (1.0 - damage) ** n if damage_form == 'stiffness' else 1.0
+            if earlier is not None:
+                scale = 1.0 - damage * earlier[i]
             if scale not in compiled_cache:
                 vals = {
                     k: v * scale if _is_stiffness(k) else v for k, v in base_values.items()
@@ -437,8 +467,10 @@ class BuiltModel:
             surface = np.empty(ex.time_s.size)
             contact = np.empty(ex.time_s.size)
             kernels.simulate_history(p, ex.time_s, depth, max_step_s, f, surface, contact)
-            if 'sensor_lag' in self.wrappers:
+            if lag_form:
                 f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
+                if lag_form == 'second':
+                    f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
             # a specimen factor scales every stiffness and damping alike (area, or a uniform
             # modulus change): exactly the force, for any model in parallel form
             bias = wrap.get('bias', 0.0) + wrap.get('bias_rate', 0.0) * (ex.time_s - ex.time_s[0])

@@ -10,7 +10,6 @@ wins. Results are data (:class:`FitResult`), not fitters.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 import logging
 import math
@@ -21,6 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize
 
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.presets import FINITE_STRAIN_PREFIX
@@ -251,6 +251,7 @@ class _Problem:
         init: dict | None,
         fixed: dict | None,
         max_step_s: float,
+        sample_mask: list[np.ndarray] | None = None,
     ) -> None:
         self.spec, self.experiments, self.max_step_s = spec, experiments, max_step_s
         self.built = spec.build()
@@ -265,7 +266,11 @@ class _Problem:
         self.template = parameters_for(self.built, self.guess)
         self.free = [n for n in self.built.parameter_names if n not in (fixed or {})]
         self.transform = _Transform(self.template, self.free)
-        self.weights = [1.0 / math.sqrt(e.time_s.size) for e in experiments]
+        if sample_mask is None:
+            self.weights = [1.0 / math.sqrt(e.time_s.size) for e in experiments]
+        else:  # samples left out weigh nothing; each experiment still counts equally
+            self.weights = [np.asarray(m, dtype=float) / math.sqrt(max(int(np.sum(m)), 1))
+                            for m in sample_mask]
         self.measured = [e.force_N for e in experiments]
         self.nfev = 0
 
@@ -303,22 +308,26 @@ def _solve(
     seed: int,
     max_nfev: int | None,
     progress: Callable[[str], None] | None,
+    perturb: list[str] | None = None,
+    also_from: list[dict] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None)."""
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
     theta0 = tr.to_theta(problem.guess)
+    # which coordinates a later start moves: all (log ones), or only the named parameters
+    moved = np.array([is_log and (perturb is None or n in perturb)
+                      for n, is_log in zip(tr.free, tr.log)], dtype=float)
+    if not moved.any():  # every later start would repeat the first
+        starts = 1
     best = None
-    for s in range(max(1, starts)):
-        th = (
-            theta0
-            if s == 0
-            else np.clip(
-                theta0 + rng.normal(0.0, 0.7, theta0.size) * np.array(tr.log),
-                tr.lo + 1e-9,
-                tr.hi - 1e-9,
-            )
-        )
+    points = [
+        theta0 if s == 0 else np.clip(theta0 + rng.normal(0.0, 0.7, theta0.size) * moved,
+                                      tr.lo + 1e-9, tr.hi - 1e-9)
+        for s in range(max(1, starts))
+    ] + [tr.to_theta(dict(problem.guess, **{k: v for k, v in extra.items() if k in tr.free}))
+         for extra in also_from or ()]
+    for s, th in enumerate(points):
         if cost == 'lsq':
             r = least_squares(
                 problem.weighted_residuals,
@@ -342,7 +351,7 @@ def _solve(
             )
             value, theta, jac = float(r.fun), r.x, None
         if progress:
-            progress(f'start {s + 1}/{max(1, starts)}: cost {value:.4g}')
+            progress(f'start {s + 1}/{len(points)}: cost {value:.4g}')
         if best is None or value < best[0]:
             best = (value, theta, jac)
     return best[1], best[2]
@@ -386,6 +395,10 @@ def fit(
     progress: Callable[[str], None] | None = None,
     uncertainty: bool = True,
     bootstrap: int = 20,
+    workers: int | None = None,
+    perturb: list[str] | None = None,
+    sample_mask: list[np.ndarray] | None = None,
+    also_from: list[dict] | None = None,
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -415,6 +428,17 @@ def fit(
     bootstrap : int
         Residual-bootstrap refits used for the standard errors when the covariance is
         unreliable (0: none).
+    workers : int or None
+        Processes for the bootstrap refits (None: every core this process may use).
+    perturb : list of str or None
+        Parameters the later starts perturb (None: every positive one). A warm start
+        from a fitted base perturbs only what it adds.
+    sample_mask : list of bool ndarray or None
+        Per experiment, the samples the fit uses (held-out folds); every experiment is
+        still simulated whole and the statistics are over all samples.
+    also_from : list of dict or None
+        Further starting points, tried after the ``starts`` (e.g. a previous fit of a
+        smaller model: the best of all wins, so a warm start never costs the cold ones).
 
     Returns
     -------
@@ -425,15 +449,22 @@ def fit(
     if not experiments:
         raise ConfigurationError('no experiments to fit')
     t_start = time.perf_counter()
-    problem = _Problem(spec, experiments, init, fixed, max_step_s)
-    theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress)
+    if sample_mask is not None and cost != 'lsq':
+        raise ConfigurationError("sample_mask works with cost='lsq' only")
+    if sample_mask is not None and [np.size(m) for m in sample_mask] != [
+            e.time_s.size for e in experiments]:
+        raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
+                                 'entry per sample')
+    problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
+    theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress, perturb, also_from)
     result = _statistics(problem, theta)
     if uncertainty:
         if jac is None:
             jac = _jacobian(problem.weighted_residuals, theta, problem.transform)
         _uncertainty(result, jac, theta, problem.transform, experiments)
         if bootstrap and result.correlation is None:
-            _bootstrap(result, spec, experiments, bootstrap, max_step_s, seed, progress)
+            _bootstrap(result, spec, experiments, bootstrap, max_step_s, seed, progress,
+                       default_workers() if workers is None else workers)
     result.elapsed_s = time.perf_counter() - t_start
     return result
 
@@ -498,6 +529,13 @@ def _uncertainty(
                     )
 
 
+def _bootstrap_refit(job) -> FitResult:
+    """One bootstrap refit (spec, resampled experiments, init, max_step_s, max_nfev)."""
+    spec, fake, init, max_step_s, max_nfev = job
+    return fit(spec, fake, starts=1, init=init, max_step_s=max_step_s, uncertainty=False,
+               max_nfev=max_nfev)
+
+
 def _bootstrap(
     result: FitResult,
     spec: ModelSpec,
@@ -506,6 +544,7 @@ def _bootstrap(
     max_step_s: float,
     seed: int,
     progress,
+    workers: int = 2,
 ) -> None:
     """Set standard errors from a residual bootstrap.
 
@@ -521,17 +560,17 @@ def _bootstrap(
         for _ in range(n)
     ]
 
-    def refit(fake):
-        return fit(spec, fake, starts=1, init=result.params.values(), max_step_s=max_step_s,
-                   uncertainty=False, max_nfev=8 * (len(result.params) + 1))
+    init, nfev = result.params.values(), 8 * (len(result.params) + 1)
+    done = []
 
-    draws = {p.name: [] for p in result.params}
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        for b, f in enumerate(pool.map(refit, fakes)):
-            for p in f.params:
-                draws[p.name].append(p.value)
-            if progress and (b + 1) % 5 == 0:
-                progress(f'bootstrap {b + 1}/{n}')
+    def report(job, f):
+        done.append(f)
+        if progress and len(done) % 5 == 0:
+            progress(f'bootstrap {len(done)}/{n}')
+
+    refits = parallel_map(_bootstrap_refit, [(spec, fake, init, max_step_s, nfev)
+                                             for fake in fakes], workers, report)
+    draws = {p.name: [f.params[p.name].value for f in refits] for p in result.params}
     result.std_error = {k: float(np.std(v, ddof=1)) for k, v in draws.items()}
     result.flags.append(f'standard errors from a {n}-draw residual bootstrap')
     for k, v in draws.items():

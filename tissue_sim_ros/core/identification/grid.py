@@ -11,6 +11,12 @@ data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and sc
   reported as a ratio to the true noise;
 * clean: a *false discovery* when anything is recommended.
 
+A hidden effect the base model absorbs (refit without it within 2 % of the RMSE of the
+refit with it: other base values reproduce the data to within the noise, e.g. a contact
+offset under exponential springs) cannot be told from the data: when nothing is
+recommended such a cell is *absorbed by the base*, reported but not counted in the hit
+rate; naming another effect there is still a miss.
+
 The regimes differ where the diagnosis was tuned: the seed's base values (0.3 s and 100 s
 branches), Table 10.1's own linear set (173 s and 196 s: two branches a fit cannot tell
 apart), Table 10.1's nonlinear set (385 s and 3.2 h: slow, near-unidentifiable branches)
@@ -35,14 +41,15 @@ from tissue_sim_ros.core.identification.synth import (
     seed_experiment_protocols,
     SYNTH_BASE_VALUES,
     synthesize,
+    TRUE_EFFECT_VALUES,
     true_parameters,
 )
 from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 
 
-__all__ = ['REGIMES', 'PROTOCOLS', 'NOISES', 'Cell', 'cells', 'run_cell', 'summarise',
-           'grid_effects', 'SMALL_GRID', 'LARGE_GRID']
+__all__ = ['REGIMES', 'PROTOCOLS', 'NOISES', 'Cell', 'cells', 'cell_data', 'effect_size',
+           'run_cell', 'summarise', 'grid_effects', 'rotated_grid', 'SMALL_GRID', 'LARGE_GRID']
 
 
 def _table_values(set_name: str) -> dict:
@@ -103,27 +110,41 @@ NOISES: dict[str, tuple[float, float, float]] = {
 NOT_IN_GRID = ('finite_strain', 'specimen_stiffness')
 
 
+# the other forms of an effect are hidden too (each its own row of the grid)
+OTHER_FORMS = ('damage_softening:force', 'damage_softening:mullins', 'sensor_lag:second',
+               'force_bias:drift')
+
+
 def grid_effects(base: str) -> list[str]:
-    """Return the catalog effects (default forms) a grid hides in data of model ``base``."""
+    """Return the catalog effects a grid hides in data of model ``base``.
+
+    Every applicable effect in its default form, then the OTHER_FORMS of them.
+    """
     spec = ModelSpec(base)
-    return [eid for eid, eff in EFFECTS.items()
-            if eid not in NOT_IN_GRID and eff.applicable(spec)]
+    ids = [eid for eid, eff in EFFECTS.items()
+           if eid not in NOT_IN_GRID and eff.applicable(spec)]
+    return ids + [f for f in OTHER_FORMS if split_effect(f)[0] in ids]
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One synthetic dataset of the grid (``effect`` None: a clean control)."""
+    """One synthetic dataset of the grid (``effect`` None: a clean control).
+
+    ``effect_scale`` multiplies the hidden effect's own true values (synth.TRUE_EFFECT_VALUES).
+    """
 
     regime: str
     protocol: str
     noise: str
     effect: str | None
     seed: int = 0
+    effect_scale: float = 1.0
 
     @property
     def label(self) -> str:
         """Return a one-line name of the cell."""
-        return (f'{self.regime}/{self.protocol}/{self.noise}/{self.effect or "clean"}'
+        size = f' x{self.effect_scale:g}' if self.effect_scale != 1.0 else ''
+        return (f'{self.regime}/{self.protocol}/{self.noise}/{self.effect or "clean"}{size}'
                 f'#{self.seed}')
 
 
@@ -150,7 +171,10 @@ def cell_data(cell: Cell):
     base, values, _ = REGIMES[cell.regime]
     truth_spec = ModelSpec(base, (cell.effect,) if cell.effect else ())
     sigma, rho, rate = NOISES[cell.noise]
-    truth = true_parameters(truth_spec, base_values=values())
+    own = TRUE_EFFECT_VALUES.get(split_effect(cell.effect)[0], {}) if cell.effect else {}
+    truth = true_parameters(truth_spec, base_values=values(),
+                            scale={n: cell.effect_scale for n in own
+                                   if cell.effect_scale != 1.0 and not n.startswith('kappa')})
     data, _ = synthesize(truth_spec, sigma, _seed_of(cell), truth, PROTOCOLS[cell.protocol](),
                          rate_hz=rate, noise_rho=rho)
     return data, truth, truth_spec, sigma
@@ -172,6 +196,14 @@ def effect_size(cell: Cell) -> float:
     return float(np.sqrt(np.mean(d * d))) / sigma
 
 
+def _form(effect: str) -> tuple[str, str]:
+    kind, form = split_effect(effect)
+    return kind, form or EFFECTS[kind].default_form
+
+
+ABSORBED = 1.02  # base refit RMSE within this factor of the true model's: effect absorbed
+
+
 def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
     """Diagnose one cell; return its outcome and figures (see module docstring)."""
     from tissue_sim_ros.core.identification.diagnosis import diagnose
@@ -191,29 +223,36 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
         'noise_estimate_over_true': d.noise_N / sigma,
         'rho_estimate': d.noise_rho,
         'explanation': d.explanation,
+        'best': ({k: d.candidates[0].get(k) for k in (
+            'effect', 'delta_bic', 'rmse_N', 'cv_rmse_N', 'cv_improvement_t',
+            'systematic_removed', 'regions_cleared')} if d.candidates else None),
     }
     if cell.effect is None:
         row['outcome'] = 'false discovery' if rec else 'clean'
         return row
     kind = split_effect(cell.effect)[0]
+    row['form_named'] = rec is not None and _form(rec) == _form(cell.effect)
+    refit = d.fits.get(cell.effect)
+    if refit is None:
+        refit = fit(spec.plus(cell.effect), data, starts=max(1, starts - 1),
+                    init=d.baseline.params.values(), uncertainty=False)
+    row['refit_over_noise'] = refit.rmse_N / sigma
+    row['absorbed'] = d.baseline.rmse_N <= ABSORBED * refit.rmse_N
     if rec is not None and split_effect(rec)[0] == kind:
         row['outcome'] = 'hit'
     elif rec is None and kind in d.not_identifiable:
         row['outcome'] = 'declared not identifiable'
-    else:
+    elif rec is None and row['absorbed']:
+        row['outcome'] = 'absorbed by the base'
+    else:  # nothing found where something shows, or another effect named
         row['outcome'] = 'miss'
-    refit = d.fits.get(cell.effect)
-    if refit is None and kind not in d.not_identifiable:
-        refit = fit(spec.plus(cell.effect), data, starts=max(1, starts - 1),
-                    init=d.baseline.params.values(), uncertainty=False)
-    row['refit_over_noise'] = refit.rmse_N / sigma if refit is not None else math.nan
     return row
 
 
 def summarise(rows: list[dict]) -> dict:
     """Return hit rate, false-discovery rate, refit/noise and time over ``rows``."""
     hidden = [r for r in rows if r['effect'] is not None]
-    judged = [r for r in hidden if r['outcome'] != 'declared not identifiable']
+    judged = [r for r in hidden if r['outcome'] in ('hit', 'miss')]
     clean = [r for r in rows if r['effect'] is None]
     refits = [r['refit_over_noise'] for r in hidden
               if not math.isnan(r.get('refit_over_noise', math.nan))]
@@ -222,7 +261,9 @@ def summarise(rows: list[dict]) -> dict:
         'hidden': len(hidden),
         'hits': sum(r['outcome'] == 'hit' for r in judged),
         'judged': len(judged),
-        'declared_not_identifiable': len(hidden) - len(judged),
+        'declared_not_identifiable': sum(r['outcome'] == 'declared not identifiable'
+                                         for r in hidden),
+        'absorbed': sum(r['outcome'] == 'absorbed by the base' for r in hidden),
         'hit_rate': (sum(r['outcome'] == 'hit' for r in judged) / len(judged)
                      if judged else math.nan),
         'clean': len(clean),
@@ -239,13 +280,38 @@ def summarise(rows: list[dict]) -> dict:
 
 # the CI grid: one cell of each hard case the issue found, plus clean controls
 SMALL_GRID = [
-    Cell('table10.1-nonlinear', 'seed', 'white', 'contact_offset'),
+    # the issue's case: a 1 mm contact offset on Table 10.1's slow nonlinear tissue
+    Cell('table10.1-nonlinear', 'seed', 'white', 'contact_offset', effect_scale=1e-3 / 3e-4),
     Cell('seed-linear', 'step-holds', 'white', 'damage_softening:force'),
+    Cell('fast-nonlinear', 'depth-sequence', 'white', 'damage_softening:mullins'),
     Cell('seed-linear', 'seed', 'ar1-0.7', None),
     Cell('table10.1-linear', 'ramps', 'white', None),
     Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7', 'lateral_tension'),
     Cell('seed-linear', 'ramps', 'ar1-0.7-250Hz', 'sensor_lag'),
 ]
 
-# the bench grid: every regime x protocol x (white, coloured) x every effect and a control
-LARGE_GRID = cells(REGIMES, PROTOCOLS, ('white', 'ar1-0.7'))
+
+def rotated_grid(regimes: Iterable[str], noises: Iterable[str], seeds: Iterable[int] = (0,)
+                 ) -> list[Cell]:
+    """Return every regime x noise x effect, the protocol rotating over the cells.
+
+    Clean controls on every protocol (false discoveries are rarer than misses, so they
+    need more cells to be seen).
+    """
+    names = list(PROTOCOLS)
+    out, i = [], 0
+    for s, r, n in itertools.product(seeds, regimes, noises):
+        out += [Cell(r, p, n, None, s) for p in names]
+        for e in grid_effects(REGIMES[r][0]):
+            out.append(Cell(r, names[i % len(names)], n, e, s))
+            i += 1
+    return out
+
+
+# the bench grid: every regime x noise x effect, the four protocols rotating over the
+# cells, clean controls on every protocol, and a sampling-rate sweep
+LARGE_GRID = rotated_grid(REGIMES, ('white', 'ar1-0.7', 'ar1-0.7-250Hz'), seeds=(0,)) + [
+    # sampling rates: 50 Hz white, 1 kHz coloured
+    Cell(r, p, n, e) for r, n in (('seed-linear', 'white-50Hz'), ('fast-nonlinear', 'white-50Hz'),
+                                  ('seed-linear', 'ar1-0.5-1kHz'))
+    for p, e in (('seed', None), ('ramps', 'lateral_tension'), ('step-holds', 'sensor_lag'))]

@@ -1,0 +1,117 @@
+"""The diagnosis on data it was not tuned on: a small grid of regimes, protocols and noises.
+
+Each cell is one hard case of the issue that made the grid (identification/grid.py): slow
+Table 10.1 branches, another protocol, coloured noise, another sampling rate, another
+form of an effect. The large grid is ``bench/bench_diagnosis.py --grid large``.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from tissue_sim_ros.core.identification.diagnosis import (
+    diagnose,
+    held_out_errors,
+    held_out_folds,
+)
+from tissue_sim_ros.core.identification.effects import ModelSpec
+from tissue_sim_ros.core.identification.fitting import fit
+from tissue_sim_ros.core.identification.grid import (
+    Cell,
+    cell_data,
+    cells,
+    PROTOCOLS,
+    REGIMES,
+    run_cell,
+    SMALL_GRID,
+    summarise,
+)
+from tissue_sim_ros.core.identification.synth import ar1_noise, synthesize, true_parameters
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+
+
+@pytest.mark.parametrize('cell', SMALL_GRID, ids=lambda c: c.label)
+def test_small_grid_cell(cell):
+    row = run_cell(cell)
+    if cell.effect is None:
+        assert row['outcome'] == 'clean', row['explanation']
+    else:
+        assert row['outcome'] == 'hit', row['explanation']
+        assert row['refit_over_noise'] <= 1.3
+
+
+def test_grid_cells_and_summary_count_what_they_say():
+    grid = cells(['seed-linear', 'fast-nonlinear'], ['seed'], ['white'])
+    # nonlinear springs are already progressive: that effect is not hidden in them
+    assert not any(c.effect == 'progressive_stiffness' and c.regime == 'fast-nonlinear'
+                   for c in grid)
+    assert sum(c.effect is None for c in grid) == 2
+    rows = [
+        {'effect': 'a', 'outcome': 'hit', 'refit_over_noise': 1.1, 'seconds': 3.0},
+        {'effect': 'b', 'outcome': 'miss', 'refit_over_noise': 1.5, 'seconds': 5.0},
+        {'effect': 'c', 'outcome': 'declared not identifiable', 'seconds': 1.0},
+        {'effect': 'd', 'outcome': 'absorbed by the base', 'refit_over_noise': 1.0,
+         'seconds': 2.0},
+        {'effect': None, 'outcome': 'false discovery', 'seconds': 4.0},
+        {'effect': None, 'outcome': 'clean', 'seconds': 6.0},
+    ]
+    s = summarise(rows)
+    assert (s['hits'], s['judged'], s['hit_rate']) == (1, 2, 0.5)
+    assert (s['false_discoveries'], s['clean'], s['clean_rate']) == (1, 2, 0.5)
+    assert (s['declared_not_identifiable'], s['absorbed']) == (1, 1)
+    assert s['refit_over_noise_max'] == 1.5 and s['refits_within_1.3'] == 2
+    assert s['seconds_median'] == 3.5
+
+
+def test_regimes_are_the_sets_they_name():
+    # Table 10.1's own values, not the seed-sized ones the diagnosis was tuned on
+    values = REGIMES['table10.1-nonlinear'][1]()
+    assert values['b1'] / values['k1'] == pytest.approx(5073.0 / 0.438)
+    assert REGIMES['table10.1-linear'][1]()['b2'] == 10464.0
+    for name, make in PROTOCOLS.items():
+        protos = make()
+        assert len(protos) == 4, name
+
+
+@pytest.mark.parametrize('rho', [0.0, 0.5, 0.8])
+def test_ar1_noise_has_the_stated_level_and_correlation(rho):
+    e = ar1_noise(np.random.default_rng(3), 200_000, 0.004, rho)
+    assert np.std(e) == pytest.approx(0.004, rel=0.03)
+    assert np.corrcoef(e[:-1], e[1:])[0, 1] == pytest.approx(rho, abs=0.01)
+    with pytest.raises(ValueError, match='rho'):
+        ar1_noise(np.random.default_rng(0), 10, 0.004, 1.0)
+
+
+def test_held_out_folds_hold_out_every_sample_once_and_train_on_every_experiment():
+    data, *_ = cell_data(Cell('seed-linear', 'seed', 'white', None))
+    folds = held_out_folds(data)
+    for i, e in enumerate(data):
+        count = sum(f[i].astype(int) for f in folds)
+        assert np.all(count == 1)
+        for f in folds:  # every fold keeps most of every experiment for training
+            assert 0.15 < f[i].mean() < 0.35
+
+
+def test_held_out_check_scores_the_effect_not_the_slow_base():
+    """The issue's case: a 1 mm contact offset on Table 10.1's slow nonlinear tissue.
+
+    Left-one-experiment-out, the right model extrapolated to the held-out kind of
+    experiment 8x worse than it fitted; on interleaved time blocks the model with the true
+    effect predicts held-out samples at the noise and better than the base.
+    """
+    base = ModelSpec('wiechert-nonlinear')
+    truth_spec = base.plus('contact_offset')
+    table = parameter_set_named('takacs-nonlinear').values()
+    truth = true_parameters(truth_spec, base_values=table)
+    truth = truth.with_values({'offset': 1e-3})
+    data, _ = synthesize(truth_spec, 0.004, 11, truth)
+    b = fit(base, data, starts=1, uncertainty=False)
+    c = fit(truth_spec, data, starts=1, init=b.params.values(), uncertainty=False)
+    cv_base, cv_effect = held_out_errors(
+        [(base, b.params.values()), (truth_spec, c.params.values())], data, [], 2)
+    assert cv_effect < cv_base
+    assert cv_effect < 1.3 * 0.004
+    d = diagnose(base, data)
+    assert d.recommended == 'contact_offset', d.explanation
+    assert not math.isnan(d.candidates[0]['cv_rmse_N'])

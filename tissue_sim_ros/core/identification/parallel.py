@@ -1,0 +1,71 @@
+"""Independent fits on every core: a process pool where the OS can fork, serial otherwise.
+
+The candidate fits, held-out folds and bootstrap refits of a diagnosis are independent.
+Threads do not speed them up (measured: two candidate fits on 2 threads took 1.1x the
+serial time), because a model evaluation spends a third of its time in Python (parameter
+sets, the optimiser) under the GIL. Forked worker processes share the compiled kernels
+and the data copy-on-write, so starting them costs milliseconds, not an import.
+
+BLAS is held to one thread while the pool runs: OpenBLAS threads in two processes on two
+cores made the same four fits 1.6x *slower* than serial (measured); one each, 1.6x faster.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing
+import os
+from typing import Callable, Iterable, TypeVar
+
+from threadpoolctl import threadpool_limits
+
+
+__all__ = ['parallel_map', 'default_workers']
+
+T = TypeVar('T')
+R = TypeVar('R')
+
+_IN_WORKER = False  # a worker maps serially: no pools inside pools
+
+
+def _start_worker() -> None:
+    global _IN_WORKER
+    _IN_WORKER = True
+    threadpool_limits(limits=1)
+
+
+def default_workers() -> int:
+    """Return the cores this process may use (its CPU affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int,
+                 on_result: Callable[[T, R], None] | None = None) -> list[R]:
+    """Return ``[fn(x) for x in items]`` in order, on up to ``workers`` forked processes.
+
+    ``fn`` must be a module-level function and ``items`` and the results picklable;
+    ``on_result(item, result)`` is called in order as results arrive (progress lines).
+    With ``workers`` <= 1, a single item, inside a worker, or without ``fork`` (Windows,
+    macOS defaults) it runs in this process.
+    """
+    items = list(items)
+    n = min(max(1, int(workers)), len(items))
+    out = []
+    if n <= 1 or _IN_WORKER or 'fork' not in multiprocessing.get_all_start_methods():
+        results = map(fn, items)
+        for x, r in zip(items, results):
+            out.append(r)
+            if on_result:
+                on_result(x, r)
+        return out
+    ctx = multiprocessing.get_context('fork')
+    with threadpool_limits(limits=1), ProcessPoolExecutor(
+            max_workers=n, mp_context=ctx, initializer=_start_worker) as pool:
+        for x, r in zip(items, pool.map(fn, items)):
+            out.append(r)
+            if on_result:
+                on_result(x, r)
+    return out
