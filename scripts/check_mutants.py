@@ -207,6 +207,21 @@ M = [
         ['test/core/test_diagnosis_grid.py'
          '::test_held_out_check_scores_the_effect_not_the_slow_base'],
     ),
+    (
+        'partial explanation singled out despite untested effects',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '    partial = [k for k in (untested or {}) if k in EFFECTS]',
+        '    partial = []',
+        ['test/core/test_diagnosis_grid.py::test_a_partial_explanation_is_not_singled_out'
+         '_while_the_protocol_leaves_effects_untested'],
+    ),
+    (
+        'held-out consistency gate off',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '    cv_ok = cv_better and cv_consistent',
+        '    cv_ok = cv_better',
+        ['test/core/test_diagnosis_grid.py::test_an_inconsistent_held_out_gain_is_not_enough'],
+    ),
 ]
 only = sys.argv[1:]
 for name, f, a, b, tests in M:

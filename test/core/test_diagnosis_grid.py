@@ -115,3 +115,48 @@ def test_held_out_check_scores_the_effect_not_the_slow_base():
     d = diagnose(base, data)
     assert d.recommended == 'contact_offset', d.explanation
     assert not math.isnan(d.candidates[0]['cv_rmse_N'])
+
+
+def test_a_partial_explanation_is_not_singled_out_while_the_protocol_leaves_effects_untested():
+    """The grid's miss: hidden rate dependence under a one-rate protocol, softening named.
+
+    damage_softening:force passed BIC and the held-out check but explained 14 % of the
+    systematic residual; the protocol could not test rate dependence, which explains all.
+    """
+    from types import SimpleNamespace
+
+    from tissue_sim_ros.core.identification.diagnosis import _recommend
+
+    cand = {'effect': 'damage_softening:force', 'rmse_N': 0.0042, 'delta_bic': -31.7,
+            'cv_rmse_N': 0.00422, 'cv_improvement_t': 2.1, 'systematic_removed': 0.14,
+            'regions_cleared': 1, 'regions_cleared_where': ['S1/depth3mm hold'], 'params': {}}
+    spec, base = ModelSpec('wiechert-linear'), SimpleNamespace(rmse_N=0.00422)
+    untested = {'rate_dependent_damping': 'ramps at two or more rates'}
+    rec, why = _recommend(spec, base, 0.004, [{}] * 3, [cand], 0.00424, untested)
+    assert rec is None and 'cannot test rate dependent damping' in why and '14 %' in why
+    assert _recommend(spec, base, 0.004, [{}] * 3, [cand], 0.00424, {})[0] == cand['effect']
+    most = dict(cand, systematic_removed=0.8)
+    assert _recommend(spec, base, 0.004, [{}] * 3, [most], 0.00424, untested)[0] == cand['effect']
+
+
+def test_an_inconsistent_held_out_gain_is_not_enough():
+    """A held-out gain of 1.6 % with block-by-block t = 1.4 is not a reason to recommend.
+
+    The coloured-noise miss before this gate: force_bias:drift at dBIC -22 predicted
+    held-out data 0.0031 vs 0.00315 N. A large gain (10 %) passes without consistency
+    (sensor lag acts after steps only: a few blocks, by a lot).
+    """
+    from types import SimpleNamespace
+
+    from tissue_sim_ros.core.identification.diagnosis import _recommend
+
+    cand = {'effect': 'force_bias:drift', 'rmse_N': 0.00304, 'delta_bic': -22.0,
+            'cv_rmse_N': 0.0031, 'cv_improvement_t': 1.4, 'systematic_removed': 0.6,
+            'regions_cleared': 1, 'regions_cleared_where': ['x'], 'params': {}}
+    spec, base = ModelSpec('wiechert-linear'), SimpleNamespace(rmse_N=0.0031)
+    rec, why = _recommend(spec, base, 0.00295, [{}], [cand], 0.00315)
+    assert rec is None and 't = 1.4' in why
+    big = dict(cand, cv_rmse_N=0.0025)
+    assert _recommend(spec, base, 0.00295, [{}], [big], 0.00315)[0] == 'force_bias:drift'
+    steady = dict(cand, cv_improvement_t=2.5)
+    assert _recommend(spec, base, 0.00295, [{}], [steady], 0.00315)[0] == 'force_bias:drift'

@@ -74,6 +74,8 @@ BOOTSTRAP_DRAWS = 8
 # an effect is recommended only if it removes at least this fraction of the systematic
 # residual power, or clears a failure region
 MIN_SYSTEMATIC_REMOVED = 0.05
+# ... and at least this fraction when the protocol leaves catalog effects untested
+MIN_SHARE_UNTESTED = 0.5
 
 
 def estimate_noise(experiments: list[Experiment]) -> float:
@@ -579,11 +581,11 @@ def diagnose(
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
             c['cv_rmse_N'] = cv.rmse_N
             c['cv_improvement_t'] = cv.improvement_t(cvs[0])
-    recommended, why = _recommend(spec, base, noise, failures, cands, base_cv)
+    limits = protocol_limits(spec, experiments)
+    recommended, why = _recommend(spec, base, noise, failures, cands, base_cv, limits)
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
                f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
-    limits = protocol_limits(spec, experiments)
     if limits:
         why += (' Not identifiable from this protocol (not tried, not absent): '
                 + '; '.join(f'{k.replace("_", " ")} (needs {v})' for k, v in limits.items())
@@ -633,7 +635,7 @@ def _rival_forms(best: dict, cands: list) -> str:
     return f' Form: {form}, ahead of {text}.'
 
 
-def _recommend(spec, base, noise, failures, cands, base_cv):
+def _recommend(spec, base, noise, failures, cands, base_cv, untested=None):
     ratio = base.rmse_N / noise if noise > 0 else math.inf
     best = cands[0] if cands else None
     significant = best is not None and best['delta_bic'] < BIC_SIGNIFICANT
@@ -669,6 +671,22 @@ def _recommend(spec, base, noise, failures, cands, base_cv):
                 f' ({base.rmse_N / noise:.1f}x the noise estimate) is systematic and correlated,'
                 ' so BIC overstates the evidence for any small change; what remains needs an'
                 ' effect that is not in the catalog.'
+            ),
+        )
+    # where the protocol cannot test some effects, one that explains a minor part of the
+    # systematic residual is not singled out: an untested one may explain all of it
+    partial = [k for k in (untested or {}) if k in EFFECTS]
+    if significant and cv_ok and partial and best['systematic_removed'] < MIN_SHARE_UNTESTED:
+        return (
+            None,
+            (
+                f'{best["effect"]} passes BIC (dBIC {best["delta_bic"]:+.1f}) and the held-out'
+                f' check but explains only {best["systematic_removed"] * 100:.0f} % of the'
+                f' systematic residual (RMSE {base.rmse_N:.3g} -> {best["rmse_N"]:.3g} N, noise'
+                f' {noise:.3g} N), and this protocol cannot test'
+                f' {", ".join(k.replace("_", " ") for k in partial)}, which may explain the rest'
+                ' or all of it: not recommended. Run the experiment named below, then'
+                ' diagnose again.'
             ),
         )
     if significant and cv_ok:
