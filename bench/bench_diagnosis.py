@@ -37,7 +37,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--json')
     ap.add_argument('--grid', choices=('small', 'large'))
+    ap.add_argument('--side-by-side', action='store_true',
+                    help='old and new candidate stage on the same cells, alternating, medians')
+    ap.add_argument('--table-from', metavar='GRID.json',
+                    help='print the markdown table of a grid run written with --json')
     args = ap.parse_args()
+    if args.side_by_side:
+        side_by_side()
+        return
+    if args.table_from:
+        markdown_table(json.loads(Path(args.table_from).read_text()))
+        return
     if args.grid:
         run_grid(args.grid, args.json)
         return
@@ -115,6 +125,56 @@ def run_grid(which: str, json_path: str | None) -> None:
     for r in rows:
         if r['outcome'] in ('miss', 'false discovery'):
             print(f'{r["outcome"]}: {r["cell"]}: {r["explanation"][:400]}')
+
+
+def side_by_side(repeats: int = 3) -> None:
+    """Diagnose three grid cells with the old and the new settings, alternating; medians.
+
+    Old: one worker (the thread pool of before gave no gain: the GIL) and 30 iterations per
+    parameter for a candidate fit; new: a forked process per core and 15.
+    """
+    from tissue_sim_ros.core.identification import diagnosis as D
+    from tissue_sim_ros.core.identification import grid as G
+
+    todo = [G.Cell('seed-linear', 'seed', 'white', 'lateral_tension'),
+            G.Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7', 'lateral_tension'),
+            G.Cell('table10.1-nonlinear', 'ramps', 'white', 'contact_offset')]
+    for cell in todo:
+        data, _, truth_spec, _ = G.cell_data(cell)
+        spec = ModelSpec(truth_spec.base)
+        times = {'old': [], 'new': []}
+        recs = {}
+        for _ in range(repeats):
+            for name, workers, nfev in (('old', 1, 30), ('new', 2, 15)):
+                D.CANDIDATE_NFEV = nfev
+                t0 = time.perf_counter()
+                d = D.diagnose(spec, data, workers=workers)
+                times[name].append(time.perf_counter() - t0)
+                recs[name] = d.recommended
+        D.CANDIDATE_NFEV = 15
+        old, new = statistics.median(times['old']), statistics.median(times['new'])
+        print(f'{cell.label}: old {old:.1f} s ({recs["old"]}), new {new:.1f} s'
+              f' ({recs["new"]}), ratio {old / new:.2f}', flush=True)
+
+
+def markdown_table(rows: list[dict]) -> None:
+    """Print the per regime x noise summary of a grid run as a markdown table."""
+    from tissue_sim_ros.core.identification import grid as G
+
+    print('| regime | noise | named first | nothing on clean data | absorbed / not'
+          ' identifiable | refit with the true effect / noise (max) | diagnose s (median) |')
+    print('|---|---|---|---|---|---|---|')
+    groups = [(reg, noise) for reg in dict.fromkeys(r['regime'] for r in rows)
+              for noise in dict.fromkeys(r['noise'] for r in rows)]
+    for reg, noise in groups + [('all', '')]:
+        sub = [r for r in rows if reg == 'all' or (r['regime'] == reg and r['noise'] == noise)]
+        if not sub:
+            continue
+        s = G.summarise(sub)
+        print(f'| {reg} | {noise} | {s["hits"]}/{s["judged"]} |'
+              f' {s["clean"] - s["false_discoveries"]}/{s["clean"]} |'
+              f' {s["absorbed"]} / {s["declared_not_identifiable"]} |'
+              f' {s["refit_over_noise_max"]:.2f} | {s["seconds_median"]:.1f} |')
 
 
 def _table_row(regime: str, noise: str, s: dict) -> None:

@@ -8,7 +8,7 @@ data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and sc
 * hidden effect: *hit* when the recommendation is that effect (any form), *declared* when
   the diagnosis lists it as not identifiable from the protocol (the right answer for a
   protocol that cannot show it), otherwise a miss; the refit with the true effect is
-  reported as a ratio to the true noise;
+  reported as a ratio to the true noise (:func:`refit_with_truth`);
 * clean: a *false discovery* when anything is recommended.
 
 A hidden effect the base model absorbs (refit without it within 2 % of the RMSE of the
@@ -201,6 +201,24 @@ def _form(effect: str) -> tuple[str, str]:
     return kind, form or EFFECTS[kind].default_form
 
 
+REFIT_AGAIN = 1.1  # a candidate fit above this many noise sd is refitted as a user would
+
+
+def refit_with_truth(spec: ModelSpec, effect: str, data, baseline, candidate, sigma_N: float,
+                     starts: int = 3):
+    """Return the fit of ``spec`` + the true ``effect``: what a user runs after the verdict.
+
+    The diagnosis' candidate fit (short: warm-started, capped iterations) where it reaches
+    REFIT_AGAIN x the noise, else a full fit (``tissue-sim fit --add EFFECT``: ``starts``
+    data-scaled starts plus the candidate's and the baseline's values), whichever is lower.
+    """
+    if candidate is not None and candidate.rmse_N <= REFIT_AGAIN * sigma_N:
+        return candidate
+    warm = [f.params.values() for f in (candidate, baseline) if f is not None]
+    full = fit(spec.plus(effect), data, starts=starts, also_from=warm, uncertainty=False)
+    return min([f for f in (candidate, full) if f is not None], key=lambda f: f.rmse_N)
+
+
 ABSORBED = 1.02  # base refit RMSE within this factor of the true model's: effect absorbed
 
 
@@ -232,10 +250,8 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
         return row
     kind = split_effect(cell.effect)[0]
     row['form_named'] = rec is not None and _form(rec) == _form(cell.effect)
-    refit = d.fits.get(cell.effect)
-    if refit is None:
-        refit = fit(spec.plus(cell.effect), data, starts=max(1, starts - 1),
-                    init=d.baseline.params.values(), uncertainty=False)
+    refit = refit_with_truth(spec, cell.effect, data, d.baseline, d.fits.get(cell.effect),
+                             sigma, starts)
     row['refit_over_noise'] = refit.rmse_N / sigma
     row['absorbed'] = d.baseline.rmse_N <= ABSORBED * refit.rmse_N
     if rec is not None and split_effect(rec)[0] == kind:
