@@ -127,7 +127,7 @@ def run_grid(which: str, json_path: str | None) -> None:
             print(f'{r["outcome"]}: {r["cell"]}: {r["explanation"][:400]}')
 
 
-def side_by_side(repeats: int = 3) -> None:
+def side_by_side(repeats: int = 2) -> None:
     """Diagnose three grid cells with the old and the new settings, alternating; medians.
 
     Old: one worker (the thread pool of before gave no gain: the GIL) and 30 iterations per
