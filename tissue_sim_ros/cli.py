@@ -392,6 +392,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return story.main(args.out_dir, quiet=args.quiet)
 
 
+def _effect_argument(text: str) -> str:
+    """Return a catalog effect id with an optional form; argparse's error otherwise."""
+    from tissue_sim_ros.core.identification.effects import EFFECT_IDS, split_effect
+
+    if split_effect(text)[0] not in EFFECT_IDS:
+        raise argparse.ArgumentTypeError(
+            f'unknown effect {text!r}; catalog: {", ".join(EFFECT_IDS)} (forms as ID:FORM)')
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
 
@@ -498,7 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
         )
         q.add_argument('--model', default='wiechert-linear', help='base preset')
         q.add_argument(
-            '--add', action='append', choices=EFFECT_IDS, help='effect to add (repeatable)'
+            '--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
+            help='effect to add (repeatable): ' + ', '.join(EFFECT_IDS)
         )
         q.add_argument(
             '--spec',
@@ -528,7 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
                    + '; '.join(f'{k}: {v[2]}' for k, v in GRID_REGIMES.items()))
     y.add_argument('--protocol', default='seed', choices=sorted(GRID_PROTOCOLS),
                    help='four experiments of one specimen (default: the seed protocols)')
-    y.add_argument('--hidden-effect', action='append', choices=EFFECT_IDS)
+    y.add_argument('--hidden-effect', action='append', type=_effect_argument,
+                   metavar='ID[:FORM]', help='effect hidden in the data (repeatable)')
     y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
     y.add_argument('--noise-rho', type=float, default=0.0,
                    help='lag-1 correlation of the noise between samples (0: white; AR(1))')

@@ -110,8 +110,9 @@ def test_held_out_check_scores_the_effect_not_the_slow_base():
     c = fit(truth_spec, data, starts=1, init=b.params.values(), uncertainty=False)
     cv_base, cv_effect = held_out_errors(
         [(base, b.params.values()), (truth_spec, c.params.values())], data, [], 2)
-    assert cv_effect < cv_base
-    assert cv_effect < 1.3 * 0.004
+    assert cv_effect.rmse_N < cv_base.rmse_N
+    assert cv_effect.rmse_N < 1.3 * 0.004
+    assert cv_effect.improvement_t(cv_base) > 2.0
     d = diagnose(base, data)
     assert d.recommended == 'contact_offset', d.explanation
     assert not math.isnan(d.candidates[0]['cv_rmse_N'])
