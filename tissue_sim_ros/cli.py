@@ -472,7 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument(
         '--node', default='/tissue_force_node', help='node whose configuration goes into the bag'
     )
-    rc.add_argument('--wait-node-s', type=float, default=2.0)
+    rc.add_argument('--wait-node-s', type=float, default=10.0,
+                    help='how long to wait for the node (its configuration goes into the bag; s)')
     rc.add_argument('--flush-period-s', type=float, default=0.25, help='chunk flush period (s)')
     rc.add_argument('--quiet', action='store_true')
     rc.set_defaults(func=_cmd_record)

@@ -35,7 +35,10 @@ def _exe(name, module):
 def _start_recorder(out):
     """``tissue-sim record`` with its default topics; returns once it says it records."""
     rec = subprocess.Popen(_exe('tissue-sim', 'tissue_sim_ros.cli')
-                           + ['record', '--out', str(out), '--flush-period-s', '0.1'],
+                           + ['record', '--out', str(out), '--flush-period-s', '0.1',
+                              # started with the node under two CPU hogs: the node may
+                              # offer its parameters seconds later (2 s was flaky)
+                              '--wait-node-s', '30'],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     end = time.monotonic() + 60.0
