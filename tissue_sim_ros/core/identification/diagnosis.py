@@ -30,6 +30,7 @@ import numpy as np
 from tissue_sim_ros.core.identification.effects import (
     effect_of,
     EFFECTS,
+    form_of,
     ModelSpec,
     split_effect,
 )
@@ -611,26 +612,20 @@ def diagnose(
 FORM_TIE_BIC = 10.0  # other forms within this BIC of the best are not ruled out
 
 
-def _form_of(effect: str) -> str:
-    """Return the form of an effect id, the catalog's default form where none is written."""
-    kind, form = split_effect(effect)
-    return form or EFFECTS[kind].default_form
-
-
 def _rival_forms(best: dict, cands: list) -> str:
     """Say which form of the winning effect won, and which others the data cannot rule out."""
     kind = split_effect(best['effect'])[0]
-    form = _form_of(best['effect'])
+    form = form_of(best['effect'])
     rivals = [c for c in cands if c is not best and split_effect(c['effect'])[0] == kind]
     if not form or not rivals:
         return ''
     tied = [c for c in rivals if c['delta_bic'] - best['delta_bic'] < FORM_TIE_BIC]
-    text = ', '.join(f"{_form_of(c['effect'])} (dBIC"
+    text = ', '.join(f"{form_of(c['effect'])} (dBIC"
                      f" {c['delta_bic'] - best['delta_bic']:+.1f}, RMSE {c['rmse_N']:.3g} N)"
                      for c in rivals)
     if tied:
         return (f' Form: {form}; the data do not rule out '
-                + ', '.join(_form_of(c['effect']) for c in tied)
+                + ', '.join(form_of(c['effect']) for c in tied)
                 + f' (within {FORM_TIE_BIC:g} of its BIC). Other forms tried: {text}.')
     return f' Form: {form}, ahead of {text}.'
 

@@ -354,6 +354,12 @@ def split_effect(effect: str) -> tuple[str, str]:
     return base, form
 
 
+def form_of(effect: str) -> str:
+    """Return the form of an effect id, the catalog's default form where none is written."""
+    kind, form = split_effect(effect)
+    return form or EFFECTS[kind].default_form
+
+
 def effect_of(effect: str) -> Effect:
     """Return the catalog entry of an effect id, with or without its form."""
     return EFFECTS[split_effect(effect)[0]]
@@ -441,12 +447,9 @@ class BuiltModel:
         damage = wrap.get('damage', 0.0)
         base_values = tree.values()
         specimen_scale = self.specimen_scales(wrap)
-        damage_form = next((split_effect(w)[1] or EFFECTS['damage_softening'].default_form
-                            for w in self.wrappers if split_effect(w)[0] == 'damage_softening'),
-                           None)
+        forms = {split_effect(w)[0]: form_of(w) for w in self.wrappers}
+        damage_form, lag_form = forms.get('damage_softening'), forms.get('sensor_lag')
         compiled_cache = {}
-        lag_form = next((split_effect(w)[1] or EFFECTS['sensor_lag'].default_form
-                         for w in self.wrappers if split_effect(w)[0] == 'sensor_lag'), None)
         earlier = _deepest_earlier(experiments) if damage_form == 'mullins' else None
         for i, ex in enumerate(experiments):
             n = ex.index_in_specimen if damage_form else 0

@@ -33,7 +33,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec, split_effect
+from tissue_sim_ros.core.identification.effects import EFFECTS, form_of, ModelSpec, split_effect
 from tissue_sim_ros.core.identification.fitting import fit
 from tissue_sim_ros.core.identification.synth import (
     DAQ_RATE_HZ,
@@ -196,11 +196,6 @@ def effect_size(cell: Cell) -> float:
     return float(np.sqrt(np.mean(d * d))) / sigma
 
 
-def _form(effect: str) -> tuple[str, str]:
-    kind, form = split_effect(effect)
-    return kind, form or EFFECTS[kind].default_form
-
-
 REFIT_AGAIN = 1.1  # a candidate fit above this many noise sd is refitted as a user would
 
 
@@ -249,7 +244,8 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
         row['outcome'] = 'false discovery' if rec else 'clean'
         return row
     kind = split_effect(cell.effect)[0]
-    row['form_named'] = rec is not None and _form(rec) == _form(cell.effect)
+    row['form_named'] = (rec is not None and split_effect(rec)[0] == kind
+                         and form_of(rec) == form_of(cell.effect))
     refit = refit_with_truth(spec, cell.effect, data, d.baseline, d.fits.get(cell.effect),
                              sigma, starts)
     row['refit_over_noise'] = refit.rmse_N / sigma
