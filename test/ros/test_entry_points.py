@@ -41,6 +41,32 @@ def stop(proc, timeout=10):
     return proc.returncode, out
 
 
+def clock_jump_splits(mono_s, wall_s, stamps_s, tol_s=0.05):
+    """Return the indices i where the stamps jump with the system clock (after message i).
+
+    The receiver's two clocks advance alike unless the system clock is set (NTP, a resumed
+    VM); the node's stamps (the ROS clock, i.e. the system clock) then jump as much, within
+    a message or two.
+    """
+    wall_steps = np.diff(wall_s) - np.diff(mono_s)
+    sizes = wall_steps[np.abs(wall_steps) > tol_s]
+    stamp_steps = np.diff(stamps_s)
+    return np.array([i for i, d in enumerate(stamp_steps)
+                     if abs(d) > tol_s and np.any(np.abs(d - sizes) < 2 * tol_s)], dtype=int)
+
+
+def test_clock_jump_splits_find_where_the_system_clock_stepped():
+    mono = np.arange(10) * 1e-3
+    wall = 1e9 + mono
+    stamps = wall - 2e-3
+    assert clock_jump_splits(mono, wall, stamps).size == 0
+    wall[6:] += 30.0
+    stamps[7:] += 30.0  # the node follows one message later
+    assert list(clock_jump_splits(mono, wall, stamps)) == [6]
+    stamps[3:] += 0.5  # a stamp gap the clock does not explain: not a split
+    assert list(clock_jump_splits(mono, wall, stamps)) == [6]
+
+
 @pytest.mark.parametrize('executor', ['auto', 'single'])
 def test_force_node_1khz_for_5s_cross_process(ros, capsys, executor):
     proc = start(exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
@@ -54,6 +80,7 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys, executor):
             lambda m: got.append(
                 (
                     time.perf_counter(),
+                    time.time(),
                     m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
                     m.wrench.force.z,
                 )
@@ -75,26 +102,37 @@ def test_force_node_1khz_for_5s_cross_process(ros, capsys, executor):
     finally:
         rc, out = stop(proc)
     assert rc == 0, out
-    recv = np.array([g[0] for g in got])
-    stamps = np.array([g[1] for g in got])
-    force = np.array([g[2] for g in got])
+    recv = np.array([g[0] for g in got])  # monotonic (s)
+    recv_wall = np.array([g[1] for g in got])  # the system clock the node stamps with (s)
+    stamps = np.array([g[2] for g in got])
+    force = np.array([g[3] for g in got])
     rate = (len(got) - 1) / (recv[-1] - recv[0])
     gaps = np.diff(recv) * 1e3
+    splits = clock_jump_splits(recv, recv_wall, stamps)
     with capsys.disabled():
         print(
             f'\n[tissue_force_node cross-process, 5 s, executor {executor}] received {len(got)}'
             ' wrenches, rate'
             f' {rate:.1f} Hz, arrival gap p50 {np.percentile(gaps, 50):.3f} ms p99'
             f' {np.percentile(gaps, 99):.3f} ms max {gaps.max():.3f} ms'
+            + (f'; the system clock jumped {splits.size} time(s)' if splits.size else '')
         )
-    # stamps are model time: 1 ms multiples, increasing, and tracking the wall clock (no drift)
-    dstamp = np.diff(stamps)
-    assert np.all(dstamp > 0)
-    np.testing.assert_allclose(np.round(dstamp / 1e-3), dstamp / 1e-3, atol=1e-3)
-    assert (stamps[-1] - stamps[0]) == pytest.approx(recv[-1] - recv[0], rel=0.03, abs=0.02)
-    # every model step reaches the wire: the received stamps cover >= 95 % of the steps
-    steps = np.unique(np.round((stamps - stamps[0]) / 1e-3).astype(int))
-    assert steps.size >= 0.95 * (steps[-1] + 1), f'{steps.size} of {steps[-1] + 1} steps received'
+    # stamps are model time and track the system clock they are stamped with (no drift):
+    # checked against the receiver's system clock, not its monotonic one. A CI machine's
+    # clock once stepped 30 s forward mid-test and the node rightly followed it (model time
+    # resynchronises to the ROS clock), so the step checks run between such jumps.
+    latency_ms = (recv_wall - stamps) * 1e3
+    fifth = len(got) // 5
+    early, late = np.median(latency_ms[:fifth]), np.median(latency_ms[-fifth:])
+    assert -5.0 < np.median(latency_ms) < 50.0, f'stamps {np.median(latency_ms):.1f} ms behind'
+    assert abs(late - early) < 20.0, f'stamps drift: {early:.1f} ms behind, then {late:.1f} ms'
+    for part in np.split(np.arange(len(got)), splits + 1):
+        # 1 ms multiples, increasing; every model step reaches the wire (>= 95 % received)
+        dstamp = np.diff(stamps[part])
+        assert np.all(dstamp > 0)
+        np.testing.assert_allclose(np.round(dstamp / 1e-3), dstamp / 1e-3, atol=1e-3)
+        steps = np.unique(np.round((stamps[part] - stamps[part[0]]) / 1e-3).astype(int))
+        assert steps.size >= 0.95 * (steps[-1] + 1), f'{steps.size} of {steps[-1] + 1} received'
     assert force[-1] > 0.1  # pressing 3 mm for 5 s gives a real (relaxing) force
 
 

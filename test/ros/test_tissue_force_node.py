@@ -28,6 +28,10 @@ def _stamp(ns):
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
+def _stamp_ns(stamp):
+    return stamp.sec * NS + stamp.nanosec
+
+
 def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
     # fade-in over one step and no slew limit: the raw physics, comparable with simulate()
     node = ros.add(
@@ -181,3 +185,40 @@ def test_real_material_preset_runs_by_its_name_alone(ros):
 
     assert ros.spin_until(pressed, 5.0), (node._loop.force_N, expect)
     assert 30.0 < expect < 80.0  # the phantom's own load at 6 mm is ~50 N
+
+
+def test_a_forward_step_of_the_system_clock_is_followed_and_named_not_called_a_stall(ros):
+    # NTP or a resumed VM sets the system clock: the ROS clock leaps, the monotonic one does
+    # not. Model time follows the ROS clock (the stamps stay ROS time), and the warning and
+    # diagnostics say the clock jumped rather than that the loop stalled.
+    from rclpy.time import Time
+
+    node = ros.add(TissueForceNode(context=ros.context))
+    real_clock = node.get_clock()
+    offset_ns = [0]
+
+    class SteppedClock:
+        def now(self):
+            return Time(nanoseconds=real_clock.now().nanoseconds + offset_ns[0],
+                        clock_type=real_clock.clock_type)
+
+    node.get_clock = SteppedClock
+    probe = ros.node('probe')
+    stamps, diags = [], []
+    probe.create_subscription(WrenchStamped, '/tissue/wrench',
+                              lambda m: stamps.append(_stamp_ns(m.header.stamp)),
+                              qos_profile_sensor_data)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    assert ros.spin_until(lambda: len(stamps) > 50, 5.0)
+    offset_ns[0] = 2_000_000_000
+    ros.spin_for(0.3)
+    assert node.clock_jumps == 1
+    # the 2000 steps due: max_catchup_steps run at once (the usual catch-up), the rest skipped
+    skipped = node.clock_jump_steps + node._loop.max_catchup_steps
+    assert 1900 <= skipped <= 2100, node.clock_jump_steps
+    gaps = np.diff(stamps)
+    assert 1.9e9 < gaps.max() < 2.1e9  # the stamps leap with the clock ...
+    assert np.all(gaps > 0)  # ... forward only, once
+    assert ros.spin_until(lambda: any('system clock jumped' in d.status[0].message
+                                      for d in diags), 3.0)
+    assert not any('stalled' in d.status[0].message for d in diags)

@@ -54,6 +54,9 @@ from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
 NODE_NAME = 'tissue_force_node'
 # catch-up steps in one diagnostics period below which 'loop late' is not reported
 LATE_STEPS_FLOOR = 25
+# a tick that finds the ROS clock this much (ns) further on than the monotonic clock saw
+# the system clock set, not the loop stall (a stall advances both alike)
+CLOCK_STEP_NS = 50_000_000
 LIVE_GEOMETRY = ('surface_point_m', 'surface_normal')
 
 
@@ -218,6 +221,9 @@ class TissueForceNode(Node):
         self._pending: dict = {}
         self._start_ns: int | None = None
         self._last_now_ns: int | None = None
+        self._last_mono_ns: int | None = None  # monotonic time of the last tick (ns)
+        self.clock_jumps = 0  # forward steps of the wall clock the loop followed
+        self.clock_jump_steps = 0  # model steps those skipped
         self._pose_frame = ''
         self._rejected_inputs = 0
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
@@ -226,11 +232,8 @@ class TissueForceNode(Node):
         # /tissue/tool_point is a second publish per tick, needed only by a predictor: only
         # while someone subscribes, checked at 20 Hz
         self._point_subscribed = False
-        self._diag_prev = (
-            0,
-            0,
-            0,
-        )  # steps, caught-up steps, resynced steps at the last diagnostics
+        # steps, caught-up steps, resynced steps, clock-jump steps at the last diagnostics
+        self._diag_prev = (0, 0, 0, 0)
 
         qos = _qos(values['qos_reliability'])
         self._pub = self.create_publisher(WrenchStamped, '/tissue/wrench', qos)
@@ -417,7 +420,13 @@ class TissueForceNode(Node):
                 self._start_ns = now_ns - (self._runner.lateness_ns if self._runner else 0)
                 self._loop.start(0.0)
                 self._last_snapshot_step = None  # a new step count: snapshot again
-            self._last_now_ns = now_ns
+            # how far the ROS clock stepped beyond the monotonic clock since the last tick
+            # (NTP, a resumed VM): model time follows it, and a skip is not a stall
+            mono_ns = time.monotonic_ns()
+            clock_step_ns = 0
+            if self._runner is not None and self._last_now_ns is not None:
+                clock_step_ns = (now_ns - self._last_now_ns) - (mono_ns - self._last_mono_ns)
+            self._last_now_ns, self._last_mono_ns = now_ns, mono_ns
             # the snapshot first: it is the state before this tick's changes and steps
             events = self._loop_events()
             if self._pending:
@@ -425,7 +434,16 @@ class TissueForceNode(Node):
                 if applied and self._loop.record is not None:
                     events.append(step_record.apply_event(self._loop, applied))
             r = self._loop.tick(self._rel_s(now_ns), self._publish_steps)
-            if r.resynced_steps:
+            if r.resynced_steps and clock_step_ns > CLOCK_STEP_NS:
+                self.clock_jumps += 1
+                self.clock_jump_steps += r.resynced_steps
+                self.get_logger().warning(
+                    f'the system clock jumped {clock_step_ns * 1e-9:.3f} s forward: model time'
+                    f' follows the ROS clock (skipped {r.resynced_steps} model steps; the tissue'
+                    ' state is held over the gap)',
+                    throttle_duration_sec=1.0,
+                )
+            elif r.resynced_steps:
                 self.get_logger().warning(
                     'loop stalled for'
                     f' {(r.resynced_steps + r.steps) * self._loop.step_s * 1e3:.0f} ms (more than'
@@ -569,13 +587,16 @@ class TissueForceNode(Node):
         Stale input, or the loop falling behind its clock since last time.
         """
         steps, caught, resynced = stats['steps'], stats['caught_up_steps'], stats['resynced_steps']
-        d_steps, d_caught, d_resynced = (
-            a - b for a, b in zip((steps, caught, resynced), self._diag_prev)
+        jumped = self.clock_jump_steps
+        d_steps, d_caught, d_resynced, d_jumped = (
+            a - b for a, b in zip((steps, caught, resynced, jumped), self._diag_prev)
         )
-        self._diag_prev = (steps, caught, resynced)
+        self._diag_prev = (steps, caught, resynced, jumped)
         problems = []
-        if d_resynced > 0:
-            problems.append(f'loop stalled: skipped {d_resynced} model steps')
+        if d_jumped > 0:
+            problems.append(f'system clock jumped forward: skipped {d_jumped} model steps')
+        if d_resynced - d_jumped > 0:
+            problems.append(f'loop stalled: skipped {d_resynced - d_jumped} model steps')
         # normal scheduling jitter stays well below 10 % of the steps; a few late ticks in a
         # short diagnostics period (20 Hz: 50 steps) are jitter too, not starvation
         if d_steps > 0 and d_caught > max(0.1 * d_steps, LATE_STEPS_FLOOR):
