@@ -14,9 +14,7 @@ time-domain passivity controller on the output. All physics is in tissue_sim_ros
 from __future__ import annotations
 
 import collections
-import concurrent.futures
 import math
-import multiprocessing
 import sys
 import threading
 
@@ -36,6 +34,7 @@ from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.realtime import LOOP_PARAMETERS, LoopRunner, runner_options
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
+from tissue_sim_ros.nodes.common.worker import JobWorker
 
 
 NODE_NAME = 'predictor_node'
@@ -130,8 +129,8 @@ class PredictorNode(Node):
         self._prev_pos: float | None = None
         self._direct_N = 0.0
         self._pending: dict[int, list] = collections.OrderedDict()  # stamp ns -> [position, force]
-        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
-        self._fit: tuple | None = None  # (job, future) of the fit in the worker process
+        self._worker = JobWorker()  # refits: a process, ended with the node even mid-fit
+        self._fit_job = None  # the job the worker is running
         self._new_estimate = None
         self._frame = ''
         self._out = WrenchStamped()
@@ -262,34 +261,24 @@ class PredictorNode(Node):
 
     def _maybe_refit(self) -> None:
         """Start the next fit in the worker process when due; take a finished one."""
-        if self._fit is not None:
-            job, future = self._fit
-            if not future.done():
+        if self._worker.busy:
+            if not self._worker.done():
                 return
-            self._fit = None
+            job, self._fit_job = self._fit_job, None
             try:
-                self._new_estimate = self._predictor.estimator.accept(job, future.result())
-            except (
-                Exception
-            ) as exc:  # a failed fit must not stop the loop; the current model stays
+                self._new_estimate = self._predictor.estimator.accept(job, self._worker.result())
+            except Exception as exc:  # a failed fit must not stop the loop; the model stays
                 self.get_logger().error(f'refit failed: {exc}; keeping the current estimate')
             return
         if not self._predictor.estimator.due():
             return
-        if self._pool is None:
-            # a process, not a thread: next to this 1 kHz Python loop a thread's fit is slowed
-            # 10-40x by the GIL; spawn, because forking a process with DDS threads is unsafe
-            self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context('spawn')
-            )
-        job = self._predictor.estimator.prepare()
-        self._fit = (job, self._pool.submit(run_refit_job, job))
+        self._fit_job = self._predictor.estimator.prepare()
+        self._worker.submit(run_refit_job, self._fit_job)
 
     def destroy_node(self) -> None:
         if self._runner is not None:
             self._runner.stop()
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._worker.close()
         super().destroy_node()
 
     # --------------------------------------------------------- diagnostics
