@@ -3,6 +3,7 @@
 import threading
 import time
 
+import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -45,3 +46,28 @@ def test_a_raising_callback_is_counted_and_the_node_runs_on():
         executor.shutdown()
         node.destroy_node()
     assert not spinner.is_alive(), 'shutdown did not end the spin'
+
+
+def test_ctrl_c_while_a_node_is_built_exits_0_without_a_traceback(capsys):
+    # rclpy's SIGINT handler shuts the context down; the node's next rcl call then fails
+    from tissue_sim_ros.nodes.common.params import run_node
+
+    def make():
+        rclpy.shutdown()  # what Ctrl-C does during the build
+        return rclpy.create_node('built_during_ctrl_c')
+
+    assert run_node(make, 'test_node', args=[]) == 0
+    assert 'interrupted during start-up' in capsys.readouterr().err
+
+
+def test_a_failing_build_is_still_a_bug_with_its_traceback():
+    from tissue_sim_ros.nodes.common.params import run_node
+
+    def make():
+        raise KeyError('not a start-up input problem')
+
+    try:
+        with pytest.raises(KeyError):
+            run_node(make, 'test_node', args=[])
+    finally:
+        rclpy.try_shutdown()

@@ -90,7 +90,7 @@ TRUE_EFFECT_VALUES = {
     'damage_softening': {'damage': 0.12},
     'contact_offset': {'offset': 3e-4},
     'sensor_lag': {'tau_sensor': 0.25},
-    'force_bias': {'bias': 0.03},
+    'force_bias': {'bias': 0.03, 'bias_rate': 1e-3},  # bias_rate: the drift form only
     'rate_dependent_damping': {'nrate': 0.45},
 }
 

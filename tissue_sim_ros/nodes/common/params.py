@@ -48,8 +48,8 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     """Run one node as a process; its exit status.
 
     Init, build the node (bad input at start-up, a :class:`TissueSimError`: a one-line
-    error and exit 2; anything else is a bug and shows its traceback), spin until Ctrl-C or
-    shutdown, clean up.
+    error and exit 2; anything else is a bug and shows its traceback, unless Ctrl-C came
+    during the build: exit 0), spin until Ctrl-C or shutdown, clean up.
     """
     from tissue_sim_ros.nodes.common.realtime import make_executor
 
@@ -63,6 +63,13 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
         print(f'{name}: error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C while the node was being built: rclpy's handler shut the context down and
+        # the next rcl call failed. What was asked is an exit, not a traceback.
+        print(f'{name}: interrupted during start-up', file=sys.stderr)
+        return 0
     executor.add_node(node)
     try:
         spin_resiliently(node, executor)
