@@ -11,6 +11,8 @@ import rclpy.executors
 from rclpy.node import Node
 
 from tissue_sim_ros.errors import TissueSimError
+from tissue_sim_ros.nodes.common.shutdown import (bounded_teardown,
+                                                  init_with_main_thread_signals, restore_signals)
 
 
 def declare(
@@ -47,13 +49,22 @@ def declare_all(node: Node, table: dict) -> dict:
 def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     """Run one node as a process; its exit status.
 
-    Init, build the node (bad input at start-up, a :class:`TissueSimError`: a one-line
-    error and exit 2; anything else is a bug and shows its traceback, unless Ctrl-C came
-    during the build: exit 0), spin until Ctrl-C or shutdown, clean up.
+    Init (SIGINT and SIGTERM handled in the main thread: see
+    :mod:`~tissue_sim_ros.nodes.common.shutdown`); build the node (bad input at start-up, a
+    :class:`TissueSimError`: a one-line error and exit 2; anything else is a bug and shows
+    its traceback, unless Ctrl-C came during the build: exit 0); spin until Ctrl-C or
+    shutdown; clean up (within ``TEARDOWN_LIMIT_S``, else exit 1 with every thread's stack).
     """
+    previous_handlers = init_with_main_thread_signals(args)
+    try:
+        return _build_and_spin(make, name)
+    finally:
+        restore_signals(previous_handlers)
+
+
+def _build_and_spin(make: Callable[[], Node], name: str) -> int:
     from tissue_sim_ros.nodes.common.realtime import make_executor
 
-    rclpy.init(args=args)
     try:
         node = make()
         # nodes with an 'executor' parameter choose; the others keep the SingleThreadedExecutor
@@ -66,8 +77,8 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C while the node was being built: rclpy's handler shut the context down and
-        # the next rcl call failed. What was asked is an exit, not a traceback.
+        # Ctrl-C while the node was being built: the signal shut the context down and the
+        # next rcl call failed. What was asked is an exit, not a traceback.
         print(f'{name}: interrupted during start-up', file=sys.stderr)
         return 0
     executor.add_node(node)
@@ -76,9 +87,10 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with bounded_teardown():
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

@@ -1,0 +1,88 @@
+"""Node processes end on SIGINT/SIGTERM from the main thread, and a hung teardown is bounded."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+
+from tissue_sim_ros.nodes.common import shutdown
+
+
+def test_sigint_and_sigterm_shut_rclpy_down_from_the_main_thread():
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        before = signal.getsignal(signum)
+        previous = shutdown.init_with_main_thread_signals([])
+        try:
+            assert rclpy.ok() and signal.getsignal(signum) is shutdown._shut_down
+            os.kill(os.getpid(), signum)
+            end = time.monotonic() + 2.0
+            while rclpy.ok() and time.monotonic() < end:
+                time.sleep(0.01)  # Python runs the handler between these bytecodes
+            assert not rclpy.ok(), signal.Signals(signum).name
+        finally:
+            shutdown.restore_signals(previous)
+            rclpy.try_shutdown()
+        assert signal.getsignal(signum) is before  # put back for whoever runs next
+
+
+HANGING_TEARDOWN = """
+import time
+import rclpy.node
+from tissue_sim_ros.nodes.common import params, shutdown
+
+shutdown.TEARDOWN_LIMIT_S = 1.5
+
+
+class HangsOnDestroy(rclpy.node.Node):
+    def __init__(self):
+        super().__init__('hangs_on_destroy')
+        self.timer = self.create_timer(0.05, self.once)
+
+    def once(self):
+        self.timer.cancel()
+        print('spinning', flush=True)
+
+    def destroy_node(self):
+        time.sleep(60.0)  # a middleware call that never returns
+
+
+raise SystemExit(params.run_node(HangsOnDestroy, 'hangs_on_destroy', args=[]))
+"""
+
+
+def test_a_hung_teardown_ends_the_process_with_every_stack_printed():
+    proc = subprocess.Popen([sys.executable, '-c', HANGING_TEARDOWN], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'spinning'
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    assert 1.0 < time.monotonic() - t0 < 20.0
+    assert 'Timeout' in err and 'destroy_node' in err, err
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_node_process_exits_0_on_sigint_and_sigterm(signum):
+    proc = subprocess.Popen([sys.executable, '-m', 'tissue_sim_ros.nodes.delay_node',
+                             '--ros-args', '-p', 'input_topic:=/a', '-p', 'output_topic:=/b'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        end = time.monotonic() + 60.0
+        line = ''
+        while '->' not in line and time.monotonic() < end:  # its start-up log line
+            line = proc.stdout.readline()
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
