@@ -222,3 +222,5 @@ def test_a_forward_step_of_the_system_clock_is_followed_and_named_not_called_a_s
     assert ros.spin_until(lambda: any('system clock jumped' in d.status[0].message
                                       for d in diags), 3.0)
     assert not any('stalled' in d.status[0].message for d in diags)
+    values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+    assert int(values['clock_jump_steps']) == node.clock_jump_steps

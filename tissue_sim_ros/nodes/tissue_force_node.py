@@ -564,6 +564,7 @@ class TissueForceNode(Node):
             'late_ticks': self._loop.late_ticks,
             'caught_up_steps': self._loop.caught_up_steps,
             'resynced_steps': self._loop.resynced_steps,
+            'clock_jump_steps': self.clock_jump_steps,  # of resynced_steps: the clock was set
             'rejected_inputs': self._rejected_inputs,
             'callback_errors': getattr(self, 'callback_errors', 0),
             'unpublished_steps': self._unpublished_steps,
