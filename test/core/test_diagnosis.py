@@ -202,6 +202,8 @@ def test_cli_contract(tmp_path):
     assert (tmp_path / 'rep' / 'index.html').is_file() and (
         tmp_path / 'rep' / 'round0_fit.png'
     ).is_file()
+    # the candidate table shows the held-out check: error and the block-by-block t
+    assert 'cv_improvement_t' in (tmp_path / 'rep' / 'index.html').read_text()
     assert 'fitting wiechert-linear' in r.stdout  # progress shown unless --quiet
 
 

@@ -152,6 +152,7 @@ def write_report(
                     'effect',
                     'rmse_N',
                     'cv_rmse_N',
+                    'cv_improvement_t',
                     'delta_bic',
                     'systematic_removed',
                     'regions_cleared',
