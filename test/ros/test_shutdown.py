@@ -12,21 +12,50 @@ import rclpy
 from tissue_sim_ros.nodes.common import shutdown
 
 
-def test_sigint_and_sigterm_shut_rclpy_down_from_the_main_thread():
+def test_sigint_and_sigterm_are_recorded_and_nothing_else():
     for signum in (signal.SIGINT, signal.SIGTERM):
         before = signal.getsignal(signum)
         previous = shutdown.init_with_main_thread_signals([])
         try:
-            assert rclpy.ok() and signal.getsignal(signum) is shutdown._shut_down
+            assert rclpy.ok() and not shutdown.requested()
             os.kill(os.getpid(), signum)
             end = time.monotonic() + 2.0
-            while rclpy.ok() and time.monotonic() < end:
+            while not shutdown.requested() and time.monotonic() < end:
                 time.sleep(0.01)  # Python runs the handler between these bytecodes
-            assert not rclpy.ok(), signal.Signals(signum).name
+            assert shutdown.requested(), signal.Signals(signum).name
+            assert rclpy.ok()  # the handler did not call into rclpy: the spin loop does
         finally:
             shutdown.restore_signals(previous)
             rclpy.try_shutdown()
         assert signal.getsignal(signum) is before  # put back for whoever runs next
+
+
+BUSY_IN_RCLPY = """
+import rclpy
+from tissue_sim_ros.nodes.common import shutdown
+
+shutdown.init_with_main_thread_signals([])
+print('ready', flush=True)
+while not shutdown.requested():
+    rclpy.ok()  # holds the context's lock most of the time
+rclpy.try_shutdown()
+"""
+
+
+def test_a_signal_landing_inside_rclpy_code_does_not_deadlock():
+    # A handler that called rclpy.try_shutdown() ran once inside Context.ok(), which holds
+    # the context's lock, and waited for that lock for ever (a delay_node under load).
+    for _ in range(5):
+        proc = subprocess.Popen([sys.executable, '-c', BUSY_IN_RCLPY], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        try:
+            assert proc.stdout.readline().strip() == 'ready'
+            proc.send_signal(signal.SIGINT)
+            out, _ = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 0, out
 
 
 HANGING_TEARDOWN = """

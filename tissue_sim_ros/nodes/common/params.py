@@ -12,7 +12,8 @@ from rclpy.node import Node
 
 from tissue_sim_ros.errors import TissueSimError
 from tissue_sim_ros.nodes.common.shutdown import (bounded_teardown,
-                                                  init_with_main_thread_signals, restore_signals)
+                                                  init_with_main_thread_signals, requested,
+                                                  restore_signals)
 
 
 def declare(
@@ -52,7 +53,7 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     Init (SIGINT and SIGTERM handled in the main thread: see
     :mod:`~tissue_sim_ros.nodes.common.shutdown`); build the node (bad input at start-up, a
     :class:`TissueSimError`: a one-line error and exit 2; anything else is a bug and shows
-    its traceback, unless Ctrl-C came during the build: exit 0); spin until Ctrl-C or
+    its traceback, unless rclpy was shut down during the build: exit 0); spin until Ctrl-C or
     shutdown; clean up (within ``TEARDOWN_LIMIT_S``, else exit 1 with every thread's stack).
     """
     previous_handlers = init_with_main_thread_signals(args)
@@ -77,13 +78,14 @@ def _build_and_spin(make: Callable[[], Node], name: str) -> int:
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C while the node was being built: the signal shut the context down and the
-        # next rcl call failed. What was asked is an exit, not a traceback.
+        # the context was shut down while the node was being built (by rclpy's own handler
+        # where a caller installed it) and the next rcl call failed: an exit was asked for
+        # (a signal that came during the build ends the spin before it starts)
         print(f'{name}: interrupted during start-up', file=sys.stderr)
         return 0
     executor.add_node(node)
     try:
-        spin_resiliently(node, executor)
+        spin_resiliently(node, executor, until=requested)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:

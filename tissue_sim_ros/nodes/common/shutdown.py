@@ -1,12 +1,15 @@
-"""Ctrl-C and SIGTERM for a node process: handled in the main thread, and a bounded teardown.
+"""Ctrl-C and SIGTERM for a node process: seen by the main thread, and a bounded teardown.
 
 rclpy's own handlers shut the context down from a thread of theirs, while the main thread
 spins and then destroys the node. Under load (five nodes started together on two cores,
 all interrupted at once) that went wrong about once in fifty start-stop cycles: a SIGINT
 left the node spinning, or the main thread span for good inside ``rcl_node_fini`` with the
-GIL held. Here the signal only calls ``rclpy.try_shutdown()`` in the main thread, between
-two of its own steps, and the teardown that follows is bounded by a watchdog that needs no
-GIL (``faulthandler``): past the limit it prints every thread's stack and exits 1.
+GIL held. Here the signal handler only records the request; the spin loop, which returns
+at least every 0.1 s, sees it and shuts rclpy down itself. (The handler must not call into
+rclpy: Python runs it between any two bytecodes of the main thread, possibly inside
+``Context.ok()`` holding the context's lock, and ``try_shutdown`` then waits for that lock
+for ever: seen once.) The teardown that follows is bounded by a watchdog that needs no GIL
+(``faulthandler``): past the limit it prints every thread's stack and exits 1.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import contextlib
 import faulthandler
 import signal
 import sys
+import threading
 from typing import Iterator
 
 import rclpy
@@ -27,15 +31,22 @@ TEARDOWN_LIMIT_S = 10.0
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def init_with_main_thread_signals(args=None) -> dict:
-    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM shut rclpy down.
+_requested = threading.Event()
 
-    The handlers run in the main thread (Python delivers signals there, between bytecodes):
-    a spin that returns at least every 0.1 s sees the shutdown within that time. Returns
-    the handlers replaced, for :func:`restore_signals`.
+
+def init_with_main_thread_signals(args=None) -> dict:
+    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set :func:`requested`.
+
+    Returns the handlers replaced, for :func:`restore_signals`.
     """
+    _requested.clear()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    return {signum: signal.signal(signum, _shut_down) for signum in SIGNALS}
+    return {signum: signal.signal(signum, _record_request) for signum in SIGNALS}
+
+
+def requested() -> bool:
+    """Whether SIGINT or SIGTERM came since :func:`init_with_main_thread_signals`."""
+    return _requested.is_set()
 
 
 def restore_signals(previous: dict) -> None:
@@ -44,8 +55,8 @@ def restore_signals(previous: dict) -> None:
         signal.signal(signum, handler)
 
 
-def _shut_down(signum, frame) -> None:
-    rclpy.try_shutdown()
+def _record_request(signum, frame) -> None:
+    _requested.set()  # nothing else: see the module docstring
 
 
 @contextlib.contextmanager
