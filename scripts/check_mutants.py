@@ -222,6 +222,28 @@ M = [
         '    cv_ok = cv_better',
         ['test/core/test_diagnosis_grid.py::test_an_inconsistent_held_out_gain_is_not_enough'],
     ),
+    (
+        'clock step called a stall',
+        'tissue_sim_ros/nodes/tissue_force_node.py',
+        '            if r.resynced_steps and clock_step_ns > CLOCK_STEP_NS:',
+        '            if False:',
+        ['test/ros/test_tissue_force_node.py::test_a_forward_step_of_the_system_clock_is_followed'
+         '_and_named_not_called_a_stall'],
+    ),
+    (
+        'signal handler calls into rclpy',
+        'tissue_sim_ros/nodes/common/shutdown.py',
+        '    _requested.set()  # nothing else: see the module docstring',
+        '    _requested.set()\n    rclpy.try_shutdown()',
+        ['test/ros/test_shutdown.py::test_a_signal_landing_inside_rclpy_code_does_not_deadlock'],
+    ),
+    (
+        'refit worker closed gently',
+        'tissue_sim_ros/nodes/common/worker.py',
+        '            pool.terminate()',
+        '            pool.close()',
+        ['test/ros/test_worker.py::test_close_ends_a_running_job_at_once'],
+    ),
 ]
 only = sys.argv[1:]
 for name, f, a, b, tests in M:
