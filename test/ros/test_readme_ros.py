@@ -25,6 +25,28 @@ ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
 
 
+class _LineReader:
+    """Collect a process's merged output on a thread, so it can be polled while it runs."""
+
+    def __init__(self, proc):
+        import threading
+
+        self.lines = []
+        self._thread = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream):
+        for line in stream:
+            self.lines.append(line)
+
+    def has(self, text):
+        return any(text in line for line in self.lines)
+
+    def text(self):
+        self._thread.join(timeout=5.0)
+        return ''.join(self.lines)
+
+
 def _block(heading):
     return README.split(heading, 1)[1].split('```bash\n', 1)[1].split('```')[0]
 
@@ -108,7 +130,7 @@ def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_
         AMENT_PREFIX_PATH=str(prefix),
     )
     cfg = str(prefix / 'share' / 'tissue_sim_ros' / 'config')
-    procs = []
+    procs, readers, hung = [], [], []
     try:
         for line in runs:
             args = shlex.split(line.replace('$cfg', cfg))
@@ -128,14 +150,33 @@ def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_
                     ),
                 )
             )
-        time.sleep(6.0)
-        for line, p in procs:
-            assert p.poll() is None, f'{line}\nexited {p.returncode}: {p.stdout.read()}'
+            readers.append(_LineReader(procs[-1][1]))
+        # every node up (its start-up line logged) and the links relaying, before Ctrl-C:
+        # this checks the running graph; start-up under load takes 2-10 s on 2 cores
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and not all(r.has('[INFO]') for r in readers):
+            time.sleep(0.1)
+        relaying = [r for r in readers if r.has('relaying')]
+        while time.monotonic() < end and len(relaying) < 3:
+            time.sleep(0.1)
+            relaying = [r for r in readers if r.has('relaying')]
+        time.sleep(1.0)
+        for (line, p), r in zip(procs, readers):
+            assert p.poll() is None, f'{line}\nexited {p.returncode}: {r.text()}'
     finally:
         for _, p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        logs = {line: p.communicate(timeout=15)[0] for line, p in procs}
+        for _, p in procs:
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                hung.append(p)  # killed, not left running; reported below with its log
+                p.kill()
+                p.wait()
+        logs = {line: r.text() for (line, _), r in zip(procs, readers)}
+    for line, p in procs:
+        assert p not in hung, f'did not exit within 15 s of SIGINT: {line}\n{logs[line]}'
     for line, p in procs:
         assert p.returncode == 0, f'{line}\n{logs[line]}'
     by_exe = {}
