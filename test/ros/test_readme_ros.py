@@ -164,10 +164,12 @@ def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_
         for (line, p), r in zip(procs, readers):
             assert p.poll() is None, f'{line}\nexited {p.returncode}: {r.text()}'
     finally:
-        for _, p in procs:
+        # one node at a time, last started first. Interrupted all at once, a node's
+        # rcl_node_fini span inside Fast DDS about once in 300 stress cycles (known issue in
+        # README; the node's teardown watchdog then exits 1 after 10 s with the stacks).
+        for _, p in reversed(procs):
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        for _, p in procs:
             try:
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:
