@@ -1,15 +1,18 @@
 """Ctrl-C and SIGTERM for a node process: seen by the main thread, and a bounded teardown.
 
 rclpy's own handlers shut the context down from a thread of theirs, while the main thread
-spins and then destroys the node. Under load (five nodes started together on two cores,
-all interrupted at once) that went wrong about once in fifty start-stop cycles: a SIGINT
-left the node spinning, or the main thread span for good inside ``rcl_node_fini`` with the
-GIL held. Here the signal handler only records the request; the spin loop, which returns
-at least every 0.1 s, sees it and shuts rclpy down itself. (The handler must not call into
-rclpy: Python runs it between any two bytecodes of the main thread, possibly inside
-``Context.ok()`` holding the context's lock, and ``try_shutdown`` then waits for that lock
-for ever: seen once.) The teardown that follows is bounded by a watchdog that needs no GIL
-(``faulthandler``): past the limit it prints every thread's stack and exits 1.
+spins and then destroys the node. Under load (the README graph's five nodes started and
+interrupted together with two CPU hogs on two cores) that went wrong 3 times in 161
+cycles: a SIGINT left the node spinning, or the main thread span for good inside
+``rcl_node_fini`` with the GIL held. Here the signal handler only records the request; the
+spin loop, which returns at least every 0.1 s, sees it and shuts rclpy down itself. (The
+handler must not call into rclpy: Python runs it between any two bytecodes of the main
+thread, possibly inside ``Context.ok()`` holding the context's lock, and ``try_shutdown``
+then waits for that lock for ever: seen once.) The teardown that follows is bounded by a
+watchdog that needs no GIL (``faulthandler``): past the limit it prints every thread's
+stack and exits 1. In 264 cycles of the same stress with this module: no hang for good,
+one ``rcl_node_fini`` spin ended by the watchdog, and 2 SIGINTs lost by the last-started
+node just after its start-up (not understood; a second SIGINT ended it).
 """
 
 from __future__ import annotations
@@ -26,12 +29,8 @@ from rclpy.signals import SignalHandlerOptions
 
 # a node's teardown (loop thread joined within 2 s, entities destroyed) takes well under 1 s
 TEARDOWN_LIMIT_S = 10.0
-
-
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-_requested = threading.Event()
+_requested = threading.Event()  # set by the handler; read by the spin loop
 
 
 def init_with_main_thread_signals(args=None) -> dict:
