@@ -30,6 +30,21 @@ def test_sigint_and_sigterm_are_recorded_and_nothing_else():
         assert signal.getsignal(signum) is before  # put back for whoever runs next
 
 
+def _interrupt_when_ready(code, ready_line, timeout_s):
+    """Run ``code``; SIGINT it once it prints ``ready_line``: (exit code, stderr, seconds)."""
+    proc = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == ready_line, proc.stderr.read()
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, err, time.monotonic() - t0
+
+
 BUSY_IN_RCLPY = """
 import rclpy
 from tissue_sim_ros.nodes.common import shutdown
@@ -46,16 +61,8 @@ def test_a_signal_landing_inside_rclpy_code_does_not_deadlock():
     # A handler that called rclpy.try_shutdown() ran once inside Context.ok(), which holds
     # the context's lock, and waited for that lock for ever (a delay_node under load).
     for _ in range(5):
-        proc = subprocess.Popen([sys.executable, '-c', BUSY_IN_RCLPY], stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
-        try:
-            assert proc.stdout.readline().strip() == 'ready'
-            proc.send_signal(signal.SIGINT)
-            out, _ = proc.communicate(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        assert proc.returncode == 0, out
+        rc, err, _ = _interrupt_when_ready(BUSY_IN_RCLPY, 'ready', timeout_s=20)
+        assert rc == 0, err
 
 
 HANGING_TEARDOWN = """
@@ -84,18 +91,9 @@ raise SystemExit(params.run_node(HangsOnDestroy, 'hangs_on_destroy', args=[]))
 
 
 def test_a_hung_teardown_ends_the_process_with_every_stack_printed():
-    proc = subprocess.Popen([sys.executable, '-c', HANGING_TEARDOWN], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == 'spinning'
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, err
-    assert 1.0 < time.monotonic() - t0 < 20.0
+    rc, err, seconds = _interrupt_when_ready(HANGING_TEARDOWN, 'spinning', timeout_s=30)
+    assert rc == 1, err
+    assert 1.0 < seconds < 20.0
     assert 'Timeout' in err and 'destroy_node' in err, err
 
 
