@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from geometry_msgs.msg import PoseStamped
@@ -29,8 +30,6 @@ class _LineReader:
     """Collect a process's merged output on a thread, so it can be polled while it runs."""
 
     def __init__(self, proc):
-        import threading
-
         self.lines = []
         self._thread = threading.Thread(target=self._read, args=(proc.stdout,), daemon=True)
         self._thread.start()
