@@ -48,13 +48,14 @@ def test_a_raising_callback_is_counted_and_the_node_runs_on():
     assert not spinner.is_alive(), 'shutdown did not end the spin'
 
 
-def test_ctrl_c_while_a_node_is_built_exits_0_without_a_traceback(capsys):
-    # rclpy's SIGINT handler shuts the context down; the node's next rcl call then fails
+def test_rclpy_shut_down_while_a_node_is_built_exits_0_without_a_traceback(capsys):
+    # the context shut down mid-build (rclpy's own SIGINT handler did this before the nodes
+    # handled signals themselves; any other shutdown still can): the next rcl call fails
     from tissue_sim_ros.nodes.common.params import run_node
 
     def make():
-        rclpy.shutdown()  # what Ctrl-C does during the build
-        return rclpy.create_node('built_during_ctrl_c')
+        rclpy.shutdown()
+        return rclpy.create_node('built_during_shutdown')
 
     assert run_node(make, 'test_node', args=[]) == 0
     assert 'interrupted during start-up' in capsys.readouterr().err

@@ -13,6 +13,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from tissue_sim_ros.core import parameter_set_named, preset, simulate, Stepper
+from tissue_sim_ros.nodes.common.stamps import stamp_to_ns
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
 
 # every test here runs on both executors the node supports
@@ -26,10 +27,6 @@ def _stamp(ns):
     from builtin_interfaces.msg import Time
 
     return Time(sec=ns // NS, nanosec=ns % NS)
-
-
-def _stamp_ns(stamp):
-    return stamp.sec * NS + stamp.nanosec
 
 
 def test_sim_time_pose_to_wrench_matches_core_simulate(ros):
@@ -206,7 +203,7 @@ def test_a_forward_step_of_the_system_clock_is_followed_and_named_not_called_a_s
     probe = ros.node('probe')
     stamps, diags = [], []
     probe.create_subscription(WrenchStamped, '/tissue/wrench',
-                              lambda m: stamps.append(_stamp_ns(m.header.stamp)),
+                              lambda m: stamps.append(stamp_to_ns(m.header.stamp)),
                               qos_profile_sensor_data)
     probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     assert ros.spin_until(lambda: len(stamps) > 50, 5.0)

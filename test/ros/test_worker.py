@@ -1,6 +1,7 @@
 """JobWorker: the predictor's refit process, which Ctrl-C can end mid-fit."""
 
 import math
+import os
 import subprocess
 import sys
 import time
@@ -46,8 +47,6 @@ def test_close_ends_a_running_job_at_once():
     assert time.monotonic() - t0 < 5.0
     for pid in pids:
         with pytest.raises(ProcessLookupError):
-            import os
-
             os.kill(pid, 0)
     assert not worker.busy
 
