@@ -113,3 +113,28 @@ def test_a_node_process_exits_0_on_sigint_and_sigterm(signum):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, out
+
+
+SIGNAL_DURING_BUILD = """
+import os, signal, time
+import rclpy.node
+from tissue_sim_ros.nodes.common import params
+
+
+def make():
+    os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while the node is being built
+    time.sleep(0.2)
+    return rclpy.node.Node('signalled_during_build')
+
+
+raise SystemExit(params.run_node(make, 'signalled_during_build', args=[]))
+"""
+
+
+def test_ctrl_c_during_the_build_ends_the_node_right_after_it():
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, '-c', SIGNAL_DURING_BUILD], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert 'Traceback' not in r.stderr
+    assert time.monotonic() - t0 < 30.0  # it did not spin on until a timeout
