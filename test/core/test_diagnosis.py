@@ -237,27 +237,32 @@ def test_held_out_gate_refuses_strong_evidence_that_predicts_left_out_data_worse
     assert recommended == 'contact_offset' and 'held-out prediction error 0.01 N vs 0.02 N' in why
 
 
-def test_phantom_protocol_limits_are_declared_not_tried():
-    # loading-only ramps at one rate: relaxation, rate dependence, residual stress and sensor
-    # dynamics cannot be decided; they are reported with the experiment that would, and the
-    # diagnosis does not try (or recommend) them; repeated loadings make damage testable
+def test_phantom_limits_are_computed_declared_and_not_tried():
+    # loading-only ramps at one rate: relaxation, rate dependence and sensor dynamics leave
+    # no signature the fitted base cannot absorb (computed, each with its figure); they
+    # are reported with the experiment that would show them, and not tried or recommended;
+    # repeated loadings make damage testable
     from tissue_sim_ros.core.io.phantom import read_phantom_folder
 
     data = read_phantom_folder(PHANTOM / 'EF30_0T', every=8)
     assert [e.label for e in data] == ['EF30_0T_A/A1', 'EF30_0T_A/A2', 'EF30_0T_B/B1']
     assert [e.index_in_specimen for e in data] == [0, 1, 0]
     spec = ModelSpec('wiechert-linear', ('progressive_stiffness',))
-    limits = protocol_limits(spec, data)
+    d = diagnose(spec, data, effects=None, starts=1)
+    limits = d.not_identifiable
     assert set(limits) == {'viscous_part', 'extra_relaxation', 'rate_dependent_damping',
                            'sensor_lag'}  # residual_stress: the spec already has k0
     assert 'rates' in limits['rate_dependent_damping']
-    tried = applicable_effects(spec, data)
-    assert not set(tried) & set(limits) and 'damage_softening' in tried
-    d = diagnose(spec, data, effects=None, starts=1)
-    assert d.not_identifiable == limits
+    for k in ('extra_relaxation', 'rate_dependent_damping', 'sensor_lag'):
+        assert 'expected dBIC' in limits[k] and not d.identifiability[k].identifiable
+    assert d.identifiability['damage_softening'].identifiable
+    tried = {c['effect'] for c in d.candidates}
+    assert not tried & set(limits) and 'damage_softening' in tried
+    assert not set(applicable_effects(spec, data, limits=limits)) & set(limits)
     assert d.recommended not in limits
-    assert 'Not identifiable from this protocol' in d.explanation
+    assert 'Not identifiable from these data' in d.explanation
     assert d.to_json()['not_identifiable'] == limits
+    assert protocol_limits(spec, data) == {'viscous_part': limits['viscous_part']}
 
 
 def test_strong_bic_for_a_change_of_nothing_is_not_recommended():

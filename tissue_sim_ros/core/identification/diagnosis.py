@@ -12,9 +12,12 @@
 4. Recommend the best effect only when the evidence is significant against the noise;
    otherwise say the residual is consistent with noise and recommend nothing.
 
-Effects the protocol cannot decide (protocol.py: no hold, one rate, no unloading, ...) are
-not tried: they are reported as *not identifiable from this protocol*, with the experiment
-that would identify them, never as absent.
+Effects whose visibility depends on the protocol (relaxation, rate dependence, residual
+stress, sensor dynamics, damage) are tried only where these data could show them: their
+signature at a plausible size, beyond what the fitted base absorbs, is scored against the
+noise on the BIC scale (identifiability.py). Those no plausible size of which would show are
+not tried: they are reported as *not identifiable from these data*, with that figure and
+the experiment that would identify them, never as absent.
 """
 
 from __future__ import annotations
@@ -40,6 +43,11 @@ from tissue_sim_ros.core.identification.fitting import (
     fit,
     FitResult,
 )
+from tissue_sim_ros.core.identification.identifiability import (
+    BIC_SIGNIFICANT,
+    Detectability,
+    detectability,
+)
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
 from tissue_sim_ros.core.io.experiment import Experiment
@@ -60,7 +68,6 @@ log = logging.getLogger(__name__)
 
 WINDOW = 25  # samples of the moving mean (0.4 s at 62.5 Hz)
 REGION_SIGMAS = 4.0  # moving mean beyond this many standard errors is systematic
-BIC_SIGNIFICANT = -10.0  # "very strong" evidence on the Kass-Raftery scale
 NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
 # candidates that get the leave-one-experiment-out check: the recommendation looks at the
 # best one only, and each check is one refit per experiment (most of a round's time)
@@ -234,13 +241,38 @@ def systematic_rms(experiments: list[Experiment], residuals: list[np.ndarray]) -
 
 
 def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
-    """``{effect or "viscous_part": experiment that would identify it}`` for these data."""
+    """``{"viscous_part": experiment that would identify it}`` where the data have no time.
+
+    The protocol's own reading (protocol.py: no hold, one loading rate, no unloading), for
+    the dampers a model already has; the catalog effects are judged by
+    :func:`identifiability_limits`, from the data.
+    """
     cov = protocol_coverage([(e.time_s, e.depth_m) for e in experiments],
                             repeated=sum(1 for e in experiments if e.index_in_specimen > 0))
-    have = spec.kinds
     viscous = any(n.startswith('b') for n in spec.build().model.parameter_names)
-    return not_identifiable(cov, [eid for eid, eff in EFFECTS.items()
-                                  if eid not in have and eff.applicable(spec)], viscous)
+    return not_identifiable(cov, (), viscous)
+
+
+def identifiability_limits(spec: ModelSpec, base: FitResult, experiments: list[Experiment],
+                           noise_N: float, noise_rho: float = 0.0
+                           ) -> tuple[dict, dict[str, Detectability]]:
+    """Return ``({effect or "viscous_part": why not identifiable}, {effect: Detectability})``.
+
+    Each effect whose visibility depends on the protocol is scored from the fitted base
+    (:func:`identifiability.detectability`); the text of one that these data cannot show
+    gives the figure and the experiment that would.
+    """
+    scores = detectability(spec, base.params.values(), experiments, noise_N, noise_rho,
+                           residual_N=math.sqrt(base.rss / max(base.n_samples, 1)))
+    limits = protocol_limits(spec, experiments)
+    limits.update({k: _limit_text(d) for k, d in scores.items() if not d.identifiable})
+    return limits, scores
+
+
+def _limit_text(d: Detectability) -> str:
+    return (f'{d.needs}; at {d.probe} a refit of the base leaves'
+            f' {d.signature_over_noise:.2g} x {d.against} of its signature, expected dBIC'
+            f' {d.delta_bic:+.1f} against {BIC_SIGNIFICANT:g}')
 
 
 FORMS_TRIED = 2  # finite-strain laws fitted in full (the most promising ones)
@@ -290,12 +322,13 @@ def _short_fit_rss(job) -> float:
 
 
 def applicable_effects(spec: ModelSpec, experiments: list[Experiment],
-                       workers: int = 1) -> list[str]:
-    """Catalog effects (with their forms) that can extend ``spec`` and these data identify.
+                       workers: int = 1, limits: dict | None = None) -> list[str]:
+    """Catalog effects (with their forms) that can extend ``spec``, but those in ``limits``.
 
-    ``workers``: processes for the short fits that rank the finite-strain laws.
+    ``workers``: processes for the short fits that rank the finite-strain laws;
+    ``limits``: effects these data cannot identify (:func:`identifiability_limits`).
     """
-    limits = protocol_limits(spec, experiments)
+    limits = limits or {}
     have = spec.kinds
     out = []
     for eid, eff in EFFECTS.items():
@@ -331,6 +364,7 @@ class Diagnosis:
     elapsed_s: float = 0.0
     not_identifiable: dict = field(default_factory=dict)
     noise_rho: float = 0.0
+    identifiability: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {
@@ -352,6 +386,7 @@ class Diagnosis:
             'recommended': self.recommended,
             'explanation': self.explanation,
             'not_identifiable': self.not_identifiable,
+            'identifiability': {k: d.as_dict() for k, d in self.identifiability.items()},
             'elapsed_s': self.elapsed_s,
         }
 
@@ -519,8 +554,11 @@ def diagnose(
     runs = {e.label: runs_test_z(r) for e, r in zip(experiments, base.residuals)}
     phases = phase_table(experiments, base.residuals)
     base_sys = systematic_rms(experiments, base.residuals)
+    limits, scores = identifiability_limits(spec, base, experiments, noise, rho)
+    for d in scores.values():
+        say('  ' + d.describe())
     candidates_ids = [
-        e for e in (effects or applicable_effects(spec, experiments, workers))
+        e for e in (effects or applicable_effects(spec, experiments, workers, limits))
         if e not in spec.effects
     ]
     say(
@@ -582,13 +620,12 @@ def diagnose(
         for c, cv in zip(cands[:CV_TOP], cvs[1:]):
             c['cv_rmse_N'] = cv.rmse_N
             c['cv_improvement_t'] = cv.improvement_t(cvs[0])
-    limits = protocol_limits(spec, experiments)
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv, limits)
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
                f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
     if limits:
-        why += (' Not identifiable from this protocol (not tried, not absent): '
+        why += (' Not identifiable from these data (not tried, not absent): '
                 + '; '.join(f'{k.replace("_", " ")} (needs {v})' for k, v in limits.items())
                 + '.')
     say(why)
@@ -606,6 +643,7 @@ def diagnose(
         time.perf_counter() - t0,
         limits,
         rho,
+        scores,
     )
 
 

@@ -37,6 +37,7 @@ from tissue_sim_ros.core.identification.effects import EFFECTS, form_of, ModelSp
 from tissue_sim_ros.core.identification.fitting import fit
 from tissue_sim_ros.core.identification.synth import (
     DAQ_RATE_HZ,
+    load_hold,
     load_hold_unload,
     seed_experiment_protocols,
     SYNTH_BASE_VALUES,
@@ -49,7 +50,8 @@ from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 
 
 __all__ = ['REGIMES', 'PROTOCOLS', 'NOISES', 'Cell', 'cells', 'cell_data', 'effect_size',
-           'run_cell', 'summarise', 'grid_effects', 'rotated_grid', 'SMALL_GRID', 'LARGE_GRID']
+           'run_cell', 'summarise', 'grid_effects', 'rotated_grid', 'SMALL_GRID', 'LARGE_GRID',
+           'LAG_GRID']
 
 
 def _table_values(set_name: str) -> dict:
@@ -89,12 +91,34 @@ def _depth_sequence() -> list[P.Protocol]:
     return [load_hold_unload(100 * _MM_MIN, d * 1e-3, 8.0, f'depth{d:g}mm') for d in (2, 3, 4, 5)]
 
 
+def _ramps_into_hold() -> list[P.Protocol]:
+    # loading only (no unloading, no reversal): ramps at 20 and 100 mm/min, a 40 mm/s ramp
+    # and a 750 mm/min step into a 60 s hold; a lag shows only at the corners into holds
+    return [load_hold(20 * _MM_MIN, 3.6e-3, 8.0, 'ramp20-hold'),
+            load_hold(100 * _MM_MIN, 3.6e-3, 8.0, 'ramp100-hold'),
+            load_hold(40e-3, 3.6e-3, 8.0, 'ramp40mm_s-hold'),
+            load_hold(750 * _MM_MIN, 4.0e-3, 60.0, 'step750-hold60')]
+
+
+def _sampled_steps() -> list[P.Protocol]:
+    # near-steps (750 mm/min) to 2, 3, 4 and 5 mm, each into a hold, loading only
+    return [load_hold(750 * _MM_MIN, d * 1e-3, 10.0, f'step{d:g}mm-hold') for d in (2, 3, 4, 5)]
+
+
 PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
     'seed': seed_experiment_protocols,
     'step-holds': _step_holds,
     'ramps': _ramps,
     'depth-sequence': _depth_sequence,
 }
+# loading-only protocols, where a sensor lag shows only at the corners into holds (the
+# diagnosis' misses of the identification issue); in the lag family's grid, not rotated
+# over every effect
+LOADING_ONLY_PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
+    'ramps-into-hold': _ramps_into_hold,
+    'sampled-steps': _sampled_steps,
+}
+PROTOCOLS.update(LOADING_ONLY_PROTOCOLS)
 
 # name -> (standard deviation N, lag-1 correlation, sampling rate Hz)
 NOISES: dict[str, tuple[float, float, float]] = {
@@ -103,6 +127,8 @@ NOISES: dict[str, tuple[float, float, float]] = {
     'white-50Hz': (4e-3, 0.0, 50.0),
     'ar1-0.7-250Hz': (3e-3, 0.7, 250.0),
     'ar1-0.5-1kHz': (3e-3, 0.5, 1000.0),
+    'ar1-0.6-100Hz': (3e-3, 0.6, 100.0),
+    'white-1kHz': (4e-3, 0.0, 1000.0),
 }
 
 # effects synth cannot hide in one specimen without geometry (finite strain needs the
@@ -310,7 +336,7 @@ def rotated_grid(regimes: Iterable[str], noises: Iterable[str], seeds: Iterable[
     Clean controls on every protocol (false discoveries are rarer than misses, so they
     need more cells to be seen).
     """
-    names = list(PROTOCOLS)
+    names = [p for p in PROTOCOLS if p not in LOADING_ONLY_PROTOCOLS]
     out, i = [], 0
     for s, r, n in itertools.product(seeds, regimes, noises):
         out += [Cell(r, p, n, None, s) for p in names]
@@ -327,3 +353,15 @@ LARGE_GRID = rotated_grid(REGIMES, ('white', 'ar1-0.7', 'ar1-0.7-250Hz'), seeds=
     Cell(r, p, n, e) for r, n in (('seed-linear', 'white-50Hz'), ('fast-nonlinear', 'white-50Hz'),
                                   ('seed-linear', 'ar1-0.5-1kHz'))
     for p, e in (('seed', None), ('ramps', 'lateral_tension'), ('step-holds', 'sensor_lag'))]
+
+# the sensor-lag family (the identification issue's misses): loading-only protocols, where a
+# lag shows only at the corners into holds, 50 Hz to 1 kHz, white and AR(1) noise, time
+# constants of 5, 30 and 100 ms (TRUE_EFFECT_VALUES' 0.25 s scaled), and clean controls
+LAG_TAUS_S = (0.005, 0.03, 0.1)
+LAG_GRID = [
+    Cell(r, p, n, e, effect_scale=(tau / TRUE_EFFECT_VALUES['sensor_lag']['tau_sensor']
+                                   if e else 1.0))
+    for r in ('seed-linear', 'fast-nonlinear')
+    for p in LOADING_ONLY_PROTOCOLS
+    for n in ('white', 'ar1-0.6-100Hz', 'white-50Hz', 'white-1kHz')
+    for e, tau in [(None, 0.0)] + [('sensor_lag', t) for t in LAG_TAUS_S]]

@@ -20,7 +20,7 @@ from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
 
 
 __all__ = ['seed_experiment_protocols', 'synthesize', 'TRUE_EFFECT_VALUES', 'DAQ_RATE_HZ',
-           'ar1_noise', 'load_hold_unload']
+           'ar1_noise', 'load_hold_unload', 'load_hold']
 
 DAQ_RATE_HZ = 62.5
 
@@ -43,6 +43,16 @@ def load_hold_unload(rate_m_per_s: float, depth_m: float, hold_s: float, name: s
     )
     depth = np.array([0.0, 0.0, depth_m, depth_m, 0.0, 0.0])
     return P.Protocol(name, float(knots[-1]), knots, depth)
+
+
+def load_hold(rate_m_per_s: float, depth_m: float, hold_s: float, name: str) -> P.Protocol:
+    """Return a ramp at ``rate_m_per_s`` (m/s) to ``depth_m`` (m) and a hold, no unloading.
+
+    0.3 s at rest before: a loading-only test (relaxation, or a step into a hold).
+    """
+    t_in = depth_m / rate_m_per_s
+    knots = np.array([0.0, 0.3, 0.3 + t_in, 0.3 + t_in + hold_s])
+    return P.Protocol(name, float(knots[-1]), knots, np.array([0.0, 0.0, depth_m, depth_m]))
 
 
 def seed_experiment_protocols(depth_scale: float = 1.0, hold_s: float = 8.0) -> list[P.Protocol]:
