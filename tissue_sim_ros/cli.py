@@ -224,14 +224,30 @@ def _cmd_materials(args: argparse.Namespace) -> int:
             worst = max((v.get('S_ratio_to_published', 0.0) for v in r.laws.values()),
                         default=0.0)
             repro = [v['reproduced_ratio'] for v in r.laws.values() if 'reproduced_ratio' in v]
+            sel = r.selection
+            held = sel['laws'][r.best_law]['held_out_kPa'] if r.best_law in sel['laws'] \
+                else float('nan')
+            pub_held = (f", held out {sel['published_choice']['held_out_kPa']:.3g} kPa"
+                        if 'published_choice' in sel else '')
             _say(args, f'[{i}/{len(folders)}] {folder.name} ({m}, {len(tests)} tests, '
-                       f'{r.seconds:.1f} s): best law {r.best_law} (database: '
-                       f'{r.best_law_published or "-"}); '
+                       f'{r.seconds:.1f} s): best law {r.best_law} (held out {held:.3g} kPa;'
+                       f' database: {r.best_law_published or "-"}{pub_held}; lowest AIC'
+                       f' {r.best_law_by_aic}); '
                        + (f'published S reproduced {min(repro):.4f}-{max(repro):.4f}x, ours '
                           f'<= {worst:.4f}x published; ' if repro else '')
                        + f"samples CV {r.specimens.get('cv_percent', float('nan')):.1f} %",
                  flush=True)
         first = entry[measures[0]]
+        refused = {k: v['refused'] for k, v in first['selection']['laws'].items() if v['refused']}
+        chosen = first['selection']['laws'].get(first['best_law'])
+        if chosen:
+            _say(args, f"    {first['best_law']} (95 % jackknife intervals over the tests; kPa"
+                       ' for moduli): ' + ', '.join(
+                           f'{n} {v:.4g} [{lo:.4g}, {hi:.4g}]' for (n, v), (lo, hi) in zip(
+                               chosen['parameters'].items(), chosen['interval_95'].values())))
+        if refused:
+            _say(args, '    refused: ' + '; '.join(
+                f'{k} ({", ".join(v)})' for k, v in refused.items()))
         _say(args, f"    specimens: {first['specimens']['summary']}")
         if first['identifiability']['not_identifiable']:
             _say(args, '    not identifiable from this protocol ('

@@ -6,7 +6,7 @@ experiments on one specimen), a noise (level, colour, sampling rate) and a hidde
 data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and scores it:
 
 * hidden effect: *hit* when the recommendation is that effect (any form), *declared* when
-  the diagnosis lists it as not identifiable from the protocol (the right answer for a
+  the diagnosis lists it as not identifiable from the data (the right answer for a
   protocol that cannot show it), otherwise a miss; the refit with the true effect is
   reported as a ratio to the true noise (:func:`refit_with_truth`);
 * clean: a *false discovery* when anything is recommended.

@@ -11,7 +11,9 @@ projection, the moduli solved linearly for each set of exponents, exponents from
 starts refined by least squares), ranks the laws by AIC, refits every law on all tests in
 force-depth (``F = A0 sigma_eng(1 - d / H0)``, each test its own samples), scores the
 specimen effects (specimens.py: samples that differ, drift with test order) and says what
-the protocol cannot identify (protocol.py).
+the protocol cannot identify (protocol.py). The best law is chosen by law_selection.py: the
+lowest error on the test left out among the laws that are stable, do not cancel and whose
+parameters the tests determine (the lowest AIC is kept as ``best_law_by_aic``).
 """
 
 from __future__ import annotations
@@ -159,13 +161,17 @@ def _exponent_starts(law_: Law) -> list[tuple]:
                                           np.geomspace(1e-3, 5.0, 25)])]
 
 
-def fit_law(law_: Law, curve: MeanCurve, refine: int = 6) -> LawFit:
+def fit_law(law_: Law, curve: MeanCurve, refine: int = 6,
+            from_fit: LawFit | None = None) -> LawFit:
     """Least-squares fit of ``law_`` to ``curve`` (global for linear laws; multi-start else).
 
     Parameters
     ----------
     refine : int
         Nonlinear laws: how many of the best grid starts are refined by least squares.
+    from_fit : LawFit or None
+        Nonlinear laws: refine from this fit's exponents alone, no grid (a refit to a
+        curve close to the one it was fitted on: the held-out refits of law_selection).
     """
     y = curve.stress_kPa
     model = _model(law_, curve)
@@ -174,8 +180,11 @@ def fit_law(law_: Law, curve: MeanCurve, refine: int = 6) -> LawFit:
         coef, _ = _linear_solve(cols, y)
         return _score(law_, y, model(coef), coef)
     starts = []
+    if from_fit is not None:
+        exps = list(from_fit.parameters.values())[law_.n_moduli:]
+        starts, refine = [(0.0, tuple(exps))], 1
     with np.errstate(over='ignore', invalid='ignore'):
-        for e in _exponent_starts(law_):
+        for e in _exponent_starts(law_) if from_fit is None else ():
             _, sse = _moduli_for(law_, curve, e)
             if math.isfinite(sse):
                 starts.append((sse, e))
@@ -223,6 +232,8 @@ class PhantomResult:
     laws: dict = field(default_factory=dict)
     best_law: str = ''
     best_law_published: str | None = None
+    best_law_by_aic: str = ''
+    selection: dict = field(default_factory=dict)
     specimens: dict = field(default_factory=dict)
     force_depth: dict = field(default_factory=dict)
     identifiability: dict = field(default_factory=dict)
@@ -230,7 +241,9 @@ class PhantomResult:
 
     def as_dict(self) -> dict:
         return {'measure': self.measure, 'laws': self.laws, 'best_law': self.best_law,
-                'best_law_published': self.best_law_published, 'specimens': self.specimens,
+                'best_law_published': self.best_law_published,
+                'best_law_by_aic': self.best_law_by_aic, 'selection': self.selection,
+                'specimens': self.specimens,
                 'force_depth': self.force_depth, 'identifiability': self.identifiability,
                 'seconds': self.seconds}
 
@@ -311,9 +324,19 @@ def characterise(tests: Sequence[StressStrainTest], measure: str = 'engineering'
                          S_ratio_to_published=fit.S_kPa / pub[law_id]['S'],
                          reproduced_ratio=at.S_kPa / pub[law_id]['S'])
         res.laws[law_id] = entry
-    res.best_law = min(fits, key=lambda k: fits[k].AIC)
+    from tissue_sim_ros.core.identification.law_selection import select_law
+
+    res.best_law_by_aic = min(fits, key=lambda k: fits[k].AIC)
+    selection = select_law(fits, tests, measure)
+    res.selection = selection.as_dict()
+    res.best_law = selection.best or res.best_law_by_aic
     if pub:
         res.best_law_published = min(pub, key=lambda k: pub[k]['AIC'])
+        for law_id in (res.best_law_published,):
+            at = evaluate(LAWS[law_id], curve, pub[law_id]['parameters'])
+            res.selection['published_choice'] = {
+                'law': law_id, 'held_out_kPa': res.selection['laws'][law_id]['held_out_kPa'],
+                'refused': res.selection['laws'][law_id]['refused'], 'S_kPa': at.S_kPa}
     best = fits[res.best_law]
     res.specimens = specimen_effects(tests, LAWS[res.best_law], list(best.parameters.values()))
     if measure == 'engineering' and with_force_depth:
