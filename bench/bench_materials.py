@@ -78,6 +78,22 @@ def main() -> None:
         rows_by[0].update(specimen_effect=sp['recommended'], largest_error=largest,
                           force_depth_best_law=fd['best_law'])
     print()
+    print("Our choice (held out, law_selection) and the database's (lowest AIC), engineering"
+          ' and true stress: held-out error = each test predicted from the others (kPa)')
+    print("| phantom | stress | our law | held out kPa | database's law | held out kPa |"
+          ' lowest AIC (ours) | refused |')
+    print('|---|---|---|---|---|---|---|---|')
+    for name, entry in out.items():
+        for m, r in entry.items():
+            sel = r['selection']
+            pub = sel.get('published_choice', {})
+            refused = [k for k, v in sel['laws'].items() if v['refused']]
+            print(f"| {name} | {m} | {r['best_law']} |"
+                  f" {sel['laws'][r['best_law']]['held_out_kPa']:.3f} |"
+                  f" {pub.get('law', '-')} | {pub.get('held_out_kPa', float('nan')):.3f}"
+                  f"{' (refused)' if pub.get('refused') else ''} | {r['best_law_by_aic']} |"
+                  f" {', '.join(refused) or '-'} |")
+    print()
     repro = [x for r in rows for x in (r['reproduced_min'], r['reproduced_max'])]
     ours = [r['ours_over_published_max'] for r in rows]
     print(f'{len(folders)} phantoms x {len(STRESS_MEASURES)} stress measures x 11 laws in '
