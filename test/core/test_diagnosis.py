@@ -336,3 +336,30 @@ def test_hidden_effect_found_through_coloured_noise(effect):
     d = diagnose(base, data, starts=2)
     assert d.recommended == effect, d.explanation
     assert d.candidates[0]['rmse_N'] <= 1.3 * 0.003
+
+
+def test_a_simpler_form_is_kept_unless_the_richer_one_predicts_consistently_better():
+    # force_bias:drift nests force_bias: with the same held-out blocks won by chance the
+    # constant is kept (and said so); with a consistent gain the drift stays first
+    from tissue_sim_ros.core.identification.diagnosis import (
+        _prefer_simpler_form, HeldOut, simpler_forms)
+
+    drift = {'effect': 'force_bias:drift', 'delta_bic': -60.0, 'params': {'a': 1, 'b': 2}}
+    const = {'effect': 'force_bias', 'delta_bic': -50.0, 'params': {'a': 1}}
+    other = {'effect': 'contact_offset', 'delta_bic': -40.0, 'params': {'a': 1}}
+    weak = {'effect': 'force_bias', 'delta_bic': -5.0, 'params': {'a': 1}}
+    cands = [drift, const, other]
+    assert simpler_forms(drift, cands) == [const]
+    assert simpler_forms(drift, [drift, weak, other]) == []  # not significant: no rival
+    rng = np.random.default_rng(1)
+    blocks = 1e-5 * (1.0 + rng.random(40))
+    noisy = blocks + 1e-7 * rng.normal(size=40)  # wins and loses blocks alike
+    held = {'force_bias': HeldOut(float(np.sqrt(blocks.mean())), blocks),
+            'force_bias:drift': HeldOut(float(np.sqrt(noisy.mean())), noisy)}
+    out, note = _prefer_simpler_form(cands, [const], held)
+    assert out[0] is const and set(map(id, out)) == set(map(id, cands))
+    assert 'Simpler form kept: force_bias over force_bias:drift' in note
+    better = 0.8 * blocks  # every block 20 % lower: consistent and large
+    held['force_bias:drift'] = HeldOut(float(np.sqrt(better.mean())), better)
+    out, note = _prefer_simpler_form(cands, [const], held)
+    assert out[0] is drift and note == ''

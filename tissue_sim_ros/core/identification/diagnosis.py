@@ -608,19 +608,30 @@ def diagnose(
         )
     cands.sort(key=lambda c: c['delta_bic'])
     base_cv = math.nan
+    form_note = ''
     if cands and cands[0]['delta_bic'] < BIC_SIGNIFICANT:
         fixed_names = undetermined(base)
-        say(f'held-out check of the best {min(CV_TOP, len(cands))} candidate(s):'
-            f' {CV_FOLDS} folds of interleaved time blocks'
+        top = cands[:CV_TOP]
+        simpler = [c for c in simpler_forms(cands[0], cands) if c not in top]
+        checked = top + simpler
+        say(f'held-out check of the best {len(top)} candidate(s)'
+            + (f' and its simpler form(s) {", ".join(c["effect"] for c in simpler)}'
+               if simpler else '')
+            + f': {CV_FOLDS} folds of interleaved time blocks'
             + (f', {", ".join(fixed_names)} kept (not determined)' if fixed_names else ''))
         models = [(spec, base.params.values())] + [
-            (spec.plus(c['effect']), c['params']) for c in cands[:CV_TOP]]
+            (spec.plus(c['effect']), c['params']) for c in checked]
         cvs = held_out_errors(models, experiments, fixed_names, workers)
         base_cv = cvs[0].rmse_N
-        for c, cv in zip(cands[:CV_TOP], cvs[1:]):
+        held = {}
+        for c, cv in zip(checked, cvs[1:]):
             c['cv_rmse_N'] = cv.rmse_N
             c['cv_improvement_t'] = cv.improvement_t(cvs[0])
+            held[c['effect']] = cv
+        cands, form_note = _prefer_simpler_form(cands, simpler, held)
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv, limits)
+    if recommended and form_note:
+        why += form_note
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
                f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
@@ -645,6 +656,41 @@ def diagnose(
         rho,
         scores,
     )
+
+
+def simpler_forms(best: dict, cands: list) -> list:
+    """Return the candidates of the best's effect in a form with fewer parameters, fewest first.
+
+    Only those with significant evidence themselves (a form the data do not support is no
+    alternative): e.g. ``force_bias`` (constant) when ``force_bias:drift`` is best.
+    """
+    kind = split_effect(best['effect'])[0]
+    out = [c for c in cands if c is not best and split_effect(c['effect'])[0] == kind
+           and len(c['params']) < len(best['params']) and c['delta_bic'] < BIC_SIGNIFICANT]
+    return sorted(out, key=lambda c: (len(c['params']), c['delta_bic']))
+
+
+def _prefer_simpler_form(cands: list, simpler: list, held: dict) -> tuple[list, str]:
+    """Put a simpler form first where the best does not predict held-out data better.
+
+    The best form must beat the simpler one on the held-out blocks as a candidate must
+    beat the base (paired t >= CV_T_MIN, or CV_LARGE_GAIN lower error); otherwise its extra
+    parameters are not what the data show, and the simpler form is kept. Returns the
+    reordered candidates and a sentence for the verdict ('' when nothing changed).
+    """
+    if not simpler or cands[0]['effect'] not in held:
+        return cands, ''
+    best = cands[0]
+    for c in simpler:
+        t = held[best['effect']].improvement_t(held[c['effect']])
+        large = held[best['effect']].rmse_N <= (1.0 - CV_LARGE_GAIN) * held[c['effect']].rmse_N
+        if not (t >= CV_T_MIN or large):
+            note = (f' Simpler form kept: {c["effect"]} over {best["effect"]}, whose extra'
+                    f' parameter(s) do not predict held-out blocks consistently better'
+                    f' (paired t = {t:.1f}, needs {CV_T_MIN:g}; held-out'
+                    f' {held[best["effect"]].rmse_N:.3g} vs {held[c["effect"]].rmse_N:.3g} N).')
+            return [c] + [x for x in cands if x is not c], note
+    return cands, ''
 
 
 FORM_TIE_BIC = 10.0  # other forms within this BIC of the best are not ruled out
