@@ -110,3 +110,15 @@ def test_characterise_reports_the_choice_the_aic_and_the_database_side_by_side()
     for name, (lo, hi) in sel['laws'][r.best_law]['interval_95'].items():
         value = sel['laws'][r.best_law]['parameters'][name]
         assert lo < value < hi and not lo <= 0 <= hi
+
+
+def test_the_preset_of_the_phantom_is_the_law_the_selection_chooses(tests_and_fits):
+    # the presets are fitted to the bundled mean curves (no per-test data to hold out);
+    # on the whole phantom the held-out selection picks the same law
+    from tissue_sim_ros.core.identification.presets_fit import fit_presets, PRESET_OF
+
+    tests, _, fits = tests_and_fits
+    curves = Path(__file__).resolve().parents[2] / 'tissue_sim_ros' / 'data' / 'phantom' / (
+        'mean_curves')
+    preset = fit_presets(curves)[PRESET_OF['EF30_0T']]
+    assert S.select_law(fits, tests).best == preset['law']
