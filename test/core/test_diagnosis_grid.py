@@ -91,6 +91,12 @@ def test_held_out_folds_hold_out_every_sample_once_and_train_on_every_experiment
         assert np.all(count == 1)
         for f in folds:  # every fold keeps most of every experiment for training
             assert 0.15 < f[i].mean() < 0.35
+    # protocols that start alike (the seed's all load 0.3 s in) do not have their starts
+    # held out together: no fold holds out the first block of every experiment
+    for f in folds:
+        assert not all(m[0] for m in f)
+    firsts = sorted(next(k for k, f in enumerate(folds) if f[i][0]) for i in range(len(data)))
+    assert firsts == list(range(len(data)))
 
 
 def test_held_out_check_scores_the_effect_not_the_slow_base():

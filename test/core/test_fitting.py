@@ -98,3 +98,31 @@ def test_model_spec_from_yaml(tmp_path):
     p.write_text('model: wiechert-linear\neffects: [warp_drive]\n')
     with pytest.raises(KeyError, match='unknown effect'):
         ModelSpec.from_yaml(p)
+
+
+def test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_optimum(
+        monkeypatch):
+    # 500 Hz data: the starts run on every m-th sample, the best is refined on all; the
+    # result is the full-resolution optimum (the noise reached from the data-scaled
+    # guess; a full-resolution fit started there moves no parameter by a tenth of its
+    # standard error and the RMSE by under 0.1 %)
+    from tissue_sim_ros.core.identification import fitting as F
+    from tissue_sim_ros.core.identification.grid import PROTOCOLS
+    from tissue_sim_ros.core.identification.synth import true_parameters
+
+    spec, sigma = ModelSpec('wiechert-linear', ('sensor_lag',)), 0.004
+    truth = true_parameters(spec, scale={'tau_sensor': 0.12})
+    data, _ = synthesize(spec, sigma, 4, truth, PROTOCOLS['sampled-steps']()[::2],
+                         rate_hz=500.0)
+    assert F.coarse_every(data) > 1
+    multi = F.fit(spec, data, starts=2)
+    assert multi.coarse_every == F.coarse_every(data)
+    assert F._subsample(data[0], 7).time_s[-1] == data[0].time_s[-1]
+    monkeypatch.setattr(F, 'COARSE_SAMPLES', 10**9)
+    full = F.fit(spec, data, starts=1, init=multi.params.values())
+    assert full.coarse_every == 1
+    assert multi.rmse_N == pytest.approx(full.rmse_N, rel=1e-3)
+    assert multi.rmse_N <= 1.05 * sigma
+    for p in full.params:
+        se = full.std_error[p.name]
+        assert abs(multi.params[p.name].value - p.value) <= 0.1 * se + 1e-12, p.name

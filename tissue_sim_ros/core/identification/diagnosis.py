@@ -415,18 +415,21 @@ CV_LARGE_GAIN = 0.10  # held-out RMSE this fraction below the base's
 def held_out_folds(experiments: list[Experiment], folds: int = CV_FOLDS) -> list[list[np.ndarray]]:
     """Return, per fold, per experiment, the held-out samples (boolean masks).
 
-    Interleaved time blocks (block ``i`` of an experiment is held out in fold ``i mod
-    folds``), so every fold trains on every experiment, kind of loading and phase: the
+    Interleaved time blocks (block ``i`` of experiment ``j`` is held out in fold ``(i + j)
+    mod folds``), so every fold trains on every experiment, kind of loading and phase: the
     check asks whether a model predicts unseen samples, not whether a fit on three kinds
     of experiment extrapolates to a fourth (which, with slow branches, fails for the right
     model too). Blocks of at least ``CV_BLOCK_WINDOWS`` moving-mean windows keep
     correlated noise from leaking across a fold's edges.
     """
     out: list[list[np.ndarray]] = [[] for _ in range(folds)]
-    for e in experiments:
+    for j, e in enumerate(experiments):
         n = e.time_s.size
         block = max(CV_BLOCK_WINDOWS * WINDOW, math.ceil(n / (10 * folds)))
-        which = (np.arange(n) // block) % folds
+        # shifted by the experiment's index: protocols start alike (a step 0.3 s in), and
+        # without the shift one fold held out every experiment's step, so its refit never
+        # saw one (a lag it then could not predict failed the check)
+        which = (np.arange(n) // block + j) % folds
         for k in range(folds):
             out[k].append(which == k)
     return out

@@ -10,7 +10,7 @@ wins. Results are data (:class:`FitResult`), not fitters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import math
 import time
@@ -40,6 +40,15 @@ GEOMETRY = ('A0_m2', 'H0_m')
 #: rest (on the bundled phantom, sampled at 2.5 Hz: 3e-8 of the peak force against a 1 ms step).
 #: Data sampled faster than 10 Hz is stepped at its own sample interval.
 FIT_MAX_STEP_S = 0.1
+#: A least-squares fit to more than this many samples per experiment runs its starts on a
+#: subsample (every m-th sample, m = ceil(n / COARSE_SAMPLES)) and refines the best start at
+#: full resolution: the starts find the basin, which the protocol's shape sets, not the
+#: sampling rate; the refinement finds the optimum the statistics are of. A cost choice:
+#: 2000 samples keep a 30 s record at 62.5 Hz whole (such data fit as before), and put a
+#: 1 kHz record on a 12x cheaper grid for its starts.
+COARSE_SAMPLES = 2000
+#: model evaluations of the full-resolution refinement, per free parameter (+1)
+REFINE_NFEV = 10
 
 
 def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
@@ -178,6 +187,7 @@ class FitResult:
     elapsed_s: float = 0.0
     nfev: int = 0
     success: bool = True
+    coarse_every: int = 1
 
     @property
     def bic(self) -> float:
@@ -199,6 +209,7 @@ class FitResult:
             'flags': self.flags,
             'elapsed_s': self.elapsed_s,
             'nfev': self.nfev,
+            'coarse_every': self.coarse_every,
         }
 
 
@@ -412,6 +423,9 @@ def fit(
         Per-experiment-normalised least squares, or the seed's sum of per-experiment RMSE.
     starts : int
         Number of starts (>= 1): the data-scaled guess, then seeded perturbations of it.
+        With more than COARSE_SAMPLES samples per experiment (and no ``sample_mask``) they
+        run on a subsample and the best is refined on every sample (``coarse_every`` of
+        the result says on which).
     init, fixed : dict
         Starting values / values held fixed (by parameter name, SI units).
     max_step_s : float
@@ -455,9 +469,22 @@ def fit(
             e.time_s.size for e in experiments]:
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
-    problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
-    theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress, perturb, also_from)
+    every = coarse_every(experiments) if cost == 'lsq' and sample_mask is None else 1
+    if every > 1:
+        # the starts on every m-th sample; the best refined on all of them
+        coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
+                          max_step_s)
+        theta, _ = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb, also_from)
+        found = dict(coarse.guess, **coarse.transform.to_values(theta))
+        problem = _Problem(spec, experiments, found, fixed, max_step_s)
+        problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
+        theta, jac = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free) + 1),
+                            progress)
+    else:
+        problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
+        theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress, perturb, also_from)
     result = _statistics(problem, theta)
+    result.coarse_every = every
     if uncertainty:
         if jac is None:
             jac = _jacobian(problem.weighted_residuals, theta, problem.transform)
@@ -467,6 +494,18 @@ def fit(
                        default_workers() if workers is None else workers)
     result.elapsed_s = time.perf_counter() - t_start
     return result
+
+
+def coarse_every(experiments: list[Experiment]) -> int:
+    """Return m: a fit's starts run on every m-th sample (1: on all; see COARSE_SAMPLES)."""
+    n = max(e.time_s.size for e in experiments)
+    return max(1, math.ceil(n / COARSE_SAMPLES))
+
+
+def _subsample(e: Experiment, every: int) -> Experiment:
+    """Return every ``every``-th sample of ``e``, its first and last kept."""
+    idx = np.unique(np.concatenate([np.arange(0, e.time_s.size, every), [e.time_s.size - 1]]))
+    return replace(e, time_s=e.time_s[idx], depth_m=e.depth_m[idx], force_N=e.force_N[idx])
 
 
 def _jacobian(fun, theta, tr) -> np.ndarray:
