@@ -98,9 +98,9 @@ NRATE_PLAUSIBLE = 0.3
 def _branch_probes(experiments: list[Experiment]) -> list[Probe]:
     """Return probes of an extra Maxwell branch at relaxation times the records can show.
 
-    From ten sample intervals to the longest record, five times a decade apart at most:
-    a relaxation time the data can show lies in that window; the stiffness is the
-    data-scaled start's.
+    From ten sample intervals to the longest record, about one a decade (2 to 8): a
+    relaxation time the data can show lies in that window; the stiffness is the
+    data-scaled start's, the time constant kept as the size shrinks.
     """
     dt = min(float(np.median(np.diff(e.time_s))) for e in experiments if e.time_s.size > 1)
     dur = max(float(e.time_s[-1] - e.time_s[0]) for e in experiments)
@@ -139,7 +139,7 @@ def _probes(kind: str, experiments: list[Experiment]) -> list[Probe]:
     raise KeyError(kind)
 
 
-#: effect kind -> its probes (the effects whose visibility depends on the protocol)
+#: the effects scored: those whose visibility depends on the protocol (probes: _probes)
 PROBES = ('extra_relaxation', 'rate_dependent_damping', 'residual_stress', 'sensor_lag',
           'damage_softening')
 
