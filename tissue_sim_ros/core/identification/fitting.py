@@ -44,8 +44,8 @@ FIT_MAX_STEP_S = 0.1
 #: subsample (every m-th sample, m = ceil(n / COARSE_SAMPLES)) and refines the best start at
 #: full resolution: the starts find the basin, which the protocol's shape sets, not the
 #: sampling rate; the refinement finds the optimum the statistics are of. A cost choice:
-#: 2000 samples keep a 30 s record at 62.5 Hz whole (such data fit as before), and put a
-#: 1 kHz record on a 12x cheaper grid for its starts.
+#: 2000 samples keep a 30 s record at 62.5 Hz whole (such data fit as before), and put the
+#: starts of a 30 s record at 1 kHz on every 15th sample.
 COARSE_SAMPLES = 2000
 #: model evaluations of the full-resolution refinement, per free parameter (+1)
 REFINE_NFEV = 10
