@@ -200,9 +200,66 @@ M = [
         ['test/core/test_effect_references.py'],
     ),
     (
+        'held-out folds not shifted per experiment',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '        which = (np.arange(n) // block + j) % folds',
+        '        which = (np.arange(n) // block) % folds',
+        ['test/core/test_diagnosis_grid.py'
+         '::test_held_out_folds_hold_out_every_sample_once_and_train_on_every_experiment'],
+    ),
+    (
+        'identifiability: the base absorbs nothing',
+        'tissue_sim_ros/core/identification/identifiability.py',
+        '        return delta - self.jac @ coef',
+        '        return delta',
+        ['test/core/test_identifiability.py'
+         '::test_the_linearised_absorption_agrees_with_a_full_refit_at_the_limit'],
+    ),
+    (
+        'identifiability: scored against the noise whatever the misfit',
+        'tissue_sim_ros/core/identification/identifiability.py',
+        '    scale_N = max(noise_N, residual_N)',
+        '    scale_N = noise_N',
+        ['test/core/test_identifiability.py'
+         '::test_a_misfit_larger_than_the_noise_hides_a_small_signature'],
+    ),
+    (
+        'law selection: cancelling terms allowed',
+        'tissue_sim_ros/core/identification/law_selection.py',
+        '    if not v.cancellation <= MAX_CANCELLATION:',
+        '    if False:',
+        ['test/core/test_law_selection.py'
+         '::test_a_planted_cancelling_fit_is_refused_though_its_aic_is_lowest'],
+    ),
+    (
+        'law selection: stability on the data range only',
+        'tissue_sim_ros/core/identification/law_selection.py',
+        '    lam = np.linspace(1.0 - (1.0 + EXTRAPOLATION) * reach, 1.0 + EXTRAPOLATION * reach,',
+        '    lam = np.linspace(1.0 - reach, 1.0 + 0.0 * reach,',
+        ['test/core/test_law_selection.py'
+         '::test_stability_is_the_sign_of_the_tangent_of_the_law'],
+    ),
+    (
+        'the simpler form never kept',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '        if not (t >= CV_T_MIN or large):',
+        '        if False:',
+        ['test/core/test_diagnosis.py'
+         '::test_a_simpler_form_is_kept_unless_the_richer_one_predicts_consistently_better'],
+    ),
+    (
+        'coarse fit not refined at full resolution',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        theta, jac = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free)'
+        ' + 1),',
+        '        theta, jac = _solve(problem, cost, 1, seed, 1,',
+        ['test/core/test_fitting.py'
+         '::test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_optimum'],
+    ),
+    (
         'held-out folds leave one experiment out',
         'tissue_sim_ros/core/identification/diagnosis.py',
-        '        which = (np.arange(n) // block) % folds',
+        '        which = (np.arange(n) // block + j) % folds',
         '        which = np.full(n, experiments.index(e) % folds)',
         ['test/core/test_diagnosis_grid.py'
          '::test_held_out_check_scores_the_effect_not_the_slow_base'],
