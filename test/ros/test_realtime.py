@@ -53,7 +53,11 @@ def test_loop_runner_keeps_absolute_deadlines_and_survives_failing_ticks():
     assert 0 <= len(starts) - 1 + runner.overruns - (deadlines[-1] - deadlines[0]) // period <= 5
     # it keeps pace with the clock: the last tick served a deadline of the last few periods
     assert starts[-1] - deadlines[-1] < 10 * period
-    assert runner.overruns <= 0.1 * len(starts)  # the work is half a period: mostly on time
+    # the work is half a period: mostly on time. Counted per tick, not by skipped deadlines:
+    # one stall of the VM of 110 ms skips 55 deadlines at once (a CI host: 55 of 443), and
+    # that is the loop catching up as it should, not ticks running late
+    on_time = sum(s - d < period for s, d in zip(starts, deadlines))
+    assert on_time >= 0.9 * len(starts), (on_time, len(starts), runner.overruns)
 
 
 def test_loop_runner_does_not_burst_after_an_overrun():
