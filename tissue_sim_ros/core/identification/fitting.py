@@ -49,6 +49,9 @@ FIT_MAX_STEP_S = 0.1
 COARSE_SAMPLES = 2000
 #: model evaluations of the full-resolution refinement, per free parameter (+1)
 REFINE_NFEV = 10
+#: relative step of the finite-difference sensitivities (least_squares' diff_step, in the
+#: optimiser's log coordinates); identifiability.py differentiates the base with it too
+DIFF_STEP = 1e-5
 
 
 def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
@@ -347,7 +350,7 @@ def _solve(
                 method='trf',
                 x_scale='jac',
                 max_nfev=max_nfev or 30 * (n_free + 1),
-                diff_step=1e-5,
+                diff_step=DIFF_STEP,
                 ftol=1e-7,
                 xtol=1e-7,
             )

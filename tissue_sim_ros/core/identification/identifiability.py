@@ -38,6 +38,7 @@ import numpy as np
 
 from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.fitting import (
+    DIFF_STEP,
     FIT_MAX_STEP_S,
     GEOMETRY,
     initial_guess,
@@ -52,8 +53,6 @@ __all__ = ['Detectability', 'detectability', 'PROBES', 'expected_delta_bic']
 
 #: the diagnosis' "very strong evidence" (Kass-Raftery), the scale every verdict is on
 BIC_SIGNIFICANT = -10.0
-#: relative step of the base sensitivities (log coordinates, as the fit's own diff_step)
-SENSITIVITY_STEP = 1e-5
 #: the detection limit is searched down to this share of the plausible size
 SMALLEST_SHARE = 2e-4
 #: sizes scanned, geometrically from SMALLEST_SHARE to the plausible size (a factor 2.2)
@@ -229,7 +228,7 @@ class _Base:
             if n in GEOMETRY:
                 continue  # data, never fitted
             signed = n in SIGNED or n.startswith(SIGNED_PREFIX)
-            h = SENSITIVITY_STEP * (max(abs(v), 1e-12) if signed else 1.0)
+            h = DIFF_STEP * (max(abs(v), 1e-12) if signed else 1.0)
             moved = dict(self.values, **{n: v + h if signed else v * math.exp(h)})
             try:
                 cols.append((self.simulate(self.built, moved) - self.pred) / h)

@@ -29,7 +29,13 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
-from tissue_sim_ros.core.identification.materials import fit_law, LawFit, mean_curve, N_GRID
+from tissue_sim_ros.core.identification.materials import (
+    evaluate,
+    fit_law,
+    LawFit,
+    mean_curve,
+    N_GRID,
+)
 from tissue_sim_ros.core.identification.presets_fit import cancellation_ratio, MAX_CANCELLATION
 from tissue_sim_ros.core.io.phantom import StressStrainTest
 from tissue_sim_ros.core.mechanics.hyperelastic import engineering_stress, LAWS
@@ -78,8 +84,6 @@ def _curve_of(tests: Sequence[StressStrainTest], measure: str):
 
 def _rmse_on(law_id: str, p, tests: Sequence[StressStrainTest], measure: str) -> float:
     """RMS error (kPa) of law ``p`` on each test's own curve, over the tests."""
-    from tissue_sim_ros.core.identification.materials import evaluate
-
     errs = [evaluate(LAWS[law_id], _curve_of([t], measure), p).SSE / N_GRID for t in tests]
     return float(math.sqrt(np.mean(errs)))
 
