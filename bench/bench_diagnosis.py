@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_diagnosis.py [--json bench/results-diagnosis.json]
     .venv/bin/python bench/bench_diagnosis.py --grid large [--json G.json]
 
-* ``--grid small|large|lag``: the effects x regimes x noise matrix of
+* ``--grid small|large|lag|pairs``: the effects x regimes x noise matrix of
   ``identification.grid`` (hidden effect named first, false discoveries on clean cells,
   refit with the true effect / noise, seconds per diagnose), one line per cell as it
   finishes and a table per regime and noise; ``lag``: the sensor-lag family on
@@ -37,7 +37,7 @@ PHANTOM = Path(__file__).resolve().parents[1] / 'tissue_sim_ros' / 'data' / 'pha
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--json')
-    ap.add_argument('--grid', choices=('small', 'large', 'lag'))
+    ap.add_argument('--grid', choices=('small', 'large', 'lag', 'pairs'))
     ap.add_argument('--side-by-side', action='store_true',
                     help='old and new candidate stage on the same cells, alternating, medians')
     ap.add_argument('--table-from', metavar='GRID.json',
@@ -103,7 +103,8 @@ def run_grid(which: str, json_path: str | None) -> None:
     """Diagnose every cell of a grid; print per cell, per regime x noise and overall."""
     from tissue_sim_ros.core.identification import grid as G
 
-    todo = {'small': G.SMALL_GRID, 'large': G.LARGE_GRID, 'lag': G.LAG_GRID}[which]
+    todo = {'small': G.SMALL_GRID, 'large': G.LARGE_GRID, 'lag': G.LAG_GRID,
+            'pairs': G.PAIR_GRID}[which]
     rows = []
     t0 = time.perf_counter()
     for i, cell in enumerate(todo):

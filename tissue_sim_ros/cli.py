@@ -297,7 +297,8 @@ def _progress(args):
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from tissue_sim_ros.core.identification.fitting import fit
+    from tissue_sim_ros.core.identification.fitting import check_optimum, fit
+    from tissue_sim_ros.core.identification.starts import describe_starts
 
     data = _load_data(args.data)
     spec = _spec(args)
@@ -305,7 +306,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(
             f'{spec.name}: RMSE {res.rmse_N:.4g} N (mean of per-experiment RMSE) in'
-            f' {res.elapsed_s:.1f} s'
+            f' {res.elapsed_s:.1f} s; {describe_starts(res.starts)}'
         )
         for p in res.params:
             print(
@@ -314,8 +315,15 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             )
         for f in res.flags:
             print(f'  ! {f}')
+    out = res.to_json()
+    if args.check_optimum:
+        if not args.quiet:
+            print(f'checking the optimum from {args.check_optimum} starts ...', flush=True)
+        check = check_optimum(res, data, starts=args.check_optimum)
+        out['optimum_check'] = check.as_dict()
+        print(f'optimum check: {check.describe()}')
     if args.json:
-        _write_json(args.json, res.to_json())
+        _write_json(args.json, out)
     if args.report:
         from tissue_sim_ros.core.identification.diagnosis import Diagnosis
         from tissue_sim_ros.core.identification.report import write_report
@@ -446,7 +454,32 @@ def _effect_argument(text: str) -> str:
     return text
 
 
+def _starts_argument(text: str) -> int | str:
+    """Return ``"auto"`` or a start count >= 1; argparse's error otherwise."""
+    if text == 'auto':
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"starts {text!r}: expected an integer >= 1 or 'auto'")
+    return n
+
+
+def _positive_int(text: str) -> int:
+    """Return an integer >= 1; argparse's error otherwise."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected an integer >= 1')
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from tissue_sim_ros.core.identification.fitting import CHECK_STARTS
     from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
 
     p = argparse.ArgumentParser(
@@ -570,7 +603,12 @@ def build_parser() -> argparse.ArgumentParser:
             '--spec',
             help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)",
         )
-        q.add_argument('--starts', type=int, default=3, help='optimiser starts')
+        q.add_argument(
+            '--starts', type=_starts_argument, default='auto' if name == 'fit' else 3,
+            help=('optimiser starts: a count, or auto (more with more free parameters, '
+                  'stopping once two reach the best within 1 %%)' if name == 'fit' else
+                  'optimiser starts of the baseline fit (candidates: one fewer, plus the '
+                  'starts chosen from the data)'))
         q.add_argument('--json', help='write the result as JSON')
         q.add_argument('--report', help='directory for PNG figures and index.html')
         q.add_argument('--quiet', action='store_true')
@@ -580,6 +618,12 @@ def build_parser() -> argparse.ArgumentParser:
                 choices=('lsq', 'rmse_sum'),
                 default='lsq',
                 help="normalised least squares, or the seed's sum of per-experiment RMSE",
+            )
+            q.add_argument(
+                '--check-optimum', nargs='?', type=_positive_int, const=CHECK_STARTS,
+                metavar='STARTS',
+                help=f'refit from STARTS starts (default {CHECK_STARTS}) and say whether the '
+                'reported optimum is the best found',
             )
         else:
             q.add_argument(

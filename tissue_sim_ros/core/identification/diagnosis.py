@@ -50,6 +50,7 @@ from tissue_sim_ros.core.identification.identifiability import (
 )
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
+from tissue_sim_ros.core.identification.starts import describe_starts
 from tissue_sim_ros.core.io.experiment import Experiment
 
 
@@ -573,7 +574,8 @@ def diagnose(
 
     def report(job, f):
         fits[job[1]] = f
-        say(f'  + {job[1]:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}')
+        say(f'  + {job[1]:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}'
+            f' ({f.starts.get("at_best", 0)} of {f.starts.get("run", 0)} starts at its best)')
 
     jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values())
             for eid in candidates_ids]
@@ -607,6 +609,7 @@ def diagnose(
                     {c['experiment'] + ' ' + c['phase'] for c in cleared}
                 ),
                 'params': {p.name: p.value for p in f.params},
+                'starts': {k: v for k, v in f.starts.items() if k not in ('costs', 'labels')},
             }
         )
     cands.sort(key=lambda c: c['delta_bic'])
@@ -635,6 +638,9 @@ def diagnose(
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv, limits)
     if recommended and form_note:
         why += form_note
+    if recommended:  # how sure its fit is: how many starts found that optimum
+        chosen = next(c for c in cands if c['effect'] == recommended)
+        why += f' Its fit: {describe_starts(chosen["starts"])}.'
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
                f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
@@ -831,14 +837,16 @@ def diagnose_iteratively(
     spec: ModelSpec,
     experiments: list[Experiment],
     max_rounds: int = 4,
-    starts: int = 3,
+    starts: int | str = 3,
     progress: Callable[[str], None] | None = None,
+    workers: int | None = None,
 ) -> list[Diagnosis]:
     """Diagnose, add the recommended effect, repeat until nothing is recommended."""
     rounds = []
     init = None
     for _ in range(max_rounds):
-        d = diagnose(spec, experiments, starts=starts, progress=progress, init=init)
+        d = diagnose(spec, experiments, starts=starts, progress=progress, init=init,
+                     workers=workers)
         rounds.append(d)
         if d.recommended is None:
             break

@@ -4,8 +4,10 @@ Bounded least squares (scipy ``least_squares``, TRF) in transformed coordinates:
 positive parameters (positivity by construction), linear for signed ones (offset, bias).
 Residuals of each experiment are weighted by 1/sqrt(n_e), so every experiment counts
 equally; ``cost="rmse_sum"`` minimises the seed's sum of per-experiment RMSE instead
-(L-BFGS-B). Several starts (the data-scaled guess plus seeded perturbations); the best
-wins. Results are data (:class:`FitResult`), not fitters.
+(L-BFGS-B). Several starts (the data-scaled guess, starts chosen from the data, seeded
+perturbations; starts.py has them and the stopping rule); the best wins.
+:func:`check_optimum` refits from many starts and says whether a result is the best found.
+Results are data (:class:`FitResult`, :class:`OptimumCheck`), not fitters.
 """
 
 from __future__ import annotations
@@ -21,13 +23,21 @@ from scipy.optimize import least_squares, minimize
 
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
+from tissue_sim_ros.core.identification.starts import (
+    AUTO_MIN_STARTS,
+    auto_start_count,
+    lag_start,
+    onset_profile_starts,
+    StartLog,
+)
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.presets import FINITE_STRAIN_PREFIX
 from tissue_sim_ros.errors import ConfigurationError
 
 
-__all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions']
+__all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions', 'check_optimum',
+           'OptimumCheck', 'CHECK_STARTS']
 
 log = logging.getLogger(__name__)
 SIGNED = {'offset', 'bias', 'bias_rate'}
@@ -191,6 +201,8 @@ class FitResult:
     nfev: int = 0
     success: bool = True
     coarse_every: int = 1
+    #: what the starts found (starts.StartLog.as_dict: run, at_best, spread_factor, ...)
+    starts: dict = field(default_factory=dict)
 
     @property
     def bic(self) -> float:
@@ -213,6 +225,7 @@ class FitResult:
             'elapsed_s': self.elapsed_s,
             'nfev': self.nfev,
             'coarse_every': self.coarse_every,
+            'starts': self.starts,
         }
 
 
@@ -318,30 +331,52 @@ class _Problem:
 def _solve(
     problem: _Problem,
     cost: str,
-    starts: int,
+    starts: int | str,
     seed: int,
     max_nfev: int | None,
     progress: Callable[[str], None] | None,
     perturb: list[str] | None = None,
     also_from: list[dict] | None = None,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None)."""
+    data_starts: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
+    """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
+
+    The starts in order: the data-scaled guess, the ``also_from`` points, the data-chosen
+    ones (an onset profile; the lag the first optimum's residual asks for), then seeded
+    perturbations of the guess. ``starts="auto"`` stops once the best is confirmed
+    (starts.py); an integer runs that many guess-and-perturbation starts, every one.
+    """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
     theta0 = tr.to_theta(problem.guess)
+    auto = starts == 'auto'
+    if not auto and (not isinstance(starts, (int, np.integer)) or isinstance(starts, bool)
+                     or starts < 1):
+        raise ConfigurationError(f"starts = {starts!r}; expected an integer >= 1 or 'auto'")
+    n_starts = auto_start_count(n_free) if auto else int(starts)
     # which coordinates a later start moves: all (log ones), or only the named parameters
     moved = np.array([is_log and (perturb is None or n in perturb)
                       for n, is_log in zip(tr.free, tr.log)], dtype=float)
-    if not moved.any():  # every later start would repeat the first
-        starts = 1
-    best = None
-    points = [
-        theta0 if s == 0 else np.clip(theta0 + rng.normal(0.0, 0.7, theta0.size) * moved,
-                                      tr.lo + 1e-9, tr.hi - 1e-9)
-        for s in range(max(1, starts))
-    ] + [tr.to_theta(dict(problem.guess, **{k: v for k, v in extra.items() if k in tr.free}))
-         for extra in also_from or ()]
-    for s, th in enumerate(points):
+    movable = np.array([perturb is None or n in perturb for n in tr.free])
+    randoms = n_starts - 1 if moved.any() else 0  # else every later start repeats the first
+    random_points = [
+        np.clip(theta0 + rng.normal(0.0, 0.7, theta0.size) * moved, tr.lo + 1e-9, tr.hi - 1e-9)
+        for _ in range(randoms)
+    ]
+    queue = [('guess', theta0)] + [
+        ('warm', tr.to_theta(dict(problem.guess, **{k: v for k, v in extra.items()
+                                                    if k in tr.free})))
+        for extra in also_from or ()]
+    # data-chosen starts where more than one start is asked for (a bootstrap refit or a
+    # held-out refit starts at the optimum and needs none)
+    chosen = data_starts and n_starts > 1
+    if chosen and cost == 'lsq':
+        queue += onset_profile_starts(problem, theta0, movable, progress)
+    queue += [(f'random {i + 1}', th) for i, th in enumerate(random_points)]
+    log_, best, lag_tried = StartLog(), None, not chosen
+    minimum = min(AUTO_MIN_STARTS, len(queue))
+    while queue:
+        label, th = queue.pop(0)
         if cost == 'lsq':
             r = least_squares(
                 problem.weighted_residuals,
@@ -364,11 +399,20 @@ def _solve(
                 options={'maxfun': max_nfev or 80 * (n_free + 1)},
             )
             value, theta, jac = float(r.fun), r.x, None
+        log_.add(label, value, theta)
         if progress:
-            progress(f'start {s + 1}/{len(points)}: cost {value:.4g}')
+            progress(f'start {log_.run}/{log_.run + len(queue)} ({label}): cost {value:.4g}')
         if best is None or value < best[0]:
             best = (value, theta, jac)
-    return best[1], best[2]
+        if not lag_tried:  # the lag the best optimum so far lacks, tried next
+            lag_tried = True
+            extra = lag_start(problem, best[1])
+            if extra is not None:
+                queue.insert(0, extra)
+        if auto and queue and log_.run >= minimum and log_.confirmed():
+            log_.stopped_early = True
+            break
+    return best[1], best[2], log_
 
 
 def _statistics(problem: _Problem, theta: np.ndarray) -> FitResult:
@@ -400,7 +444,7 @@ def fit(
     spec: ModelSpec,
     experiments: list[Experiment],
     cost: str = 'lsq',
-    starts: int = 3,
+    starts: int | str = 'auto',
     init: dict | None = None,
     fixed: dict | None = None,
     max_step_s: float = FIT_MAX_STEP_S,
@@ -413,6 +457,7 @@ def fit(
     perturb: list[str] | None = None,
     sample_mask: list[np.ndarray] | None = None,
     also_from: list[dict] | None = None,
+    data_starts: bool = True,
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -424,8 +469,13 @@ def fit(
         Measurements, each from rest (SI units).
     cost : {"lsq", "rmse_sum"}
         Per-experiment-normalised least squares, or the seed's sum of per-experiment RMSE.
-    starts : int
-        Number of starts (>= 1): the data-scaled guess, then seeded perturbations of it.
+    starts : int or "auto"
+        Local starts: the data-scaled guess, then the data-chosen ones (an onset profile,
+        the lag the first optimum's residual asks for; see starts.py) and seeded
+        perturbations of the guess. An integer n (>= 1) runs the guess and n - 1
+        perturbations, plus the data-chosen ones where n > 1; ``"auto"`` (default) up to
+        ``starts.auto_start_count(free parameters)``, stopping once CONFIRMATIONS starts
+        reached the best within 1 % (``result.starts`` says how many did).
         With more than COARSE_SAMPLES samples per experiment (and no ``sample_mask``) they
         run on a subsample and the best is refined on every sample (``coarse_every`` of
         the result says on which).
@@ -456,6 +506,10 @@ def fit(
     also_from : list of dict or None
         Further starting points, tried after the ``starts`` (e.g. a previous fit of a
         smaller model: the best of all wins, so a warm start never costs the cold ones).
+    data_starts : bool
+        Add the data-chosen starts (onset profile, lag from the residual) where more than
+        one start is asked for; False gives the guess and perturbations alone (the
+        strategy before starts.py, kept for side-by-side benches).
 
     Returns
     -------
@@ -477,17 +531,20 @@ def fit(
         # the starts on every m-th sample; the best refined on all of them
         coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                           max_step_s)
-        theta, _ = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb, also_from)
+        theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
+                                      also_from, data_starts)
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
-        theta, jac = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free) + 1),
-                            progress)
+        theta, jac, _ = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free) + 1),
+                               progress)
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
-        theta, jac = _solve(problem, cost, starts, seed, max_nfev, progress, perturb, also_from)
+        theta, jac, starts_log = _solve(problem, cost, starts, seed, max_nfev, progress,
+                                        perturb, also_from, data_starts)
     result = _statistics(problem, theta)
     result.coarse_every = every
+    result.starts = starts_log.as_dict()
     if uncertainty:
         if jac is None:
             jac = _jacobian(problem.weighted_residuals, theta, problem.transform)
@@ -497,6 +554,82 @@ def fit(
                        default_workers() if workers is None else workers)
     result.elapsed_s = time.perf_counter() - t_start
     return result
+
+
+#: starts of :func:`check_optimum` (the identification issue's reference: the best of 30)
+CHECK_STARTS = 30
+#: a reported optimum within this factor of the best RMSE found counts as the optimum
+OPTIMUM_TOLERANCE = 1.01
+
+
+@dataclass
+class OptimumCheck:
+    """Whether a fit's optimum is the best that many starts find.
+
+    Attributes
+    ----------
+    reported_rmse_N, best_rmse_N : float
+        The fit's RMSE and the best of the check's starts (N).
+    starts : dict
+        The check's :class:`~tissue_sim_ros.core.identification.starts.StartLog` figures.
+    best : FitResult
+        The check's best fit (the reported one where none was better).
+    """
+
+    reported_rmse_N: float
+    best_rmse_N: float
+    starts: dict
+    best: FitResult
+
+    @property
+    def ratio(self) -> float:
+        """Return the reported RMSE over the best found."""
+        return self.reported_rmse_N / max(self.best_rmse_N, 1e-300)
+
+    @property
+    def is_optimum(self) -> bool:
+        """Return true when no start found an RMSE OPTIMUM_TOLERANCE below the reported."""
+        return self.ratio <= OPTIMUM_TOLERANCE
+
+    def describe(self) -> str:
+        """Return the verdict in one line."""
+        n, run = self.starts.get('at_best', 0), self.starts.get('run', 0)
+        if self.is_optimum:
+            return (f'the reported optimum is the best found: {run} starts, none lower than '
+                    f'{self.reported_rmse_N:.4g} N by {(OPTIMUM_TOLERANCE - 1) * 100:g} %; '
+                    f'{n} of them reached it')
+        moved = ', '.join(
+            f'{p.name} {self.best.params[p.name].value:.4g}' for p in self.best.params
+            if p.name in self.starts.get('differs', ()))
+        return (f'NOT the optimum: {n} of {run} starts reached RMSE {self.best_rmse_N:.4g} N, '
+                f'{self.ratio:.3g}x lower than the reported {self.reported_rmse_N:.4g} N'
+                + (f' (there {moved})' if moved else ''))
+
+    def as_dict(self) -> dict:
+        """Return the check as JSON-ready data."""
+        return {'reported_rmse_N': self.reported_rmse_N, 'best_rmse_N': self.best_rmse_N,
+                'ratio': self.ratio, 'is_optimum': self.is_optimum, 'starts': self.starts,
+                'best_params': self.best.params.values()}
+
+
+def check_optimum(result: FitResult, experiments: list[Experiment],
+                  starts: int = CHECK_STARTS, seed: int = 1,
+                  progress: Callable[[str], None] | None = None,
+                  max_step_s: float = FIT_MAX_STEP_S) -> OptimumCheck:
+    """Refit ``result.spec`` from ``starts`` starts and compare with ``result``.
+
+    The starts are the data-scaled guess, the data-chosen ones and ``starts - 1``
+    perturbations drawn with another ``seed`` than the fit's, plus the reported optimum
+    itself (so the check never reports worse than the fit).
+    """
+    again = fit(result.spec, experiments, starts=starts, seed=seed, progress=progress,
+                uncertainty=False, also_from=[result.params.values()], max_step_s=max_step_s)
+    best = again if again.rmse_N < result.rmse_N else result
+    figures = dict(again.starts)
+    figures['differs'] = [
+        p.name for p in best.params
+        if not math.isclose(p.value, result.params[p.name].value, rel_tol=0.05, abs_tol=1e-12)]
+    return OptimumCheck(result.rmse_N, best.rmse_N, figures, best)
 
 
 def coarse_every(experiments: list[Experiment]) -> int:

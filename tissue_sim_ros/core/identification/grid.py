@@ -9,7 +9,10 @@ data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and sc
   the diagnosis lists it as not identifiable from the data (the right answer for a
   protocol that cannot show it), otherwise a miss; the refit with the true effect is
   reported as a ratio to the true noise (:func:`refit_with_truth`);
-* clean: a *false discovery* when anything is recommended.
+* clean: a *false discovery* when anything is recommended;
+* two hidden effects (``effect`` "a+b", PAIR_GRID): the diagnosis iterated for PAIR_ROUNDS
+  rounds, a *hit* when it names both, *partial* when only one, else a miss; the refit is
+  the default fit of the true model.
 
 A hidden effect the base model absorbs (refit without it within 2 % of the RMSE of the
 refit with it: other base values reproduce the data to within the noise, e.g. a contact
@@ -51,7 +54,7 @@ from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 
 __all__ = ['REGIMES', 'PROTOCOLS', 'NOISES', 'Cell', 'cells', 'cell_data', 'effect_size',
            'run_cell', 'summarise', 'grid_effects', 'rotated_grid', 'SMALL_GRID', 'LARGE_GRID',
-           'LAG_GRID']
+           'LAG_GRID', 'PAIR_GRID']
 
 
 def _table_values(set_name: str) -> dict:
@@ -120,6 +123,27 @@ LOADING_ONLY_PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
 }
 PROTOCOLS.update(LOADING_ONLY_PROTOCOLS)
 
+
+def _three_ramps() -> list[P.Protocol]:
+    # the fit issue's case: ramps to 5 mm at 20, 100 and 750 mm/min, each held and unloaded
+    return [load_hold_unload(r * _MM_MIN, 5e-3, 8.0, f'ramp{r:g}-5mm') for r in (20, 100, 750)]
+
+
+def _two_specimens() -> list[P.Protocol]:
+    # the seed protocols on two specimens (SPECIMENS), one after the other
+    return seed_experiment_protocols() * 2
+
+
+# protocols of the two-effect cells (not rotated over the single-effect grid)
+TWO_EFFECT_PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
+    'three-ramps-5mm': _three_ramps,
+    'two-specimens': _two_specimens,
+}
+PROTOCOLS.update(TWO_EFFECT_PROTOCOLS)
+ROTATED_PROTOCOLS = ('seed', 'step-holds', 'ramps', 'depth-sequence')
+#: the specimens of the 'two-specimens' protocol (four experiments each)
+SPECIMENS = ('S1', 'S2')
+
 # name -> (standard deviation N, lag-1 correlation, sampling rate Hz)
 NOISES: dict[str, tuple[float, float, float]] = {
     'white': (4e-3, 0.0, DAQ_RATE_HZ),
@@ -167,6 +191,11 @@ class Cell:
     effect_scale: float = 1.0
 
     @property
+    def effects(self) -> tuple[str, ...]:
+        """Return the hidden effects: ``effect``, which may join two with a plus sign."""
+        return tuple(self.effect.split('+')) if self.effect else ()
+
+    @property
     def label(self) -> str:
         """Return a one-line name of the cell."""
         size = f' x{self.effect_scale:g}' if self.effect_scale != 1.0 else ''
@@ -195,14 +224,17 @@ def _seed_of(cell: Cell) -> int:
 def cell_data(cell: Cell):
     """Return (experiments, truth ParameterSet, true spec, noise sd N) of a cell."""
     base, values, _ = REGIMES[cell.regime]
-    truth_spec = ModelSpec(base, (cell.effect,) if cell.effect else ())
+    truth_spec = ModelSpec(base, cell.effects)
     sigma, rho, rate = NOISES[cell.noise]
-    own = TRUE_EFFECT_VALUES.get(split_effect(cell.effect)[0], {}) if cell.effect else {}
+    own = [n for e in cell.effects for n in TRUE_EFFECT_VALUES.get(split_effect(e)[0], {})]
     truth = true_parameters(truth_spec, base_values=values(),
                             scale={n: cell.effect_scale for n in own
                                    if cell.effect_scale != 1.0 and not n.startswith('kappa')})
-    data, _ = synthesize(truth_spec, sigma, _seed_of(cell), truth, PROTOCOLS[cell.protocol](),
-                         rate_hz=rate, noise_rho=rho)
+    protocols = PROTOCOLS[cell.protocol]()
+    specimens = ([SPECIMENS[i * len(SPECIMENS) // len(protocols)] for i in range(len(protocols))]
+                 if cell.protocol == 'two-specimens' else None)
+    data, _ = synthesize(truth_spec, sigma, _seed_of(cell), truth, protocols,
+                         rate_hz=rate, noise_rho=rho, specimens=specimens)
     return data, truth, truth_spec, sigma
 
 
@@ -249,6 +281,8 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
 
     data, truth, truth_spec, sigma = cell_data(cell)
     spec = ModelSpec(truth_spec.base)
+    if len(cell.effects) > 1:
+        return _run_pair(cell, data, truth_spec, sigma, starts, workers)
     t0 = time.perf_counter()
     d = diagnose(spec, data, starts=starts, workers=workers)
     seconds = time.perf_counter() - t0
@@ -287,10 +321,47 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
     return row
 
 
+#: rounds in which the diagnosis must name both effects of a two-effect cell (one each)
+PAIR_ROUNDS = 2
+
+
+def _run_pair(cell: Cell, data, truth_spec: ModelSpec, sigma: float, starts, workers: int
+              ) -> dict:
+    """Diagnose a two-effect cell for PAIR_ROUNDS rounds; *hit* when both are named."""
+    from tissue_sim_ros.core.identification.diagnosis import diagnose_iteratively
+
+    t0 = time.perf_counter()
+    rounds = diagnose_iteratively(ModelSpec(truth_spec.base), data, max_rounds=PAIR_ROUNDS,
+                                  starts=starts, workers=workers)
+    seconds = time.perf_counter() - t0
+    named = [d.recommended for d in rounds if d.recommended]
+    kinds = {split_effect(e)[0] for e in cell.effects}
+    found = {split_effect(n)[0] for n in named}
+    refit = fit(truth_spec, data, uncertainty=False)
+    if found == kinds:
+        outcome = 'hit'
+    elif found and found <= kinds:
+        outcome = 'partial'
+    else:
+        outcome = 'miss'
+    return {
+        'cell': cell.label, 'regime': cell.regime, 'protocol': cell.protocol,
+        'noise': cell.noise, 'effect': cell.effect, 'seed': cell.seed,
+        'samples': int(sum(e.time_s.size for e in data)),
+        'recommended': '+'.join(named) or None, 'rounds': named, 'seconds': seconds,
+        'baseline_over_noise': rounds[0].baseline.rmse_N / sigma,
+        'final_over_noise': (rounds[-1].baseline.rmse_N / sigma if not rounds[-1].recommended
+                             else min(c['rmse_N'] for c in rounds[-1].candidates) / sigma),
+        'refit_over_noise': refit.rmse_N / sigma, 'refit_starts': refit.starts,
+        'outcome': outcome, 'form_named': found == kinds, 'absorbed': False,
+        'explanation': rounds[-1].explanation,
+    }
+
+
 def summarise(rows: list[dict]) -> dict:
     """Return hit rate, false-discovery rate, refit/noise and time over ``rows``."""
     hidden = [r for r in rows if r['effect'] is not None]
-    judged = [r for r in hidden if r['outcome'] in ('hit', 'miss')]
+    judged = [r for r in hidden if r['outcome'] in ('hit', 'partial', 'miss')]
     clean = [r for r in rows if r['effect'] is None]
     refits = [r['refit_over_noise'] for r in hidden
               if not math.isnan(r.get('refit_over_noise', math.nan))]
@@ -298,6 +369,7 @@ def summarise(rows: list[dict]) -> dict:
         'cells': len(rows),
         'hidden': len(hidden),
         'hits': sum(r['outcome'] == 'hit' for r in judged),
+        'partial': sum(r['outcome'] == 'partial' for r in judged),
         'judged': len(judged),
         'declared_not_identifiable': sum(r['outcome'] == 'declared not identifiable'
                                          for r in hidden),
@@ -336,7 +408,7 @@ def rotated_grid(regimes: Iterable[str], noises: Iterable[str], seeds: Iterable[
     Clean controls on every protocol (false discoveries are rarer than misses, so they
     need more cells to be seen).
     """
-    names = [p for p in PROTOCOLS if p not in LOADING_ONLY_PROTOCOLS]
+    names = list(ROTATED_PROTOCOLS)
     out, i = [], 0
     for s, r, n in itertools.product(seeds, regimes, noises):
         out += [Cell(r, p, n, None, s) for p in names]
@@ -365,3 +437,13 @@ LAG_GRID = [
     for p in LOADING_ONLY_PROTOCOLS
     for n in ('white', 'ar1-0.6-100Hz', 'white-50Hz', 'white-1kHz')
     for e, tau in [(None, 0.0)] + [('sensor_lag', t) for t in LAG_TAUS_S]]
+
+# two hidden effects at once (the fit issue): an onset and a lag, an offset and a bias,
+# damage and a specimen factor; the diagnosis must name both in PAIR_ROUNDS rounds
+PAIRS = (
+    ('three-ramps-5mm', 'lateral_tension+sensor_lag'),
+    ('seed', 'contact_offset+force_bias'),
+    ('two-specimens', 'damage_softening+specimen_stiffness:S1,S2'),
+)
+PAIR_GRID = [Cell(r, p, n, e, seed) for r in ('seed-linear', 'fast-nonlinear')
+             for n in ('white', 'ar1-0.7') for p, e in PAIRS for seed in (0,)]

@@ -102,6 +102,7 @@ TRUE_EFFECT_VALUES = {
     'sensor_lag': {'tau_sensor': 0.25},
     'force_bias': {'bias': 0.03, 'bias_rate': 1e-3},  # bias_rate: the drift form only
     'rate_dependent_damping': {'nrate': 0.45},
+    'specimen_stiffness': {'sscale2': 1.4},  # the second specimen 40 % stiffer
 }
 
 
@@ -165,11 +166,14 @@ def synthesize(
     specimen: str = 'S1',
     rate_hz: float = DAQ_RATE_HZ,
     noise_rho: float = 0.0,
+    specimens: list[str] | None = None,
 ) -> tuple[list[Experiment], object]:
     """Experiments simulated with ``spec`` (its effects hidden in the data) plus noise.
 
     ``noise_N`` is the noise's standard deviation (N), ``noise_rho`` its lag-1 correlation
     between samples (0: white; see :func:`ar1_noise`), ``rate_hz`` the sampling rate.
+    ``specimens`` names each protocol's specimen (default: all ``specimen``); each
+    specimen's experiments are numbered in order from 0 (what damage counts).
 
     Returns
     -------
@@ -179,10 +183,14 @@ def synthesize(
     """
     protocols = protocols or seed_experiment_protocols()
     params = params if params is not None else true_parameters(spec)
+    names = list(specimens) if specimens is not None else [specimen] * len(protocols)
+    if len(names) != len(protocols):
+        raise ValueError(f'{len(names)} specimen names for {len(protocols)} protocols')
     exps = []
-    for i, proto in enumerate(protocols):
+    for proto, name in zip(protocols, names):
         t, depth = proto.sample(rate_hz, include_knots=False)
-        exps.append(Experiment(specimen, proto.name, i, t, depth, np.zeros_like(t), 'synthetic'))
+        index = sum(e.specimen == name for e in exps)
+        exps.append(Experiment(name, proto.name, index, t, depth, np.zeros_like(t), 'synthetic'))
     clean = spec.build().simulate(params, exps, max_step_s=1e-3)
     rng = np.random.default_rng(seed)
     out = [e.with_force(f + ar1_noise(rng, f.size, noise_N, noise_rho), f'synthetic {spec.name}')
