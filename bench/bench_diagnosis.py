@@ -39,7 +39,8 @@ def main() -> None:
     ap.add_argument('--json')
     ap.add_argument('--grid', choices=('small', 'large', 'lag', 'pairs'))
     ap.add_argument('--side-by-side', action='store_true',
-                    help='old and new candidate stage on the same cells, alternating, medians')
+                    help='diagnoses with and without the data-chosen starts on the same '
+                    'cells, alternating, medians')
     ap.add_argument('--table-from', metavar='GRID.json',
                     help='print the markdown table of a grid run written with --json')
     args = ap.parse_args()
@@ -130,33 +131,36 @@ def run_grid(which: str, json_path: str | None) -> None:
 
 
 def side_by_side(repeats: int = 2) -> None:
-    """Diagnose three grid cells with the old and the new settings, alternating; medians.
+    """Diagnose four grid cells with and without the data-chosen starts, alternating; medians.
 
-    Old: one worker (the thread pool of before gave no gain: the GIL) and 30 iterations per
-    parameter for a candidate fit; new: a forked process per core and 15.
+    Old: the guess and seeded perturbations only (``fitting.DATA_STARTS = False``, the
+    strategy before starts.py); new: plus the onset profile, the holds' relaxation times
+    and the lag from the residual.
     """
     from tissue_sim_ros.core.identification import diagnosis as D
+    from tissue_sim_ros.core.identification import fitting as F
     from tissue_sim_ros.core.identification import grid as G
 
     todo = [G.Cell('seed-linear', 'seed', 'white', 'lateral_tension'),
             G.Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7', 'lateral_tension'),
-            G.Cell('table10.1-nonlinear', 'ramps', 'white', 'contact_offset')]
+            G.Cell('table10.1-nonlinear', 'ramps', 'white', 'contact_offset'),
+            G.Cell('seed-linear', 'step-holds', 'white', 'extra_relaxation')]
     for cell in todo:
         data, _, truth_spec, _ = G.cell_data(cell)
         spec = ModelSpec(truth_spec.base)
         times = {'old': [], 'new': []}
         recs = {}
-        for _ in range(repeats):
-            for name, workers, nfev in (('old', 1, 30), ('new', 2, 15)):
-                D.CANDIDATE_NFEV = nfev
+        for r in range(repeats):
+            for name in (('old', 'new') if r % 2 == 0 else ('new', 'old')):
+                F.DATA_STARTS = name == 'new'
                 t0 = time.perf_counter()
-                d = D.diagnose(spec, data, workers=workers)
+                d = D.diagnose(spec, data, workers=2)
                 times[name].append(time.perf_counter() - t0)
                 recs[name] = d.recommended
-        D.CANDIDATE_NFEV = 15
+        F.DATA_STARTS = True
         old, new = statistics.median(times['old']), statistics.median(times['new'])
         print(f'{cell.label}: old {old:.1f} s ({recs["old"]}), new {new:.1f} s'
-              f' ({recs["new"]}), ratio {old / new:.2f}', flush=True)
+              f' ({recs["new"]}), new/old {new / old:.2f}', flush=True)
 
 
 def markdown_table(rows: list[dict]) -> None:

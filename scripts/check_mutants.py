@@ -250,9 +250,9 @@ M = [
     (
         'coarse fit not refined at full resolution',
         'tissue_sim_ros/core/identification/fitting.py',
-        '        theta, jac = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free)'
+        '        theta, jac, _ = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free)'
         ' + 1),',
-        '        theta, jac = _solve(problem, cost, 1, seed, 1,',
+        '        theta, jac, _ = _solve(problem, cost, 1, seed, 1,',
         ['test/core/test_fitting.py'
          '::test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_optimum'],
     ),
@@ -437,6 +437,54 @@ M = [
         '    return base + int(worker[2:])',
         '    return base',
         ['test/test_conftest.py'],
+    ),
+    (
+        'starts: the best counted strictly within 1 %',
+        'tissue_sim_ros/core/identification/starts.py',
+        '        return [int(i) for i in np.flatnonzero(c <= c.min() * (1.0 + within) + 1e-300)]',
+        '        return [int(i) for i in np.flatnonzero(c < c.min() * (1.0 + within))]',
+        ['test/core/test_starts.py'
+         '::test_the_best_is_counted_within_one_percent_at_its_exact_boundary'],
+    ),
+    (
+        'starts: the lag from the residual with its sign flipped',
+        'tissue_sim_ros/core/identification/starts.py',
+        '    new = tau - num / den',
+        '    new = tau + num / den',
+        ['test/core/test_starts.py::test_the_lag_start_reads_the_missing_lag_off_the_residual'],
+    ),
+    (
+        'starts: the profile lets the onset move',
+        'tissue_sim_ros/core/identification/starts.py',
+        '        free[j] = False',
+        '        free[j] = movable[j]',
+        ['test/core/test_starts.py'
+         '::test_the_profile_holds_the_onset_over_the_depth_range_and_keeps_the_best'],
+    ),
+    (
+        'starts: auto never stops early',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        if auto and queue and log_.run >= minimum and log_.confirmed():',
+        '        if False:',
+        ['test/core/test_starts.py'
+         '::test_auto_stops_once_two_starts_agree_and_an_integer_runs_every_start'],
+    ),
+    (
+        'starts: the optimum check always agrees',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        return self.ratio <= OPTIMUM_TOLERANCE',
+        '        return True',
+        ['test/core/test_starts.py'
+         '::test_check_optimum_finds_a_fit_that_stopped_short_and_confirms_one_that_did_not'],
+    ),
+    (
+        'starts: relaxation times placed ignoring the fixed branches',
+        'tissue_sim_ros/core/identification/starts.py',
+        "    taken = [math.log(values[f'b{i}'] / values[f'k{i}']) for i in branches if i not in"
+        ' free_b',
+        '    taken = [0.0 for i in branches if i is None',
+        ['test/core/test_starts.py'
+         '::test_the_relaxation_start_places_only_the_branches_it_may_move'],
     ),
 ]
 

@@ -46,7 +46,7 @@ def test_readme_diagnosis_commands_run_as_written(tmp_path):
                 '-m',
                 'tissue_sim_ros.cli',
                 *args,
-                *(['--starts', '2'] if args[0] in ('diagnose', 'fit') else []),
+                *(['--starts', '2'] if args[0] == 'diagnose' else []),
             ],
             cwd=tmp_path,
             capture_output=True,
@@ -60,7 +60,9 @@ def test_readme_diagnosis_commands_run_as_written(tmp_path):
     assert (
         doc['recommended'] == 'lateral_tension' and (tmp_path / 'report' / 'index.html').is_file()
     )
-    assert json.loads((tmp_path / 'fit.json').read_text())['rmse_N'] < 1.3 * 0.004
+    fitted = json.loads((tmp_path / 'fit.json').read_text())
+    assert fitted['rmse_N'] < 1.3 * 0.004
+    assert fitted['optimum_check']['is_optimum'] and fitted['optimum_check']['starts']['run'] >= 8
 
 
 def test_readme_simulate_command_runs_as_written(tmp_path):

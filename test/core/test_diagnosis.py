@@ -164,8 +164,8 @@ def test_cli_contract(tmp_path):
             '--json',
             str(out),
             '--quiet',
-            '--starts',
-            '1',
+            '--check-optimum',
+            '4',
         ],
         capture_output=True,
         text=True,
@@ -175,6 +175,14 @@ def test_cli_contract(tmp_path):
     doc = json.loads(out.read_text())
     assert {'rmse_N', 'per_experiment', 'params'} <= set(doc) and 'bias' in doc['params']
     assert doc['rmse_N'] < 0.0052
+    # the default starts ("auto") and the check of the optimum, in the JSON and printed
+    assert doc['starts']['run'] >= 3 and doc['starts']['at_best'] >= 2
+    check = doc['optimum_check']
+    assert check['is_optimum'] and check['starts']['run'] >= 4 and check['ratio'] <= 1.01
+    assert 'optimum check: the reported optimum is the best found' in r.stdout
+    bad = subprocess.run(cli + ['fit', str(csv), '--starts', '0'], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "starts '0': expected an integer >= 1 or 'auto'" in bad.stderr
     out = tmp_path / 'diag.json'
     r = subprocess.run(
         cli

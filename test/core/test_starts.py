@@ -14,6 +14,8 @@ from tissue_sim_ros.core.identification.starts import (
     describe_starts,
     lag_start,
     onset_profile_starts,
+    relaxation_start,
+    relaxation_times,
     StartLog,
 )
 from tissue_sim_ros.core.mechanics import trajectories as P
@@ -72,7 +74,11 @@ def test_auto_stops_once_two_starts_agree_and_an_integer_runs_every_start():
     assert auto.starts['at_best'] >= 2
     assert auto.rmse_N < 1.05 * NOISE_N
     five = fit(ModelSpec('sls'), exps, starts=5, uncertainty=False)
-    assert five.starts['run'] == 5 and not five.starts['stopped_early']
+    # the guess, four perturbations and the one data-chosen start (the holds' relaxation)
+    assert five.starts['run'] == 6 and not five.starts['stopped_early']
+    assert [lab.split(' (')[0] for lab in five.starts['labels']] == [
+        'guess', 'relaxation times from the holds', 'random 1', 'random 2', 'random 3',
+        'random 4']
     assert five.rmse_N == pytest.approx(auto.rmse_N, rel=1e-3)
 
 
@@ -132,3 +138,36 @@ def test_check_optimum_finds_a_fit_that_stopped_short_and_confirms_one_that_did_
     again = check_optimum(done, exps, starts=3)
     assert again.is_optimum and again.ratio == pytest.approx(1.0, abs=0.01)
     assert again.as_dict()['is_optimum'] is True
+
+
+def test_relaxation_times_are_read_off_the_holds():
+    # the seed-sized linear tissue relaxes with 0.3 s and 100 s branches; a 8-20 s hold
+    # resolves the first and shows the second only as slower than itself
+    spec = ModelSpec('wiechert-linear')
+    exps, _ = synth.synthesize(spec, noise_N=NOISE_N, seed=0)
+    taus = relaxation_times(exps)
+    longest_hold = 20.0
+    assert any(0.2 < t < 0.45 for t in taus), taus
+    assert max(taus) == pytest.approx(longest_hold, rel=0.05)
+    ramps = [synth.load_hold_unload(100 * MM_MIN, DEPTH_M, 0.0, 'no-hold')]
+    no_hold, _ = synth.synthesize(spec, noise_N=NOISE_N, seed=0, protocols=ramps)
+    assert relaxation_times(no_hold) == []
+
+
+def test_the_relaxation_start_places_only_the_branches_it_may_move():
+    spec = ModelSpec('wiechert-linear')
+    exps, truth = _data(spec)
+    problem = _Problem(spec, exps, truth, None, 0.1)
+    theta = problem.transform.to_theta(problem.guess)
+    movable = np.array([n in ('k2', 'b2') for n in problem.free])
+    tau1 = truth['b1'] / truth['k1']
+    # b1's time constant is taken: the movable branch gets the time farthest from it
+    label, start = relaxation_start(problem, theta, movable, [tau1 * 1.1, 40.0])
+    values = problem.transform.to_values(start)
+    assert values['b2'] / values['k2'] == pytest.approx(40.0)
+    assert values['b1'] == pytest.approx(truth['b1']) and label.endswith('(40 s)')
+    everything = np.ones(len(problem.free), dtype=bool)
+    _, start = relaxation_start(problem, theta, everything, [40.0, 0.5])
+    values = problem.transform.to_values(start)
+    assert (values['b1'] / values['k1'], values['b2'] / values['k2']) == pytest.approx((0.5, 40))
+    assert relaxation_start(problem, theta, movable, []) is None

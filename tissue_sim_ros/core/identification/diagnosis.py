@@ -610,6 +610,7 @@ def diagnose(
                 ),
                 'params': {p.name: p.value for p in f.params},
                 'starts': {k: v for k, v in f.starts.items() if k not in ('costs', 'labels')},
+                'starts_at_best': f'{f.starts.get("at_best", 0)}/{f.starts.get("run", 0)}',
             }
         )
     cands.sort(key=lambda c: c['delta_bic'])

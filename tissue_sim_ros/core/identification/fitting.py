@@ -28,6 +28,8 @@ from tissue_sim_ros.core.identification.starts import (
     auto_start_count,
     lag_start,
     onset_profile_starts,
+    relaxation_start,
+    relaxation_times,
     StartLog,
 )
 from tissue_sim_ros.core.io.experiment import Experiment
@@ -59,6 +61,9 @@ FIT_MAX_STEP_S = 0.1
 COARSE_SAMPLES = 2000
 #: model evaluations of the full-resolution refinement, per free parameter (+1)
 REFINE_NFEV = 10
+#: whether fits add the data-chosen starts (starts.py) by default; benches set it False to
+#: run the former strategy side by side
+DATA_STARTS = True
 #: relative step of the finite-difference sensitivities (least_squares' diff_step, in the
 #: optimiser's log coordinates); identifiability.py differentiates the base with it too
 DIFF_STEP = 1e-5
@@ -342,7 +347,8 @@ def _solve(
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
     The starts in order: the data-scaled guess, the ``also_from`` points, the data-chosen
-    ones (an onset profile; the lag the first optimum's residual asks for), then seeded
+    ones (an onset profile, the holds' relaxation times; the lag the first optimum's
+    residual asks for, right after the first), then seeded
     perturbations of the guess. ``starts="auto"`` stops once the best is confirmed
     (starts.py); an integer runs that many guess-and-perturbation starts, every one.
     """
@@ -370,8 +376,11 @@ def _solve(
     # data-chosen starts where more than one start is asked for (a bootstrap refit or a
     # held-out refit starts at the optimum and needs none)
     chosen = data_starts and n_starts > 1
-    if chosen and cost == 'lsq':
+    if chosen:
         queue += onset_profile_starts(problem, theta0, movable, progress)
+        relaxed = relaxation_start(problem, theta0, movable,
+                                   relaxation_times(problem.experiments))
+        queue += [relaxed] if relaxed is not None else []
     queue += [(f'random {i + 1}', th) for i, th in enumerate(random_points)]
     log_, best, lag_tried = StartLog(), None, not chosen
     minimum = min(AUTO_MIN_STARTS, len(queue))
@@ -457,7 +466,7 @@ def fit(
     perturb: list[str] | None = None,
     sample_mask: list[np.ndarray] | None = None,
     also_from: list[dict] | None = None,
-    data_starts: bool = True,
+    data_starts: bool | None = None,
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -471,7 +480,8 @@ def fit(
         Per-experiment-normalised least squares, or the seed's sum of per-experiment RMSE.
     starts : int or "auto"
         Local starts: the data-scaled guess, then the data-chosen ones (an onset profile,
-        the lag the first optimum's residual asks for; see starts.py) and seeded
+        the holds' relaxation times, the lag the first optimum's residual asks for; see
+        starts.py) and seeded
         perturbations of the guess. An integer n (>= 1) runs the guess and n - 1
         perturbations, plus the data-chosen ones where n > 1; ``"auto"`` (default) up to
         ``starts.auto_start_count(free parameters)``, stopping once CONFIRMATIONS starts
@@ -506,10 +516,11 @@ def fit(
     also_from : list of dict or None
         Further starting points, tried after the ``starts`` (e.g. a previous fit of a
         smaller model: the best of all wins, so a warm start never costs the cold ones).
-    data_starts : bool
-        Add the data-chosen starts (onset profile, lag from the residual) where more than
-        one start is asked for; False gives the guess and perturbations alone (the
-        strategy before starts.py, kept for side-by-side benches).
+    data_starts : bool or None
+        Add the data-chosen starts (onset profile, relaxation times, lag from the residual)
+        where more than one start is asked for; False gives the guess and perturbations
+        alone (the strategy before starts.py, kept for side-by-side benches); None: the
+        module's DATA_STARTS.
 
     Returns
     -------
@@ -526,6 +537,7 @@ def fit(
             e.time_s.size for e in experiments]:
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
+    data_starts = DATA_STARTS if data_starts is None else data_starts
     every = coarse_every(experiments) if cost == 'lsq' and sample_mask is None else 1
     if every > 1:
         # the starts on every m-th sample; the best refined on all of them

@@ -156,6 +156,7 @@ def write_report(
                     'delta_bic',
                     'systematic_removed',
                     'regions_cleared',
+                    'starts_at_best',
                 ],
             )
         )

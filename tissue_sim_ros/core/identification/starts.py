@@ -11,7 +11,11 @@ the data where a parameter has a natural estimate, before any random ones:
   PROFILE_KEEP best profile points start full local fits;
 * **lag from the residual**: after the first local fit, a first-order sensor lag leaves a
   residual ``r = measured - model ~ -(tau_true - tau) dF/dt``, so the residual's
-  projection on the model force's rate gives the lag it lacks; a start there.
+  projection on the model force's rate gives the lag it lacks; a start there;
+* **relaxation times from the holds**: the force of every hold at depth fitted as a
+  constant plus decaying exponentials on a log-spaced grid of time constants
+  (non-negative least squares, scipy's ``nnls``); the strongest time constants start the
+  Maxwell branches (``b = k tau``) that the start may move.
 
 ``starts="auto"`` scales the number of local starts with the free parameters
 (:func:`auto_start_count`) and stops once CONFIRMATIONS starts reached the best cost
@@ -26,11 +30,12 @@ import math
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, nnls
 
 
 __all__ = ['StartLog', 'describe_starts', 'auto_start_count', 'onset_profile_starts',
-           'lag_start', 'BEST_WITHIN', 'ONSET_PARAMETERS']
+           'lag_start', 'relaxation_times', 'relaxation_start', 'BEST_WITHIN',
+           'ONSET_PARAMETERS']
 
 #: parameters that move a feature in depth: their objective has one basin per side of a
 #: feature of the data, so they are profiled over the depth range before the local fits
@@ -55,6 +60,14 @@ CONFIRMATIONS = 2
 #: FREE_PER_START free parameters
 AUTO_MIN_STARTS = 3
 FREE_PER_START = 4
+#: a hold: depth within HOLD_BAND (relative) of its value, deeper than half the deepest
+#: depth, at least HOLD_MIN_SAMPLES long (shorter ones hold too few samples to resolve a
+#: decay against the noise)
+HOLD_BAND = 0.01
+HOLD_MIN_SAMPLES = 20
+#: time constants of the relaxation grid per decade, from two sample intervals to the
+#: longest hold (the resolution of an exponential fit is about a factor of 2 anyway)
+TAUS_PER_DECADE = 4
 
 
 def auto_start_count(n_free: int) -> int:
@@ -246,3 +259,85 @@ def lag_start(problem, theta: np.ndarray) -> tuple[str, np.ndarray] | None:
     th = theta.copy()
     th[j] = np.clip(math.log(new) if tr.log[j] else new, tr.lo[j] + 1e-9, tr.hi[j] - 1e-9)
     return (f'lag from residual (tau_sensor={new * 1e3:.3g} ms)', th)
+
+
+def _holds(e) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Return (time from the hold's start s, force N) of every hold at depth of ``e``."""
+    d, dmax = e.depth_m, float(np.max(e.depth_m))
+    out, i, n = [], 0, d.size
+    while i < n:
+        j = i
+        while j + 1 < n and abs(d[j + 1] - d[i]) <= HOLD_BAND * max(abs(d[i]), 1e-12):
+            j += 1
+        if j - i + 1 >= HOLD_MIN_SAMPLES and d[i] > 0.5 * dmax:
+            out.append((e.time_s[i:j + 1] - e.time_s[i], e.force_N[i:j + 1]))
+        i = j + 1
+    return out
+
+
+def relaxation_times(experiments, n: int = 4) -> list[float]:
+    """Return up to ``n`` relaxation times (s) the holds show, strongest first.
+
+    Each hold's force is fitted as ``c0 + sum_j c_j exp(-t / tau_j)`` with ``c_j >= 0`` on
+    a log grid of ``tau_j`` (TAUS_PER_DECADE per decade from two sample intervals to the
+    hold's length; scipy's ``nnls``); the amplitudes of every hold, each over its peak
+    force, are summed per grid point, and the local maxima of that spectrum are returned.
+    Empty when no experiment has a hold.
+    """
+    holds = [h for e in experiments for h in _holds(e)]
+    if not holds:
+        return []
+    dt = min(float(np.median(np.diff(t))) for t, _ in holds)
+    longest = max(float(t[-1]) for t, _ in holds)
+    if not longest > 4 * dt:
+        return []
+    decades = math.log10(longest / (2 * dt))
+    taus = np.logspace(math.log10(2 * dt), math.log10(longest),
+                       max(2, int(decades * TAUS_PER_DECADE) + 1))
+    spectrum = np.zeros(taus.size)
+    for t, f in holds:
+        peak = float(np.max(np.abs(f))) or 1.0
+        a = np.column_stack([np.ones_like(t)] + [np.exp(-t / tau) for tau in taus])
+        coef, _ = nnls(a, f / peak)
+        spectrum += coef[1:]
+    padded = np.concatenate([[0.0], spectrum, [0.0]])
+    peaks = [i for i in range(taus.size)
+             if spectrum[i] > 0 and padded[i + 1] >= padded[i] and padded[i + 1] > padded[i + 2]]
+    peaks.sort(key=lambda i: -spectrum[i])
+    return [float(taus[i]) for i in peaks[:n]]
+
+
+def relaxation_start(problem, theta: np.ndarray, movable: np.ndarray,
+                     taus: list[float]) -> tuple[str, np.ndarray] | None:
+    """Return ``theta`` with the movable Maxwell branches at the holds' relaxation times.
+
+    Branch ``i`` (parameters ``k{i}``, ``b{i}``) gets ``b_i = k_i tau`` with, branch by
+    branch, the relaxation time farthest (in log) from those the fixed and already placed
+    branches have; the placed times sorted to the branches in index order (the guess's
+    convention: faster branches first). None without holds or movable branches.
+    """
+    tr = problem.transform
+    values = dict(problem.guess, **tr.to_values(theta))
+    branches = sorted(int(n[1:]) for n in tr.free
+                      if n.startswith('b') and n[1:].isdigit() and f'k{n[1:]}' in values)
+    free_b = [i for i in branches if movable[tr.free.index(f'b{i}')]]
+    if not taus or not free_b:
+        return None
+    taken = [math.log(values[f'b{i}'] / values[f'k{i}']) for i in branches if i not in free_b
+             if values[f'k{i}'] > 0]
+    chosen = []
+    for _ in free_b:
+        left = [t for t in taus if t not in chosen]
+        if not left:
+            break
+        pick = max(left, key=lambda t: min((abs(math.log(t) - x) for x in taken),
+                                           default=math.inf))
+        chosen.append(pick)
+        taken.append(math.log(pick))
+    th = theta.copy()
+    for i, tau in zip(free_b, sorted(chosen)):
+        j = tr.free.index(f'b{i}')
+        b = max(values[f'k{i}'] * tau, 1e-300)
+        th[j] = np.clip(math.log(b) if tr.log[j] else b, tr.lo[j] + 1e-9, tr.hi[j] - 1e-9)
+    text = ', '.join(f'{t:.3g}' for t in sorted(chosen))
+    return (f'relaxation times from the holds ({text} s)', th)
