@@ -21,13 +21,20 @@ from tissue_sim_ros.core.identification.grid import (
     Cell,
     cell_data,
     cells,
+    PAIR_GRID,
     PROTOCOLS,
     REGIMES,
     run_cell,
     SMALL_GRID,
+    SPECIMEN_FACTOR,
     summarise,
 )
-from tissue_sim_ros.core.identification.synth import ar1_noise, synthesize, true_parameters
+from tissue_sim_ros.core.identification.synth import (
+    ar1_noise,
+    synthesize,
+    TRUE_EFFECT_VALUES,
+    true_parameters,
+)
 from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 
 
@@ -39,6 +46,21 @@ def test_small_grid_cell(cell):
     else:
         assert row['outcome'] == 'hit', row['explanation']
         assert row['refit_over_noise'] <= 1.3
+
+
+def test_the_fit_issue_case_reaches_the_noise_and_both_effects_are_named_in_two_rounds():
+    """Check the fit issue's case end to end.
+
+    Nonlinear Wiechert, lateral tension beyond an onset plus a sensor lag; three ramps to
+    5 mm at 20, 100 and 750 mm/min, 62.5 Hz, 4 mN white noise.
+    """
+    cell = next(c for c in PAIR_GRID if c.regime == 'fast-nonlinear' and c.noise == 'white'
+                and c.effect == 'lateral_tension+sensor_lag')
+    row = run_cell(cell)
+    assert row['outcome'] == 'hit' and len(row['rounds']) == 2, row['explanation']
+    assert row['refit_over_noise'] <= 1.05  # the default fit of the true model
+    assert row['refit_starts']['at_best'] >= 2
+    assert row['baseline_over_noise'] > 3  # the effects are there to find
 
 
 def test_grid_cells_and_summary_count_what_they_say():
@@ -69,9 +91,22 @@ def test_regimes_are_the_sets_they_name():
     values = REGIMES['table10.1-nonlinear'][1]()
     assert values['b1'] / values['k1'] == pytest.approx(5073.0 / 0.438)
     assert REGIMES['table10.1-linear'][1]()['b2'] == 10464.0
+    # four experiments of one specimen; the fit issue's three ramps; the seed's on two
+    counts = {'three-ramps-5mm': 3, 'two-specimens': 8}
     for name, make in PROTOCOLS.items():
         protos = make()
-        assert len(protos) == 4, name
+        assert len(protos) == counts.get(name, 4), name
+
+
+def test_a_two_effect_cell_hides_both_effects_on_the_specimens_it_names():
+    data, truth, spec, _ = cell_data(Cell('seed-linear', 'two-specimens', 'white',
+                                          'damage_softening+specimen_stiffness:S1,S2'))
+    assert spec.effects == ('damage_softening', 'specimen_stiffness:S1,S2')
+    assert [(e.specimen, e.index_in_specimen) for e in data] == [
+        (s, i) for s in ('S1', 'S2') for i in range(4)]
+    assert truth['sscale2'].value == SPECIMEN_FACTOR
+    assert truth['damage'].value == TRUE_EFFECT_VALUES['damage_softening']['damage']
+    assert summarise([{'effect': 'a+b', 'outcome': 'partial', 'seconds': 1.0}])['partial'] == 1
 
 
 @pytest.mark.parametrize('rho', [0.0, 0.5, 0.8])

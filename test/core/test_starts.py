@@ -9,8 +9,8 @@ from tissue_sim_ros.core.identification import synth
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.fitting import _Problem, check_optimum, fit
 from tissue_sim_ros.core.identification.starts import (
-    auto_start_count,
     AUTO_MIN_STARTS,
+    auto_start_count,
     describe_starts,
     lag_start,
     onset_profile_starts,

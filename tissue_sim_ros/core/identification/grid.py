@@ -141,8 +141,10 @@ TWO_EFFECT_PROTOCOLS: dict[str, Callable[[], list[P.Protocol]]] = {
 }
 PROTOCOLS.update(TWO_EFFECT_PROTOCOLS)
 ROTATED_PROTOCOLS = ('seed', 'step-holds', 'ramps', 'depth-sequence')
-#: the specimens of the 'two-specimens' protocol (four experiments each)
+#: the specimens of the 'two-specimens' protocol (four experiments each), and the second
+#: one's force relative to the first's where a specimen factor is hidden
 SPECIMENS = ('S1', 'S2')
+SPECIMEN_FACTOR = 1.4
 
 # name -> (standard deviation N, lag-1 correlation, sampling rate Hz)
 NOISES: dict[str, tuple[float, float, float]] = {
@@ -230,6 +232,8 @@ def cell_data(cell: Cell):
     truth = true_parameters(truth_spec, base_values=values(),
                             scale={n: cell.effect_scale for n in own
                                    if cell.effect_scale != 1.0 and not n.startswith('kappa')})
+    if any(split_effect(e)[0] == 'specimen_stiffness' for e in cell.effects):
+        truth = truth.with_values({'sscale2': SPECIMEN_FACTOR})
     protocols = PROTOCOLS[cell.protocol]()
     specimens = ([SPECIMENS[i * len(SPECIMENS) // len(protocols)] for i in range(len(protocols))]
                  if cell.protocol == 'two-specimens' else None)

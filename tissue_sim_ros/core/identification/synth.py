@@ -102,7 +102,6 @@ TRUE_EFFECT_VALUES = {
     'sensor_lag': {'tau_sensor': 0.25},
     'force_bias': {'bias': 0.03, 'bias_rate': 1e-3},  # bias_rate: the drift form only
     'rate_dependent_damping': {'nrate': 0.45},
-    'specimen_stiffness': {'sscale2': 1.4},  # the second specimen 40 % stiffer
 }
 
 
