@@ -66,6 +66,8 @@ setup(
     ],
     extras_require={
         'ros': ROS_WHEELS,
+        # tissue-sim batch: dask's distributed scheduler, Parquet tables
+        'batch': ['dask[distributed]', 'pyarrow'],
         'test': [
             'pytest',
             'pytest-xdist',  # the suite on two workers, each with a ROS domain of its own

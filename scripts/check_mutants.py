@@ -486,6 +486,23 @@ M = [
         ['test/core/test_starts.py'
          '::test_the_relaxation_start_places_only_the_branches_it_may_move'],
     ),
+    (
+        'batch: a changed input counts as current',
+        'tissue_sim_ros/batch/tasks.py',
+        "    return (rec.get('status') in ('done', 'diverged') and rec.get('input_sha256') =="
+        ' digest',
+        "    return (rec.get('status') in ('done', 'diverged') and digest is not None",
+        ['test/test_batch.py'
+         '::test_a_batch_gives_the_single_commands_json_reports_the_malformed_and_reruns_nothing'],
+    ),
+    (
+        'batch: a diverged bag passes the gate',
+        'tissue_sim_ros/cli.py',
+        '    return 1 if res.failed or res.diverged else 0',
+        '    return 1 if res.failed else 0',
+        ['test/test_batch.py'
+         '::test_a_replay_batch_is_a_regression_gate_that_fails_on_one_diverged_bag'],
+    ),
 ]
 
 

@@ -13,10 +13,10 @@ if [ ! -x "$venv/bin/python" ]; then
   echo "[setup] creating virtual environment $venv" >&2
   "$py" -m venv "$venv"
 fi
-extras="test"
+extras="batch,test"
 # The ROS 2 wheels are built for CPython 3.11 only.
 if "$venv/bin/python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
-  extras="ros,test"
+  extras="batch,ros,test"
 else
   echo "[setup] Python is not 3.11: ROS 2 wheels skipped (ROS tests need rclpy from a ROS install)" >&2
 fi

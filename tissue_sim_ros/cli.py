@@ -64,6 +64,30 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from tissue_sim_ros.batch.report import write_batch_report
+    from tissue_sim_ros.batch.runner import run_batch
+    from tissue_sim_ros.batch.summary import rows, write_tables
+
+    out = Path(args.out)
+    res = run_batch(args.batch_command, args.inputs, out, args.extra, args.scheduler,
+                    args.workers, None if args.quiet else (lambda m: print(m, flush=True)))
+    table = rows(res.records)
+    written = write_tables(table, out)
+    how = (f'{len(res.records)} inputs, {res.skipped} skipped as current, '
+           f'{len(res.failed)} failed' + (f', {len(res.diverged)} diverged'
+                                          if args.batch_command == 'replay' else '')
+           + f'; {res.cluster or "nothing to run"}; {res.seconds:.1f} s')
+    page = write_batch_report(table, args.batch_command, out, how)
+    print(f'batch {args.batch_command}: {how}')
+    for rec in res.failed:
+        print(f'  failed: {rec["input"]}: {rec["error"]}')
+    for rec in res.diverged:
+        print(f'  diverged: {rec["input"]} (log {rec["log"]})')
+    print(f'table: {", ".join(str(p) for p in written)}; report: {page}')
+    return 1 if res.failed or res.diverged else 0
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
@@ -520,6 +544,26 @@ def build_parser() -> argparse.ArgumentParser:
     mt.add_argument('--report', metavar='DIR', help='write a figure per phantom here')
     mt.add_argument('--quiet', action='store_true')
     mt.set_defaults(func=_cmd_materials)
+    bt = sub.add_parser(
+        'batch', help='one command over many inputs on a dask cluster (the batch extra)',
+        description='Run diagnose, fit, materials or replay on every input, each exactly the '
+        'single-input command (its JSON in OUT/results), on an embedded dask LocalCluster or '
+        'a running scheduler. Options after -- go to every single command, e.g. '
+        '`tissue-sim batch diagnose data/*.csv --out runs -- --model wiechert-nonlinear '
+        '--iterate`. Exit status 1 when an input failed or a replayed bag diverged.')
+    bt.add_argument('batch_command', metavar='COMMAND',
+                    choices=('diagnose', 'fit', 'materials', 'replay'),
+                    help='diagnose, fit, materials or replay')
+    bt.add_argument('inputs', nargs='+', metavar='INPUT',
+                    help='files, folders (their inputs one level down) or globs')
+    bt.add_argument('--out', required=True, metavar='DIR',
+                    help='results/, logs/, tasks/, summary.csv/.parquet and index.html here')
+    bt.add_argument('--scheduler', metavar='tcp://HOST:PORT',
+                    help='a running dask scheduler (default: an embedded LocalCluster)')
+    bt.add_argument('--workers', type=_positive_int, metavar='N',
+                    help='LocalCluster worker processes (default: one per core)')
+    bt.add_argument('--quiet', action='store_true')
+    bt.set_defaults(func=_cmd_batch)
     r = sub.add_parser('replay', help='replay a bag against the core; exit 1 beyond tolerance')
     r.add_argument(
         'bag', help='bag directory or .mcap file recorded by tissue-sim record / golden'
@@ -697,7 +741,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra: list[str] = []
+    if argv[:1] == ['batch'] and '--' in argv:  # the single command's own options
+        cut = argv.index('--')
+        argv, extra = argv[:cut], argv[cut + 1:]
     args = build_parser().parse_args(argv)
+    args.extra = extra
     try:
         return args.func(args)
     except TissueSimError as exc:  # bad input; anything else is a bug and shows its traceback

@@ -1,8 +1,9 @@
 """The package's layering: one direction of dependence, and a core that never needs ROS.
 
-mechanics -> runtime -> io -> identification -> teleop -> nodes -> demo -> cli: a module
-imports only from its own layer or the layers before it. The test reads every module's
-imports (top level and inside functions) from its source, so a lazy import cannot hide.
+mechanics -> runtime -> io -> identification -> teleop -> nodes -> demo -> cli (and batch/,
+which runs cli's commands): a module imports only from its own layer or the layers before
+it. The test reads every module's imports (top level and inside functions) from its
+source, so a lazy import cannot hide.
 """
 
 import ast
@@ -66,9 +67,16 @@ def _imports(path: Path, source: str | None = None) -> list[tuple[int, str]]:
     return found
 
 
+# batch/ runs the command line's commands over many inputs: part of the cli layer
+SAME_LAYER = {'batch': 'cli'}
+
+
 def _layer(module: str) -> int | None:
     """Rank of a tissue_sim_ros module in LAYERS; None for the package roots (facades)."""
     rest = module.removeprefix('tissue_sim_ros').lstrip('.')
+    for alias, layer in SAME_LAYER.items():
+        if rest == alias or rest.startswith(alias + '.'):
+            rest = layer
     for rank in range(len(LAYERS) - 1, -1, -1):
         if rest == LAYERS[rank] or rest.startswith(LAYERS[rank] + '.'):
             return rank

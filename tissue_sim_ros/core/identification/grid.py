@@ -11,8 +11,9 @@ data, runs :func:`~tissue_sim_ros.core.identification.diagnosis.diagnose` and sc
   reported as a ratio to the true noise (:func:`refit_with_truth`);
 * clean: a *false discovery* when anything is recommended;
 * two hidden effects (``effect`` "a+b", PAIR_GRID): the diagnosis iterated for PAIR_ROUNDS
-  rounds, a *hit* when it names both, *partial* when only one, else a miss; the refit is
-  the default fit of the true model.
+  rounds, a *hit* when it names both, *partial* when only one (``absorbed`` says whether
+  the other is absorbed: the true model without it within ABSORBED), else a miss; the
+  refit is the default fit of the true model.
 
 A hidden effect the base model absorbs (refit without it within 2 % of the RMSE of the
 refit with it: other base values reproduce the data to within the noise, e.g. a contact
@@ -342,10 +343,15 @@ def _run_pair(cell: Cell, data, truth_spec: ModelSpec, sigma: float, starts, wor
     kinds = {split_effect(e)[0] for e in cell.effects}
     found = {split_effect(n)[0] for n in named}
     refit = fit(truth_spec, data, uncertainty=False)
+    absorbed = False
     if found == kinds:
         outcome = 'hit'
     elif found and found <= kinds:
         outcome = 'partial'
+        # the one not named: do the data tell it apart (as ABSORBED for one effect)?
+        without = fit(ModelSpec(truth_spec.base, tuple(
+            e for e in cell.effects if split_effect(e)[0] in found)), data, uncertainty=False)
+        absorbed = without.rmse_N <= ABSORBED * refit.rmse_N
     else:
         outcome = 'miss'
     return {
@@ -357,7 +363,7 @@ def _run_pair(cell: Cell, data, truth_spec: ModelSpec, sigma: float, starts, wor
         'final_over_noise': (rounds[-1].baseline.rmse_N / sigma if not rounds[-1].recommended
                              else min(c['rmse_N'] for c in rounds[-1].candidates) / sigma),
         'refit_over_noise': refit.rmse_N / sigma, 'refit_starts': refit.starts,
-        'outcome': outcome, 'form_named': found == kinds, 'absorbed': False,
+        'outcome': outcome, 'form_named': found == kinds, 'absorbed': absorbed,
         'explanation': rounds[-1].explanation,
     }
 
