@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 
+from guides import block, commands
 import pytest
 
 pytest.importorskip('dask.distributed', reason='the batch extra (dask[distributed]) is missing')
@@ -147,3 +148,20 @@ def test_the_core_and_the_command_line_import_without_dask():
                        timeout=120, cwd=ROOT)
     assert r.returncode == 2, r.stdout + r.stderr
     assert "pip install 'tissue_sim_ros[batch]'" in r.stderr
+
+
+def test_the_batch_guide_runs_as_written(tmp_path):
+    import shlex
+
+    cmds = commands(block('docs/batch.md', '# Batch runs: many recordings, one command'))
+    assert [c.split()[1] for c in cmds] == ['synth', 'synth', 'batch']
+    for cmd in cmds:
+        r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *shlex.split(cmd)[1:]],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, f'{cmd}\n{r.stdout}\n{r.stderr}'
+    rows = (tmp_path / 'runs' / 'summary.csv').read_text().splitlines()
+    header = rows[0].split(',')
+    found = {Path(dict(zip(header, r.split(',')))['input']).name:
+             dict(zip(header, r.split(',')))['recommended'] for r in rows[1:]}
+    assert found == {'biased.csv': 'force_bias', 'clean.csv': ''}
+    assert 'errors.png' in (tmp_path / 'runs' / 'index.html').read_text()

@@ -18,6 +18,8 @@ RUN_BY = {
     ('README.md', '## Using the core'): 'test/test_readme.py::test_readme_python_examples_run',
     ('README.md', '### Command line'):
         'test/test_readme.py::test_readme_simulate_command_runs_as_written',
+    ('docs/batch.md', '# Batch runs: many recordings, one command'):
+        'test/test_batch.py::test_the_batch_guide_runs_as_written',
     ('docs/bags.md', '# Bags (rosbag2 MCAP)'):
         'test/ros/test_readme_ros.py::test_readme_bag_commands_run_as_written',
     ('docs/development.md', '## The mutation check'):

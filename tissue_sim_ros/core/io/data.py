@@ -161,6 +161,7 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, Table
 
 def _open_for_writing(path: str | Path):
     try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)  # an output folder is made
         return open(path, 'w', newline='', encoding='utf-8')
     except OSError as exc:
         raise OutputError(f'{path}: cannot write: {exc.strerror or exc}') from None
