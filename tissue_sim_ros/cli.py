@@ -343,7 +343,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if args.check_optimum:
         if not args.quiet:
             print(f'checking the optimum from {args.check_optimum} starts ...', flush=True)
-        check = check_optimum(res, data, starts=args.check_optimum)
+        check = check_optimum(res, data, starts=args.check_optimum, cost=args.cost)
         out['optimum_check'] = check.as_dict()
         print(f'optimum check: {check.describe()}')
     if args.json:

@@ -627,15 +627,16 @@ class OptimumCheck:
 def check_optimum(result: FitResult, experiments: list[Experiment],
                   starts: int = CHECK_STARTS, seed: int = 1,
                   progress: Callable[[str], None] | None = None,
-                  max_step_s: float = FIT_MAX_STEP_S) -> OptimumCheck:
+                  max_step_s: float = FIT_MAX_STEP_S, cost: str = 'lsq') -> OptimumCheck:
     """Refit ``result.spec`` from ``starts`` starts and compare with ``result``.
 
     The starts are the data-scaled guess, the data-chosen ones and ``starts - 1``
     perturbations drawn with another ``seed`` than the fit's, plus the reported optimum
-    itself (so the check never reports worse than the fit).
+    itself (so the check never reports worse than the fit); ``cost`` as the fit's.
     """
-    again = fit(result.spec, experiments, starts=starts, seed=seed, progress=progress,
-                uncertainty=False, also_from=[result.params.values()], max_step_s=max_step_s)
+    again = fit(result.spec, experiments, cost=cost, starts=starts, seed=seed,
+                progress=progress, uncertainty=False, also_from=[result.params.values()],
+                max_step_s=max_step_s)
     best = again if again.rmse_N < result.rmse_N else result
     figures = dict(again.starts)
     figures['differs'] = [

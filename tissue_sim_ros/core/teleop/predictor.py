@@ -111,6 +111,11 @@ def run_refit_job(job: RefitJob) -> dict:
         max_nfev=job.max_nfev,
         max_step_s=job.max_step_s,
         seed=job.seed,
+        # the guess and perturbations only: with the data-chosen starts (starts.py) the
+        # offset profile lets the surface estimate absorb more of the lateral tension the
+        # predictor's model lacks, a lower error in the window and a worse prediction
+        # (bench_teleop at 0 ms: 8.05 mN against 3.0 mN)
+        data_starts=False,
     )
     return dict(r.params.values(), _elapsed_s=r.elapsed_s)
 
