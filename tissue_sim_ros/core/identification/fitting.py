@@ -348,9 +348,9 @@ def _solve(
 
     The starts in order: the data-scaled guess, the ``also_from`` points, the data-chosen
     ones (an onset profile, the holds' relaxation times; the lag the first optimum's
-    residual asks for, right after the first), then seeded
-    perturbations of the guess. ``starts="auto"`` stops once the best is confirmed
-    (starts.py); an integer runs that many guess-and-perturbation starts, every one.
+    residual asks for, right after the first), then seeded perturbations of the guess.
+    ``starts="auto"`` stops once the best is confirmed (starts.py); an integer n runs the
+    guess, n - 1 perturbations and the others, every one.
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)

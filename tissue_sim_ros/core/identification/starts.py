@@ -197,7 +197,8 @@ def onset_profile_starts(problem, theta0: np.ndarray, movable: np.ndarray,
     theta0 : ndarray
         Where the profile's brief refits start (optimiser coordinates).
     movable : ndarray of bool
-        The coordinates the brief refits may move (a warm start moves only what it adds).
+        The coordinates the brief refits may move (a warm start moves only what it adds);
+        an onset-type parameter that may not move is not profiled.
 
     Returns
     -------
@@ -208,8 +209,8 @@ def onset_profile_starts(problem, theta0: np.ndarray, movable: np.ndarray,
     dmax = max(max(float(np.max(e.depth_m)) for e in problem.experiments), 1e-5)
     out = []
     for name in ONSET_PARAMETERS:
-        if name not in tr.free:
-            continue
+        if name not in tr.free or not movable[tr.free.index(name)]:
+            continue  # a warm start's onset is already fitted: the base's own value
         j = tr.free.index(name)
         free = movable.copy()
         free[j] = False
