@@ -124,6 +124,18 @@ def test_a_replay_batch_is_a_regression_gate_that_fails_on_one_diverged_bag(tmp_
     assert float(by_bag['edited']['tolerance_N']) == 1e-9
     page = (out / 'index.html').read_text()
     assert 'Regression bags: 1 diverged of 3' in page
+    # a bag's own tolerance (its folder's tolerance_N.txt) decides its verdict
+    (bags / 'edited' / 'tolerance_N.txt').write_text('0.05\n')
+    assert cli.main(['batch', 'replay', str(bags), '--out', str(out), '--workers', '2',
+                     '--quiet', '--', '--tolerance-n', '1e-9']) == 0
+    rows = (out / 'summary.csv').read_text().splitlines()
+    edited = dict(zip(rows[0].split(','), next(r for r in rows if 'edited' in r).split(',')))
+    assert (edited['status'], float(edited['tolerance_N'])) == ('done', 0.05)
+    (bags / 'edited' / 'tolerance_N.txt').write_text('loose\n')
+    assert cli.main(['batch', 'replay', str(bags / 'edited'), '--out', str(tmp_path / 'bad'),
+                     '--workers', '1', '--quiet']) == 1
+    record = json.loads((tmp_path / 'bad' / 'batch.json').read_text())['records'][0]
+    assert "argument --tolerance-n: invalid float value: 'loose'" in record['error']
     shutil.rmtree(bags / 'edited')
     assert cli.main(['batch', 'replay', str(bags), '--out', str(tmp_path / 'ok'),
                      '--workers', '1', '--quiet', '--', '--tolerance-n', '1e-9']) == 0

@@ -61,8 +61,19 @@ def _key(command: str, path: Path, extra: list[str]) -> str:
     return f'{stem}-{digest}'
 
 
+#: a bag folder's own replay tolerance (N, one number), over the batch's ``--tolerance-n``
+BAG_TOLERANCE_FILE = 'tolerance_N.txt'
+
+
 def task_for(command: str, path: Path, extra: list[str], out: Path) -> dict:
-    """Return the task (a plain dict: it crosses to the workers) of one input."""
+    """Return the task (a plain dict: it crosses to the workers) of one input.
+
+    A bag folder holding BAG_TOLERANCE_FILE replays at that tolerance (the command's own
+    ``--tolerance-n`` checks the value).
+    """
+    own = path / BAG_TOLERANCE_FILE if path.is_dir() else None
+    if command == 'replay' and own is not None and own.is_file():
+        extra = [*extra, '--tolerance-n', own.read_text(encoding='utf-8').strip()]
     key = _key(command, path, extra)
     return {
         'key': key, 'command': command, 'input': str(path), 'extra': list(extra),
