@@ -107,7 +107,12 @@ def run_batch(command: str, patterns: list[str], out: str | Path, extra: list[st
 
         cluster = None
         if scheduler:
-            client = dd.Client(scheduler, timeout='20s')
+            try:
+                client = dd.Client(scheduler, timeout='20s')
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ConfigurationError(
+                    f'--scheduler {scheduler}: cannot reach a dask scheduler there ({exc})'
+                ) from None
             result.cluster = f'scheduler {scheduler}'
         else:
             n = workers or default_workers()

@@ -27,8 +27,8 @@ __all__ = ['task_for', 'run_task', 'code_version', 'input_digest', 'is_current']
 
 #: exit status of a replay whose bag diverged beyond its tolerance (cli: 1)
 DIVERGED_EXIT = 1
-#: the single command's options that take a value (so the task's own --json/--report
-#: replace a user's, never stack)
+#: the single command's options the batch places itself: --json in results/, a --report
+#: (wherever the user pointed it) in reports/KEY/
 OWN_OPTIONS = ('--json', '--report')
 
 
@@ -83,18 +83,22 @@ def task_for(command: str, path: Path, extra: list[str], out: Path) -> dict:
 
 
 def _argv(task: dict) -> list[str]:
-    extra, cleaned, skip = task['extra'], [], False
+    extra, cleaned, skip, report = task['extra'], [], False, False
     for a in extra:  # the batch writes each result where it keeps them
         if skip:
             skip = False
             continue
         if a in OWN_OPTIONS:
-            skip = True
+            skip, report = True, report or a == '--report'
             continue
         if a.split('=', 1)[0] in OWN_OPTIONS:
+            report = report or a.startswith('--report=')
             continue
         cleaned.append(a)
-    return [task['command'], task['input'], *cleaned, '--json', task['json']]
+    # a report asked for: one per input, in the batch's reports/ folder
+    own = ['--report', str(Path(task['json']).parents[1] / 'reports' / task['key'])] \
+        if report else []
+    return [task['command'], task['input'], *cleaned, *own, '--json', task['json']]
 
 
 def is_current(task: dict, digest: str, version: str) -> bool:
