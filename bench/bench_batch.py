@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_batch.py [--database DIR] [--workers 1 2] [--json F]
 
 Runs, with each worker count in turn (an embedded LocalCluster each time, every result
-recomputed: a fresh output folder):
+recomputed: a fresh output folder; the database ``--repeats`` times, alternating, medians):
 
 * ``tissue-sim batch materials DATABASE`` (default ``../shared/data/external/phantom-ecoflex``,
   14 phantoms: one task each);
@@ -69,24 +69,31 @@ def main() -> None:
     ap.add_argument('--database', default=str(DATABASE))
     ap.add_argument('--workers', type=int, nargs='+', default=[1, 2])
     ap.add_argument('--skip-grid', action='store_true')
+    ap.add_argument('--repeats', type=int, default=3,
+                    help='database runs per worker count, alternating (the grid runs once)')
     ap.add_argument('--json')
     args = ap.parse_args()
     scratch = Path(tempfile.mkdtemp(prefix='bench-batch-'))
     runs = []
     grid_in = None if args.skip_grid else _grid_inputs(scratch / 'grid-inputs')
-    for w in args.workers:
-        runs.append(_run('database', 'materials', [args.database], [], w, scratch))
-        if grid_in:
+    for rep in range(args.repeats):
+        order = args.workers if rep % 2 == 0 else args.workers[::-1]
+        for w in order:
+            runs.append(_run('database', 'materials', [args.database], [], w, scratch))
+    if grid_in:
+        for w in args.workers:
             runs.append(_run('grid', 'diagnose', grid_in, ['--model', 'wiechert-linear'], w,
                              scratch))
     for name in ('database', 'grid'):
-        by = {r['workers']: r for r in runs if r['run'] == name}
-        if 1 in by:
-            for w, r in sorted(by.items()):
+        walls = {w: statistics.median(r['wall_s'] for r in runs
+                                      if r['run'] == name and r['workers'] == w)
+                 for w in args.workers if any(r['run'] == name and r['workers'] == w
+                                              for r in runs)}
+        if 1 in walls:
+            for w, wall in sorted(walls.items()):
                 if w > 1:
-                    r['speedup'] = by[1]['wall_s'] / r['wall_s']
-                    print(f'{name}: speed-up with {w} workers {r["speedup"]:.2f}x '
-                          f'({by[1]["wall_s"]:.1f} s -> {r["wall_s"]:.1f} s)')
+                    print(f'{name}: speed-up with {w} workers {walls[1] / wall:.2f}x (median '
+                          f'wall {walls[1]:.1f} s -> {wall:.1f} s)')
     if args.json:
         Path(args.json).write_text(json.dumps(runs, indent=1))
     shutil.rmtree(scratch, ignore_errors=True)

@@ -20,6 +20,8 @@ import resource
 import time
 import traceback
 
+from threadpoolctl import threadpool_limits
+
 import tissue_sim_ros
 
 
@@ -128,7 +130,10 @@ def run_task(task: dict, digest: str, version: str) -> dict:
     buf = io.StringIO()
     t0 = time.perf_counter()
     code, error = 0, None
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+    # one core per task: numpy's BLAS threads in every worker would share the cores the
+    # other workers run on
+    with threadpool_limits(limits=1), contextlib.redirect_stdout(buf), \
+            contextlib.redirect_stderr(buf):
         try:
             code = cli.main(_argv(task))
         except SystemExit as exc:  # argparse: a bad option for this command
