@@ -1,6 +1,6 @@
 """Whether the default fit of the true model finds the optimum (reported, never asserted).
 
-    .venv/bin/python bench/bench_optimum.py --cells pairs|small|large-every-3 [--json F]
+    .venv/bin/python bench/bench_optimum.py --cells pairs|small|large-every-3[-from-1] [--json F]
 
 For every cell of a grid (``identification.grid``) with hidden effects, the true model
 (base + the hidden effects) is fitted three ways, in one run:
@@ -38,11 +38,12 @@ def _cells(which: str) -> list:
         return G.PAIR_GRID
     if which == 'small':
         return [c for c in G.SMALL_GRID if c.effect]
-    if which.startswith('large-every-'):
-        every = int(which.rsplit('-', 1)[1])
+    if which.startswith('large-every-'):  # large-every-N or large-every-N-from-K
+        parts = which.removeprefix('large-every-').split('-from-')
+        every, first = int(parts[0]), int(parts[1]) if len(parts) > 1 else 0
         hidden = [c for c in G.LARGE_GRID if c.effect]
-        return hidden[::every]
-    raise SystemExit(f'--cells {which!r}: expected pairs, small or large-every-N')
+        return hidden[first::every]
+    raise SystemExit(f'--cells {which!r}: expected pairs, small or large-every-N[-from-K]')
 
 
 def run(cells: list, reference_starts: int, json_path: str | None) -> list[dict]:

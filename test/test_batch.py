@@ -177,3 +177,21 @@ def test_the_batch_guide_runs_as_written(tmp_path):
              dict(zip(header, r.split(',')))['recommended'] for r in rows[1:]}
     assert found == {'biased.csv': 'force_bias', 'clean.csv': ''}
     assert 'errors.png' in (tmp_path / 'runs' / 'index.html').read_text()
+
+
+def test_a_running_scheduler_takes_the_tasks_and_an_unreachable_one_is_a_clear_error(
+        inputs, tmp_path, monkeypatch):
+    import dask.distributed as dd
+
+    from tissue_sim_ros.batch import runner
+
+    with dd.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                         dashboard_address=None) as cluster:
+        res = run_batch('fit', [str(inputs / 'tissue1.csv')], tmp_path / 'remote',
+                        ['--model', 'sls', '--starts', '2'], scheduler=cluster.scheduler_address)
+    assert res.cluster == f'scheduler {cluster.scheduler_address}' and res.workers == 1
+    assert [r['status'] for r in res.records] == ['done']
+    monkeypatch.setattr(runner, 'CONNECT_TIMEOUT_S', 2.0)
+    with pytest.raises(ConfigurationError, match='cannot reach a dask scheduler there'):
+        run_batch('fit', [str(inputs / 'tissue2.csv')], tmp_path / 'nowhere', [],
+                  scheduler='tcp://127.0.0.1:9')

@@ -23,6 +23,10 @@ from tissue_sim_ros.errors import ConfigurationError
 
 __all__ = ['BatchResult', 'run_batch', 'require_dask']
 
+#: how long to try to reach a ``--scheduler`` (s): a cluster's scheduler answers in well
+#: under a second on a LAN; the rest is for one that is still starting
+CONNECT_TIMEOUT_S = 20.0
+
 
 def require_dask():
     """Return ``dask.distributed``, or a clear error naming the extra that installs it."""
@@ -108,7 +112,7 @@ def run_batch(command: str, patterns: list[str], out: str | Path, extra: list[st
         cluster = None
         if scheduler:
             try:
-                client = dd.Client(scheduler, timeout='20s')
+                client = dd.Client(scheduler, timeout=f'{CONNECT_TIMEOUT_S}s')
             except (OSError, TimeoutError, ValueError) as exc:
                 raise ConfigurationError(
                     f'--scheduler {scheduler}: cannot reach a dask scheduler there ({exc})'

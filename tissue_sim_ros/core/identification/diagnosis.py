@@ -535,8 +535,11 @@ def diagnose(
         f'fitting {spec.name} ({starts} starts) to {len(experiments)} experiments, '
         f'{sum(e.time_s.size for e in experiments)} samples; noise estimate {noise:.3g} N'
     )
+    # a later round's baseline starts where the previous round's winning candidate ended,
+    # whose own fit had the data-chosen starts: they are not run again (a demo round took
+    # 10 s with them and 4.5 s without, with the same verdicts)
     base = fit(spec, experiments, starts=starts, bootstrap=BOOTSTRAP_DRAWS, workers=workers,
-               also_from=[init] if init else None)
+               also_from=[init] if init else None, data_starts=False if init else None)
     contrib = element_contributions(spec, base.params, experiments)
     base.flags.extend(contribution_flags(contrib))
     # coloured sensor noise: the second-difference estimate is too low, a moving mean of
