@@ -310,7 +310,12 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     # ~250 ms (seen 9 737 and 9 741) while the link has relayed everything (asserted above)
     assert sent > 0.9 * rate_hz * duration_s and len(delay_ms) >= 0.95 * sent
     assert np.mean(delay_ms) == pytest.approx(150.0, rel=0.02), np.mean(delay_ms)
-    assert 3.0 < np.std(delay_ms) < 8.0  # it jitters, by about what it was told
+    # it jitters, by about what it was told: the spread as a robust sigma (1.4826 x the
+    # median absolute deviation), since a stall of this Python receiver makes the messages
+    # it takes late look delayed (a CI run: 584 of 600 received, sd 9.3 ms, while the node
+    # relayed all 600 with release lateness p99 0.8 ms and no burst)
+    mad = np.median(np.abs(delay_ms - np.median(delay_ms)))
+    assert 3.0 < 1.4826 * mad < 8.0, (1.4826 * mad, np.std(delay_ms))
 
 
 @pytest.mark.serial
