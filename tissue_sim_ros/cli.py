@@ -478,19 +478,6 @@ def _effect_argument(text: str) -> str:
     return text
 
 
-def _starts_argument(text: str) -> int | str:
-    """Return ``"auto"`` or a start count >= 1; argparse's error otherwise."""
-    if text == 'auto':
-        return text
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"starts {text!r}: expected an integer >= 1 or 'auto'")
-    return n
-
-
 def _positive_int(text: str) -> int:
     """Return an integer >= 1; argparse's error otherwise."""
     try:
@@ -500,6 +487,17 @@ def _positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f'{text!r}: expected an integer >= 1')
     return n
+
+
+def _starts_argument(text: str) -> int | str:
+    """Return ``"auto"`` or a start count >= 1; argparse's error otherwise."""
+    if text == 'auto':
+        return text
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"starts {text!r}: expected an integer >= 1 or 'auto'") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
