@@ -136,3 +136,21 @@ def test_onset_spring_and_power_law_dashpots_match_reference(n_rate):
     assert low == pytest.approx(
         simulate(no_lat, None, [0.0, 1.0], [0.0, 2e-3]).force_N[-1], rel=1e-12
     )
+
+
+@pytest.mark.parametrize('n_rate', [0.8, 1.0 + 1e-9, 1.6])
+def test_a_power_law_branch_of_negligible_size_relaxes_at_its_own_rate(n_rate):
+    """A branch with k and b ~ 1e-12 (where fits wander) relaxes at k / b, as any branch.
+
+    The damper law's regularisation was a force floor of 1e-12 N: such a branch's damper
+    then moved at ~1 m/s, its spring collapsed in one step, and every step cost the
+    sub-step cap (one candidate fit took 60x longer). The reference is the same branch at
+    1e12 times the size (the law is homogeneous in k and b), which no floor touches.
+    """
+    from tissue_sim_ros.core.mechanics.kernels import branch_advance
+
+    d0, h = 1e-3, 0.016
+    tiny = branch_advance(d0, 1.0, 0.0, h, 5e-12, 0.0, 1.25e-12, n_rate)[0]
+    sized = branch_advance(d0, 1.0, 0.0, h, 5.0, 0.0, 1.25, n_rate)[0]
+    assert tiny == pytest.approx(sized, rel=1e-9)
+    assert 0.5 * d0 < tiny < d0  # relaxing, not collapsed: tau = b / k = 0.25 s >> h

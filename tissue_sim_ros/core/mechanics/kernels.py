@@ -54,9 +54,12 @@ FREE_PROBE_M = 1e-5
 
 P_HEAD = 4  # ne, nb, c, bonded
 # Power-law dashpots: reference velocity at which b is the linear damping (m/s), and the
-# force below which the damper law is regularised (its slope is singular at 0 for n > 1).
+# damper force, as a fraction of b * V_REF, below which the law is regularised (its slope
+# is singular at 0 for n > 1). Relative to the branch: a floor in newtons made a branch of
+# negligible stiffness and damping (b ~ 1e-12 N s/m, as fits reach) creep at ~1 m/s, which
+# cost POWER_SUBSTEPS_MAX sub-steps per step and made one candidate fit 60x slower.
 V_REF_M_PER_S = 1e-3
-POWER_FORCE_FLOOR_N = 1e-12
+POWER_RATE_FLOOR = 1e-12
 POWER_DELTA_MAX = 0.05
 POWER_D_FLOOR_M = 1e-4
 POWER_SUBSTEPS_MAX = 256
@@ -212,8 +215,7 @@ def _power_rate(d, v, k, kappa, b, n):
     damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d).
     """
     g = spring_force(k, kappa, d)
-    ag = max(abs(g), POWER_FORCE_FLOOR_N)
-    q = ag / (b * V_REF_M_PER_S)
+    q = max(abs(g) / (b * V_REF_M_PER_S), POWER_RATE_FLOOR)
     u = V_REF_M_PER_S * q ** (1.0 / n)
     if g < 0.0:
         u = -u
