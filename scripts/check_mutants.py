@@ -503,6 +503,35 @@ M = [
         ['test/test_batch.py'
          '::test_a_replay_batch_is_a_regression_gate_that_fails_on_one_diverged_bag'],
     ),
+    (
+        'held-out z ignores coloured noise',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '        spread = float(np.sum(delta * delta)) * (1.0 + rho) / (1.0 - rho)',
+        '        spread = float(np.sum(delta * delta))',
+        ['test/core/test_held_out.py'],
+    ),
+    (
+        'held-out z without the factor 2 of the cross term',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '        return gain / (2.0 * noise_N * math.sqrt(spread))',
+        '        return gain / (noise_N * math.sqrt(spread))',
+        ['test/core/test_held_out.py'],
+    ),
+    (
+        'held-out z gate off by one sd',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '    cv_consistent = math.isnan(cv_t) or cv_t >= CV_T_MIN or cv_z >= CV_Z_MIN',
+        '    cv_consistent = math.isnan(cv_t) or cv_t >= CV_T_MIN or cv_z > CV_Z_MIN',
+        ['test/core/test_diagnosis_grid.py::test_an_inconsistent_held_out_gain_is_not_enough'],
+    ),
+    (
+        'power-law damper floor in newtons',
+        'tissue_sim_ros/core/mechanics/kernels.py',
+        '    q = max(abs(g) / (b * V_REF_M_PER_S), POWER_RATE_FLOOR)',
+        '    q = max(abs(g), POWER_RATE_FLOOR) / (b * V_REF_M_PER_S)',
+        ['test/core/test_presets_vs_reference.py'
+         '::test_a_power_law_branch_of_negligible_size_relaxes_at_its_own_rate'],
+    ),
 ]
 
 

@@ -185,8 +185,9 @@ def test_an_inconsistent_held_out_gain_is_not_enough():
     """A held-out gain of 1.6 % with block-by-block t = 1.4 is not a reason to recommend.
 
     The coloured-noise miss before this gate: force_bias:drift at dBIC -22 predicted
-    held-out data 0.0031 vs 0.00315 N. A large gain (10 %) passes without consistency
-    (sensor lag acts after steps only: a few blocks, by a lot).
+    held-out data 0.0031 vs 0.00315 N. A gain CV_Z_MIN noise sd beyond chance passes
+    without consistency (sensor lag acts after steps only: a few blocks, by a lot); a
+    large gain that noise could give does not.
     """
     from types import SimpleNamespace
 
@@ -198,8 +199,11 @@ def test_an_inconsistent_held_out_gain_is_not_enough():
     spec, base = ModelSpec('wiechert-linear'), SimpleNamespace(rmse_N=0.0031)
     rec, why = _recommend(spec, base, 0.00295, [{}], [cand], 0.00315)
     assert rec is None and 't = 1.4' in why
-    big = dict(cand, cv_rmse_N=0.0025)
-    assert _recommend(spec, base, 0.00295, [{}], [big], 0.00315)[0] == 'force_bias:drift'
+    beyond = dict(cand, cv_improvement_z=3.0)  # exactly CV_Z_MIN passes
+    assert _recommend(spec, base, 0.00295, [{}], [beyond], 0.00315)[0] == 'force_bias:drift'
+    chance = dict(cand, cv_rmse_N=0.0025, cv_improvement_z=2.9)  # 20 % lower, by chance
+    rec, why = _recommend(spec, base, 0.00295, [{}], [chance], 0.00315)
+    assert rec is None and 'z = 2.9' in why
     steady = dict(cand, cv_improvement_t=2.5)
     assert _recommend(spec, base, 0.00295, [{}], [steady], 0.00315)[0] == 'force_bias:drift'
 

@@ -133,6 +133,9 @@ def test_a_lag_on_a_slow_ramp_sampled_far_below_it_is_not_identifiable(base):
     Cell('seed-linear', 'ramps-into-hold', 'white', 'sensor_lag', effect_scale=0.05 / 0.25),
     Cell('fast-nonlinear', 'sampled-steps', 'ar1-0.6-100Hz', 'sensor_lag',
          effect_scale=0.03 / 0.25),
+    # a 5 ms lag: its held-out gain sits in the blocks with a corner (paired t 1.2), which
+    # the gain's z over the noise sees (5.0); refused by the paired t alone before
+    Cell('seed-linear', 'ramps-into-hold', 'white', 'sensor_lag', effect_scale=0.005 / 0.25),
 ], ids=lambda c: c.label)
 def test_a_lag_the_data_show_is_tried_and_named(cell):
     row = run_cell(cell)

@@ -407,10 +407,14 @@ CV_BLOCK_WINDOWS = 2  # a block lasts at least this many moving-mean windows
 # a parameter whose relative standard error exceeds this is not determined by the data: the
 # held-out refits keep it at its full-data value (else the check scores its wandering)
 CV_FIX_RELATIVE_SE = 1.0
-# the held-out gain must be consistent (paired t over the held-out blocks, HeldOut) or
-# large: an effect acting after steps only (sensor lag) wins a few blocks by a lot
+# the held-out gain must be consistent over the blocks (paired t, HeldOut.improvement_t)
+# or beyond what the noise gives (HeldOut.improvement_z): an effect acting after steps
+# only (sensor lag) wins a few blocks by a lot, which the paired t cannot see (5 ms lags
+# with dBIC -236 to -5549 and 34-76 % of the systematic residual removed had t = 1.2-1.4)
 CV_T_MIN = 2.0
-CV_LARGE_GAIN = 0.10  # held-out RMSE this fraction below the base's
+# z of the held-out gain over its noise sd: 3 sd (one-sided p = 0.13 %), so that a noise
+# estimate 30 % low (z inflated 1.4x) still keeps a chance gain below 2.1 sd
+CV_Z_MIN = 3.0
 
 
 def held_out_folds(experiments: list[Experiment], folds: int = CV_FOLDS) -> list[list[np.ndarray]]:
@@ -459,7 +463,7 @@ def _held_out_job(job) -> np.ndarray:
     for r, m in zip(f.residuals, held_out):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], m.astype(np.int8), [0]])))
         out += [float(np.mean(r[i:j] ** 2)) for i, j in zip(edges[::2], edges[1::2])]
-    return np.array(out)
+    return np.array(out), np.concatenate([r[m] for r, m in zip(f.residuals, held_out)])
 
 
 @dataclass(frozen=True)
@@ -476,6 +480,7 @@ class HeldOut:
 
     rmse_N: float
     block_mse_N2: np.ndarray
+    residuals_N: np.ndarray | None = None
 
     def improvement_t(self, other: 'HeldOut') -> float:
         """Paired t statistic of how much better this model predicts the blocks than ``other``.
@@ -492,6 +497,23 @@ class HeldOut:
             return math.inf if float(np.mean(d)) > 0 else 0.0
         return float(np.mean(d)) / (sd / math.sqrt(d.size))
 
+    def improvement_z(self, other: 'HeldOut', noise_N: float, rho: float = 0.0) -> float:
+        """How far this model's held-out gain over ``other`` lies above what noise gives.
+
+        With ``r = y - m`` on held-out samples, the gain ``sum(r_o^2 - r^2)`` is the true
+        gain plus ``2 sum(delta eps)`` (``delta = r_o - r``, the models' difference), whose
+        sd is ``2 sigma sqrt(sum delta^2 (1 + rho) / (1 - rho))`` for AR(1) noise the fits
+        never saw. Returns the gain in those sd: a z score of "this model predicts better".
+        """
+        if self.residuals_N is None or other.residuals_N is None or noise_N <= 0:
+            return math.nan
+        delta = other.residuals_N - self.residuals_N
+        spread = float(np.sum(delta * delta)) * (1.0 + rho) / (1.0 - rho)
+        if spread == 0.0:
+            return 0.0
+        gain = float(np.sum(other.residuals_N ** 2 - self.residuals_N ** 2))
+        return gain / (2.0 * noise_N * math.sqrt(spread))
+
 
 def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Experiment],
                     fixed_names: list[str], workers: int) -> list[HeldOut]:
@@ -507,8 +529,10 @@ def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Expe
     k = len(folds)
     out = []
     for i in range(len(models)):
-        mse = np.concatenate(blocks[i * k:(i + 1) * k])
-        out.append(HeldOut(float(math.sqrt(np.mean(mse))), mse))
+        mine = blocks[i * k:(i + 1) * k]
+        mse = np.concatenate([b for b, _ in mine])
+        out.append(HeldOut(float(math.sqrt(np.mean(mse))), mse,
+                           np.concatenate([r for _, r in mine])))
     return out
 
 
@@ -605,6 +629,7 @@ def diagnose(
                 'rmse_N': f.rmse_N,
                 'cv_rmse_N': math.nan,
                 'cv_improvement_t': math.nan,
+                'cv_improvement_z': math.nan,
                 'delta_bic': (f.bic - base.bic) * bic_scale,
                 'systematic_removed': removed,
                 'regions_cleared': len(cleared),
@@ -637,8 +662,9 @@ def diagnose(
         for c, cv in zip(checked, cvs[1:]):
             c['cv_rmse_N'] = cv.rmse_N
             c['cv_improvement_t'] = cv.improvement_t(cvs[0])
+            c['cv_improvement_z'] = cv.improvement_z(cvs[0], noise, rho)
             held[c['effect']] = cv
-        cands, form_note = _prefer_simpler_form(cands, simpler, held)
+        cands, form_note = _prefer_simpler_form(cands, simpler, held, noise, rho)
     recommended, why = _recommend(spec, base, noise, failures, cands, base_cv, limits)
     if recommended and form_note:
         why += form_note
@@ -683,24 +709,27 @@ def simpler_forms(best: dict, cands: list) -> list:
     return sorted(out, key=lambda c: (len(c['params']), c['delta_bic']))
 
 
-def _prefer_simpler_form(cands: list, simpler: list, held: dict) -> tuple[list, str]:
+def _prefer_simpler_form(cands: list, simpler: list, held: dict, noise_N: float = math.nan,
+                         rho: float = 0.0) -> tuple[list, str]:
     """Put a simpler form first where the best does not predict held-out data better.
 
     The best form must beat the simpler one on the held-out blocks as a candidate must
-    beat the base (paired t >= CV_T_MIN, or CV_LARGE_GAIN lower error); otherwise its extra
-    parameters are not what the data show, and the simpler form is kept. Returns the
-    reordered candidates and a sentence for the verdict ('' when nothing changed).
+    beat the base (paired t >= CV_T_MIN, or a gain CV_Z_MIN noise sd above chance with
+    noise ``noise_N`` (N) of lag-1 correlation ``rho``); otherwise its extra parameters
+    are not what the data show, and the simpler form is kept. Returns the reordered
+    candidates and a sentence for the verdict ('' when nothing changed).
     """
     if not simpler or cands[0]['effect'] not in held:
         return cands, ''
     best = cands[0]
     for c in simpler:
         t = held[best['effect']].improvement_t(held[c['effect']])
-        large = held[best['effect']].rmse_N <= (1.0 - CV_LARGE_GAIN) * held[c['effect']].rmse_N
-        if not (t >= CV_T_MIN or large):
+        z = held[best['effect']].improvement_z(held[c['effect']], noise_N, rho)
+        if not (t >= CV_T_MIN or z >= CV_Z_MIN):
             note = (f' Simpler form kept: {c["effect"]} over {best["effect"]}, whose extra'
-                    f' parameter(s) do not predict held-out blocks consistently better'
-                    f' (paired t = {t:.1f}, needs {CV_T_MIN:g}; held-out'
+                    f' parameter(s) do not predict held-out blocks better, neither'
+                    f' consistently (paired t = {t:.1f}, needs {CV_T_MIN:g}) nor beyond'
+                    f' chance (z = {z:.1f}, needs {CV_Z_MIN:g}; held-out'
                     f' {held[best["effect"]].rmse_N:.3g} vs {held[c["effect"]].rmse_N:.3g} N).')
             return [c] + [x for x in cands if x is not c], note
     return cands, ''
@@ -743,10 +772,10 @@ def _recommend(spec, base, noise, failures, cands, base_cv, untested=None):
     # held-out samples must be predicted better too, and consistently over the blocks
     # (guards against fitting noise: a marginal effect wins a few blocks by chance)
     cv_t = best.get('cv_improvement_t', math.nan)
+    cv_z = best.get('cv_improvement_z', math.nan)
     cv_better = (math.isnan(best['cv_rmse_N']) or math.isnan(base_cv)
                  or best['cv_rmse_N'] < base_cv)
-    cv_consistent = (math.isnan(cv_t) or cv_t >= CV_T_MIN
-                     or best['cv_rmse_N'] <= (1.0 - CV_LARGE_GAIN) * base_cv)
+    cv_consistent = math.isnan(cv_t) or cv_t >= CV_T_MIN or cv_z >= CV_Z_MIN
     cv_ok = cv_better and cv_consistent
     # and the effect must explain a part of what is systematic: with a residual far above
     # the noise and correlated, BIC finds "very strong" evidence for a change of nothing
@@ -786,7 +815,9 @@ def _recommend(spec, base, noise, failures, cands, base_cv, untested=None):
         where = ', '.join(best['regions_cleared_where'][:4]) or 'throughout'
         cv = (
             f'; held-out prediction error {best["cv_rmse_N"]:.3g} N vs {base_cv:.3g} N'
-            + (f' (better block by block, t = {cv_t:.1f})' if math.isfinite(cv_t) else '')
+            + (f' (block by block t = {cv_t:.1f}; the gain {cv_z:.1f} noise sd above chance)'
+               if math.isfinite(cv_t) and math.isfinite(cv_z) else
+               f' (better block by block, t = {cv_t:.1f})' if math.isfinite(cv_t) else '')
             if not math.isnan(best['cv_rmse_N'])
             else ''
         )
@@ -809,9 +840,10 @@ def _recommend(spec, base, noise, failures, cands, base_cv, untested=None):
                 f' {best["delta_bic"]:+.1f}, RMSE {base.rmse_N:.3g} -> {best["rmse_N"]:.3g} N) and'
                 f' predicts held-out time blocks a little better ({best["cv_rmse_N"]:.3g} N vs'
                 f' {base_cv:.3g} N), but neither consistently (block by block the gain has t ='
-                f' {cv_t:.1f}, needs {CV_T_MIN:g}) nor by much (needs {CV_LARGE_GAIN:.0%} lower),'
+                f' {cv_t:.1f}, needs {CV_T_MIN:g}) nor beyond chance (the gain is z ='
+                f' {cv_z:.1f} noise sd, needs {CV_Z_MIN:g}),'
                 ' so it is not recommended. A small gain won on a few blocks is what fitting'
-                ' noise or a neighbouring effect looks like.'
+                ' noise looks like.'
             ),
         )
     if significant:

@@ -302,7 +302,7 @@ def run_cell(cell: Cell, starts: int = 3, workers: int = 2) -> dict:
         'rho_estimate': d.noise_rho,
         'explanation': d.explanation,
         'best': ({k: d.candidates[0].get(k) for k in (
-            'effect', 'delta_bic', 'rmse_N', 'cv_rmse_N', 'cv_improvement_t',
+            'effect', 'delta_bic', 'rmse_N', 'cv_rmse_N', 'cv_improvement_t', 'cv_improvement_z',
             'systematic_removed', 'regions_cleared')} if d.candidates else None),
     }
     if cell.effect is None:

@@ -153,6 +153,7 @@ def write_report(
                     'rmse_N',
                     'cv_rmse_N',
                     'cv_improvement_t',
+                    'cv_improvement_z',
                     'delta_bic',
                     'systematic_removed',
                     'regions_cleared',
