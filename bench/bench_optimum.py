@@ -43,7 +43,14 @@ def _cells(which: str) -> list:
         every, first = int(parts[0]), int(parts[1]) if len(parts) > 1 else 0
         hidden = [c for c in G.LARGE_GRID if c.effect]
         return hidden[first::every]
-    raise SystemExit(f'--cells {which!r}: expected pairs, small or large-every-N[-from-K]')
+    if which.startswith('@'):  # @FILE: the cells named in FILE, one label per line
+        wanted = Path(which[1:]).read_text().split('\n')
+        known = {c.label: c for c in G.LARGE_GRID + G.PAIR_GRID + G.SMALL_GRID}
+        unknown = [w for w in wanted if w.strip() and w.strip() not in known]
+        if unknown:
+            raise SystemExit(f'--cells {which}: unknown cells {unknown}')
+        return [known[w.strip()] for w in wanted if w.strip()]
+    raise SystemExit(f'--cells {which!r}: expected pairs, small, large-every-N[-from-K] or @FILE')
 
 
 def run(cells: list, reference_starts: int, json_path: str | None) -> list[dict]:
@@ -110,7 +117,8 @@ def summary(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--cells', default='pairs')
+    ap.add_argument('--cells', default='pairs',
+                    help='pairs, small, large-every-N[-from-K] or @FILE (cell labels, one a line)')
     ap.add_argument('--reference-starts', type=int, default=CHECK_STARTS)
     ap.add_argument('--json')
     ap.add_argument('--summary-from', metavar='F.json', help='print the summary of a run')

@@ -532,6 +532,14 @@ M = [
         ['test/core/test_presets_vs_reference.py'
          '::test_a_power_law_branch_of_negligible_size_relaxes_at_its_own_rate'],
     ),
+    (
+        'auto stops on starts that agree far above the noise',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        at_noise = not log_.best_over_noise > NOISE_CONSISTENT  # NaN: no yardstick',
+        '        at_noise = True',
+        ['test/core/test_starts.py'
+         '::test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise'],
+    ),
 ]
 
 

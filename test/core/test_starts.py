@@ -171,3 +171,33 @@ def test_the_relaxation_start_places_only_the_branches_it_may_move():
     values = problem.transform.to_values(start)
     assert (values['b1'] / values['k1'], values['b2'] / values['k2']) == pytest.approx((0.5, 40))
     assert relaxation_start(problem, theta, movable, []) is None
+
+
+def test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise():
+    """The bench's miss: three starts agreed at 47x the noise; a fourth reached the noise.
+
+    A grid cell (project synth): Table 10.1's nonlinear tissue, a depth sequence, AR(1)
+    noise at 250 Hz, a 0.25 s sensor lag. The guess, the holds' relaxation start and the
+    first perturbation all end with the lag at its lower bound; ``auto`` must keep going
+    while the best is above the measured noise.
+    """
+    from tissue_sim_ros.core.identification import grid as G
+
+    cell = G.Cell('table10.1-nonlinear', 'depth-sequence', 'ar1-0.7-250Hz', 'sensor_lag')
+    data, _, spec, sigma = G.cell_data(cell)
+    f = fit(spec, data, uncertainty=False)
+    assert f.rmse_N < 1.05 * sigma, f.starts
+    assert f.starts['best_over_noise'] <= 1.15
+    assert f.starts['run'] > AUTO_MIN_STARTS  # not stopped at the three that agreed
+
+
+@pytest.mark.parametrize('cost, value, expected', [
+    ('lsq', 4 * 0.002 ** 2, 1.0),  # four experiments, each at the noise: mean squares
+    ('lsq', 4 * (1.15 * 0.002) ** 2, 1.15),
+    ('rmse_sum', 4 * 0.002 * 2.0, 2.0),  # the seed's cost: a sum of RMSE
+])
+def test_a_cost_is_read_as_a_multiple_of_the_noise(cost, value, expected):
+    from tissue_sim_ros.core.identification.fitting import _over_noise
+
+    assert _over_noise(value, cost, 4, 0.002) == pytest.approx(expected)
+    assert math.isnan(_over_noise(value, cost, 4, math.nan))

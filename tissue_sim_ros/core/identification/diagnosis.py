@@ -48,6 +48,14 @@ from tissue_sim_ros.core.identification.identifiability import (
     Detectability,
     detectability,
 )
+from tissue_sim_ros.core.identification.noise import (  # noqa: F401 (the diagnosis' API)
+    coloured_noise,
+    estimate_noise,
+    NOISE_CONSISTENT,
+    RHO_COLOURED,
+    SLOPE_CORRECTION,
+    SLOPE_WINDOW,
+)
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
 from tissue_sim_ros.core.identification.starts import describe_starts
@@ -69,7 +77,6 @@ log = logging.getLogger(__name__)
 
 WINDOW = 25  # samples of the moving mean (0.4 s at 62.5 Hz)
 REGION_SIGMAS = 4.0  # moving mean beyond this many standard errors is systematic
-NOISE_CONSISTENT = 1.15  # baseline RMSE within this factor of the noise: nothing to explain
 # candidates that get the leave-one-experiment-out check: the recommendation looks at the
 # best one only, and each check is one refit per experiment (most of a round's time)
 CV_TOP = 1
@@ -85,64 +92,6 @@ BOOTSTRAP_DRAWS = 8
 MIN_SYSTEMATIC_REMOVED = 0.05
 # ... and at least this fraction when the protocol leaves catalog effects untested
 MIN_SHARE_UNTESTED = 0.5
-
-
-def estimate_noise(experiments: list[Experiment]) -> float:
-    """Return the noise standard deviation (N) of the measured force.
-
-    Robust MAD of second differences, median over experiments.
-    """
-    vals = []
-    for e in experiments:
-        d2 = np.diff(e.force_N, 2)
-        if d2.size >= 5:
-            vals.append(1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0))
-    return float(np.median(vals)) if vals else math.nan
-
-
-RHO_COLOURED = 0.2  # lag-1 correlation of the noise above which it is treated as coloured
-
-
-SLOPE_WINDOW = 21  # samples of the running median that takes the signal's slope out
-SLOPE_CORRECTION = 1.0272  # white noise: MAD of first differences / MAD of them minus the median
-
-
-def coloured_noise(experiments: list[Experiment],
-                   residuals: list[np.ndarray] | None = None) -> tuple[float, float]:
-    """Return (sigma N, lag-1 correlation rho) of AR(1) noise in the measured forces.
-
-    For AR(1) noise ``e`` of standard deviation sigma, ``var(de) = 2 sigma^2 (1 - rho)`` and
-    ``var(d2e) = 2 sigma^2 (1 - rho)(3 - rho)``: their ratio is ``3 - rho`` (3 for white
-    noise, which the second-difference estimate of :func:`estimate_noise` assumes; for
-    rho = 0.7 that estimate is 0.48 sigma). Robust (MAD) variances of the second
-    differences and of the first differences with the local slope (a running median)
-    taken out, of the measured forces or, better, of a fit's ``residuals`` (measured -
-    model: the signal's curvature gone, a missing effect's slow part taken out by the
-    running median); rho clipped to [0, 0.95].
-    """
-    from numpy.lib.stride_tricks import sliding_window_view
-
-    d1s, d2s = [], []
-    series = residuals if residuals is not None else [e.force_N for e in experiments]
-    for f in series:
-        if f.size < 3 * SLOPE_WINDOW:
-            continue
-        d1 = np.diff(f)
-        slope = np.median(sliding_window_view(d1, SLOPE_WINDOW), axis=1)
-        half = SLOPE_WINDOW // 2
-        d1s.append(d1[half:half + slope.size] - slope)
-        d2s.append(np.diff(f, 2))
-    if not d1s:
-        return math.nan, 0.0
-    d1, d2 = np.concatenate(d1s), np.concatenate(d2s)
-    s1 = 1.4826 * float(np.median(np.abs(d1 - np.median(d1))))
-    s2 = 1.4826 * float(np.median(np.abs(d2 - np.median(d2))))
-    if s1 <= 0.0:
-        return 0.0, 0.0
-    # the running median also takes out a little of the noise's own first difference:
-    # calibrated on white noise (ratio 3 -> rho 0), see the tests
-    rho = min(max(3.0 - (s2 / (s1 * SLOPE_CORRECTION)) ** 2, 0.0), 0.95)
-    return s1 * SLOPE_CORRECTION / math.sqrt(2.0 * (1.0 - rho)), rho
 
 
 def phase_labels(e: Experiment) -> np.ndarray:

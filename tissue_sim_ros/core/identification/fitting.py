@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize
 
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.noise import NOISE_CONSISTENT, noise_sd
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.starts import (
     AUTO_MIN_STARTS,
@@ -343,14 +344,18 @@ def _solve(
     perturb: list[str] | None = None,
     also_from: list[dict] | None = None,
     data_starts: bool = True,
+    noise_N: float = math.nan,
 ) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
     The starts in order: the data-scaled guess, the ``also_from`` points, the data-chosen
     ones (an onset profile, the holds' relaxation times; the lag the first optimum's
     residual asks for, right after the first), then seeded perturbations of the guess.
-    ``starts="auto"`` stops once the best is confirmed (starts.py); an integer n runs the
-    guess, n - 1 perturbations and the others, every one.
+    ``starts="auto"`` stops once the best is confirmed (starts.py) and, where the
+    measured noise ``noise_N`` (N) is known, reaches it: starts that agree on an optimum
+    far above the noise may share a wrong basin (three did at 47x the noise, where a
+    fourth found the noise), so there every start runs. An integer n runs the guess,
+    n - 1 perturbations and the others, every one.
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
@@ -418,10 +423,24 @@ def _solve(
             extra = lag_start(problem, best[1])
             if extra is not None:
                 queue.insert(0, extra)
-        if auto and queue and log_.run >= minimum and log_.confirmed():
+        log_.best_over_noise = _over_noise(best[0], cost, len(problem.experiments), noise_N)
+        at_noise = not log_.best_over_noise > NOISE_CONSISTENT  # NaN: no yardstick
+        if auto and queue and log_.run >= minimum and log_.confirmed() and at_noise:
             log_.stopped_early = True
             break
     return best[1], best[2], log_
+
+
+def _over_noise(value: float, cost: str, n_experiments: int, noise_N: float) -> float:
+    """Return a cost as a multiple of the noise: the per-experiment RMS over ``noise_N``.
+
+    ``lsq`` weighs each experiment by 1 / sqrt(n), so its cost is the sum of the
+    experiments' mean squared residuals; ``rmse_sum`` is the sum of their RMSE.
+    """
+    if not noise_N > 0.0:
+        return math.nan
+    rms = math.sqrt(value / n_experiments) if cost == 'lsq' else value / n_experiments
+    return rms / noise_N
 
 
 def _statistics(problem: _Problem, theta: np.ndarray) -> FitResult:
@@ -538,13 +557,16 @@ def fit(
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
     data_starts = DATA_STARTS if data_starts is None else data_starts
+    # the yardstick of starts="auto": measured on every sample (a subsample's second
+    # differences carry the signal's curvature)
+    noise_N = noise_sd(experiments) if starts == 'auto' else math.nan
     every = coarse_every(experiments) if cost == 'lsq' and sample_mask is None else 1
     if every > 1:
         # the starts on every m-th sample; the best refined on all of them
         coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                           max_step_s)
         theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
-                                      also_from, data_starts)
+                                      also_from, data_starts, noise_N)
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
@@ -553,7 +575,7 @@ def fit(
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
         theta, jac, starts_log = _solve(problem, cost, starts, seed, max_nfev, progress,
-                                        perturb, also_from, data_starts)
+                                        perturb, also_from, data_starts, noise_N)
     result = _statistics(problem, theta)
     result.coarse_every = every
     result.starts = starts_log.as_dict()

@@ -90,12 +90,16 @@ class StartLog:
         Each start's end point (optimiser coordinates).
     stopped_early : bool
         True when ``starts="auto"`` stopped before its largest count.
+    best_over_noise : float
+        The best start's RMS residual over the measured noise (NaN: not measured), which
+        ``starts="auto"`` must bring within NOISE_CONSISTENT to stop early.
     """
 
     labels: list = field(default_factory=list)
     costs: list = field(default_factory=list)
     thetas: list = field(default_factory=list)
     stopped_early: bool = False
+    best_over_noise: float = math.nan
 
     def add(self, label: str, cost: float, theta: np.ndarray) -> None:
         """Record one local start's end."""
@@ -145,6 +149,7 @@ class StartLog:
             'spread_factor': self.spread(),
             'best_start': self.labels[self.best] if self.costs else None,
             'stopped_early': self.stopped_early,
+            'best_over_noise': self.best_over_noise,
             'costs': list(self.costs),
             'labels': list(self.labels),
         }
