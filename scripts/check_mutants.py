@@ -242,7 +242,7 @@ M = [
     (
         'the simpler form never kept',
         'tissue_sim_ros/core/identification/diagnosis.py',
-        '        if not (t >= CV_T_MIN or large):',
+        '        if not (t >= CV_T_MIN or z >= CV_Z_MIN):',
         '        if False:',
         ['test/core/test_diagnosis.py'
          '::test_a_simpler_form_is_kept_unless_the_richer_one_predicts_consistently_better'],
@@ -464,7 +464,7 @@ M = [
     (
         'starts: auto never stops early',
         'tissue_sim_ros/core/identification/fitting.py',
-        '        if auto and queue and log_.run >= minimum and log_.confirmed():',
+        '        if auto and queue and log_.run >= minimum and log_.confirmed() and at_noise:',
         '        if False:',
         ['test/core/test_starts.py'
          '::test_auto_stops_once_two_starts_agree_and_an_integer_runs_every_start'],
@@ -527,8 +527,8 @@ M = [
     (
         'power-law damper floor in newtons',
         'tissue_sim_ros/core/mechanics/kernels.py',
-        '    q = max(abs(g) / (b * V_REF_M_PER_S), POWER_RATE_FLOOR)',
-        '    q = max(abs(g), POWER_RATE_FLOOR) / (b * V_REF_M_PER_S)',
+        '    q = max(abs(g) / f_ref, min(POWER_FORCE_FLOOR_N / f_ref, POWER_RATE_FLOOR_MAX))',
+        '    q = max(abs(g) / f_ref, POWER_FORCE_FLOOR_N / f_ref)',
         ['test/core/test_presets_vs_reference.py'
          '::test_a_power_law_branch_of_negligible_size_relaxes_at_its_own_rate'],
     ),

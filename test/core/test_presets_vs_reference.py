@@ -142,10 +142,11 @@ def test_onset_spring_and_power_law_dashpots_match_reference(n_rate):
 def test_a_power_law_branch_of_negligible_size_relaxes_at_its_own_rate(n_rate):
     """A branch with k and b ~ 1e-12 (where fits wander) relaxes at k / b, as any branch.
 
-    The damper law's regularisation was a force floor of 1e-12 N: such a branch's damper
-    then moved at ~1 m/s, its spring collapsed in one step, and every step cost the
-    sub-step cap (one candidate fit took 60x longer). The reference is the same branch at
-    1e12 times the size (the law is homogeneous in k and b), which no floor touches.
+    The damper law's regularisation was a force floor of 1e-12 N alone: such a branch's
+    damper then moved at ~1 m/s, its spring collapsed in one step, and every step cost the
+    sub-step cap (one candidate fit took 60x longer); the floor is now capped relative to
+    the branch. The reference is the same branch at 1e12 times the size (the law is
+    homogeneous in k and b), which no floor touches.
     """
     from tissue_sim_ros.core.mechanics.kernels import branch_advance
 

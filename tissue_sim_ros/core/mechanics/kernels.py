@@ -54,12 +54,14 @@ FREE_PROBE_M = 1e-5
 
 P_HEAD = 4  # ne, nb, c, bonded
 # Power-law dashpots: reference velocity at which b is the linear damping (m/s), and the
-# damper force, as a fraction of b * V_REF, below which the law is regularised (its slope
-# is singular at 0 for n > 1). Relative to the branch: a floor in newtons made a branch of
-# negligible stiffness and damping (b ~ 1e-12 N s/m, as fits reach) creep at ~1 m/s, which
-# cost POWER_SUBSTEPS_MAX sub-steps per step and made one candidate fit 60x slower.
+# force below which the damper law is regularised (its slope is singular at 0 for n > 1),
+# as a fraction of the branch's b * V_REF at most POWER_RATE_FLOOR_MAX: on its own the
+# floor in newtons made a branch of negligible stiffness and damping (b ~ 1e-12 N s/m,
+# where fits wander) creep at ~1 m/s, which cost POWER_SUBSTEPS_MAX sub-steps per step and
+# made one candidate fit 60x slower. Below the cap (b > 1 N s/m) the floor is unchanged.
 V_REF_M_PER_S = 1e-3
-POWER_RATE_FLOOR = 1e-12
+POWER_FORCE_FLOOR_N = 1e-12
+POWER_RATE_FLOOR_MAX = 1e-9
 POWER_DELTA_MAX = 0.05
 POWER_D_FLOOR_M = 1e-4
 POWER_SUBSTEPS_MAX = 256
@@ -215,7 +217,8 @@ def _power_rate(d, v, k, kappa, b, n):
     damper velocity u(g) = v_ref (|g|/(b v_ref))^(1/n) sign(g), r = v - u, lam = u'(g) g'(d).
     """
     g = spring_force(k, kappa, d)
-    q = max(abs(g) / (b * V_REF_M_PER_S), POWER_RATE_FLOOR)
+    f_ref = b * V_REF_M_PER_S
+    q = max(abs(g) / f_ref, min(POWER_FORCE_FLOOR_N / f_ref, POWER_RATE_FLOOR_MAX))
     u = V_REF_M_PER_S * q ** (1.0 / n)
     if g < 0.0:
         u = -u
