@@ -48,13 +48,11 @@ from tissue_sim_ros.core.identification.identifiability import (
     Detectability,
     detectability,
 )
-from tissue_sim_ros.core.identification.noise import (  # noqa: F401 (the diagnosis' API)
+from tissue_sim_ros.core.identification.noise import (
     coloured_noise,
     estimate_noise,
     NOISE_CONSISTENT,
     RHO_COLOURED,
-    SLOPE_CORRECTION,
-    SLOPE_WINDOW,
 )
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
@@ -399,10 +397,11 @@ def undetermined(result: FitResult) -> list[str]:
     return out
 
 
-def _held_out_job(job) -> np.ndarray:
-    """Fit one fold's training samples; return the mean squared error of each held-out block.
+def _held_out_job(job) -> tuple[np.ndarray, np.ndarray]:
+    """Fit one fold's training samples; return its held-out blocks' errors and residuals.
 
-    A parallel_map job; blocks in experiment order, then time order.
+    A parallel_map job: (mean squared error of each held-out block, N^2; the held-out
+    residuals, N), both in experiment order, then time order.
     """
     spec, experiments, values, fixed_names, held_out, max_nfev = job
     fixed = {n: values[n] for n in fixed_names if n in values}
@@ -454,7 +453,7 @@ class HeldOut:
         sd is ``2 sigma sqrt(sum delta^2 (1 + rho) / (1 - rho))`` for AR(1) noise the fits
         never saw. Returns the gain in those sd: a z score of "this model predicts better".
         """
-        if self.residuals_N is None or other.residuals_N is None or noise_N <= 0:
+        if self.residuals_N is None or other.residuals_N is None or not noise_N > 0.0:
             return math.nan
         delta = other.residuals_N - self.residuals_N
         spread = float(np.sum(delta * delta)) * (1.0 + rho) / (1.0 - rho)
