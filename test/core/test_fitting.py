@@ -126,3 +126,32 @@ def test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_opt
     for p in full.params:
         se = full.std_error[p.name]
         assert abs(multi.params[p.name].value - p.value) <= 0.1 * se + 1e-12, p.name
+
+
+def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead():
+    # the diagnosis' 1 kHz lag cell (98 574 samples): the base fit leaves k0 at ~1e-18 (a
+    # Jacobian column of ~0), along which the exact trust-region solver crawled until its
+    # evaluation cap (490 simulations, 10 s for this one candidate); the refinement now
+    # stops on its tolerance, at an optimum that a few exact iterations do not improve
+    from scipy.optimize import least_squares
+
+    from tissue_sim_ros.core.identification import fitting as F
+    from tissue_sim_ros.core.identification import grid as G
+    from tissue_sim_ros.core.identification.diagnosis import _fit_candidate
+
+    cell = G.Cell('seed-linear', 'ramps-into-hold', 'white-1kHz', 'sensor_lag',
+                  effect_scale=0.4)
+    data, _, truth_spec, _ = G.cell_data(cell)
+    spec = ModelSpec(truth_spec.base)
+    assert F.coarse_every(data) > 1
+    base = F.fit(spec, data, starts=3, uncertainty=False)
+    assert base.refine_nfev < base.refine_cap
+    cand = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values()))
+    assert 0 < cand.refine_nfev < cand.refine_cap, (cand.refine_nfev, cand.refine_cap)
+    problem = F._Problem(cand.spec, data, cand.params.values(), None, F.FIT_MAX_STEP_S)
+    theta = problem.transform.to_theta(problem.guess)
+    start = float(np.sum(problem.weighted_residuals(theta) ** 2))
+    again = least_squares(problem.weighted_residuals, theta, method='trf', x_scale='jac',
+                          bounds=(problem.transform.lo, problem.transform.hi), max_nfev=5,
+                          diff_step=F.DIFF_STEP)
+    assert float(np.sum(again.fun ** 2)) >= start * (1 - 1e-5)

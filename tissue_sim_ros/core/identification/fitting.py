@@ -215,6 +215,11 @@ class FitResult:
     nfev: int = 0
     success: bool = True
     coarse_every: int = 1
+    #: model evaluations of the full-resolution refinement (finite differences included;
+    #: 0 without a coarse stage) and its cap: a refinement that reached the cap stopped
+    #: before its tolerance
+    refine_nfev: int = 0
+    refine_cap: int = 0
     #: what the starts found (starts.StartLog.as_dict: run, at_best, spread_factor, ...)
     starts: dict = field(default_factory=dict)
 
@@ -239,6 +244,8 @@ class FitResult:
             'elapsed_s': self.elapsed_s,
             'nfev': self.nfev,
             'coarse_every': self.coarse_every,
+            'refine_nfev': self.refine_nfev,
+            'refine_cap': self.refine_cap,
             'starts': self.starts,
         }
 
@@ -581,8 +588,10 @@ def fit(
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
-        theta, jac, _ = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free) + 1),
-                               progress, tr_solver=REFINE_TR_SOLVER)
+        cap = REFINE_NFEV * (len(problem.free) + 1)
+        theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress,
+                               tr_solver=REFINE_TR_SOLVER)
+        refined = (problem.nfev - coarse.nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
         # a held-out refit of data that would have a coarse stage: full resolution from an
@@ -593,6 +602,8 @@ def fit(
                                         tr_solver=REFINE_TR_SOLVER if large else 'exact')
     result = _statistics(problem, theta)
     result.coarse_every = every
+    if every > 1:
+        result.refine_nfev, result.refine_cap = refined
     result.starts = starts_log.as_dict()
     if uncertainty:
         if jac is None:
