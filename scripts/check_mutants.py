@@ -548,6 +548,28 @@ M = [
         ['test/core/test_fitting.py'
          '::test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead'],
     ),
+    (
+        'the measurement correction at a fixed half gain',
+        'tissue_sim_ros/core/teleop/predictor.py',
+        '        return c.gain(lag) * c.latest_error_N',
+        '        return 0.5 * c.latest_error_N',
+        ['test/core/test_correction.py::test_at_zero_delay_the_output_is_the_measured_force'],
+    ),
+    (
+        'the correction gain unclipped',
+        'tissue_sim_ros/core/teleop/correction.py',
+        '    return min(max(float(now @ past) / den, 0.0), 1.0)',
+        '    return float(now @ past) / den',
+        ['test/core/test_correction.py::test_the_gain_is_the_lag_regression_of_the_error_record'],
+    ),
+    (
+        'the predictor without its measurement correction',
+        'tissue_sim_ros/core/teleop/interface.py',
+        '    measurement_correction: bool = True',
+        '    measurement_correction: bool = False',
+        ['test/core/test_correction.py'
+         '::test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedback'],
+    ),
 ]
 
 

@@ -390,6 +390,13 @@ def step_through(p, s, depths_m, h):
 
 
 @njit(cache=True, error_model='numpy')
+def step_through_forces(p, s, depths_m, h, forces):
+    """``step`` once per depth in depths_m (m), each step's force (N) into ``forces``."""
+    for i in range(depths_m.size):
+        forces[i] = step(p, s, depths_m[i], h)
+
+
+@njit(cache=True, error_model='numpy')
 def rest(p, s, depth_m):
     """Put s at rest, every element undeformed, and apply depth_m instantly; return force (N).
 

@@ -214,6 +214,19 @@ class Stepper:
         self.steps += d.size
         return self.force_N
 
+    def run_forces(self, depths_m) -> np.ndarray:
+        """Step through a depth sequence (m) in one compiled loop; every step's force (N)."""
+        d = np.ascontiguousarray(depths_m, dtype=float)
+        if not np.all(np.isfinite(d)):
+            bad = int(np.flatnonzero(~np.isfinite(d))[0])
+            raise InputError(f'depths_m[{bad}] = {d[bad]!r} is not finite; state kept')
+        out = np.empty(d.size)
+        if d.size:
+            kernels.step_through_forces(self._p, self._state, d, self._h, out)
+            self.force_N = float(out[-1])
+            self.steps += d.size
+        return out
+
     def reset(self, depth_m: float = 0.0) -> float:
         """Return the tissue to rest (every element undeformed) at ``depth_m``; the force (N)."""
         self._state[:] = 0.0

@@ -233,7 +233,7 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
             direct = fs
             if predictor is not None:
                 predictor.on_slave_sample(ts, zs, fs)
-        wanted = predictor.step(z_master) if predictor is not None else direct
+        wanted = predictor.step(z_master, tk) if predictor is not None else direct
         f_fb = pc.step(wanted, v, h).force_N
         out['depth_m'][k], out['felt_N'][k], out['true_N'][k] = d, f_fb, f_true
         out['slave_N'][k], out['energy_J'][k] = direct, pc.energy_J

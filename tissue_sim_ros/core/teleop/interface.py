@@ -74,6 +74,14 @@ class PredictorConfig:
         Display the prior model (at the nominal surface) from the start instead of the
         delayed force, until the first fit confirms or replaces it. The first contact is
         then felt at once, with the prior's error instead of a round trip's.
+    measurement_correction : bool
+        Add the model's error measured at the slave, fed forward with the gain its own
+        record gives for the round trip (``teleop.correction``: the Smith-predictor
+        structure); at zero delay the output is then the measured force. False: the model
+        alone.
+    forward_delay_s : float or None
+        Master-to-slave delay (s) the correction's lag adds to the age of the slave data;
+        None: equal to that age (the return delay), i.e. links alike both ways.
     """
 
     model: str = 'wiechert-nonlinear'
@@ -97,6 +105,8 @@ class PredictorConfig:
     max_refit_period_s: float = 4.0
     confidence_window_s: float = 5.0
     contact_rate_hz: float = 200.0
+    measurement_correction: bool = True
+    forward_delay_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in (
@@ -117,6 +127,10 @@ class PredictorConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigurationError(f'predictor {name} = {v!r}; expected a finite number > 0')
+        if self.forward_delay_s is not None and not (
+                math.isfinite(self.forward_delay_s) and self.forward_delay_s >= 0):
+            raise ConfigurationError(f'predictor forward_delay_s = {self.forward_delay_s!r};'
+                                     ' expected None or a finite number >= 0 s')
         if int(self.max_fit_samples) < 20 or int(self.max_nfev) < 1:
             raise ConfigurationError(
                 f'max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1'
@@ -158,8 +172,12 @@ class Predictor(Protocol):
     def on_direct_force(self, force_N: float) -> None:
         """Take the latest slave force alone (N), e.g. when its position partner was lost."""
 
-    def step(self, master_position_m: float) -> float:
-        """One master step at the master's tool position (m along the normal); the force (N)."""
+    def step(self, master_position_m: float, time_s: float | None = None) -> float:
+        """One master step at the master's tool position (m along the normal); the force (N).
+
+        ``time_s``: the master's time (s, the clock of the slave samples' times); None
+        counts ``step_s`` per step.
+        """
 
     def status(self) -> dict:
         """Mode, estimate and counters, for diagnostics."""

@@ -39,6 +39,7 @@ from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
 from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
 from tissue_sim_ros.core.mechanics.simulate import Stepper
+from tissue_sim_ros.core.teleop.correction import MeasurementCorrection
 from tissue_sim_ros.core.teleop.interface import PredictorConfig, PredictorState
 
 
@@ -320,6 +321,8 @@ class ModelMediatedPredictor(PredictorState):
         self._history: deque = deque(
             maxlen=max(2, int(self.config.history_s / self.config.step_s))
         )
+        self._time_s = -self.config.step_s  # the master's time of the last step (s)
+        self.correction = MeasurementCorrection(self.config)
         if self.config.start_with_prior:
             params = default_parameters(self._model())
             if self.config.prior:
@@ -337,6 +340,8 @@ class ModelMediatedPredictor(PredictorState):
         """
         self.on_direct_force(force_N)
         self.estimator.add(time_s, position_m, force_N)
+        if self.config.measurement_correction:
+            self.correction.add(time_s, position_m, force_N)
 
     # ----------------------------------------------------------- updates
     def update(self) -> Estimate:
@@ -368,23 +373,43 @@ class ModelMediatedPredictor(PredictorState):
             self._surface_m = est.surface_m
             self.using_model = True
             self.updates += 1
-            source = stepper.force_N
+            if self.config.measurement_correction:
+                self.correction.rebuild(self._model(), est.params, est.surface_m)
+            source = stepper.force_N + self._correction_N()
         self.source_N = source
         self._offset_N = before - source  # continuity at the switch
 
     def _model(self):
         return preset(self.config.model)
 
+    def _correction_N(self) -> float:
+        """Return w(lag) times the newest slave-side model error (N; 0 without one)."""
+        c = self.correction
+        if not (self.config.measurement_correction and c.active):
+            return 0.0
+        age = max(self._time_s - c.latest_time_s, 0.0)  # the return delay, as it arrives
+        forward = self.config.forward_delay_s
+        lag = age + (age if forward is None else forward)
+        return c.gain(lag) * c.latest_error_N
+
     # ----------------------------------------------------------- the loop
-    def step(self, master_position_m: float) -> float:
-        """One master step at the master's tool position (m along the normal); the force (N)."""
+    def step(self, master_position_m: float, time_s: float | None = None) -> float:
+        """One master step at the master's tool position (m along the normal); the force (N).
+
+        ``time_s``: the master's time (s, on the clock of the slave samples' times); None
+        counts ``step_s`` per step.
+        """
         if not math.isfinite(master_position_m):
             return self.force_N  # keep the last output; the caller's input checks report it
-        self._history.append(float(master_position_m))
+        # an update re-simulates the history up to the last step; this step follows it
         if self.auto_refit and self.estimator.due():
             self.update()
+        self._time_s = (self._time_s + self.config.step_s if time_s is None
+                        else float(time_s))
+        self._history.append(float(master_position_m))
         if self.using_model and self._stepper is not None:
-            source = self._stepper.step(self._surface_m - master_position_m)
+            source = (self._stepper.step(self._surface_m - master_position_m)
+                      + self._correction_N())
         else:
             source = self._direct_N
         return self._output(source)

@@ -130,8 +130,11 @@ class RecursivePredictor(PredictorState):
             return 0.0
         return max(float((_regressor(depth_m, rate) / _SCALE) @ theta), 0.0)
 
-    def step(self, master_position_m: float) -> float:
-        """One master step at the master's tool position (m along the normal); the force (N)."""
+    def step(self, master_position_m: float, time_s: float | None = None) -> float:
+        """One master step at the master's tool position (m along the normal); the force (N).
+
+        ``time_s`` (the master's time) is not used: the polynomial has no delayed term.
+        """
         if not math.isfinite(master_position_m):
             return self.force_N
         rate = (

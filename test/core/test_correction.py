@@ -1,0 +1,91 @@
+"""The measurement correction (Smith-predictor term) of the model-mediated predictor.
+
+Zero delay gives the measured force itself, whatever the model's error; the gain is the
+lag regression of the error's own record; and on the closed-loop bench the corrected
+predictor is never worse than direct feedback without delay.
+"""
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES, TRUE_EFFECT_VALUES
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+from tissue_sim_ros.core.mechanics.simulate import Stepper
+from tissue_sim_ros.core.teleop.bench import reference_depth, run_scheme, TeleopConfig
+from tissue_sim_ros.core.teleop.correction import lag_gain
+from tissue_sim_ros.core.teleop.interface import PredictorConfig
+from tissue_sim_ros.core.teleop.predictor import Estimate, ModelMediatedPredictor
+
+
+def _real_tissue(stiffness_scale: float) -> Stepper:
+    """A tissue the predictor's model cannot match: nonlinear Wiechert + lateral tension."""
+    built = ModelSpec('wiechert-nonlinear', ('lateral_tension',)).build()
+    values = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'], **TRUE_EFFECT_VALUES['lateral_tension'])
+    values = {k: v * stiffness_scale if k in ('k0', 'k1', 'k2') else v
+              for k, v in values.items() if k in built.parameter_names}
+    return Stepper(built.model, parameters_for(built, values), 1e-3)
+
+
+@settings(max_examples=15, deadline=None)
+@given(stiffness=st.floats(0.3, 3.0), model_scale=st.floats(0.2, 5.0),
+       surface_mm=st.floats(-1.0, 1.0), apply_at=st.integers(200, 2500))
+def test_at_zero_delay_the_output_is_the_measured_force(stiffness, model_scale, surface_mm,
+                                                         apply_at):
+    # each slave sample arrives in the step it was measured (no delay, no loss); the
+    # predictor's model is wrong in stiffness and surface, and the tissue has lateral
+    # tension it lacks: the output is still the measured force, before and after the switch
+    tissue = _real_tissue(stiffness)
+    p = ModelMediatedPredictor(PredictorConfig(), auto_refit=False)
+    base = parameter_set_named('takacs-nonlinear').values()
+    wrong = {k: v * model_scale if k in ('k0', 'k1', 'k2') else v for k, v in base.items()}
+    est = Estimate(parameter_set_named('takacs-nonlinear').with_values(wrong),
+                   surface_mm * 1e-3, 0.01, 0.0, 100, 1.0, 0.0)
+    t = np.arange(3400) * 1e-3
+    depth = reference_depth(t)
+    worst = 0.0
+    for k in range(t.size):
+        f = tissue.step(float(depth[k]))
+        p.on_slave_sample(t[k], -depth[k], f)
+        if k == apply_at:
+            p.apply(est)
+        out = p.step(-depth[k], t[k])
+        if k > apply_at + 1:  # the switch's own offset is within one rate-limit step
+            worst = max(worst, abs(out - f))
+    assert p.using_model
+    assert worst <= 1e-9
+
+
+def test_the_gain_is_the_lag_regression_of_the_error_record():
+    rng = np.random.default_rng(2)
+    phi, n = 0.99, 200_000
+    e = np.empty(n)
+    e[0] = 0.0
+    for i in range(1, n):
+        e[i] = phi * e[i - 1] + rng.normal()
+    assert lag_gain(e, 0) == 1.0
+    for lag in (1, 10, 100):
+        assert lag_gain(e, lag) == pytest.approx(phi ** lag, abs=0.03)
+    assert lag_gain(rng.normal(size=n), 5) == pytest.approx(0.0, abs=0.01)
+    # an error that reverses over the lag is not fed forward against itself
+    assert lag_gain(np.sin(np.arange(n) * np.pi / 50), 50) == 0.0
+    assert lag_gain(np.zeros(100), 3) == 0.0
+    assert lag_gain(np.ones(10), 20) == 0.0  # a record shorter than the lag
+
+
+def test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedback():
+    # 20 s closed loops (exactly repeatable): without delay the corrected predictor is at
+    # least as good as direct feedback (the model alone was 4x worse: it lacks the lateral
+    # tension), and at 2 ms it is better than direct by a third
+    rms = {}
+    for delay in (0.0, 0.002):
+        for scheme in ('direct', 'predictor'):
+            rms[delay, scheme] = run_scheme(scheme, TeleopConfig(delay_s=delay, duration_s=20.0)
+                                            )['metrics']['rms_N']
+    alone = run_scheme('predictor', TeleopConfig(
+        delay_s=0.0, duration_s=20.0, predictor=PredictorConfig(measurement_correction=False)))
+    assert rms[0.0, 'predictor'] <= rms[0.0, 'direct']
+    assert rms[0.002, 'predictor'] <= 0.7 * rms[0.002, 'direct']
+    assert alone['metrics']['rms_N'] > 2 * rms[0.0, 'direct']
