@@ -75,19 +75,19 @@ def summary(rows: list[dict]) -> None:
     for name in ('old', 'new'):
         s = G.summarise([r[name] for r in rows])
         t = [r[name]['seconds'] for r in rows]
-        print(f'{name}: hits {s["hits"]}/{s["judged"]}, clean {s["clean"] - s["false_discoveries"]}'
-              f'/{s["clean"]}, absorbed {s["absorbed"]}, not identifiable'
-              f' {s["declared_not_identifiable"]}, refit/noise max {s["refit_over_noise_max"]:.2f};'
-              f' seconds median {statistics.median(t):.1f}, max {max(t):.1f}, total {sum(t):.0f},'
-              f' over 30 s: {sum(x > 30 for x in t)}')
+        print(f'{name}: hits {s["hits"]}/{s["judged"]}, clean'
+              f' {s["clean"] - s["false_discoveries"]}/{s["clean"]}, absorbed {s["absorbed"]},'
+              f' not identifiable {s["declared_not_identifiable"]}, refit/noise max'
+              f' {s["refit_over_noise_max"]:.2f}; seconds median {statistics.median(t):.1f},'
+              f' max {max(t):.1f}, total {sum(t):.0f}, over 30 s: {sum(x > 30 for x in t)}')
     ratio = [r['new']['seconds'] / r['old']['seconds'] for r in rows]
-    print(f'new/old: median {statistics.median(ratio):.2f}, total'
-          f' {sum(r["new"]["seconds"] for r in rows) / sum(r["old"]["seconds"] for r in rows):.2f}')
+    total = sum(r['new']['seconds'] for r in rows) / sum(r['old']['seconds'] for r in rows)
+    print(f'new/old: median {statistics.median(ratio):.2f}, total {total:.2f}')
     for r in rows:
-        if (r['old']['outcome'], r['old']['recommended']) != (r['new']['outcome'],
-                                                             r['new']['recommended']):
-            print(f'  differs: {r["cell"]}: old {r["old"]["outcome"]} ({r["old"]["recommended"]})'
-                  f', new {r["new"]["outcome"]} ({r["new"]["recommended"]})')
+        o, n = r['old'], r['new']
+        if (o['outcome'], o['recommended']) != (n['outcome'], n['recommended']):
+            print(f'  differs: {r["cell"]}: old {o["outcome"]} ({o["recommended"]}),'
+                  f' new {n["outcome"]} ({n["recommended"]})')
 
 
 def main() -> None:
