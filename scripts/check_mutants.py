@@ -570,6 +570,21 @@ M = [
         ['test/core/test_correction.py'
          '::test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedback'],
     ),
+    (
+        'the two-port layer spends energy it has not received',
+        'tissue_sim_ros/core/teleop/two_port.py',
+        '            if self.enabled and -work > budget:',
+        '            if self.enabled and -work > budget + 1e-6:',
+        ['test/core/test_two_port.py::test_the_observed_energy_is_never_negative'],
+    ),
+    (
+        'the two-port cut force returns at once',
+        'tissue_sim_ros/core/teleop/two_port.py',
+        '        if self.enabled and f > self._allowed_N:',
+        '        if False:',
+        ['test/core/test_two_port.py'
+         '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
+    ),
 ]
 
 

@@ -21,7 +21,7 @@ from tissue_sim_ros.core.teleop.predictor import Estimate, ModelMediatedPredicto
 
 
 def _real_tissue(stiffness_scale: float) -> Stepper:
-    """A tissue the predictor's model cannot match: nonlinear Wiechert + lateral tension."""
+    """Return a tissue the predictor's model cannot match: nonlinear Wiechert + lateral tension."""
     built = ModelSpec('wiechert-nonlinear', ('lateral_tension',)).build()
     values = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'], **TRUE_EFFECT_VALUES['lateral_tension'])
     values = {k: v * stiffness_scale if k in ('k0', 'k1', 'k2') else v
@@ -32,8 +32,8 @@ def _real_tissue(stiffness_scale: float) -> Stepper:
 @settings(max_examples=15, deadline=None)
 @given(stiffness=st.floats(0.3, 3.0), model_scale=st.floats(0.2, 5.0),
        surface_mm=st.floats(-1.0, 1.0), apply_at=st.integers(200, 2500))
-def test_at_zero_delay_the_output_is_the_measured_force(stiffness, model_scale, surface_mm,
-                                                         apply_at):
+def test_at_zero_delay_the_output_is_the_measured_force(
+        stiffness, model_scale, surface_mm, apply_at):
     # each slave sample arrives in the step it was measured (no delay, no loss); the
     # predictor's model is wrong in stiffness and surface, and the tissue has lateral
     # tension it lacks: the output is still the measured force, before and after the switch

@@ -13,7 +13,11 @@ the operator feels is one of four schemes:
 * ``direct_passive``: the same through the passivity controller;
 * ``predictor``: :class:`~tissue_sim_ros.core.teleop.predictor.ModelMediatedPredictor` on the
   master's own pose;
-* ``predictor_passive``: the predictor through the passivity controller.
+* ``predictor_passive``: the predictor through the passivity controller;
+* ``predictor_two_port``: the predictor through the two-port controller
+  (:mod:`~tissue_sim_ros.core.teleop.two_port`), whose budget is the energy the slave's
+  tissue returned, carried on the return link with the slave's data
+  (``direct_two_port``, not in the default set: delayed direct feedback through it).
 
 Each scheme is one closed-loop run with the same network realisation (same link seeds).
 Its error is measured against the real tissue's force at the operator's own pose (a
@@ -42,6 +46,7 @@ from tissue_sim_ros.core.teleop.interface import Predictor, PredictorConfig
 from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor
 from tissue_sim_ros.core.teleop.recursive import RecursivePredictor
+from tissue_sim_ros.core.teleop.two_port import SlaveEnergyObserver, TwoPortPassivity
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -55,13 +60,15 @@ __all__ = [
     'real_tissue',
 ]
 
-SCHEMES = ('direct', 'direct_passive', 'predictor', 'predictor_passive')
-#: Extra scheme for comparison (not in the default set): the RLS polynomial baseline.
-EXTRA_SCHEMES = ('predictor_recursive',)
+SCHEMES = ('direct', 'direct_passive', 'predictor', 'predictor_passive', 'predictor_two_port')
+#: Extra schemes for comparison (not in the default set): the RLS polynomial baseline and
+#: delayed direct feedback through the two-port controller.
+EXTRA_SCHEMES = ('predictor_recursive', 'direct_two_port')
 #: The predictor each predictor scheme runs (the direct schemes run none).
 PREDICTOR_OF_SCHEME = {
     'predictor': ModelMediatedPredictor,
     'predictor_passive': ModelMediatedPredictor,
+    'predictor_two_port': ModelMediatedPredictor,
     'predictor_recursive': RecursivePredictor,
 }
 
@@ -95,6 +102,11 @@ class TeleopConfig:
         Real-tissue spec: the base model and effects (``base+effect+...``).
     max_damping_ns_per_m : float
         Passivity controller bound.
+    two_port_rise_n_per_s : float
+        After the two-port controller cut the force, it returns no faster than this (N/s;
+        the predictor's own handover rate). Without the bound (inf) the cut force came back
+        whenever the hand reversed: 6.8 switches between zero and the wanted force per
+        second of contact at 200 ms, 10.5 at 1000 ms (20 s runs); with 5 N/s, 0.1.
     """
 
     delay_s: float = 0.2
@@ -105,6 +117,7 @@ class TeleopConfig:
     surface_m: float = -0.5e-3
     tissue: str = 'wiechert-nonlinear+lateral_tension'
     max_damping_ns_per_m: float = 200.0
+    two_port_rise_n_per_s: float = 5.0
     hand: HandModel = field(default_factory=HandModel)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     seed: int = 1
@@ -172,7 +185,7 @@ class _Loop:
     series: dict
     forward: LatencyProcess
     back: LatencyProcess
-    passivity: PassivityController
+    passivity: PassivityController | TwoPortPassivity
     predictor: Predictor | None
     wall_s: float
 
@@ -199,14 +212,18 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
     truth = Stepper(model, params, h)
     forward, back = LatencyProcess(cfg.link(cfg.seed)), LatencyProcess(cfg.link(cfg.seed + 1))
     fwd_q: ReleaseQueue = ReleaseQueue()  # (sent time s, tool z m)
-    ret_q: ReleaseQueue = ReleaseQueue()  # (model time s, tool z m, force N)
+    ret_q: ReleaseQueue = ReleaseQueue()  # (model time s, tool z m, force N, E_in_S J)
     pcfg = PredictorConfig(**{**asdict(cfg.predictor), 'step_s': h})
     predictor_class = PREDICTOR_OF_SCHEME.get(scheme)
     predictor: Predictor | None = predictor_class(pcfg) if predictor_class else None
-    pc = PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith('passive'))
+    two_port = scheme.endswith('two_port')
+    pc = (TwoPortPassivity(max_rise_n_per_s=cfg.two_port_rise_n_per_s) if two_port else
+          PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith('passive')))
+    slave_energy = SlaveEnergyObserver()
     hand = cfg.hand
     d, v, f_fb, direct = float(d_ref[0]), 0.0, 0.0, 0.0
-    out = {k: np.zeros(n) for k in ('depth_m', 'felt_N', 'true_N', 'slave_N', 'energy_J', 'mode')}
+    names = ('depth_m', 'felt_N', 'true_N', 'slave_N', 'energy_J', 'mode', 'wanted_N')
+    out = {k: np.zeros(n) for k in names}
     t_wall = time.perf_counter()
     for k in range(n):
         tk = t[k]
@@ -225,23 +242,50 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
             slave.on_pose(sent, (0.0, 0.0, z), tk)
         res = slave.tick(tk + 1e-9)
         if res.steps:
-            z_slave = cfg.surface_m - slave.depth_at(res.model_time_s)
+            d_slave = slave.depth_at(res.model_time_s)
+            e_slave = slave_energy.step(res.force_N, d_slave, res.steps * h)
             for r in back.on_message(tk).release_s:
-                ret_q.push(r, (res.model_time_s, z_slave, res.force_N))
+                ret_q.push(r, (res.model_time_s, cfg.surface_m - d_slave, res.force_N, e_slave))
         # return link -> master
-        for _, (ts, zs, fs) in ret_q.pop_due(tk + 1e-12):
+        for _, (ts, zs, fs, es) in ret_q.pop_due(tk + 1e-12):
             direct = fs
+            if two_port:
+                pc.on_slave_energy(es)
             if predictor is not None:
                 predictor.on_slave_sample(ts, zs, fs)
         wanted = predictor.step(z_master, tk) if predictor is not None else direct
         f_fb = pc.step(wanted, v, h).force_N
         out['depth_m'][k], out['felt_N'][k], out['true_N'][k] = d, f_fb, f_true
         out['slave_N'][k], out['energy_J'][k] = direct, pc.energy_J
+        out['wanted_N'][k] = wanted
         out['mode'][k] = 1.0 if (predictor is not None and predictor.using_model) else 0.0
         if progress and k and k % 5000 == 0:
             progress(f'    {scheme}: {tk:.0f} of {cfg.duration_s:g} s simulated')
     series = dict(out, time_s=t, reference_depth_m=d_ref)
     return _Loop(series, forward, back, pc, predictor, time.perf_counter() - t_wall)
+
+
+#: a felt force below this fraction of the wanted one counts as "zero", above 1 - it as "the
+#: value", for :func:`chatter_per_s`
+CHATTER_FRACTION = 0.1
+
+
+def chatter_per_s(felt_N: np.ndarray, wanted_N: np.ndarray, step_s: float,
+                  contact_force_n: float = 0.02) -> float:
+    """Return how often per second of contact the felt force switches between 0 and its value.
+
+    In the steps where the wanted force exceeds ``contact_force_n`` (N), the felt force is
+    "zero" below CHATTER_FRACTION of the wanted and "the value" above 1 - CHATTER_FRACTION
+    of it; every change between the two counts once.
+    """
+    on = wanted_N > contact_force_n
+    if not on.any():
+        return 0.0
+    ratio = felt_N[on] / wanted_N[on]
+    state = np.where(ratio < CHATTER_FRACTION, -1, np.where(ratio > 1 - CHATTER_FRACTION, 1, 0))
+    state = state[state != 0]
+    switches = int(np.count_nonzero(np.diff(state) != 0))
+    return switches / (np.count_nonzero(on) * step_s)
 
 
 def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
@@ -265,6 +309,7 @@ def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
         'passivity_active_steps': pc.active_steps,
         'passivity_limited_steps': pc.limited_steps,
         'passivity_dissipated_J': pc.dissipated_J,
+        'chatter_per_s': chatter_per_s(out['felt_N'], out['wanted_N'], cfg.step_s),
         'first_contact_s': t_contact,
         'link_forward': {'received': run.forward.received, 'dropped': run.forward.dropped},
         'link_return': {'received': run.back.received, 'dropped': run.back.dropped},
