@@ -717,13 +717,17 @@ def build_parser() -> argparse.ArgumentParser:
         choices=(
             'direct',
             'direct_passive',
+            'direct_two_port',
             'predictor',
             'predictor_passive',
+            'predictor_two_port',
             'predictor_recursive',
         ),
         help=(
-            'scheme to run (repeatable); default the four of the JSON; predictor_recursive: the'
-            ' RLS polynomial baseline, for comparison'
+            'scheme to run (repeatable); default the five of the JSON (direct, direct_passive,'
+            ' predictor, predictor_passive, predictor_two_port); predictor_recursive: the RLS'
+            ' polynomial baseline, direct_two_port: delayed direct feedback through the'
+            ' two-port layer, for comparison'
         ),
     )
     tb.add_argument('--seed', type=int, default=1, help='link seed (same seed, same network)')

@@ -7,7 +7,7 @@ whose tissue is a :class:`~tissue_sim_ros.core.runtime.force_loop.ForceLoop` (th
 tissue_force_node's core) around the "real" tissue (nonlinear Wiechert with lateral
 tension, which the predictor's model lacks, and a surface that is not where the master
 believes); the slave's (tool position, force) go back through the return link. The force
-the operator feels is one of four schemes:
+the operator feels is one of these schemes:
 
 * ``direct``: the latest force that came back (delayed direct feedback);
 * ``direct_passive``: the same through the passivity controller;

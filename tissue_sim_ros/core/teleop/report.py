@@ -18,6 +18,8 @@ LABELS = {
     'direct_passive': 'direct + passivity',
     'predictor': 'predictor',
     'predictor_passive': 'predictor + passivity',
+    'predictor_two_port': 'predictor + two-port passivity',
+    'direct_two_port': 'direct + two-port passivity',
     'predictor_recursive': 'recursive (RLS) predictor',
 }
 
@@ -124,6 +126,7 @@ def _table(result: dict) -> str:
         ('peak_felt_N', 'peak felt [N]', 1.0),
         ('passivity_active_steps', 'PC active steps', 1),
         ('passivity_limited_steps', 'PC at damping bound', 1),
+        ('chatter_per_s', 'switches 0 <-> force per s of contact', 1.0),
         ('converged_after_contact_s', 'model in use after contact [s]', 1.0),
         ('rms_after_convergence_N', 'RMS after that [mN]', 1e3),
         ('fallbacks', 'fallbacks', 1),
