@@ -89,3 +89,26 @@ def test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedbac
     assert rms[0.0, 'predictor'] <= rms[0.0, 'direct']
     assert rms[0.002, 'predictor'] <= 0.7 * rms[0.002, 'direct']
     assert alone['metrics']['rms_N'] > 2 * rms[0.0, 'direct']
+
+
+@pytest.mark.parametrize('stiffness', [0.7, 1.0, 1.3])
+def test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than_direct(
+        stiffness):
+    # 12 s closed loops at 200 ms one way on tissues 0.7x-1.3x the prior's springs (with
+    # the lateral tension the prior lacks, and the surface 0.5 mm from where the master
+    # believes): over the first palpation cycle the prior is at least 2x better than no
+    # prior where it is close (1.0x, 1.3x: 2.9x, 9.4x), and better than both no prior and
+    # direct feedback where it is 1.4x too stiff (0.7x: 1.56x)
+    from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
+
+    prior = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'])
+
+    def first(scheme, **predictor):
+        cfg = TeleopConfig(delay_s=0.2, duration_s=12.0, tissue_stiffness_scale=stiffness,
+                           predictor=PredictorConfig(**predictor))
+        return run_scheme(scheme, cfg)['metrics']['first_contact_rms_N']
+
+    with_prior = first('predictor', start_with_prior=True, prior=prior)
+    without = first('predictor')
+    assert (2.0 if stiffness >= 1.0 else 1.2) * with_prior <= without
+    assert with_prior < first('direct')

@@ -100,6 +100,8 @@ class TeleopConfig:
         True surface position along the normal (m); the master believes 0.
     tissue : str
         Real-tissue spec: the base model and effects (``base+effect+...``).
+    tissue_stiffness_scale : float
+        Multiplies the real tissue's spring moduli (what a prior gets wrong).
     max_damping_ns_per_m : float
         Passivity controller bound.
     two_port_rise_n_per_s : float
@@ -116,6 +118,7 @@ class TeleopConfig:
     step_s: float = 1e-3
     surface_m: float = -0.5e-3
     tissue: str = 'wiechert-nonlinear+lateral_tension'
+    tissue_stiffness_scale: float = 1.0
     max_damping_ns_per_m: float = 200.0
     two_port_rise_n_per_s: float = 5.0
     hand: HandModel = field(default_factory=HandModel)
@@ -149,11 +152,19 @@ class TeleopConfig:
         )
 
 
-def real_tissue(spec_name: str):
-    """(model, parameters) of the real tissue: synthetic base truth plus effect truths."""
+#: the real tissue's parameters a stiffness scale multiplies (the springs' moduli)
+STIFFNESS_NAMES = ('k0', 'k1', 'k2')
+
+
+def real_tissue(spec_name: str, stiffness_scale: float = 1.0):
+    """(model, parameters) of the real tissue: synthetic base truth plus effect truths.
+
+    ``stiffness_scale`` multiplies the springs' moduli (STIFFNESS_NAMES) of the base.
+    """
     base, *effects = spec_name.split('+')
     built = ModelSpec(base, tuple(effects)).build()
-    values = dict(SYNTH_BASE_VALUES[base])
+    values = {k: v * stiffness_scale if k in STIFFNESS_NAMES else v
+              for k, v in SYNTH_BASE_VALUES[base].items()}
     for e in effects:
         values.update(
             {k: v for k, v in TRUE_EFFECT_VALUES[e].items() if k in built.parameter_names}
@@ -197,7 +208,7 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
     t = np.arange(n) * h
     d_ref = reference_depth(t)
     v_ref = np.gradient(d_ref, h)
-    model, params = real_tissue(cfg.tissue)
+    model, params = real_tissue(cfg.tissue, cfg.tissue_stiffness_scale)
     slave = ForceLoop(
         Stepper(model, params, h),
         h,
@@ -288,6 +299,15 @@ def chatter_per_s(felt_N: np.ndarray, wanted_N: np.ndarray, step_s: float,
     return switches / (np.count_nonzero(on) * step_s)
 
 
+def first_contact_rms(error_N: np.ndarray, t_s: np.ndarray, t_contact_s: float) -> float:
+    """Return the RMS error (N) over the first palpation cycle from the first contact."""
+    if not math.isfinite(t_contact_s):
+        return math.nan
+    cycle = P.palpation().duration_s
+    sel = (t_s >= t_contact_s) & (t_s < t_contact_s + cycle)
+    return float(np.sqrt(np.mean(error_N[sel] ** 2)))
+
+
 def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
     """Return the felt-force error against the real tissue at the operator's pose.
 
@@ -311,6 +331,7 @@ def _metrics(cfg: TeleopConfig, run: _Loop) -> dict:
         'passivity_dissipated_J': pc.dissipated_J,
         'chatter_per_s': chatter_per_s(out['felt_N'], out['wanted_N'], cfg.step_s),
         'first_contact_s': t_contact,
+        'first_contact_rms_N': first_contact_rms(err, t, t_contact),
         'link_forward': {'received': run.forward.received, 'dropped': run.forward.dropped},
         'link_return': {'received': run.back.received, 'dropped': run.back.dropped},
         'wall_s': run.wall_s,

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Protocol
 
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -70,6 +71,10 @@ class PredictorConfig:
     prior : dict
         Starting parameter values of the predictor's model (default: the preset's
         literature set, e.g. Table 10.1 for the nonlinear Wiechert model).
+    prior_set : str
+        A named parameter set (``tissue-sim`` presets' sets, e.g. ``takacs-nonlinear`` for
+        Table 10.1) whose values start the model, before ``prior``; '' for the model's
+        default set.
     start_with_prior : bool
         Display the prior model (at the nominal surface) from the start instead of the
         delayed force, until the first fit confirms or replaces it. The first contact is
@@ -101,6 +106,7 @@ class PredictorConfig:
     max_force_n: float = 50.0
     step_s: float = 1e-3
     prior: dict = field(default_factory=dict)
+    prior_set: str = ''
     start_with_prior: bool = False
     max_refit_period_s: float = 4.0
     confidence_window_s: float = 5.0
@@ -127,6 +133,8 @@ class PredictorConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigurationError(f'predictor {name} = {v!r}; expected a finite number > 0')
+        if self.prior_set:
+            parameter_set_named(self.prior_set)  # an unknown name fails here, with the list
         if self.forward_delay_s is not None and not (
                 math.isfinite(self.forward_delay_s) and self.forward_delay_s >= 0):
             raise ConfigurationError(f'predictor forward_delay_s = {self.forward_delay_s!r};'

@@ -37,7 +37,7 @@ from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.fitting import fit, initial_guess
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics.params import ParameterSet
-from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
+from tissue_sim_ros.core.mechanics.presets import default_parameters, parameter_set_named, preset
 from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.teleop.correction import MeasurementCorrection
 from tissue_sim_ros.core.teleop.interface import PredictorConfig, PredictorState
@@ -325,12 +325,20 @@ class ModelMediatedPredictor(PredictorState):
         self.correction = MeasurementCorrection(self.config)
         if self.config.start_with_prior:
             params = default_parameters(self._model())
+            if self.config.prior_set:
+                named = parameter_set_named(self.config.prior_set).values()
+                params = params.with_values({k: v for k, v in named.items() if k in params.names})
             if self.config.prior:
                 params = params.with_values(
                     {k: v for k, v in self.config.prior.items() if k in params.names}
                 )
             self._stepper = Stepper(self._model(), params, self.config.step_s)
             self.using_model = True
+            if self.config.measurement_correction:
+                # the prior's error is measured as the slave data arrive: the output is the
+                # delayed force plus the prior's change since (w = 1 while the error grows),
+                # so a wrong prior errs only on the change over one round trip
+                self.correction.rebuild(self._model(), params, self._surface_m)
 
     # ----------------------------------------------------------- inputs
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
