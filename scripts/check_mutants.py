@@ -585,6 +585,14 @@ M = [
         ['test/core/test_two_port.py'
          '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
     ),
+    (
+        'tissue_force_node reports no returned energy',
+        'tissue_sim_ros/nodes/tissue_force_node.py',
+        '                q_e.vector.x = self._slave_energy.energy_in_J',
+        '                q_e.vector.x = 0.0',
+        ['test/ros/test_predictor_node.py'
+         '::test_predictor_node_learns_the_tissue_and_displays_the_model'],
+    ),
 ]
 
 

@@ -17,14 +17,17 @@ from tissue_sim_ros.nodes.predictor_node import PredictorNode
 from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
 
 
-def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
+@pytest.mark.parametrize('layer', ['one_port', 'two_port'])
+def test_predictor_node_learns_the_tissue_and_displays_the_model(ros, layer):
+    from geometry_msgs.msg import Vector3Stamped
     from rclpy.parameter import Parameter
 
     ros.add(TissueForceNode(context=ros.context))
     pred = ros.add(
         PredictorNode(
             context=ros.context,
-            parameter_overrides=[Parameter('refit_period_s', Parameter.Type.DOUBLE, 0.5)],
+            parameter_overrides=[Parameter('refit_period_s', Parameter.Type.DOUBLE, 0.5),
+                                 Parameter('passivity_layer', Parameter.Type.STRING, layer)],
         )
     )
     # on the wall clock its three 1 kHz inputs are taken raw by its loop thread, from a node
@@ -44,6 +47,11 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
     probe.create_subscription(
         PointStamped, '/tissue/tool_point', relay_p.publish, qos_profile_sensor_data
     )
+    # the slave's energy report, which the two-port layer spends (the one-port one ignores it)
+    relay_e = probe.create_publisher(Vector3Stamped, '/master/slave_energy',
+                                     qos_profile_sensor_data)
+    probe.create_subscription(Vector3Stamped, '/tissue/energy', relay_e.publish,
+                              qos_profile_sensor_data)
     felt, slave, energy = [], [], []
     probe.create_subscription(
         WrenchStamped,
@@ -89,6 +97,8 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros):
     assert f.size > 1000 and np.all(np.isfinite(f)) and np.all(f >= 0.0) and f.max() > 0.05
     e = np.array(energy)
     assert e.shape[1] == 3 and np.all(e[:, 0] >= 0.0)
+    if layer == 'two_port':  # the tissue returned energy on every retraction, and it came
+        assert pred._pc.received_J > 0.0 and pred._pc.energy_out_J <= pred._pc.received_J
 
 
 def test_predictor_node_rejects_an_unknown_mode(ros):

@@ -3,7 +3,10 @@
 Topics: /master/pose (PoseStamped, the master's tool pose), the delayed slave data
 /master/wrench (WrenchStamped) and /master/slave_point (PointStamped, the tool position the
 slave's force belongs to, same stamp; from tissue_force_node's /tissue/tool_point through a
-return delay_node) -> /master/feedback_wrench (WrenchStamped, rate_hz);
+return delay_node), with ``passivity_layer`` two_port also /master/slave_energy
+(Vector3Stamped: x the energy the slave's tissue returned into the channel, J; from
+tissue_force_node's /tissue/energy through a return delay_node) -> /master/feedback_wrench
+(WrenchStamped, rate_hz);
 ~/passivity (Float64MultiArray: observed energy J, damping N*s/m, dissipated J);
 /diagnostics. ``mode``: ``predictor`` (model-mediated, falls back to direct feedback with a
 warning when the model does not explain the slave data) or ``direct``; ``passivity``: the
@@ -19,7 +22,7 @@ import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -30,6 +33,7 @@ from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.core.teleop.interface import PredictorConfig
 from tissue_sim_ros.core.teleop.passivity import PassivityController
 from tissue_sim_ros.core.teleop.predictor import ModelMediatedPredictor, run_refit_job
+from tissue_sim_ros.core.teleop.two_port import TwoPortPassivity
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.hot_path import HotInputs, is_raw_hot_path
@@ -72,6 +76,13 @@ class PredictorNode(Node):
             'time-domain passivity controller on the output',
             read_only=True,
         )
+        layer = declare(
+            self, 'passivity_layer', 'one_port', "one_port (the master port's own energy) |"
+            " two_port (spends the energy the slave's tissue returned, /master/slave_energy)",
+            read_only=True)
+        if layer not in ('one_port', 'two_port'):
+            raise ConfigurationError(
+                f'parameter passivity_layer = {layer!r}; expected one_port or two_port')
         max_damping = declare(
             self,
             'max_damping_ns_per_m',
@@ -130,7 +141,10 @@ class PredictorNode(Node):
         )
         self._surface = SurfacePlane(tuple(point), tuple(normal))
         self._predictor = ModelMediatedPredictor(cfg, auto_refit=False)
-        self._pc = PassivityController(max_damping, enabled=bool(passivity))
+        self._pc = (TwoPortPassivity(enabled=bool(passivity),
+                                     max_rise_n_per_s=cfg.max_update_rate_n_per_s)
+                    if layer == 'two_port'
+                    else PassivityController(max_damping, enabled=bool(passivity)))
         self._step_s = 1.0 / rate
         self._lock = threading.Lock()
         self._master_pos: float | None = None
@@ -163,6 +177,9 @@ class PredictorNode(Node):
             for msg_type, topic, objects, raw in inputs:
                 self.create_subscription(msg_type, topic, raw if self._raw else objects,
                                          qos_profile_sensor_data, raw=self._raw)
+        if layer == 'two_port':  # a running total: the latest report is all that counts
+            self.create_subscription(Vector3Stamped, '/master/slave_energy',
+                                     self._on_slave_energy, qos_profile_sensor_data)
         self._runner = None
         if self.get_parameter('use_sim_time').value:
             self.create_timer(self._step_s, self._on_tick)  # sim time follows /clock
@@ -176,7 +193,8 @@ class PredictorNode(Node):
             MultiArrayDimension(label='energy_J, damping_ns_per_m, dissipated_J', size=3, stride=3)
         ]
         self.get_logger().info(
-            f'mode {self._mode}, passivity {"on" if passivity else "off"}; /master/pose + '
+            f'mode {self._mode}, passivity {"on" if passivity else "off"} ({layer});'
+            ' /master/pose + '
             '/master/wrench + /master/slave_point -> /master/feedback_wrench'
         )
         if self._runner is not None:
@@ -248,6 +266,10 @@ class PredictorNode(Node):
             self._direct_N = max(force, 0.0)
             self._pair(stamp_ns, force=force)
 
+    def _on_slave_energy(self, msg: Vector3Stamped) -> None:
+        with self._lock:
+            self._pc.on_slave_energy(msg.vector.x)
+
     def _on_slave_point(self, msg: PointStamped) -> None:
         p = msg.point
         self._take_slave_point(stamp_to_ns(msg.header.stamp), (p.x, p.y, p.z))
@@ -289,9 +311,11 @@ class PredictorNode(Node):
             pos = self._master_pos
             if pos is None:
                 return
+            now_ns = self.get_clock().now().nanoseconds
             if self._mode == 'predictor':
                 self._predictor.on_direct_force(self._direct_N)
-                wanted = self._predictor.step(pos)
+                # the clock of the slave samples' stamps: the correction's lag is their age
+                wanted = self._predictor.step(pos, now_ns * 1e-9)
                 self._maybe_refit()
             else:
                 wanted = self._direct_N
@@ -302,7 +326,6 @@ class PredictorNode(Node):
             r = self._pc.step(wanted, rate, self._step_s)
             n = self._surface.normal
             force = (r.force_N * n[0], r.force_N * n[1], r.force_N * n[2])
-            now_ns = self.get_clock().now().nanoseconds
             if self._raw:
                 w = self._prepared.write(self._frame, now_ns, force + (0.0, 0.0, 0.0))
             else:

@@ -3,7 +3,9 @@
 Topics: /tool/pose (PoseStamped), /tool/twist (TwistStamped, optional) ->
 /tissue/wrench (WrenchStamped) and /tissue/tool_point (PointStamped: the tool position the
 model used for that wrench, same stamp; what a slave robot reports with its force; published
-while it has subscribers);
+while it has subscribers); /tissue/energy (Vector3Stamped, same stamp, while subscribed: x the
+energy the tissue has returned into the channel, y the energy it has taken from it, J since
+start; what a two-port passivity layer on the master spends, core.teleop.two_port);
 /tissue/steps (Float64MultiArray: the per-step record of what the model consumed and
 produced, one row per model step, layout in core.runtime.step_record) and
 /tissue/loop_events (String, JSON: state snapshots, live parameter changes, resets, each
@@ -26,7 +28,8 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import (PointStamped, PoseStamped, TwistStamped, Vector3Stamped,
+                               WrenchStamped)
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -44,6 +47,7 @@ from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineInde
 from tissue_sim_ros.core.mechanics.presets import model_for_set
 from tissue_sim_ros.core.runtime import step_record
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
+from tissue_sim_ros.core.teleop.two_port import SlaveEnergyObserver
 from tissue_sim_ros.errors import ConfigurationError
 from tissue_sim_ros.nodes.common.diagnostics import diagnostic_array, OK, WARN
 from tissue_sim_ros.nodes.common.hot_path import HotInputs, is_raw_hot_path
@@ -240,6 +244,8 @@ class TissueForceNode(Node):
         self._tick_wall_ns: collections.deque = collections.deque(maxlen=2000)
         self._wrench = WrenchStamped()
         self._point = PointStamped()
+        self._energy = Vector3Stamped()
+        self._slave_energy = SlaveEnergyObserver()  # every step, subscribed or not
         # /tissue/tool_point is a second publish per tick, needed only by a predictor: only
         # while someone subscribes, checked at 20 Hz
         self._point_subscribed = False
@@ -249,6 +255,8 @@ class TissueForceNode(Node):
         qos = _qos(values['qos_reliability'])
         self._pub = self.create_publisher(WrenchStamped, '/tissue/wrench', qos)
         self._point_pub = self.create_publisher(PointStamped, '/tissue/tool_point', qos)
+        self._energy_pub = self.create_publisher(Vector3Stamped, '/tissue/energy', qos)
+        self._energy_subscribed = False
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._setup_record(values)
         self._setup_markers(values)
@@ -519,6 +527,16 @@ class TissueForceNode(Node):
             frame = self._frame_id or self._pose_frame
             outputs = r.outputs
             start_ns = self._start_ns
+            step_s = self._loop.step_s
+            for model_time_s, force_N in outputs:
+                self._slave_energy.step(force_N, self._loop.depth_at(model_time_s), step_s)
+            energy_wanted = self._energy_subscribed and r.steps > 0
+            if energy_wanted:
+                q_e = self._energy
+                ns_to_stamp(start_ns + round(r.model_time_s * 1e9), q_e.header.stamp)
+                q_e.header.frame_id = frame
+                q_e.vector.x = self._slave_energy.energy_in_J
+                q_e.vector.y = self._slave_energy.energy_out_J
             point_wanted = self._point_subscribed and r.steps > 0
             markers_wanted = (self._markers_subscribed and r.steps > 0
                               and now_ns >= self._next_marker_ns)
@@ -560,6 +578,8 @@ class TissueForceNode(Node):
                 self._pub.publish(w)
         if point_wanted:
             self._point_pub.publish(q)
+        if energy_wanted:
+            self._energy_pub.publish(q_e)
         if markers_wanted:
             self._marker_pub.publish(markers)
         if r.steps:
@@ -677,6 +697,7 @@ class TissueForceNode(Node):
 
     def _check_point_subscribers(self) -> None:
         self._point_subscribed = self._point_pub.get_subscription_count() > 0
+        self._energy_subscribed = self._energy_pub.get_subscription_count() > 0
         self._steps_subscribed = (self._record_enabled
                                   and self._steps_pub.get_subscription_count() > 0)
         self._markers_subscribed = (self._markers_enabled
