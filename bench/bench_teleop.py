@@ -1,14 +1,19 @@
-"""Closed-loop teleoperation sweep over one-way delays (reported, never asserted).
+"""Closed-loop teleoperation sweeps (reported, never asserted).
 
-Closed-loop teleoperation sweep (reported, never asserted): every scheme (and the
-recursive-estimator baseline) at one-way delays 0, 50, 200, 1000 and 2000 ms with the jitter and
-loss presets. Run:
+Closed-loop teleoperation sweeps (reported, never asserted). ``--sweep delays`` (default):
+every scheme (and the extra ones) at one-way delays 0, 50, 200, 1000 and 2000 ms with the
+jitter and loss presets. ``--sweep users``: what users vary, one thing at a time around
+200 ms: the link presets (lan, intercontinental, space), the tissue's stiffness 0.5-1.5x the
+prior's, and the unmodelled effect (lateral tension, an extra relaxation branch). Run:
 
     .venv/bin/python bench/bench_teleop.py [--duration-s 60] [--out bench/teleop] [--delays-ms 0
     50 200 1000 2000]
+    .venv/bin/python bench/bench_teleop.py --sweep users [--duration-s 30]
 
-Writes OUT/sweep.json, OUT/sweep.png (RMS error vs delay) and one HTML report per delay
-(OUT/<delay>ms/index.html). The same runs as ``tissue-sim teleop-bench --delay-ms D``.
+``delays`` writes OUT/sweep.json, OUT/sweep.png (RMS error vs delay), OUT/sweep.md (the
+teleoperation guide's table) and one HTML report per delay (OUT/<delay>ms/index.html), the
+same runs as ``tissue-sim teleop-bench --delay-ms D``; ``users`` writes OUT/users.md and
+OUT/users.json.
 """
 
 from __future__ import annotations
@@ -18,12 +23,75 @@ import json
 from pathlib import Path
 import time
 
-from tissue_sim_ros.core.teleop.bench import EXTRA_SCHEMES, SCHEMES, teleop_bench, TeleopConfig
+from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
+from tissue_sim_ros.core.teleop.bench import (EXTRA_SCHEMES, run_scheme, SCHEMES, teleop_bench,
+                                              TeleopConfig)
+from tissue_sim_ros.core.teleop.interface import PredictorConfig
 from tissue_sim_ros.core.teleop.report import result_to_json, sweep_png, write_teleop_report
+
+#: the prior of the stiffness rows: the bench tissue's own base springs (without the
+#: unmodelled effect), which the rows scale
+PRIOR = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'])
+
+
+def users_sweep(duration_s: float, out: Path) -> None:
+    """Vary one thing at a time around 200 ms; print and write a markdown table."""
+    rows = [(f'link preset {p}', {'link_preset': p}) for p in ('lan', 'intercontinental', 'space')]
+    rows += [(f'stiffness {s:g}x the prior', {'tissue_stiffness_scale': s})
+             for s in (0.5, 0.7, 1.0, 1.3, 1.5)]
+    rows += [('unmodelled: lateral tension', {'tissue': 'wiechert-nonlinear+lateral_tension'}),
+             ('unmodelled: extra relaxation branch',
+              {'tissue': 'wiechert-nonlinear+extra_relaxation'})]
+    lines = ['| 200 ms one way unless named | direct [mN] | predictor [mN] | predictor +'
+             ' two-port [mN] | predictor vs direct | first cycle: direct / predictor / with'
+             ' prior [mN] | switches 0 <-> force per s (two-port) |',
+             '|---|---|---|---|---|---|---|']
+    figures = []
+    for label, change in rows:
+        cfg = TeleopConfig(delay_s=0.2, duration_s=duration_s, **change)
+        schemes = ('direct', 'predictor', 'predictor_two_port')
+        m = {s: run_scheme(s, cfg)['metrics'] for s in schemes}
+        prior_cfg = TeleopConfig(delay_s=0.2, duration_s=duration_s, **change,
+                                 predictor=PredictorConfig(start_with_prior=True, prior=PRIOR))
+        m['prior'] = run_scheme('predictor', prior_cfg)['metrics']
+        figures.append({'row': label, **m})
+        ms = {k: v['rms_N'] * 1e3 for k, v in m.items()}
+        first = {k: v['first_contact_rms_N'] * 1e3 for k, v in m.items()}
+        line = (f'| {label} | {ms["direct"]:.1f} | {ms["predictor"]:.1f} |'
+                f' {ms["predictor_two_port"]:.1f} | {ms["direct"] / ms["predictor"]:.2f}x |'
+                f' {first["direct"]:.0f} / {first["predictor"]:.0f} / {first["prior"]:.0f} |'
+                f' {m["predictor_two_port"]["chatter_per_s"]:.2f} |')
+        print(line, flush=True)
+        lines.append(line)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'users.md').write_text('\n'.join(lines) + '\n')
+    with open(out / 'users.json', 'w', encoding='utf-8') as fh:
+        json.dump(figures, fh, indent=1, default=float)
+    print(f'wrote {out / "users.md"} and {out / "users.json"}')
+
+
+def delays_table(results: list[dict]) -> list[str]:
+    """Return the teleoperation guide's table of a delay sweep, as markdown lines."""
+    lines = ['| one-way delay | direct RMS / peak [mN] | direct + PC | predictor | predictor +'
+             ' PC | predictor + two-port | predictor vs direct | two-port: switches 0 <-> force'
+             ' per s | energy injected, direct / predictor [mJ] |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for r in results:
+        s = r['schemes']
+        rms = {k: v['rms_N'] * 1e3 for k, v in s.items()}
+        lines.append(
+            f'| {r["delay_ms"]:g} ms | {rms["direct"]:.1f} / {s["direct"]["peak_N"] * 1e3:.0f} |'
+            f' {rms["direct_passive"]:.1f} | {rms["predictor"]:.1f} |'
+            f' {rms["predictor_passive"]:.1f} | {rms["predictor_two_port"]:.1f} |'
+            f' {rms["direct"] / rms["predictor"]:.2f}x |'
+            f' {s["predictor_two_port"]["chatter_per_s"]:.2f} |'
+            f' {s["direct"]["energy_J"] * 1e3:.1f} / {s["predictor"]["energy_J"] * 1e3:.2f} |')
+    return lines
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--sweep', choices=('delays', 'users'), default='delays')
     ap.add_argument('--duration-s', type=float, default=60.0)
     ap.add_argument(
         '--delays-ms', type=float, nargs='+', default=[0.0, 50.0, 200.0, 1000.0, 2000.0]
@@ -31,6 +99,9 @@ def main() -> None:
     ap.add_argument('--out', default='bench/teleop')
     args = ap.parse_args()
     out = Path(args.out)
+    if args.sweep == 'users':
+        users_sweep(args.duration_s, out)
+        return
     results = []
     print(
         f'{"delay":>7} {"scheme":<18} {"RMS [mN]":>9} {"peak [mN]":>9} {"injected [mJ]":>13}'
@@ -67,7 +138,11 @@ def main() -> None:
     sweep_png(out / 'sweep.png', results)
     with open(out / 'sweep.json', 'w', encoding='utf-8') as fh:
         json.dump([result_to_json(r) for r in results], fh, indent=2)
-    print(f'wrote {out / "sweep.json"}, {out / "sweep.png"} and a report per delay under {out}/')
+    table = delays_table(results)
+    (out / 'sweep.md').write_text('\n'.join(table) + '\n')
+    print('\n'.join(table))
+    print(f'wrote {out / "sweep.json"}, {out / "sweep.png"}, {out / "sweep.md"} and a report'
+          f' per delay under {out}/')
 
 
 if __name__ == '__main__':

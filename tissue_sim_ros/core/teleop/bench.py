@@ -28,7 +28,7 @@ clock is simulated, so one run is exactly repeatable.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 import math
 import time
 from typing import Callable
@@ -104,6 +104,9 @@ class TeleopConfig:
         Multiplies the real tissue's spring moduli (what a prior gets wrong).
     max_damping_ns_per_m : float
         Passivity controller bound.
+    link_preset : str or None
+        A delay_node link preset (``lan``, ``intercontinental``, ``space``) for both links,
+        instead of ``delay_s``, ``jitter_s`` and ``loss_probability``.
     two_port_rise_n_per_s : float
         After the two-port controller cut the force, it returns no faster than this (N/s;
         the predictor's own handover rate). Without the bound (inf) the cut force came back
@@ -121,6 +124,7 @@ class TeleopConfig:
     tissue_stiffness_scale: float = 1.0
     max_damping_ns_per_m: float = 200.0
     two_port_rise_n_per_s: float = 5.0
+    link_preset: str | None = None
     hand: HandModel = field(default_factory=HandModel)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     seed: int = 1
@@ -140,6 +144,10 @@ class TeleopConfig:
             )
 
     def link(self, seed: int) -> LatencyConfig:
+        if self.link_preset:  # both directions as a delay_node with that preset would be
+            from tissue_sim_ros.core.io.link_report import link_config
+
+            return replace(link_config(preset=self.link_preset), seed=seed)
         return LatencyConfig(
             delay_s=self.delay_s,
             jitter_s=self.jitter_s,
