@@ -29,7 +29,7 @@ import math
 from tissue_sim_ros.errors import ConfigurationError
 
 
-__all__ = ['PassivityController', 'PassivityStep']
+__all__ = ['PassivityController', 'PassivityStep', 'PortCounters']
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,29 @@ class PassivityStep:
     limited: bool
 
 
-class PassivityController:
+class PortCounters:
+    """What every passivity layer counts, read by the bench and the nodes.
+
+    Attributes
+    ----------
+    energy_J, min_energy_J : float
+        Observed energy after the last step and its lowest value (J).
+    dissipated_J : float
+        Energy the layer took out (J).
+    active_steps, limited_steps, steps : int
+        Steps it acted in, steps it had to lower the force beyond its normal action, all steps.
+    """
+
+    def _reset_counters(self) -> None:
+        self.energy_J = 0.0
+        self.min_energy_J = 0.0
+        self.dissipated_J = 0.0
+        self.active_steps = 0
+        self.limited_steps = 0
+        self.steps = 0
+
+
+class PassivityController(PortCounters):
     """Passivity observer + variable-damping controller for one force-feedback port.
 
     Parameters
@@ -74,12 +96,7 @@ class PassivityController:
             )
         self.max_damping_ns_per_m = float(max_damping_ns_per_m)
         self.enabled = bool(enabled)
-        self.energy_J = 0.0
-        self.min_energy_J = 0.0
-        self.dissipated_J = 0.0
-        self.active_steps = 0
-        self.limited_steps = 0
-        self.steps = 0
+        self._reset_counters()
 
     def reset(self) -> None:
         """Forget the observed energy (e.g. after the operator released the device)."""

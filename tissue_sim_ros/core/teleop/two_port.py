@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 
-from tissue_sim_ros.core.teleop.passivity import PassivityStep
+from tissue_sim_ros.core.teleop.passivity import PassivityStep, PortCounters
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -73,7 +73,7 @@ class SlaveEnergyObserver:
         return self.energy_in_J
 
 
-class TwoPortPassivity:
+class TwoPortPassivity(PortCounters):
     """Master side of the two-port controller (see module docstring).
 
     Parameters
@@ -92,12 +92,7 @@ class TwoPortPassivity:
         self.received_J = 0.0  # E_in_S as the newest slave data report it
         self.energy_out_J = 0.0  # E_out_M
         self.energy_in_J = 0.0  # E_in_M: the operator's work on the channel (reported)
-        self.energy_J = 0.0
-        self.min_energy_J = 0.0
-        self.dissipated_J = 0.0
-        self.active_steps = 0
-        self.limited_steps = 0
-        self.steps = 0
+        self._reset_counters()
 
     def on_slave_energy(self, energy_in_J: float) -> None:
         """Take the slave's running E_in_S (J) from its data; stale or bad reports are ignored."""
