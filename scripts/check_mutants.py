@@ -541,10 +541,10 @@ M = [
          '::test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise'],
     ),
     (
-        'the refinement with the exact trust-region solver',
+        'the fits with the exact trust-region solver',
         'tissue_sim_ros/core/identification/fitting.py',
-        "REFINE_TR_SOLVER = 'lsmr'",
-        "REFINE_TR_SOLVER = 'exact'",
+        "TR_SOLVER = 'lsmr'",
+        "TR_SOLVER = 'exact'",
         ['test/core/test_fitting.py'
          '::test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead'],
     ),
