@@ -73,19 +73,23 @@ def users_sweep(duration_s: float, out: Path) -> None:
 def delays_table(results: list[dict]) -> list[str]:
     """Return the teleoperation guide's table of a delay sweep, as markdown lines."""
     lines = ['| one-way delay | direct RMS / peak [mN] | direct + PC | predictor | predictor +'
-             ' PC | predictor + two-port | predictor vs direct | two-port: switches 0 <-> force'
-             ' per s | energy injected, direct / predictor [mJ] |',
-             '|---|---|---|---|---|---|---|---|---|']
+             ' PC | predictor + two-port | predictor vs direct | predictor in use after'
+             ' contact, then RMS | two-port: switches 0 ↔ force per s | energy injected,'
+             ' direct / predictor [mJ] |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for r in results:
         s = r['schemes']
         rms = {k: v['rms_N'] * 1e3 for k, v in s.items()}
+        p = s['predictor']
         lines.append(
             f'| {r["delay_ms"]:g} ms | {rms["direct"]:.1f} / {s["direct"]["peak_N"] * 1e3:.0f} |'
             f' {rms["direct_passive"]:.1f} | {rms["predictor"]:.1f} |'
             f' {rms["predictor_passive"]:.1f} | {rms["predictor_two_port"]:.1f} |'
-            f' {rms["direct"] / rms["predictor"]:.2f}x |'
+            f' {rms["direct"] / rms["predictor"]:.2f}× |'
+            f' {p["converged_after_contact_s"]:.2f} s,'
+            f' {p["rms_after_convergence_N"] * 1e3:.1f} mN |'
             f' {s["predictor_two_port"]["chatter_per_s"]:.2f} |'
-            f' {s["direct"]["energy_J"] * 1e3:.1f} / {s["predictor"]["energy_J"] * 1e3:.2f} |')
+            f' {s["direct"]["energy_J"] * 1e3:.1f} / {p["energy_J"] * 1e3:.2f} |')
     return lines
 
 
@@ -97,8 +101,13 @@ def main() -> None:
         '--delays-ms', type=float, nargs='+', default=[0.0, 50.0, 200.0, 1000.0, 2000.0]
     )
     ap.add_argument('--out', default='bench/teleop')
+    ap.add_argument('--table-from', metavar='SWEEP.json',
+                    help="print the guide's table of a delay sweep's sweep.json")
     args = ap.parse_args()
     out = Path(args.out)
+    if args.table_from:
+        print('\n'.join(delays_table(json.loads(Path(args.table_from).read_text()))))
+        return
     if args.sweep == 'users':
         users_sweep(args.duration_s, out)
         return

@@ -121,5 +121,6 @@ def test_readme_teleop_bench_command_runs_as_written_and_matches_its_table(tmp_p
         f' {doc["schemes"]["direct"]["peak_N"] * 1e3:.0f}'
     )
     assert cells[3] == f'{doc["schemes"]["predictor"]["rms_N"] * 1e3:.1f}'
-    assert cells[5] == f'**{doc["predictor_vs_direct_rms_ratio"]:.2f}×**'
+    assert cells[5] == f'{doc["schemes"]["predictor_two_port"]["rms_N"] * 1e3:.1f}'
+    assert cells[6] == f'{doc["predictor_vs_direct_rms_ratio"]:.2f}×'
     assert doc['predictor_vs_direct_rms_ratio'] >= 5.0
