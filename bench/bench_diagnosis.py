@@ -38,6 +38,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--json')
     ap.add_argument('--grid', choices=('small', 'large', 'lag', 'pairs'))
+    ap.add_argument('--first', type=int, default=0,
+                    help='with --grid: start at this cell (0-based), e.g. to finish a run')
     ap.add_argument('--side-by-side', action='store_true',
                     help='diagnoses with and without the data-chosen starts on the same '
                     'cells, alternating, medians')
@@ -51,7 +53,7 @@ def main() -> None:
         markdown_table(json.loads(Path(args.table_from).read_text()))
         return
     if args.grid:
-        run_grid(args.grid, args.json)
+        run_grid(args.grid, args.json, args.first)
         return
     res = {}
     spec = ModelSpec('wiechert-nonlinear')
@@ -100,12 +102,12 @@ def main() -> None:
         Path(args.json).write_text(json.dumps(res, indent=2))
 
 
-def run_grid(which: str, json_path: str | None) -> None:
+def run_grid(which: str, json_path: str | None, first: int = 0) -> None:
     """Diagnose every cell of a grid; print per cell, per regime x noise and overall."""
     from tissue_sim_ros.core.identification import grid as G
 
     todo = {'small': G.SMALL_GRID, 'large': G.LARGE_GRID, 'lag': G.LAG_GRID,
-            'pairs': G.PAIR_GRID}[which]
+            'pairs': G.PAIR_GRID}[which][first:]
     rows = []
     t0 = time.perf_counter()
     for i, cell in enumerate(todo):

@@ -586,6 +586,13 @@ M = [
          '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
     ),
     (
+        'a one-parameter fit with LSMR',
+        'tissue_sim_ros/core/identification/fitting.py',
+        "                tr_solver=TR_SOLVER if n_free > 1 else 'exact',",
+        '                tr_solver=TR_SOLVER,',
+        ['test/core/test_fitting.py::test_a_fit_of_one_free_parameter_works'],
+    ),
+    (
         'tissue_force_node reports no returned energy',
         'tissue_sim_ros/nodes/tissue_force_node.py',
         '                q_e.vector.x = self._slave_energy.energy_in_J',

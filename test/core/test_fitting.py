@@ -155,3 +155,18 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
                           bounds=(problem.transform.lo, problem.transform.hi), max_nfev=5,
                           diff_step=F.DIFF_STEP)
     assert float(np.sum(again.fun ** 2)) >= start * (1 - 1e-5)
+
+
+def test_a_fit_of_one_free_parameter_works():
+    # every parameter but one held (a held-out refit where the rest is undetermined), started
+    # far off so that steps meet the trust region's edge: the solver must work in one
+    # dimension there too (scipy's LSMR subspace step raised IndexError)
+    spec = ModelSpec('sls')
+    data, truth = synthesize(spec, noise_N=0.002, seed=4)
+    values = truth.values()
+    for free in values:
+        for far in (0.5, 10.0):
+            res = fit(spec, data, starts=1, init={free: far * values[free]},
+                      fixed={k: v for k, v in values.items() if k != free}, uncertainty=False)
+            assert res.n_free == 1
+            assert res.params.value(free) == pytest.approx(values[free], rel=0.05), (free, far)

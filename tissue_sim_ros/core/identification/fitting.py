@@ -418,7 +418,10 @@ def _solve(
                 diff_step=DIFF_STEP,
                 ftol=1e-7,
                 xtol=1e-7,
-                tr_solver=TR_SOLVER,
+                # LSMR's 2-d subspace needs two unknowns: with one, scipy 1.17 fails where
+                # the step meets the trust region's edge (IndexError in
+                # solve_trust_region_2d), so one free parameter takes the exact solver
+                tr_solver=TR_SOLVER if n_free > 1 else 'exact',
             )
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
