@@ -541,10 +541,10 @@ M = [
          '::test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise'],
     ),
     (
-        'the fits with the exact trust-region solver',
+        'the refinement with the exact trust-region solver',
         'tissue_sim_ros/core/identification/fitting.py',
-        "TR_SOLVER = 'lsmr'",
-        "TR_SOLVER = 'exact'",
+        "REFINE_TR_SOLVER = 'lsmr'",
+        "REFINE_TR_SOLVER = 'exact'",
         ['test/core/test_fitting.py'
          '::test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead'],
     ),
@@ -588,8 +588,8 @@ M = [
     (
         'a one-parameter fit with LSMR',
         'tissue_sim_ros/core/identification/fitting.py',
-        "                tr_solver=TR_SOLVER if n_free > 1 else 'exact',",
-        '                tr_solver=TR_SOLVER,',
+        "                tr_solver=tr_solver if n_free > 1 else 'exact',",
+        '                tr_solver=tr_solver,',
         ['test/core/test_fitting.py::test_a_fit_of_one_free_parameter_works'],
     ),
     (

@@ -161,12 +161,18 @@ def test_a_fit_of_one_free_parameter_works():
     # every parameter but one held (a held-out refit where the rest is undetermined), started
     # far off so that steps meet the trust region's edge: the solver must work in one
     # dimension there too (scipy's LSMR subspace step raised IndexError)
+    from tissue_sim_ros.core.identification.fitting import coarse_every
+
     spec = ModelSpec('sls')
-    data, truth = synthesize(spec, noise_N=0.002, seed=4)
+    data, truth = synthesize(spec, noise_N=0.002, seed=4, rate_hz=500.0)
+    assert coarse_every(data) > 1  # held-out refits of such data take LSMR
     values = truth.values()
     for free in values:
         for far in (0.5, 10.0):
+            # a held-out refit: every other time block (the LSMR path, from a far start)
+            mask = [(np.arange(e.time_s.size) // 200) % 2 == 0 for e in data]
             res = fit(spec, data, starts=1, init={free: far * values[free]},
-                      fixed={k: v for k, v in values.items() if k != free}, uncertainty=False)
+                      fixed={k: v for k, v in values.items() if k != free}, uncertainty=False,
+                      sample_mask=mask)
             assert res.n_free == 1
             assert res.params.value(free) == pytest.approx(values[free], rel=0.05), (free, far)

@@ -62,15 +62,17 @@ FIT_MAX_STEP_S = 0.1
 COARSE_SAMPLES = 2000
 #: model evaluations of the full-resolution refinement, per free parameter (+1)
 REFINE_NFEV = 10
-#: least_squares' trust-region solver of every fit. The exact (dense SVD) solver crawls
-#: where a parameter has gone dead (k0 at 1e-18, or a branch of k1 = 0.004 with kappa1 at
-#: 1e5: a Jacobian column of ~0): a 1 kHz record's 12 candidate fits each ran out of
-#: evaluations in the full-resolution refinement (490 simulations), and a 250 Hz baseline's
-#: four starts each ran out on the coarse stage (8 119 simulations, 59 s), where LSMR
-#: (regularised) stopped on its tolerance (177 simulations, 0.3 s, at a lower cost). On 36
-#: true-model fits of the large grid both reach the same optimum (RMSE ratio 0.9991-1.0021)
-#: in the same time (median ratio 0.99).
-TR_SOLVER = 'lsmr'
+#: least_squares' trust-region solver of the full-resolution solves of data with a coarse
+#: stage (the refinement, and the held-out refits, which start at an optimum). The exact
+#: (dense SVD) solver crawls where a parameter has gone dead (k0 at 1e-18: a Jacobian
+#: column of ~0): on a 1 kHz record (98 574 samples) it ran out of evaluations on 12 of 12
+#: candidates of a diagnosis, 490 simulations each, where LSMR (regularised) stopped on its
+#: tolerance in 1/4-1/8 of the time, at a lower cost on 9 and within 1e-4 on the other 3.
+#: The starts keep the exact solver: with LSMR there too, a 250 Hz baseline whose starts
+#: crawled went from 59 s to 0.3 s, but the grid's diagnoses took 1.14x as long at the
+#: median (up to 2.5x on Table 10.1's linear set at 250 Hz): LSMR's two-dimensional
+#: subspace steps need more iterations where the exact step is well posed.
+REFINE_TR_SOLVER = 'lsmr'
 #: whether fits add the data-chosen starts (starts.py) by default; benches set it False to
 #: run the former strategy side by side
 DATA_STARTS = True
@@ -361,6 +363,7 @@ def _solve(
     also_from: list[dict] | None = None,
     data_starts: bool = True,
     noise_N: float = math.nan,
+    tr_solver: str = 'exact',
 ) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
@@ -371,7 +374,8 @@ def _solve(
     measured noise ``noise_N`` (N) is known, reaches it: starts that agree on an optimum
     far above the noise may share a wrong basin (three did at 47x the noise, where a
     fourth found the noise), so there every start runs. An integer n runs the guess,
-    n - 1 perturbations and the others, every one. The trust-region solver is TR_SOLVER's.
+    n - 1 perturbations and the others, every one. ``tr_solver``: least_squares' trust-region
+    solver (``"exact"`` or ``"lsmr"``, see REFINE_TR_SOLVER).
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
@@ -421,7 +425,7 @@ def _solve(
                 # LSMR's 2-d subspace needs two unknowns: with one, scipy 1.17 fails where
                 # the step meets the trust region's edge (IndexError in
                 # solve_trust_region_2d), so one free parameter takes the exact solver
-                tr_solver=TR_SOLVER if n_free > 1 else 'exact',
+                tr_solver=tr_solver if n_free > 1 else 'exact',
             )
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
@@ -591,12 +595,17 @@ def fit(
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
         cap = REFINE_NFEV * (len(problem.free) + 1)
-        theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress)
+        theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress,
+                               tr_solver=REFINE_TR_SOLVER)
         refined = (problem.nfev - coarse.nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
+        # a held-out refit of data that would have a coarse stage: full resolution from an
+        # optimum, as the refinement
+        large = sample_mask is not None and cost == 'lsq' and coarse_every(experiments) > 1
         theta, jac, starts_log = _solve(problem, cost, starts, seed, max_nfev, progress,
-                                        perturb, also_from, data_starts, noise_N)
+                                        perturb, also_from, data_starts, noise_N,
+                                        tr_solver=REFINE_TR_SOLVER if large else 'exact')
     result = _statistics(problem, theta)
     result.coarse_every = every
     if every > 1:
