@@ -250,9 +250,8 @@ M = [
     (
         'coarse fit not refined at full resolution',
         'tissue_sim_ros/core/identification/fitting.py',
-        '        theta, jac, _ = _solve(problem, cost, 1, seed, REFINE_NFEV * (len(problem.free)'
-        ' + 1),',
-        '        theta, jac, _ = _solve(problem, cost, 1, seed, 1,',
+        '        cap = REFINE_NFEV * (len(problem.free) + 1)',
+        '        cap = 1',
         ['test/core/test_fitting.py'
          '::test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_optimum'],
     ),

@@ -94,7 +94,7 @@ class MeasurementCorrection:
 
     @property
     def active(self) -> bool:
-        """True once a model runs on the slave positions."""
+        """Return true once a model runs on the slave positions."""
         return self._stepper is not None
 
     @property
