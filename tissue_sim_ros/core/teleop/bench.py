@@ -285,7 +285,8 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
 
 
 #: a felt force below this fraction of the wanted one counts as "zero", above 1 - it as "the
-#: value", for :func:`chatter_per_s`
+#: value", for :func:`chatter_per_s`: the metric's definition of the issue's "switches
+#: between zero and its value" (a reporting convention, no code decides by it)
 CHATTER_FRACTION = 0.1
 
 

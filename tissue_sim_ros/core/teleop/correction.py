@@ -41,10 +41,12 @@ from tissue_sim_ros.core.teleop.interface import PredictorConfig
 __all__ = ['MeasurementCorrection', 'lag_gain']
 
 #: how often the error record behind ``w`` is re-read (s of slave time): the gain is a
-#: property of the error's record, not of one sample
+#: property of the error's record, not of one sample. A cost choice: re-read at every
+#: sample, the record's copies took 1 s of a 20 s closed loop; 0.1 s was not varied
 GAIN_REFRESH_S = 0.1
 #: the record ``w`` is computed on spans at least this many lags (and at least the
-#: predictor's confidence window), so the regression sees several independent lag pairs
+#: predictor's confidence window), so the regression sees several independent lag pairs;
+#: an estimation choice, not varied (the whole record would need no constant)
 GAIN_WINDOW_LAGS = 4.0
 
 
