@@ -133,9 +133,7 @@ def test_live_run_replays_to_zero_difference(live_bag):
     assert res.mode == 'record', res.summary()
     assert res.passed and res.max_abs_N <= 1e-9, res.summary()
     assert res.exact, res.summary()  # same stepper, same floats: 0.0, not merely small
-    # the wire check must compare a substantial part of the run, not all of it: under the
-    # two CPU hogs the recorder drops wrenches (1 932 of ~3 300 arrived on a CI host)
-    assert res.wire['n'] > 1000 and res.recorded_N.max() > 0.2, res.summary()
+    assert res.wire['n'] > 2000 and res.recorded_N.max() > 0.2, res.summary()
 
 
 def test_the_run_holds_what_made_live_bags_inexact(live_bag):
