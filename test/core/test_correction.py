@@ -5,7 +5,7 @@ lag regression of the error's own record; and on the closed-loop bench the corre
 predictor is never worse than direct feedback without delay.
 """
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
@@ -32,6 +32,10 @@ def _real_tissue(stiffness_scale: float) -> Stepper:
 @settings(max_examples=15, deadline=None)
 @given(stiffness=st.floats(0.3, 3.0), model_scale=st.floats(0.2, 5.0),
        surface_mm=st.floats(-1.0, 1.0), apply_at=st.integers(200, 2500))
+# found by hypothesis in a full run: the switch's offset took the newest error (a sample
+# that arrived in its own step) with the model as of the step before, so it exceeded one
+# rate-limit step and lasted three steps
+@example(stiffness=1.0, model_scale=1.0, surface_mm=1.0, apply_at=402)
 def test_at_zero_delay_the_output_is_the_measured_force(
         stiffness, model_scale, surface_mm, apply_at):
     # each slave sample arrives in the step it was measured (no delay, no loss); the

@@ -109,6 +109,19 @@ class MeasurementCorrection:
         """Measured minus model force at the newest slave sample (N; 0 before a model)."""
         return self._e[-1] if (self._e and self.active) else 0.0
 
+    def error_at(self, time_s: float) -> tuple[float, float]:
+        """Return (slave time s, error N) of the newest sample at or before ``time_s``.
+
+        ``(nan, 0.0)`` without a model or such a sample. Samples newer than ``time_s``
+        (one that arrived in the same step it was measured) are passed over from the end.
+        """
+        if not self.active:
+            return math.nan, 0.0
+        for i in range(len(self._t) - 1, -1, -1):
+            if self._t[i] <= time_s:
+                return self._t[i], self._e[i]
+        return math.nan, 0.0
+
     def add(self, time_s: float, position_m: float, force_N: float) -> None:
         """One slave sample: its time (s), tool position along the normal (m), force (N)."""
         if not (math.isfinite(time_s) and math.isfinite(position_m) and math.isfinite(force_N)):

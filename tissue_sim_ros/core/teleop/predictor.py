@@ -383,22 +383,32 @@ class ModelMediatedPredictor(PredictorState):
             self.updates += 1
             if self.config.measurement_correction:
                 self.correction.rebuild(self._model(), est.params, est.surface_m)
-            source = stepper.force_N + self._correction_N()
+            # the new source as of the last step (the model has run the history up to it):
+            # its error at that step too, not a sample that arrived after it
+            source = stepper.force_N + self._correction_N(as_of_last_step=True)
         self.source_N = source
         self._offset_N = before - source  # continuity at the switch
 
     def _model(self):
         return preset(self.config.model)
 
-    def _correction_N(self) -> float:
-        """Return w(lag) times the newest slave-side model error (N; 0 without one)."""
+    def _correction_N(self, as_of_last_step: bool = False) -> float:
+        """Return w(lag) times the newest slave-side model error (N; 0 without one).
+
+        ``as_of_last_step``: the newest error measured at or before the last master step
+        (what a source evaluated for that step uses), not one that arrived after it.
+        """
         c = self.correction
         if not (self.config.measurement_correction and c.active):
             return 0.0
-        age = max(self._time_s - c.latest_time_s, 0.0)  # the return delay, as it arrives
+        sample_s, error_N = (c.error_at(self._time_s) if as_of_last_step
+                             else (c.latest_time_s, c.latest_error_N))
+        if not math.isfinite(sample_s):
+            return 0.0
+        age = max(self._time_s - sample_s, 0.0)  # the return delay, as it arrives
         forward = self.config.forward_delay_s
         lag = age + (age if forward is None else forward)
-        return c.gain(lag) * c.latest_error_N
+        return c.gain(lag) * error_N
 
     # ----------------------------------------------------------- the loop
     def step(self, master_position_m: float, time_s: float | None = None) -> float:
