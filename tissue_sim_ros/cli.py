@@ -47,6 +47,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     model = preset(args.model)
     params = load_parameters(args.params, model) if args.params else default_parameters(model)
+    if args.add or args.set:
+        return _simulate_with_effects(args, params)
     columns = {}
     if _is_bag(
         args.input
@@ -61,6 +63,63 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': res.force_N, **columns})
     _say(args, f"{args.out}: {t.size} samples, {model.name} with '{params.name}', "
                f'peak force {res.force_N.max():.6g} N')
+    return 0
+
+
+def _name_values(pairs: list[str] | None) -> dict:
+    """``["tau_sensor=0.05", ...]`` -> ``{"tau_sensor": 0.05}``; a clear error otherwise."""
+    out = {}
+    for text in pairs or ():
+        name, sep, value = text.partition('=')
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ''
+        if not sep or not name.strip():
+            raise ConfigurationError(f'--set {text!r}: expected NAME=VALUE (SI units)')
+    return out
+
+
+def _simulate_with_effects(args: argparse.Namespace, params) -> int:
+    """``simulate --add EFFECT``: the preset's (or --params) values, effects at their starts."""
+    from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
+    from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+    from tissue_sim_ros.core.io.experiment import Experiment
+    import numpy as np
+
+    spec = ModelSpec(args.model, tuple(args.add or ()))
+    built = spec.build()
+    if _is_bag(args.input):
+        from tissue_sim_ros.core.io.replay import read_measurement_bag
+
+        t, depth, measured = read_measurement_bag(args.input)
+    else:
+        t, depth, _ = read_trajectory_csv(args.input)
+        measured = None
+    ex = Experiment('S1', Path(args.input).stem, 0, t, depth,
+                    measured if measured is not None else np.zeros_like(t), args.input)
+    values = dict(params.values())
+    scale = DataScale.of([ex])
+    for n in built.parameter_names:
+        if n not in values and declared_parameter(n) is not None:
+            values[n] = declared_parameter(n).start_value(scale)
+    given = _name_values(args.set)
+    unknown = sorted(set(given) - set(built.parameter_names))
+    if unknown:
+        raise ConfigurationError(f'--set {unknown}: not parameters of {spec.name} (it has'
+                                 f' {", ".join(built.parameter_names)})')
+    values.update(given)
+    missing = [n for n in built.parameter_names if n not in values]
+    if missing:
+        raise ConfigurationError(f'{spec.name} needs values for {missing}: give them with'
+                                 ' --set NAME=VALUE')
+    ps = parameters_for(built, values, spec.name)
+    (force,) = built.simulate(ps, [ex], max_step_s=args.max_step_s)
+    columns = {} if measured is None else {'measured_force_N': measured}
+    write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': force, **columns})
+    _say(args, f'{args.out}: {t.size} samples, {spec.name} with '
+               + ', '.join(f'{n}={values[n]:.4g}' for n in built.parameter_names)
+               + f'; peak force {force.max():.6g} N')
     return 0
 
 
@@ -362,10 +421,12 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
     data = _load_data(args.data)
     spec = _spec(args)
+    focus = {'only': _effect_ids(args.only_effects), 'skip': _effect_ids(args.skip_effects)}
     if args.iterate:
-        rounds = diagnose_iteratively(spec, data, starts=args.starts, progress=_progress(args))
+        rounds = diagnose_iteratively(spec, data, starts=args.starts, progress=_progress(args),
+                                      **focus)
     else:
-        rounds = [diagnose(spec, data, starts=args.starts, progress=_progress(args))]
+        rounds = [diagnose(spec, data, starts=args.starts, progress=_progress(args), **focus)]
     d = rounds[-1] if args.iterate else rounds[0]
     if not args.quiet:
         for i, r in enumerate(rounds):
@@ -386,6 +447,20 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
+def _effect_ids(texts: list[str] | None) -> frozenset | None:
+    """Ids of ``--only-effects``/``--skip-effects`` (comma-separated, repeatable), or None."""
+    from tissue_sim_ros.core.identification.effects import EFFECTS, split_effect
+
+    if not texts:
+        return None
+    ids = {split_effect(x.strip())[0] for t in texts for x in t.split(',') if x.strip()}
+    unknown = sorted(ids - set(EFFECTS))
+    if unknown:
+        raise ConfigurationError(f'unknown effect(s) {unknown}; registered: {", ".join(EFFECTS)}'
+                                 ' (a user effect needs --effects FILE.py)')
+    return frozenset(ids)
+
+
 def _cmd_synth(args: argparse.Namespace) -> int:
     from tissue_sim_ros.core.identification import grid
     from tissue_sim_ros.core.identification.effects import ModelSpec
@@ -401,6 +476,12 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         model, base_values = regime_model, make_values()
     spec = ModelSpec(model or 'wiechert-linear', tuple(args.hidden_effect or ()))
     truth = true_parameters(spec, base_values=base_values)
+    given = _name_values(args.set)
+    unknown = sorted(set(given) - set(truth.names))
+    if unknown:
+        raise ConfigurationError(f'--set {unknown}: not parameters of {spec.name} (it has'
+                                 f' {", ".join(truth.names)})')
+    truth = truth.with_values(dict(truth.values(), **given)) if given else truth
     protocols = grid.PROTOCOLS[args.protocol]()
     data, truth = synthesize(spec, noise_N=args.noise, seed=args.seed, params=truth,
                              protocols=protocols, rate_hz=args.rate_hz,
@@ -470,12 +551,38 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _effect_argument(text: str) -> str:
     """Return a catalog effect id with an optional form; argparse's error otherwise."""
-    from tissue_sim_ros.core.identification.effects import EFFECT_IDS, split_effect
+    from tissue_sim_ros.core.identification.effects import EFFECTS, split_effect
 
-    if split_effect(text)[0] not in EFFECT_IDS:
+    if split_effect(text)[0] not in EFFECTS:
         raise argparse.ArgumentTypeError(
-            f'unknown effect {text!r}; catalog: {", ".join(EFFECT_IDS)} (forms as ID:FORM)')
+            f'unknown effect {text!r}; registered: {", ".join(EFFECTS)} (forms as ID:FORM;'
+            ' a user effect needs --effects FILE.py before it)')
     return text
+
+
+def _load_effect_files(argv: list[str]) -> None:
+    """Register installed packages' effects and every ``--effects FILE.py`` of ``argv``.
+
+    Done before the parser is built, so that ``--add`` and ``--hidden-effect`` know them.
+    """
+    from tissue_sim_ros.core.identification.effect_api import (
+        load_effect_file,
+        load_entry_point_effects,
+    )
+
+    load_entry_point_effects()
+    for i, a in enumerate(argv):
+        if a == '--effects' and i + 1 < len(argv):
+            load_effect_file(argv[i + 1])
+        elif a.startswith('--effects='):
+            load_effect_file(a.split('=', 1)[1])
+
+
+def _add_effects_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        '--effects', action='append', metavar='FILE.py',
+        help='a Python file of your own effects (its EFFECTS list; repeatable): their ids'
+             " work in --add like the catalog's")
 
 
 def _positive_int(text: str) -> int:
@@ -526,6 +633,12 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     s.add_argument('--out', required=True, help='output CSV: time_s,depth_m,force_N')
+    s.add_argument('--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
+                   help='effect to add to the preset (repeatable; its parameters at their'
+                        ' starts unless --set)')
+    s.add_argument('--set', action='append', metavar='NAME=VALUE',
+                   help="a parameter's value (SI units; repeatable)")
+    _add_effects_option(s)
     s.add_argument(
         '--max-step-s', type=float, default=DEFAULT_STEP_S, help='largest model step (s)'
     )
@@ -651,6 +764,7 @@ def build_parser() -> argparse.ArgumentParser:
                   'stopping once two reach the best within 1 %%)' if name == 'fit' else
                   'optimiser starts of the baseline fit (candidates: one fewer, plus the '
                   'starts chosen from the data)'))
+        _add_effects_option(q)
         q.add_argument('--json', help='write the result as JSON')
         q.add_argument('--report', help='directory for PNG figures and index.html')
         q.add_argument('--quiet', action='store_true')
@@ -671,6 +785,10 @@ def build_parser() -> argparse.ArgumentParser:
             q.add_argument(
                 '--iterate', action='store_true', help='add the recommended effect and repeat'
             )
+            q.add_argument('--only-effects', action='append', metavar='ID[,ID...]',
+                           help='try only these effects (catalog or your own; repeatable)')
+            q.add_argument('--skip-effects', action='append', metavar='ID[,ID...]',
+                           help='do not try these effects (repeatable)')
         q.set_defaults(func=func)
     y = sub.add_parser('synth', help='measurement-like data with hidden effects')
     y.add_argument('--model', default=None, help='base model (default wiechert-linear, or '
@@ -682,6 +800,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='four experiments of one specimen (default: the seed protocols)')
     y.add_argument('--hidden-effect', action='append', type=_effect_argument,
                    metavar='ID[:FORM]', help='effect hidden in the data (repeatable)')
+    y.add_argument('--set', action='append', metavar='NAME=VALUE',
+                   help="a true parameter's value (SI units; repeatable), e.g. a hidden"
+                        " effect's")
+    _add_effects_option(y)
     y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
     y.add_argument('--noise-rho', type=float, default=0.0,
                    help='lag-1 correlation of the noise between samples (0: white; AR(1))')
@@ -748,6 +870,11 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ['batch'] and '--' in argv:  # the single command's own options
         cut = argv.index('--')
         argv, extra = argv[:cut], argv[cut + 1:]
+    try:
+        _load_effect_files(argv)
+    except TissueSimError as exc:  # a user's effect file: one clear line, no traceback
+        print(f'tissue-sim: error: {exc}', file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     args.extra = extra
     try:

@@ -270,17 +270,22 @@ def _short_fit_rss(job) -> float:
 
 
 def applicable_effects(spec: ModelSpec, experiments: list[Experiment],
-                       workers: int = 1, limits: dict | None = None) -> list[str]:
-    """Catalog effects (with their forms) that can extend ``spec``, but those in ``limits``.
+                       workers: int = 1, limits: dict | None = None,
+                       only: frozenset | None = None,
+                       skip: frozenset | None = None) -> list[str]:
+    """Return the effects (with their forms) that can extend ``spec``, but those in ``limits``.
 
-    ``workers``: processes for the short fits that rank the finite-strain laws;
-    ``limits``: effects these data cannot identify (:func:`identifiability_limits`).
+    The catalog's and the user's alike (effect_api.EFFECTS). ``workers``: processes for the
+    short fits that rank the finite-strain laws; ``limits``: effects these data cannot
+    identify (:func:`identifiability_limits`); ``only``/``skip``: ids to keep to / leave out.
     """
     limits = limits or {}
     have = spec.kinds
     out = []
     for eid, eff in EFFECTS.items():
         if eid in have or not eff.applicable(spec) or eid in limits:
+            continue
+        if (only is not None and eid not in only) or (skip and eid in skip):
             continue
         if eid == 'finite_strain':
             out += finite_strain_forms(experiments, spec=spec, workers=workers)
@@ -492,12 +497,14 @@ def diagnose(
     progress: Callable[[str], None] | None = None,
     workers: int | None = None,
     init: dict | None = None,
+    only: frozenset | None = None,
+    skip: frozenset | None = None,
 ) -> Diagnosis:
-    """Diagnose ``spec`` on ``experiments`` against the effect catalog (or ``effects``).
+    """Diagnose ``spec`` on ``experiments`` against the registered effects (or ``effects``).
 
     ``workers``: processes for the independent fits (None: every core this process may use);
     ``init``: a further start of the baseline fit (the previous round's winning candidate),
-    tried besides the data-scaled ones.
+    tried besides the data-scaled ones; ``only``/``skip``: effect ids to keep to / leave out.
     """
     t0 = time.perf_counter()
     workers = default_workers() if workers is None else workers
@@ -537,7 +544,8 @@ def diagnose(
     for d in scores.values():
         say('  ' + d.describe())
     candidates_ids = [
-        e for e in (effects or applicable_effects(spec, experiments, workers, limits))
+        e for e in (effects or applicable_effects(spec, experiments, workers, limits,
+                                                  only, skip))
         if e not in spec.effects
     ]
     say(
@@ -824,13 +832,15 @@ def diagnose_iteratively(
     starts: int | str = 3,
     progress: Callable[[str], None] | None = None,
     workers: int | None = None,
+    only: frozenset | None = None,
+    skip: frozenset | None = None,
 ) -> list[Diagnosis]:
     """Diagnose, add the recommended effect, repeat until nothing is recommended."""
     rounds = []
     init = None
     for _ in range(max_rounds):
         d = diagnose(spec, experiments, starts=starts, progress=progress, init=init,
-                     workers=workers)
+                     workers=workers, only=only, skip=skip)
         rounds.append(d)
         if d.recommended is None:
             break

@@ -15,12 +15,19 @@ finite-strain laws are alternative forms of stiffening; the evidence picks one).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 import re
-from typing import Callable
 
 import numpy as np
 
+from tissue_sim_ros.core.identification.effect_api import (
+    Effect,
+    EffectParameter,
+    EFFECTS,
+    register_effect,
+    WrapContext,
+    Wrapper,
+)
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics.elements import (
@@ -37,7 +44,7 @@ from tissue_sim_ros.core.mechanics.hyperelastic import LAWS
 from tissue_sim_ros.core.mechanics.models import (
     compile_model,
     Model,
-    register_parameter_kind,
+    parameter_kind,
     template_parameter,
 )
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
@@ -46,50 +53,13 @@ from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
 
 __all__ = ['Effect', 'EFFECTS', 'EFFECT_IDS', 'ModelSpec', 'BuiltModel', 'split_effect',
-           'effect_of']
-
-# The wrapper effects' parameters (unit, lower, upper, description).
-for _name, _kind in {
-    'damage': (
-        '-',
-        0.0,
-        0.95,
-        'stiffness lost per earlier loading of the same specimen (fraction)',
-    ),
-    'offset': ('m', -0.01, 0.01, 'surface position error: contact starts at depth = offset'),
-    'tau_sensor': ('s', 1e-4, 5.0, 'time constant of the force sensor (of each stage)'),
-    'bias': ('N', -1000.0, 1000.0, 'force sensor offset'),
-    'bias_rate': ('N/s', -10.0, 10.0, 'force sensor drift (offset change per second of an'
-                  ' experiment)'),
-    **{f'sscale{_i}': ('-', 0.2, 5.0, f'stiffness of specimen {_i} relative to the first')
-       for _i in range(2, 65)},
-}.items():
-    register_parameter_kind(_name, *_kind)
+           'effect_of', 'catalog_ids']
 
 
-@dataclass(frozen=True)
-class Effect:
-    """One catalog entry.
-
-    Attributes
-    ----------
-    id : str
-        Stable identifier (used in JSON and on the command line).
-    title, physics, signature, literature : str
-        What it is, why tissue does it, what it leaves in the residual, where to read.
-    kind : str
-        ``structural`` (changes the element tree) or ``wrapper`` (acts around the simulation).
-    """
-
-    id: str  # noqa: A003 - EFFECTS[id], the catalog's key
-    title: str
-    physics: str
-    signature: str
-    literature: str
-    kind: str
-    applicable: Callable[['ModelSpec'], bool] = field(repr=False, compare=False)
-    forms: tuple = ()
-    default_form: str = ''
+def _element_parameter(name: str, start) -> EffectParameter:
+    """Return an element parameter the mechanics layer names (klat, xlat, nrate), declared."""
+    unit, lower, upper, description = parameter_kind(name)
+    return EffectParameter(name, unit, lower, upper, start, description)
 
 
 def _springs(e: Element) -> list[Spring]:
@@ -165,221 +135,11 @@ def _has_linear_equilibrium_spring(e: Element) -> bool:
             and not finite_strain_springs(e))
 
 
-# structural effects with forms: id -> transform(element, form)
-STRUCTURAL_FORMS: dict[str, Callable[[Element, str], Element]] = {
-    'finite_strain': _finite_strain,
-}
-
-STRUCTURAL: dict[str, Callable[[Element], Element]] = {
-    'progressive_stiffness': _progressive,
-    'extra_relaxation': _extra_branch,
-    'residual_stress': _residual_stress,
-    'lateral_tension': _lateral,
-    'rate_dependent_damping': _rate,
-}
-
-
 ANY_FORM = '*'  # a form made from the data (specimen_stiffness: the specimens' names)
 
 
 def _tree(spec: 'ModelSpec') -> Element:
     return spec.build().model.element
-
-
-_LIT = 'Takacs, Rudas, Haidegger (seed chapter)'
-EFFECTS: dict[str, Effect] = {
-    e.id: e
-    for e in [
-        Effect(
-            'progressive_stiffness',
-            'Progressive (exponential) stiffness',
-            'Collagen fibres are recruited as tissue is compressed, so stiffness grows with depth;'
-            ' springs become k x exp(kappa |x|) (seed Eq. 10.16).',
-            'Convex force-depth residual: the linear model is too stiff at small depth and too'
-            ' soft at large depth, on every loading rate.',
-            f'{_LIT}, Eq. 10.14-10.18; Fung, Biomechanics (1993), ch. 7.',
-            'structural',
-            lambda s: any(sp.is_linear for sp in _springs(_tree(s))),
-        ),
-        Effect(
-            'extra_relaxation',
-            'One more relaxation time (Maxwell branch)',
-            'Tissue relaxes over several time scales (fluid flow, fibre reorientation); one more'
-            ' spring-damper branch adds a time constant.',
-            'Residual during holds that decays with a time constant the model lacks: a systematic'
-            ' hump early in relaxation, opposite sign later.',
-            f'{_LIT}, section 10.6.1 (generalized Maxwell); Fung (1993), quasi-linear'
-            ' viscoelasticity.',
-            'structural',
-            lambda s: len(_branches(_tree(s))) < 5,
-        ),
-        Effect(
-            'residual_stress',
-            'Residual stress (equilibrium spring)',
-            'A fully relaxed tissue still carries load; without a spring to ground the force'
-            ' relaxes to zero.',
-            'Force decays to zero in the model but not in the data: growing negative residual late'
-            ' in holds.',
-            f'{_LIT}, section 10.6.1 (Maxwell vs Kelvin).',
-            'structural',
-            lambda s: not _has_equilibrium_spring(_tree(s)),
-        ),
-        Effect(
-            'lateral_tension',
-            'Lateral tension beyond an onset depth',
-            'At large indentation the surrounding surface is stretched; membrane tension adds'
-            ' force that sets in at a depth (seed Fig. 10.15, region B); modelled as k_lat (x -'
-            ' x_lat)^2 beyond x_lat.',
-            'Residual near zero at small depth, then a steep positive residual beyond one depth,'
-            ' on every rate.',
-            f'{_LIT}, Fig. 10.15 and section 10.7.2.',
-            'structural',
-            lambda s: not any(isinstance(c, OnsetSpring) for c in _children(_tree(s))),
-        ),
-        Effect(
-            'damage_softening',
-            'Damage softening between loadings',
-            'Repeated loading of a specimen breaks structure (Mullins-like softening): each'
-            ' loading of the same specimen is softer by (1 - D)^n for its n-th earlier'
-            ' loading; form stiffness (default): the springs soften, the dampers do not;'
-            ' form force: springs and dampers alike, i.e. the whole force; form mullins:'
-            ' the springs soften by 1 - D m/M, m the deepest earlier loading of the'
-            ' specimen and M its deepest loading in the data (softening set by the largest'
-            ' strain seen before, not by how often it was loaded).',
-            'Residual whose sign changes with the loading order within a specimen: early loadings'
-            ' too soft, later ones too stiff.',
-            f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
-            'wrapper',
-            lambda s: 'damage_softening' not in s.kinds,
-            ('stiffness', 'force', 'mullins'),
-            'stiffness',
-        ),
-        Effect(
-            'specimen_stiffness',
-            'Specimens that differ in stiffness',
-            'Samples of one material are never identical (cast, cure, geometry, temperature):'
-            ' each specimen has its own factor on every stiffness and damping (the first is'
-            ' the reference), which scales its force; written specimen_stiffness:NAME1,NAME2,'
-            '... with the specimens in the data.',
-            'Residual of one sign on every loading of one specimen and of the other sign on'
-            ' another, growing with the force.',
-            'Any characterisation with more than one sample; Dawood et al. (2026) (A and B'
-            ' samples of each phantom).',
-            'wrapper',
-            lambda s: 'specimen_stiffness' not in s.kinds,
-            (ANY_FORM,),
-        ),
-        Effect(
-            'contact_offset',
-            'Unknown surface position (contact offset)',
-            'The zero of the depth axis is not the tissue surface: contact starts later (or'
-            ' earlier) than recorded, so the force is zero until depth reaches the offset.',
-            'Residual concentrated at the start of every loading (toe region): model force rises'
-            ' too early.',
-            'Any indentation protocol with a pre-contact approach (seed: indenter started 1 mm'
-            ' above).',
-            'wrapper',
-            lambda s: 'contact_offset' not in s.effects,
-        ),
-        Effect(
-            'sensor_lag',
-            'Force-sensor dynamics (first or second order)',
-            'Force sensors and their filters low-pass the force: form first (default) a'
-            ' first-order lag with time constant tau (tau df/dt = F - f); form second a'
-            " critically damped second-order one, two such lags in series (tau^2 f'' +"
-            " 2 tau f' + f = F).",
-            'Residual after fast changes (steps, reversals): measured force lags the model, sign'
-            ' following the rate of change.',
-            'ATI Nano17 / DAQ filter documentation; any F/T sensor datasheet.',
-            'wrapper',
-            lambda s: 'sensor_lag' not in s.kinds,
-            ('first', 'second'),
-            'first',
-        ),
-        Effect(
-            'force_bias',
-            'Force-sensor offset',
-            'An unzeroed or drifting sensor adds a force: form constant (default) an offset;'
-            " form drift an offset plus a drift linear in each experiment's time (tared at"
-            ' its start, drifting from there: bias + bias_rate t).',
-            'Constant residual, also where the tool is out of contact (drift: growing with'
-            ' time in every experiment).',
-            'F/T sensor practice: tare before each experiment; thermal drift of strain gauges.',
-            'wrapper',
-            lambda s: 'force_bias' not in s.kinds,
-            ('constant', 'drift'),
-            'constant',
-        ),
-        Effect(
-            'finite_strain',
-            'Finite-strain (hyperelastic) stiffening law',
-            'At tens of percent strain a soft solid stiffens by its geometry and its network'
-            ' (incompressible, F = A0 sigma_eng(1 - d/H0)); each strain-energy law (Neo-Hookean,'
-            ' Mooney-Rivlin, Yeoh, Ogden, Veronda-Westmann, Humphrey) is a form of this'
-            " stiffening, written in the specimen's own area and height.",
-            'Convex force-depth residual growing with strain on every loading, like'
-            " progressive stiffness; the law that fits it names the material's kind of"
-            ' stiffening.',
-            'Ogden (1972); Yeoh (1993); Dawood et al. (2026), Tissue Phantom Material Database.',
-            'structural',
-            lambda s: _has_linear_equilibrium_spring(_tree(s)),
-            tuple(LAWS),
-        ),
-        Effect(
-            'rate_dependent_damping',
-            'Rate-dependent (power-law) damping',
-            'Tissue viscosity is shear-thinning: dashpot force grows like |v|^n with n < 1, not'
-            ' linearly.',
-            'Rate-dependent residual: the model is too soft at one loading rate and too stiff at'
-            ' another.',
-            'Kohandel et al. (2005), power-law viscoelasticity of soft tissue; Fung (1993).',
-            'structural',
-            lambda s: (
-                bool(_branches(_tree(s)))
-                and not any(
-                    isinstance(x, Damper) and x.exponent
-                    for b in _branches(_tree(s))
-                    for x in b.children
-                )
-            ),
-        ),
-    ]
-}
-EFFECT_IDS = tuple(EFFECTS)
-
-
-def split_effect(effect: str) -> tuple[str, str]:
-    """``"finite_strain:ogden-2"`` -> ``("finite_strain", "ogden-2")``; no form -> ``""``."""
-    base, _, form = effect.partition(':')
-    return base, form
-
-
-def form_of(effect: str) -> str:
-    """Return the form of an effect id, the catalog's default form where none is written."""
-    kind, form = split_effect(effect)
-    return form or EFFECTS[kind].default_form
-
-
-def effect_of(effect: str) -> Effect:
-    """Return the catalog entry of an effect id, with or without its form."""
-    return EFFECTS[split_effect(effect)[0]]
-
-
-WRAPPERS = {
-    'damage_softening': 'damage',
-    'contact_offset': 'offset',
-    'sensor_lag': 'tau_sensor',
-    'force_bias': 'bias',
-}
-
-
-def _wrapper_parameters(kind: str, form: str) -> tuple[str, ...]:
-    """Return the parameters a wrapper effect of this form adds."""
-    if kind == 'specimen_stiffness':  # a factor per specimen but the first
-        return tuple(f'sscale{i}' for i in range(2, len(form.split(',')) + 1))
-    if kind == 'force_bias' and form == 'drift':
-        return ('bias', 'bias_rate')
-    return (WRAPPERS[kind],)
 
 
 def _is_stiffness(name: str) -> bool:
@@ -408,6 +168,278 @@ def _deepest_earlier(experiments: list[Experiment]) -> list[float]:
     return out
 
 
+def _damage_count(ctx: WrapContext) -> int:
+    return ctx.experiment.index_in_specimen
+
+
+def _damage_stiffness_scale(ctx: WrapContext) -> float:
+    """Stiffness factor of damage_softening's stiffness and mullins forms (force: 1)."""
+    damage = ctx.values['damage']
+    if ctx.form == 'stiffness':
+        return (1.0 - damage) ** _damage_count(ctx)
+    if ctx.form == 'mullins':
+        return 1.0 - damage * _deepest_earlier(ctx.experiments)[ctx.index]
+    return 1.0
+
+
+def _damage_force(force_N: np.ndarray, ctx: WrapContext) -> np.ndarray:
+    """Force factor of damage_softening's force form (the others: unchanged)."""
+    if ctx.form != 'force':
+        return force_N
+    return force_N * (1.0 - ctx.values['damage']) ** _damage_count(ctx)
+
+
+def _specimen_force(force_N: np.ndarray, ctx: WrapContext) -> np.ndarray:
+    # a specimen factor scales every stiffness and damping alike (area, or a uniform
+    # modulus change): exactly the force, for any model in parallel form
+    names = ctx.form.split(',')
+    i = names.index(ctx.experiment.specimen) if ctx.experiment.specimen in names else 0
+    return force_N * (1.0 if i == 0 else ctx.values[f'sscale{i + 1}'])
+
+
+def _offset_depth(depth_m: np.ndarray, ctx: WrapContext) -> np.ndarray:
+    return depth_m - ctx.values['offset']
+
+
+def _lagged_force(force_N: np.ndarray, ctx: WrapContext) -> np.ndarray:
+    t, tau = ctx.experiment.time_s, ctx.values['tau_sensor']
+    f = kernels.first_order_lag(t, force_N, tau)
+    return kernels.first_order_lag(t, f, tau) if ctx.form == 'second' else f
+
+
+def _biased_force(force_N: np.ndarray, ctx: WrapContext) -> np.ndarray:
+    if ctx.form == 'drift':
+        t = ctx.experiment.time_s
+        return force_N + (ctx.values['bias'] + ctx.values['bias_rate'] * (t - t[0]))
+    return force_N + ctx.values['bias']
+
+
+_LIT = 'Takacs, Rudas, Haidegger (seed chapter)'
+_CATALOG = [
+        Effect(
+            'progressive_stiffness',
+            'Progressive (exponential) stiffness',
+            'Collagen fibres are recruited as tissue is compressed, so stiffness grows with depth;'
+            ' springs become k x exp(kappa |x|) (seed Eq. 10.16).',
+            'Convex force-depth residual: the linear model is too stiff at small depth and too'
+            ' soft at large depth, on every loading rate.',
+            f'{_LIT}, Eq. 10.14-10.18; Fung, Biomechanics (1993), ch. 7.',
+            'structural',
+            lambda s: any(sp.is_linear for sp in _springs(_tree(s))),
+            transform=lambda e, form: _progressive(e),
+        ),
+        Effect(
+            'extra_relaxation',
+            'One more relaxation time (Maxwell branch)',
+            'Tissue relaxes over several time scales (fluid flow, fibre reorientation); one more'
+            ' spring-damper branch adds a time constant.',
+            'Residual during holds that decays with a time constant the model lacks: a systematic'
+            ' hump early in relaxation, opposite sign later.',
+            f'{_LIT}, section 10.6.1 (generalized Maxwell); Fung (1993), quasi-linear'
+            ' viscoelasticity.',
+            'structural',
+            lambda s: len(_branches(_tree(s))) < 5,
+            transform=lambda e, form: _extra_branch(e),
+        ),
+        Effect(
+            'residual_stress',
+            'Residual stress (equilibrium spring)',
+            'A fully relaxed tissue still carries load; without a spring to ground the force'
+            ' relaxes to zero.',
+            'Force decays to zero in the model but not in the data: growing negative residual late'
+            ' in holds.',
+            f'{_LIT}, section 10.6.1 (Maxwell vs Kelvin).',
+            'structural',
+            lambda s: not _has_equilibrium_spring(_tree(s)),
+            transform=lambda e, form: _residual_stress(e),
+        ),
+        Effect(
+            'lateral_tension',
+            'Lateral tension beyond an onset depth',
+            'At large indentation the surrounding surface is stretched; membrane tension adds'
+            ' force that sets in at a depth (seed Fig. 10.15, region B); modelled as k_lat (x -'
+            ' x_lat)^2 beyond x_lat.',
+            'Residual near zero at small depth, then a steep positive residual beyond one depth,'
+            ' on every rate.',
+            f'{_LIT}, Fig. 10.15 and section 10.7.2.',
+            'structural',
+            lambda s: not any(isinstance(c, OnsetSpring) for c in _children(_tree(s))),
+            transform=lambda e, form: _lateral(e),
+            parameters=(
+                _element_parameter('klat', lambda d: 0.5 * d.peak_force_N
+                                   / (0.3 * d.peak_depth_m) ** 2),
+                _element_parameter('xlat', lambda d: 0.6 * d.peak_depth_m),
+            ),
+        ),
+        Effect(
+            'damage_softening',
+            'Damage softening between loadings',
+            'Repeated loading of a specimen breaks structure (Mullins-like softening): each'
+            ' loading of the same specimen is softer by (1 - D)^n for its n-th earlier'
+            ' loading; form stiffness (default): the springs soften, the dampers do not;'
+            ' form force: springs and dampers alike, i.e. the whole force; form mullins:'
+            ' the springs soften by 1 - D m/M, m the deepest earlier loading of the'
+            ' specimen and M its deepest loading in the data (softening set by the largest'
+            ' strain seen before, not by how often it was loaded).',
+            'Residual whose sign changes with the loading order within a specimen: early loadings'
+            ' too soft, later ones too stiff.',
+            f'{_LIT}, section 10.6.2 (relaxation decreased in repeated tests); Mullins (1969).',
+            'wrapper',
+            lambda s: 'damage_softening' not in s.kinds,
+            ('stiffness', 'force', 'mullins'),
+            'stiffness',
+            parameters=(EffectParameter(
+                'damage', '-', 0.0, 0.95, 0.05,
+                'stiffness lost per earlier loading of the same specimen (fraction)'),),
+            wrapper=Wrapper(stiffness_scale=_damage_stiffness_scale, force=_damage_force,
+                            order=30.0),
+        ),
+        Effect(
+            'specimen_stiffness',
+            'Specimens that differ in stiffness',
+            'Samples of one material are never identical (cast, cure, geometry, temperature):'
+            ' each specimen has its own factor on every stiffness and damping (the first is'
+            ' the reference), which scales its force; written specimen_stiffness:NAME1,NAME2,'
+            '... with the specimens in the data.',
+            'Residual of one sign on every loading of one specimen and of the other sign on'
+            ' another, growing with the force.',
+            'Any characterisation with more than one sample; Dawood et al. (2026) (A and B'
+            ' samples of each phantom).',
+            'wrapper',
+            lambda s: 'specimen_stiffness' not in s.kinds,
+            (ANY_FORM,),
+            parameters=tuple(
+                EffectParameter(f'sscale{i}', '-', 0.2, 5.0, 1.0,
+                                f'stiffness of specimen {i} relative to the first')
+                for i in range(2, 65)),
+            # a factor per specimen but the first
+            parameters_of_form=lambda form: tuple(
+                f'sscale{i}' for i in range(2, len(form.split(',')) + 1)),
+            wrapper=Wrapper(force=_specimen_force, order=20.0),
+        ),
+        Effect(
+            'contact_offset',
+            'Unknown surface position (contact offset)',
+            'The zero of the depth axis is not the tissue surface: contact starts later (or'
+            ' earlier) than recorded, so the force is zero until depth reaches the offset.',
+            'Residual concentrated at the start of every loading (toe region): model force rises'
+            ' too early.',
+            'Any indentation protocol with a pre-contact approach (seed: indenter started 1 mm'
+            ' above).',
+            'wrapper',
+            lambda s: 'contact_offset' not in s.effects,
+            parameters=(EffectParameter(
+                'offset', 'm', -0.01, 0.01, 0.0,
+                'surface position error: contact starts at depth = offset'),),
+            wrapper=Wrapper(depth=_offset_depth),
+        ),
+        Effect(
+            'sensor_lag',
+            'Force-sensor dynamics (first or second order)',
+            'Force sensors and their filters low-pass the force: form first (default) a'
+            ' first-order lag with time constant tau (tau df/dt = F - f); form second a'
+            " critically damped second-order one, two such lags in series (tau^2 f'' +"
+            " 2 tau f' + f = F).",
+            'Residual after fast changes (steps, reversals): measured force lags the model, sign'
+            ' following the rate of change.',
+            'ATI Nano17 / DAQ filter documentation; any F/T sensor datasheet.',
+            'wrapper',
+            lambda s: 'sensor_lag' not in s.kinds,
+            ('first', 'second'),
+            'first',
+            parameters=(EffectParameter(
+                'tau_sensor', 's', 1e-4, 5.0, 0.02,
+                'time constant of the force sensor (of each stage)'),),
+            wrapper=Wrapper(force=_lagged_force, order=10.0),
+        ),
+        Effect(
+            'force_bias',
+            'Force-sensor offset',
+            'An unzeroed or drifting sensor adds a force: form constant (default) an offset;'
+            " form drift an offset plus a drift linear in each experiment's time (tared at"
+            ' its start, drifting from there: bias + bias_rate t).',
+            'Constant residual, also where the tool is out of contact (drift: growing with'
+            ' time in every experiment).',
+            'F/T sensor practice: tare before each experiment; thermal drift of strain gauges.',
+            'wrapper',
+            lambda s: 'force_bias' not in s.kinds,
+            ('constant', 'drift'),
+            'constant',
+            parameters=(
+                EffectParameter('bias', 'N', -1000.0, 1000.0, 0.0, 'force sensor offset'),
+                EffectParameter('bias_rate', 'N/s', -10.0, 10.0, 0.0,
+                                'force sensor drift (offset change per second of an'
+                                ' experiment)'),
+            ),
+            parameters_of_form=lambda form: ('bias', 'bias_rate') if form == 'drift' else
+            ('bias',),
+            wrapper=Wrapper(force=_biased_force, order=40.0),
+        ),
+        Effect(
+            'finite_strain',
+            'Finite-strain (hyperelastic) stiffening law',
+            'At tens of percent strain a soft solid stiffens by its geometry and its network'
+            ' (incompressible, F = A0 sigma_eng(1 - d/H0)); each strain-energy law (Neo-Hookean,'
+            ' Mooney-Rivlin, Yeoh, Ogden, Veronda-Westmann, Humphrey) is a form of this'
+            " stiffening, written in the specimen's own area and height.",
+            'Convex force-depth residual growing with strain on every loading, like'
+            " progressive stiffness; the law that fits it names the material's kind of"
+            ' stiffening.',
+            'Ogden (1972); Yeoh (1993); Dawood et al. (2026), Tissue Phantom Material Database.',
+            'structural',
+            lambda s: _has_linear_equilibrium_spring(_tree(s)),
+            tuple(LAWS),
+            transform=_finite_strain,
+        ),
+        Effect(
+            'rate_dependent_damping',
+            'Rate-dependent (power-law) damping',
+            'Tissue viscosity is shear-thinning: dashpot force grows like |v|^n with n < 1, not'
+            ' linearly.',
+            'Rate-dependent residual: the model is too soft at one loading rate and too stiff at'
+            ' another.',
+            'Kohandel et al. (2005), power-law viscoelasticity of soft tissue; Fung (1993).',
+            'structural',
+            lambda s: (
+                bool(_branches(_tree(s)))
+                and not any(
+                    isinstance(x, Damper) and x.exponent
+                    for b in _branches(_tree(s))
+                    for x in b.children
+                )
+            ),
+            transform=lambda e, form: _rate(e),
+            parameters=(_element_parameter('nrate', 0.8),),
+        ),
+]
+for _effect in _CATALOG:
+    register_effect(_effect)
+#: the catalog's ids (user effects registered later are in EFFECTS, not here)
+EFFECT_IDS = tuple(EFFECTS)
+
+
+def catalog_ids() -> tuple[str, ...]:
+    """Return every registered effect id, the catalog's first, then the users' in order."""
+    return tuple(EFFECTS)
+
+
+def split_effect(effect: str) -> tuple[str, str]:
+    """``"finite_strain:ogden-2"`` -> ``("finite_strain", "ogden-2")``; no form -> ``""``."""
+    base, _, form = effect.partition(':')
+    return base, form
+
+
+def form_of(effect: str) -> str:
+    """Return the form of an effect id, the catalog's default form where none is written."""
+    kind, form = split_effect(effect)
+    return form or EFFECTS[kind].default_form
+
+
+def effect_of(effect: str) -> Effect:
+    """Return the catalog entry of an effect id, with or without its form."""
+    return EFFECTS[split_effect(effect)[0]]
+
+
 @dataclass(frozen=True)
 class BuiltModel:
     """A spec turned into an element tree plus the wrapper effects around it."""
@@ -419,17 +451,7 @@ class BuiltModel:
     @property
     def parameter_names(self) -> tuple[str, ...]:
         return self.model.parameter_names + tuple(
-            n for w in self.wrappers for n in _wrapper_parameters(*split_effect(w)))
-
-    def specimen_scales(self, values: dict) -> dict:
-        """``{specimen: force factor}`` of the specimen_stiffness effect (first = 1)."""
-        for w in self.wrappers:
-            base, form = split_effect(w)
-            if base == 'specimen_stiffness':
-                names = form.split(',')
-                return {n: 1.0 if i == 0 else values[f'sscale{i + 1}']
-                        for i, n in enumerate(names)}
-        return {}
+            n for w in self.wrappers for n in effect_of(w).wrapper_parameters(form_of(w)))
 
     def split(self, params: ParameterSet) -> tuple[ParameterSet, dict]:
         """(tree parameters, wrapper values)."""
@@ -444,19 +466,17 @@ class BuiltModel:
         """Model force (N) at each experiment's samples, every effect applied."""
         tree, wrap = self.split(params)
         out = []
-        damage = wrap.get('damage', 0.0)
         base_values = tree.values()
-        specimen_scale = self.specimen_scales(wrap)
-        forms = {split_effect(w)[0]: form_of(w) for w in self.wrappers}
-        damage_form, lag_form = forms.get('damage_softening'), forms.get('sensor_lag')
+        values = {**base_values, **wrap}
+        hooks = [(effect_of(w).wrapper, form_of(w)) for w in self.wrappers]
+        forces = sorted((h for h in hooks if h[0].force), key=lambda h: h[0].order)
         compiled_cache = {}
-        earlier = _deepest_earlier(experiments) if damage_form == 'mullins' else None
         for i, ex in enumerate(experiments):
-            n = ex.index_in_specimen if damage_form else 0
-            force_scale = (1.0 - damage) ** n if damage_form == 'force' else 1.0
-            scale = (1.0 - damage) ** n if damage_form == 'stiffness' else 1.0
-            if earlier is not None:
-                scale = 1.0 - damage * earlier[i]
+            ctxs = {form: WrapContext(values, form, ex, i, experiments) for _, form in hooks}
+            scale = 1.0
+            for w, form in hooks:
+                if w.stiffness_scale:
+                    scale *= float(w.stiffness_scale(ctxs[form]))
             if scale not in compiled_cache:
                 vals = {
                     k: v * scale if _is_stiffness(k) else v for k, v in base_values.items()
@@ -465,19 +485,18 @@ class BuiltModel:
                     self.model, tree.with_values(vals) if scale != 1.0 else tree
                 )
             p = compiled_cache[scale].vector
-            depth = ex.depth_m - wrap.get('offset', 0.0)
+            depth = ex.depth_m
+            for w, form in hooks:
+                if w.depth:
+                    depth = w.depth(depth, ctxs[form])
             f = np.empty(ex.time_s.size)
             surface = np.empty(ex.time_s.size)
             contact = np.empty(ex.time_s.size)
-            kernels.simulate_history(p, ex.time_s, depth, max_step_s, f, surface, contact)
-            if lag_form:
-                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
-                if lag_form == 'second':
-                    f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])
-            # a specimen factor scales every stiffness and damping alike (area, or a uniform
-            # modulus change): exactly the force, for any model in parallel form
-            bias = wrap.get('bias', 0.0) + wrap.get('bias_rate', 0.0) * (ex.time_s - ex.time_s[0])
-            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale + bias)
+            kernels.simulate_history(p, ex.time_s, np.ascontiguousarray(depth, dtype=float),
+                                     max_step_s, f, surface, contact)
+            for w, form in forces:  # lowest order first: the tissue's force, then the sensor's
+                f = w.force(f, ctxs[form])
+            out.append(f)
         return out
 
 
@@ -550,10 +569,9 @@ class ModelSpec:
         wrappers = []
         for e in self.effects:
             base, form = split_effect(e)
-            if base in STRUCTURAL_FORMS:
-                element = STRUCTURAL_FORMS[base](element, form)
-            elif e in STRUCTURAL:
-                element = STRUCTURAL[e](element)
+            effect = EFFECTS[base]
+            if effect.kind == 'structural':
+                element = effect.transform(element, form or effect.default_form)
             else:
                 wrappers.append(e)
         return BuiltModel(

@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
+from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.noise import NOISE_CONSISTENT, noise_sd
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
@@ -85,7 +86,8 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
     """Return data-scaled starting values.
 
     Data-scaled starting values: stiffness ~ peak force / peak depth, exponents so that
-    kappa x ~ 2 at the deepest point, relaxation times spread over the record length.
+    kappa x ~ 2 at the deepest point, relaxation times spread over the record length; an
+    effect's own parameters start where it declares (``EffectParameter.start``).
     """
     dmax = max(float(np.max(e.depth_m)) for e in experiments)
     fmax = max(float(np.max(e.force_N)) for e in experiments)
@@ -97,27 +99,15 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
     guess = {}
     if any(n.startswith(FINITE_STRAIN_PREFIX) for n in names):
         guess.update(finite_strain_guess(built, experiments))
+    scale = DataScale.of(experiments)
     for n in names:
         if n in guess:
             continue
-        if n.startswith('kappa'):
+        declared = declared_parameter(n)
+        if declared is not None:  # an effect's own parameter: its start, on these data
+            guess[n] = declared.start_value(scale)
+        elif n.startswith('kappa'):
             guess[n] = 2.0 / dmax
-        elif n == 'klat':
-            guess[n] = 0.5 * fmax / (0.3 * dmax) ** 2
-        elif n == 'xlat':
-            guess[n] = 0.6 * dmax
-        elif n == 'nrate':
-            guess[n] = 0.8
-        elif n == 'damage':
-            guess[n] = 0.05
-        elif n == 'offset':
-            guess[n] = 0.0
-        elif n == 'tau_sensor':
-            guess[n] = 0.02
-        elif n in ('bias', 'bias_rate'):
-            guess[n] = 0.0
-        elif n.startswith('sscale'):
-            guess[n] = 1.0
         elif n.startswith('k'):
             i = int(n[1:] or 0) if n[1:].isdigit() else 0
             guess[n] = (0.3 if i == 0 else 0.4) * k_scale * (math.exp(-2.0) if nonlinear else 1.0)
@@ -259,7 +249,10 @@ class _Transform:
     def __init__(self, template: ParameterSet, free: list[str]):
         self.template = template
         self.free = free
-        self.log = [n not in SIGNED and not n.startswith(SIGNED_PREFIX) for n in free]
+        # log coordinates for positive parameters; a parameter whose bounds allow either
+        # sign (an effect's offset, say) moves linearly
+        self.log = [n not in SIGNED and not n.startswith(SIGNED_PREFIX)
+                    and not template[n].lower < 0.0 for n in free]
         lo, hi = [], []
         for n, is_log in zip(free, self.log):
             p = template[n]

@@ -48,6 +48,7 @@ __all__ = [
     'CompiledModel',
     'compile_model',
     'register_parameter_kind',
+    'parameter_kind',
     'template_parameter',
 ]
 
@@ -183,6 +184,11 @@ def register_parameter_kind(
     parameter set read from a file or a bag gets their units and bounds.
     """
     _NAMED_PARAMETERS[name] = (unit, float(lower), float(upper), description)
+
+
+def parameter_kind(name: str) -> tuple[str, float, float, str] | None:
+    """Return ``(unit, lower, upper, description)`` of a registered name, or None."""
+    return _NAMED_PARAMETERS.get(name)
 
 
 def template_parameter(name: str, value: float, per_area: bool) -> Parameter:
