@@ -6,7 +6,7 @@ test that runs it as written.
 
 import re
 
-from guides import all_blocks, GUIDES, ROOT, text
+from guides import all_blocks, block, GUIDES, ROOT, text
 import pytest
 
 # (guide, heading) -> the test that runs that block as written
@@ -30,6 +30,10 @@ RUN_BY = {
         'test/test_readme.py::test_readme_diagnosis_commands_run_as_written',
     ('docs/diagnosis.md', '## On data it was not tuned on: the grid'):
         'test/test_guides.py::test_grid_synth_command_runs_as_written',
+    ('docs/effects.md', '## Worked example: friction in the port'):
+        'test/test_guides.py::test_effects_guide_commands_run_as_written_with_its_figures',
+    ('docs/effects.md', "### The effect's file"):
+        'test/test_guides.py::test_effects_guide_shows_the_example_file',
     ('docs/materials.md', '# Real materials: the phantom database'):
         'test/test_guides.py::test_materials_commands_run_as_written',
     ('docs/materials.md', '## Real-material presets for the node'):
@@ -149,3 +153,41 @@ def test_development_commands_run_as_written(tmp_path):
     n = int(re.search(r'^(\d+) mutants$', r.stdout, flags=re.M).group(1))
     guide = text('docs/development.md')
     assert f'It holds {n} mutants' in guide.replace('\n', ' '), 'the guide states another count'
+
+
+def test_effects_guide_commands_run_as_written_with_its_figures(cli, tmp_path):
+    """The worked example: a user effect the catalog lacks, found once it is loaded."""
+    import json
+    import shlex
+
+    cmds = _cmds('docs/effects.md', '## Worked example: friction in the port')
+    assert [shlex.split(c)[1] for c in cmds] == ['synth', 'diagnose', 'diagnose']
+    for cmd in cmds:  # the example file from the repository, the outputs in tmp_path
+        args = [str(ROOT / a) if a.startswith('examples/') else a for a in shlex.split(cmd)]
+        r = cli(args[1:])
+        assert r.returncode == 0, r.stdout + r.stderr
+    catalog = json.loads((tmp_path / 'catalog.json').read_text())
+    mine = json.loads((tmp_path / 'mine.json').read_text())
+    guide = text('docs/effects.md')
+    assert catalog['baseline']['rmse_N'] == pytest.approx(0.01327, rel=2e-3)
+    assert catalog['recommended'] == 'rate_dependent_damping'
+    (best,) = [c for c in catalog['candidates'] if c['effect'] == catalog['recommended']]
+    assert best['rmse_N'] == pytest.approx(0.00997, rel=3e-3) and 'RMSE 9.97 mN' in guide
+    assert 'trocar_friction' not in {c['effect'] for c in catalog['candidates']}
+    rounds = mine['rounds']
+    assert [r['recommended'] for r in rounds] == ['trocar_friction', None]
+    (found,) = [c for c in rounds[0]['candidates'] if c['effect'] == 'trocar_friction']
+    assert found['params']['friction_N'] == pytest.approx(0.0299, abs=5e-5)
+    assert round(found['delta_bic']) == -10465 and 'dBIC \u221210 465' in guide
+    assert rounds[1]['baseline']['rmse_N'] == pytest.approx(0.00497, rel=2e-3)
+    assert 'Friction of the tool shaft' in rounds[0]['explanation']
+    assert any((tmp_path / 'mine').glob('round1_fit.png'))
+
+
+def test_effects_guide_shows_the_example_file():
+    """The code block of the guide is the example file's code, its docstring aside."""
+    shown = block('docs/effects.md', "### The effect's file", lang='python')
+    source = (ROOT / 'examples' / 'effects' / 'trocar_friction.py').read_text(encoding='utf-8')
+    code = source.split('"""', 2)[2].lstrip('\n')
+    assert shown == code
+    assert 25 <= len([ln for ln in code.splitlines() if ln.strip()]) <= 35

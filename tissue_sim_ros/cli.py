@@ -148,6 +148,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    # the effect layer makes the presets know PRESET+EFFECT models a node ran
+    from tissue_sim_ros.core.identification import effects  # noqa: F401
     from tissue_sim_ros.core.io.replay import plot_replay, replay_bag
 
     res = replay_bag(args.bag, tolerance_N=args.tolerance_n, mode=args.mode)
@@ -688,6 +690,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='record: from the per-step record (exact; fail without one); '
                         'approximate: from the recorded poses; auto (default): record where '
                         'the bag has one')
+    _add_effects_option(r)
     r.set_defaults(func=_cmd_replay)
     lr = sub.add_parser('link-report', help='what a delay_node delivered (its ~/events in a '
                         'bag) against what it was configured to')

@@ -249,3 +249,26 @@ def test_a_hidden_user_effect_is_named_first_by_the_diagnosis(user_effects, seed
     best = next(c for c in d.candidates if c['effect'] == 'trocar_friction')
     assert best['params']['friction_N'] == pytest.approx(friction_N, rel=0.15)
     assert 'Friction of the tool shaft' in d.explanation
+
+
+def test_a_node_configuration_with_a_user_effect_round_trips_and_builds_its_loop(user_effects):
+    """What a replay does with a bag of a node that ran a structural user effect."""
+    from tissue_sim_ros.core.identification.effects import loop_model, loop_parameters
+    from tissue_sim_ros.core.io.node_config import NodeConfig
+    from tissue_sim_ros.core.mechanics.presets import parameter_set_named, preset
+
+    register_effect(_dashpot_effect(), 'test')
+    name = 'wiechert-nonlinear+parallel_dashpot'
+    model = preset(name)  # the presets know specs once the effect layer is loaded
+    assert model == loop_model(name) and 'bpar' in model.parameter_names
+    params = loop_parameters(model, parameter_set_named('takacs-nonlinear'))
+    assert params['bpar'].value == 5.0  # its declared start
+    cfg = NodeConfig(model=name, params=params, step_s=1e-3, effects_modules='my_effects.py')
+    back = NodeConfig.from_custom_data(cfg.custom_data())
+    assert back.effects_modules == 'my_effects.py' and back.model == name
+    loop = back.build_loop()
+    assert loop is not None
+    with pytest.raises(ConfigurationError, match='only structural effects'):
+        loop_model('wiechert-nonlinear+sensor_lag')
+    with pytest.raises(Exception, match='--effects FILE.py'):
+        preset('wiechert-nonlinear+not_loaded_effect')

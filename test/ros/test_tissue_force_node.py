@@ -29,21 +29,8 @@ def _stamp(ns):
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
-@pytest.mark.parametrize('hot_path', ['raw', 'objects'])
-def test_sim_time_pose_to_wrench_matches_core_simulate(ros, hot_path):
-    # fade-in over one step and no slew limit: the raw physics, comparable with simulate();
-    # the same through the CDR codec (raw bytes in and out) and through rclpy's objects
-    node = ros.add(
-        TissueForceNode(
-            context=ros.context,
-            parameter_overrides=[
-                Parameter('use_sim_time', value=True),
-                Parameter('hot_path', value=hot_path),
-                Parameter('fade_s', value=1e-3),
-                Parameter('max_force_rate_n_per_s', value=1e9),
-            ],
-        )
-    )
+def _drive_in_sim_time(ros, node, depth):
+    """Publish ``depth[1:]`` one pose per sim-time millisecond; the wrench of each step."""
     probe = ros.node('probe')
     clock_pub = probe.create_publisher(Clock, '/clock', 10)
     pose_pub = probe.create_publisher(PoseStamped, '/tool/pose', qos_profile_sensor_data)
@@ -66,9 +53,7 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros, hot_path):
     assert ros.spin_until(lambda: node._start_ns == t0, 5.0), (
         'the first sim-time tick did not anchor model time'
     )
-    n = 600
-    t = np.arange(n + 1) * 1e-3
-    depth = np.clip(4e-3 * np.sin(np.pi * t / 0.6), -1e-3, None) - 2e-4
+    n = depth.size - 1
     for k in range(1, n + 1):
         ns = t0 + k * 1_000_000
         pose = PoseStamped()
@@ -80,6 +65,28 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros, hot_path):
         ros.spin_until(lambda: node._loop.poses >= k, 1.0, 0.0)
         clock_pub.publish(Clock(clock=_stamp(ns)))
         assert ros.spin_until(lambda: ns in got, 2.0), f'no wrench stamped at step {k}'
+    return np.array([got[t0 + k * 1_000_000] for k in range(1, n + 1)])
+
+
+@pytest.mark.parametrize('hot_path', ['raw', 'objects'])
+def test_sim_time_pose_to_wrench_matches_core_simulate(ros, hot_path):
+    # fade-in over one step and no slew limit: the raw physics, comparable with simulate();
+    # the same through the CDR codec (raw bytes in and out) and through rclpy's objects
+    node = ros.add(
+        TissueForceNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('hot_path', value=hot_path),
+                Parameter('fade_s', value=1e-3),
+                Parameter('max_force_rate_n_per_s', value=1e9),
+            ],
+        )
+    )
+    n = 600
+    t = np.arange(n + 1) * 1e-3
+    depth = np.clip(4e-3 * np.sin(np.pi * t / 0.6), -1e-3, None) - 2e-4
+    out = _drive_in_sim_time(ros, node, depth)
     # the node starts at rest at t0 with no tool: the same as simulate() from a free start
     ref = simulate(
         preset('wiechert-nonlinear'),
@@ -87,7 +94,6 @@ def test_sim_time_pose_to_wrench_matches_core_simulate(ros, hot_path):
         t,
         np.concatenate([[-1.0], depth[1:]]),
     ).force_N
-    out = np.array([got[t0 + k * 1_000_000] for k in range(1, n + 1)])
     assert out.max() > 0.3
     np.testing.assert_allclose(out, ref[1:], rtol=1e-9, atol=1e-12)
 
@@ -268,3 +274,57 @@ def test_on_the_wall_clock_the_hot_path_is_in_no_executor(ros):
         pose_pub.publish(PoseStamped())
         ros.spin_for(0.005)
     assert ros.spin_until(lambda: node._loop.poses >= 10, 5.0), node._loop.poses
+
+
+_DASHPOT_FILE = """
+from tissue_sim_ros.core.identification.effect_api import Effect, EffectParameter
+from tissue_sim_ros.core.mechanics.elements import Damper, Parallel
+
+EFFECTS = [Effect(
+    'node_dashpot', 'A dashpot parallel to the tissue', 'physics', 'signature', 'literature',
+    'structural', parameters=(EffectParameter('bnode', 'N*s/m', 0.0, 1e4, 25.0),),
+    transform=lambda e, form: Parallel(*e.children, Damper('bnode')))]
+"""
+
+
+def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros, tmp_path):
+    """effects_modules + model PRESET+EFFECT: the node steps the user's tree, live value."""
+    from tissue_sim_ros.core.identification.effect_api import unregister_effect
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+
+    path = tmp_path / 'node_effects.py'
+    path.write_text(_DASHPOT_FILE, encoding='utf-8')
+    try:
+        node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
+            Parameter('use_sim_time', value=True),
+            Parameter('effects_modules', value=str(path)),
+            Parameter('model', value='wiechert-nonlinear+node_dashpot'),
+            Parameter('tissue.bnode', value=40.0),
+            Parameter('fade_s', value=1e-3),
+            Parameter('max_force_rate_n_per_s', value=1e9),
+        ]))
+        assert node.get_parameter('tissue.bnode').value == 40.0
+        assert node.config.model == 'wiechert-nonlinear+node_dashpot'
+        n = 400
+        t = np.arange(n + 1) * 1e-3
+        depth = np.clip(4e-3 * np.sin(np.pi * t / 0.4), -1e-3, None) - 2e-4
+        out = _drive_in_sim_time(ros, node, depth)
+        model = ModelSpec.parse('wiechert-nonlinear+node_dashpot').build().model
+        params = parameter_set_named('takacs-nonlinear')
+        from tissue_sim_ros.core.identification.effects import loop_parameters
+
+        full = loop_parameters(model, params)
+        full = full.with_values(dict(full.values(), bnode=40.0))
+        ref = simulate(model, full, t, np.concatenate([[-1.0], depth[1:]])).force_N
+        np.testing.assert_allclose(out, ref[1:], rtol=1e-9, atol=1e-12)
+        plain = simulate(preset('wiechert-nonlinear'), params, t,
+                         np.concatenate([[-1.0], depth[1:]])).force_N
+        assert np.max(np.abs(ref - plain)) > 0.05  # the dashpot is felt: 40 N s/m at 31 mm/s
+    finally:
+        unregister_effect('node_dashpot')
+
+
+def test_a_wrapper_effect_in_the_node_model_is_refused_with_the_reason(ros):
+    with pytest.raises(Exception, match='the 1 kHz loop takes only structural effects'):
+        TissueForceNode(context=ros.context, parameter_overrides=[
+            Parameter('model', value='wiechert-nonlinear+sensor_lag')])

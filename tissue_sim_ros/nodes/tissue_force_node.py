@@ -82,7 +82,10 @@ def _qos(reliability: str) -> QoSProfile:
 _PARAMETERS = {
     'rate_hz': (1000.0, 'loop and model step rate (Hz)', True, 1.0, 20000.0),
     'model': ('', "model preset; '' = the one the parameter set is for (ecoflex-*: its "
-              'finite-strain law), else wiechert-nonlinear', True, None, None),
+              'finite-strain law), else wiechert-nonlinear; or PRESET+EFFECT+... with'
+              " structural effects (the catalog's or effects_modules')", True, None, None),
+    'effects_modules': ('', 'user effect files (.py) or modules, comma-separated: their'
+                        ' effects can be named in model', True, None, None),
     'params': (
         'takacs-nonlinear',
         "parameter set name or YAML file; '' = the preset's defaults",
@@ -187,7 +190,14 @@ def _engine(model, values: dict, step_s: float):
     contact = values['contact']
     if contact == 'point':
         spec = values['params']
-        params = load_parameters(spec, model) if spec else default_parameters(model)
+        if '+' in model.name:  # a spec with effects: the base's set, the effects' starts
+            from tissue_sim_ros.core.identification.effects import loop_parameters
+
+            base = preset(model.name.split('+')[0])
+            params = loop_parameters(model, load_parameters(spec, base) if spec
+                                     else default_parameters(base))
+        else:
+            params = load_parameters(spec, model) if spec else default_parameters(model)
         return Stepper(model, params, step_s=step_s), params
     if contact == 'distributed':
         params = load_parameters(values['distributed_params'], model)
@@ -211,6 +221,13 @@ class TissueForceNode(Node):
                                   read_only=read_only, lo=lo, hi=hi) or default_model(values)
         self._frame_id = values['frame_id']
         self._expected_frame = values['expected_frame_id']
+        if values['effects_modules'] or '+' in values['model']:
+            # user effects before the model, which may name them; the effect layer makes
+            # preset() know PRESET+EFFECT specs (imported only then: start-up time)
+            from tissue_sim_ros.core.identification import effects  # noqa: F401
+            from tissue_sim_ros.core.identification.effect_api import load_effects_modules
+
+            load_effects_modules(values['effects_modules'])
         self._model = preset(values['model'])
         step_s = 1.0 / values['rate_hz']
         engine, params = _engine(self._model, values, step_s)

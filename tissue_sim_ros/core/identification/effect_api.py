@@ -49,6 +49,7 @@ __all__ = [
     'ENTRY_POINT_GROUP',
     'KINDS',
     'load_effect_file',
+    'load_effects_modules',
     'load_entry_point_effects',
     'register_effect',
     'try_effect',
@@ -399,6 +400,27 @@ def _register_all(effects: list, where: str) -> list[Effect]:
         _check(e, where)
         try_effect(e, where)
     return [register_effect(e, where) for e in effects]
+
+
+def load_effects_modules(text: str) -> list[Effect]:
+    """Register the effects of ``"a.py, pkg.module"``: files by path, modules by name.
+
+    What tissue_force_node's ``effects_modules`` parameter and a replay read ("" loads none).
+    """
+    out = []
+    for item in (x.strip() for x in (text or '').split(',')):
+        if not item:
+            continue
+        if item.endswith('.py') or '/' in item:
+            out += load_effect_file(item)
+            continue
+        try:
+            module = importlib.import_module(item)
+        except Exception as exc:  # the user's module
+            raise ConfigurationError(f'effects module {item!r}: cannot import it:'
+                                     f' {type(exc).__name__}: {exc}') from exc
+        out += _register_all(_effects_of(module, item), item)
+    return out
 
 
 def load_entry_point_effects() -> list[Effect]:

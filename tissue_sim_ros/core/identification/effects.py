@@ -48,7 +48,11 @@ from tissue_sim_ros.core.mechanics.models import (
     template_parameter,
 )
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterError, ParameterSet
-from tissue_sim_ros.core.mechanics.presets import FINITE_STRAIN_PREFIX, preset
+from tissue_sim_ros.core.mechanics.presets import (
+    FINITE_STRAIN_PREFIX,
+    preset,
+    register_model_resolver,
+)
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
 
@@ -514,7 +518,8 @@ class ModelSpec:
         unknown = [e for e in self.effects if split_effect(e)[0] not in EFFECTS]
         if unknown:
             raise UnknownNameError(
-                f'unknown effect(s) {unknown}; catalog: {", ".join(EFFECT_IDS)}'
+                f'unknown effect(s) {unknown}; registered: {", ".join(EFFECTS)} (a user'
+                " effect is loaded with --effects FILE.py, or the node's effects_modules)"
             )
         for e in self.effects:
             base, form = split_effect(e)
@@ -559,6 +564,12 @@ class ModelSpec:
             raise ConfigurationError(f"{path}: 'effects' must be a list of effect ids")
         return cls(str(doc['model']), tuple(str(e) for e in effects))
 
+    @classmethod
+    def parse(cls, name: str) -> 'ModelSpec':
+        """``"wiechert-nonlinear+lateral_tension+sensor_lag"`` -> the ModelSpec (its ``name``)."""
+        base, *effects = name.split('+')
+        return cls(base, tuple(effects))
+
     def plus(self, effect: str) -> 'ModelSpec':
         if split_effect(effect)[0] in self.kinds:
             raise ConfigurationError(f'effect {effect!r} is already in {self.name}')
@@ -592,3 +603,56 @@ def parameters_for(built: BuiltModel, values: dict, name: str = '') -> Parameter
         name or built.spec.name,
         [template_parameter(n, float(values[n]), False) for n in built.parameter_names],
     )
+
+
+def loop_model(name: str) -> Model | None:
+    """Return the element tree of a ``base+effect...`` spec for the 1 kHz loop, or None.
+
+    None for a name without ``+``. Registered with the presets, so that ``preset(name)``
+    (tissue_force_node, replay) knows specs of structural effects.
+
+    Raises
+    ------
+    ConfigurationError
+        The spec has a wrapper effect: wrappers act on whole force histories, offline.
+    """
+    if '+' not in name:
+        return None
+    built = ModelSpec.parse(name).build()
+    if built.wrappers:
+        raise ConfigurationError(
+            f'model {name!r}: {", ".join(built.wrappers)} act on the force history (wrapper'
+            ' effects): fit, diagnose and simulate take them, the 1 kHz loop takes only'
+            ' structural effects')
+    return built.model
+
+
+def loop_parameters(model: Model, params: ParameterSet) -> ParameterSet:
+    """Return ``params`` completed with the declared starts of the effects' own parameters.
+
+    For a spec model in the node: the base's set (a named set or YAML) gives what it has;
+    an effect's parameter it lacks takes its declared numeric start.
+
+    Raises
+    ------
+    ParameterError
+        A parameter has neither a value nor a numeric start (a start written as a function
+        of the data): give it in the YAML set or as ``tissue.<name>``.
+    """
+    from tissue_sim_ros.core.identification.effect_api import declared_parameter
+
+    values = {n: params[n].value for n in model.parameter_names if n in params}
+    for n in model.parameter_names:
+        if n in values:
+            continue
+        declared = declared_parameter(n)
+        if declared is None or callable(declared.start):
+            raise ParameterError(
+                f"model '{model.name}' needs a value for '{n}', which set '{params.name}' lacks"
+                ' and whose effect gives no numeric start: put it in a YAML parameter file')
+        values[n] = float(declared.start)
+    return parameter_set(params.name, [template_parameter(n, v, params.per_area)
+                                       for n, v in values.items()])
+
+
+register_model_resolver(loop_model)

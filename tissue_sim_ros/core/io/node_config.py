@@ -55,6 +55,9 @@ class NodeConfig:
         A pose farther than this from the previous one is rejected (m).
     max_catchup_steps : int
         Most model steps one late tick may run before the loop resynchronises.
+    effects_modules : str
+        User effect files or modules the node loaded (comma-separated; "" none): a replay
+        loads them too, as the model may use their effects (``model`` ``base+effect``).
     """
 
     model: str
@@ -71,6 +74,7 @@ class NodeConfig:
     max_rate_n_per_s: float = math.inf
     max_jump_m: float = math.inf
     max_catchup_steps: int = 10**9
+    effects_modules: str = ''
 
     # ------------------------------------------------------------ building
     def build_loop(self, engine: Engine | None = None) -> ForceLoop:

@@ -117,16 +117,32 @@ _PRESETS.update({f'hyperelastic-{law_id}': finite_strain(law_id) for law_id in L
 PRESET_NAMES = tuple(_PRESETS) + ('generalized-maxwell-<N>',)
 
 
+#: functions name -> Model or None that higher layers register (the effect catalog's
+#: ``base+effect`` specs): tried in order for a name that is no preset
+_RESOLVERS: list = []
+
+
+def register_model_resolver(resolve) -> None:
+    """Make :func:`preset` also know the names ``resolve(name)`` returns a Model for."""
+    if resolve not in _RESOLVERS:
+        _RESOLVERS.append(resolve)
+
+
 def preset(name: str) -> Model:
     """Return the preset model ``name``.
 
-    ``generalized-maxwell`` (3 branches) or ``generalized-maxwell-<N>``.
+    ``generalized-maxwell`` (3 branches) or ``generalized-maxwell-<N>``; a name a registered
+    resolver knows (``wiechert-nonlinear+lateral_tension`` once the effect layer is loaded).
     """
     if name in _PRESETS:
         return _PRESETS[name]
     m = re.fullmatch(r'generalized-maxwell(?:-(\d+))?', name)
     if m:
         return generalized_maxwell(int(m.group(1) or 3))
+    for resolve in _RESOLVERS:
+        model = resolve(name)
+        if model is not None:
+            return model
     raise UnknownNameError(f"unknown model preset '{name}'; presets: {', '.join(PRESET_NAMES)}")
 
 
