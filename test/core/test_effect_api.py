@@ -272,3 +272,43 @@ def test_a_node_configuration_with_a_user_effect_round_trips_and_builds_its_loop
         loop_model('wiechert-nonlinear+sensor_lag')
     with pytest.raises(Exception, match='--effects FILE.py'):
         preset('wiechert-nonlinear+not_loaded_effect')
+
+
+def test_simulate_synth_and_fit_commands_take_a_user_effect(tmp_path):
+    """The command line: --effects FILE before --add / --hidden-effect, --set values."""
+    import json
+    import subprocess
+    import sys
+
+    def run(*args):
+        r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout
+
+    t = np.linspace(0.0, 2.0, 201)
+    depth = np.interp(t, [0.0, 1.0, 2.0], [0.0, 2e-3, 0.0])
+    np.savetxt(tmp_path / 'traj.csv', np.column_stack([t, depth]), delimiter=',',
+               header='time_s,depth_m', comments='')
+    out = run('simulate', '--model', 'wiechert-linear', '--input', 'traj.csv', '--out', 'a.csv',
+              '--effects', str(FRICTION_FILE), '--add', 'trocar_friction',
+              '--set', 'friction_N=0.05')
+    assert 'friction_N=0.05' in out
+    run('simulate', '--model', 'wiechert-linear', '--input', 'traj.csv', '--out', 'b.csv')
+    a = np.genfromtxt(tmp_path / 'a.csv', delimiter=',', names=True)
+    b = np.genfromtxt(tmp_path / 'b.csv', delimiter=',', names=True)
+    # the friction against the motion: +0.05 N pressing in, -0.05 N retracting (tanh ~ 1)
+    assert a['force_N'][50] - b['force_N'][50] == pytest.approx(0.05, rel=1e-6)
+    assert a['force_N'][150] - b['force_N'][150] == pytest.approx(-0.05, rel=1e-6)
+    run('synth', '--effects', str(FRICTION_FILE), '--hidden-effect', 'trocar_friction',
+        '--set', 'friction_N=0.02', '--out', 'd.csv', '--quiet')
+    run('fit', 'd.csv', '--effects', str(FRICTION_FILE), '--add', 'trocar_friction',
+        '--starts', '2', '--json', 'fit.json', '--quiet')
+
+    fitted = json.loads((tmp_path / 'fit.json').read_text())['params']['friction_N']
+    assert fitted['value'] == pytest.approx(0.02, rel=0.15) and fitted['unit'] == 'N'
+    bad = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'simulate', '--input',
+                          'traj.csv', '--out', 'c.csv', '--effects', 'missing.py'],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and 'missing.py: effect file not found' in bad.stderr
+    assert 'Traceback' not in bad.stderr
