@@ -34,6 +34,9 @@ RUN_BY = {
         'test/test_guides.py::test_effects_guide_commands_run_as_written_with_its_figures',
     ('docs/effects.md', "### The effect's file"):
         'test/test_guides.py::test_effects_guide_shows_the_example_file',
+    ('docs/effects.md',
+     '## A real tissue the catalog was not written for: passive cardiac muscle'):
+        'test/test_guides.py::test_muscle_diagnosis_runs_as_written_with_its_figures',
     ('docs/materials.md', '# Real materials: the phantom database'):
         'test/test_guides.py::test_materials_commands_run_as_written',
     ('docs/materials.md', '## Real-material presets for the node'):
@@ -191,3 +194,25 @@ def test_effects_guide_shows_the_example_file():
     code = source.split('"""', 2)[2].lstrip('\n')
     assert shown == code
     assert 25 <= len([ln for ln in code.splitlines() if ln.strip()]) <= 35
+
+
+def test_muscle_diagnosis_runs_as_written_with_its_figures(cli, tmp_path):
+    """Passive cardiac muscle: the springpot ranks first but is not recommended (12 %)."""
+    import json
+    import shlex
+
+    (cmd,) = _cmds('docs/effects.md',
+                   '## A real tissue the catalog was not written for: passive cardiac muscle')
+    args = [str(ROOT / a) if a.startswith(('examples/', 'test/data/')) else a
+            for a in shlex.split(cmd)]
+    r = cli(args[1:])
+    assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads((tmp_path / 'titin.json').read_text())
+    assert d['baseline']['rmse_N'] == pytest.approx(238.6, abs=0.1)
+    assert d['recommended'] is None
+    first = min(d['candidates'], key=lambda c: c['delta_bic'])
+    assert first['effect'] == 'springpot' and round(first['delta_bic'], 1) == -129.3
+    assert first['rmse_N'] == pytest.approx(208.6, abs=0.1)
+    assert 'explains only 12 % of the systematic residual' in d['explanation']
+    (branch,) = [c for c in d['candidates'] if c['effect'] == 'extra_relaxation']
+    assert round(branch['delta_bic']) == -75

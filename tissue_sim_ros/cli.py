@@ -363,7 +363,10 @@ def _load_data(path: str):
         return [Experiment(Path(path).name, 'bag', 0, t, d, f, str(path))]
     if Path(path).is_dir():
         from tissue_sim_ros.core.io.phantom import read_phantom_folder
+        from tissue_sim_ros.core.io.uniaxial import is_uniaxial_folder, read_uniaxial_folder
 
+        if is_uniaxial_folder(path):  # clamped stretch tests: strain and stress, per unit
+            return read_uniaxial_folder(path)
         return read_phantom_folder(path)
     return read_measurements_csv(path)
 
@@ -749,7 +752,8 @@ def build_parser() -> argparse.ArgumentParser:
             'data',
             help=(
                 'measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement '
-                'bag, or a phantom folder'
+                'bag, a phantom folder, or a folder of uniaxial stretch tests (Time,L,F: s,'
+                ' L/L0, kPa; read per unit: strain as depth, stress in Pa as force)'
             ),
         )
         q.add_argument('--model', default='wiechert-linear', help='base preset')
