@@ -43,10 +43,8 @@ M = [
     (
         'sensor_lag uses tau**2',
         'tissue_sim_ros/core/identification/effects.py',
-        "                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])\n"
-        "                if lag_form == 'second':",
-        "                f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'] ** 2)\n"
-        "                if lag_form == 'second':",
+        "    t, tau = ctx.experiment.time_s, ctx.values['tau_sensor']",
+        "    t, tau = ctx.experiment.time_s, ctx.values['tau_sensor'] ** 2",
         ['test/core/test_effect_references.py'],
     ),
     (
@@ -178,25 +176,23 @@ M = [
     (
         'specimen factor not applied',
         'tissue_sim_ros/core/identification/effects.py',
-        '            out.append(f * specimen_scale.get(ex.specimen, 1.0) * force_scale + bias)',
-        '            out.append(f * force_scale + bias)',
+        "    return force_N * (1.0 if i == 0 else ctx.values[f'sscale{i + 1}'])",
+        '    return force_N',
         ['test/core/test_effect_forms.py'
          '::test_specimen_factor_is_every_stiffness_and_damping_scaled'],
     ),
     (
         'second-order sensor lag is one lag',
         'tissue_sim_ros/core/identification/effects.py',
-        "                if lag_form == 'second':\n"
-        "                    f = kernels.first_order_lag(ex.time_s, f, wrap['tau_sensor'])",
-        '                if False:\n'
-        '                    pass',
+        "    return kernels.first_order_lag(t, f, tau) if ctx.form == 'second' else f",
+        '    return f',
         ['test/core/test_effect_references.py'],
     ),
     (
         'mullins softening counts loadings',
         'tissue_sim_ros/core/identification/effects.py',
-        '                scale = 1.0 - damage * earlier[i]',
-        '                scale = (1.0 - damage) ** n',
+        '        return 1.0 - damage * _deepest_earlier(ctx.experiments)[ctx.index]',
+        '        return (1.0 - damage) ** _damage_count(ctx)',
         ['test/core/test_effect_references.py'],
     ),
     (
@@ -550,8 +546,8 @@ M = [
     (
         'the measurement correction at a fixed half gain',
         'tissue_sim_ros/core/teleop/predictor.py',
-        '        return c.gain(lag) * c.latest_error_N',
-        '        return 0.5 * c.latest_error_N',
+        '        return c.gain(lag) * error_N',
+        '        return 0.5 * error_N',
         ['test/core/test_correction.py::test_at_zero_delay_the_output_is_the_measured_force'],
     ),
     (
@@ -598,6 +594,74 @@ M = [
         '                q_e.vector.x = 0.0',
         ['test/ros/test_predictor_node.py'
          '::test_predictor_node_learns_the_tissue_and_displays_the_model'],
+    ),
+    (
+        'a user effect replaces a catalog one',
+        'tissue_sim_ros/core/identification/effect_api.py',
+        '    old = EFFECTS.get(effect.id)',
+        '    old = None',
+        ['test/core/test_effect_api.py::test_a_catalog_id_cannot_be_taken'],
+    ),
+    (
+        'a wrapper returning NaN passes its check',
+        'tissue_sim_ros/core/identification/effect_api.py',
+        '        if not np.all(np.isfinite(out)):',
+        '        if False:',
+        ['test/core/test_effect_api.py::test_a_malformed_effect_file_gets_one_clear_error'],
+    ),
+    (
+        'force hooks in reverse order',
+        'tissue_sim_ros/core/identification/effects.py',
+        'key=lambda h: h[0].order)',
+        'key=lambda h: -h[0].order)',
+        ['test/core/test_effect_api.py::test_the_sensor_bias_is_added_after_the_specimen_factor'],
+    ),
+    (
+        "an effect's declared start ignored",
+        'tissue_sim_ros/core/identification/fitting.py',
+        '            guess[n] = declared.start_value(scale)',
+        '            guess[n] = 1.0',
+        ['test/core/test_effect_api.py'
+         '::test_a_structural_user_effect_runs_in_the_compiled_stepper_and_is_fitted'],
+    ),
+    (
+        'a signed parameter in log coordinates',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '                    and not template[n].lower < 0.0 for n in free]',
+        '                    for n in free]',
+        ['test/core/test_effect_api.py'
+         '::test_a_signed_parameter_moves_linearly_a_positive_one_in_log'],
+    ),
+    (
+        "the switch's offset with the newest error",
+        'tissue_sim_ros/core/teleop/predictor.py',
+        '            source = stepper.force_N + self._correction_N(as_of_last_step=True)',
+        '            source = stepper.force_N + self._correction_N()',
+        ['test/core/test_correction.py::test_at_zero_delay_the_output_is_the_measured_force'],
+    ),
+    (
+        'uniaxial strain not from the first sample',
+        'tissue_sim_ros/core/io/uniaxial.py',
+        '(ratio - ratio[0]) * length_m',
+        'ratio * length_m',
+        ['test/core/test_uniaxial.py'
+         '::test_the_mapping_is_strain_from_the_first_sample_and_stress_in_pa'],
+    ),
+    (
+        'springpot with Gamma(1 - alpha)',
+        'examples/effects/springpot.py',
+        '    return c * out / gamma(2.0 - alpha)',
+        '    return c * out / gamma(1.0 - alpha)',
+        ['test/core/test_uniaxial.py'
+         '::test_the_springpot_stress_is_the_fractional_derivative_of_a_ramp_and_hold'],
+    ),
+    (
+        'tissue_force_node ignores effects_modules',
+        'tissue_sim_ros/nodes/tissue_force_node.py',
+        "            load_effects_modules(values['effects_modules'])",
+        '            pass',
+        ['test/ros/test_tissue_force_node.py'
+         '::test_a_user_structural_effect_runs_in_the_node_as_in_the_core'],
     ),
 ]
 

@@ -312,3 +312,15 @@ def test_simulate_synth_and_fit_commands_take_a_user_effect(tmp_path):
                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and 'missing.py: effect file not found' in bad.stderr
     assert 'Traceback' not in bad.stderr
+
+
+def test_the_sensor_bias_is_added_after_the_specimen_factor():
+    """Force hooks run in their order: a specimen factor scales the tissue, not the bias."""
+    spec = ModelSpec('wiechert-linear', ('specimen_stiffness:S1,S2', 'force_bias'))
+    truth = true_parameters(spec)
+    truth = truth.with_values(dict(truth.values(), sscale2=2.0, bias=0.03))
+    data, _ = synthesize(spec, noise_N=0.0, seed=1, params=truth, specimens=['S1', 'S2'] * 2)
+    for ex in data:
+        free = ex.depth_m <= 0  # out of contact: the tissue's force is 0, the bias remains
+        assert free.sum() > 5
+        np.testing.assert_allclose(ex.force_N[free], 0.03, rtol=1e-12)
