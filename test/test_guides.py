@@ -177,6 +177,9 @@ def test_effects_guide_commands_run_as_written_with_its_figures(cli, tmp_path):
     (best,) = [c for c in catalog['candidates'] if c['effect'] == catalog['recommended']]
     assert best['rmse_N'] == pytest.approx(0.00997, rel=3e-3) and 'RMSE 9.97 mN' in guide
     assert 'trocar_friction' not in {c['effect'] for c in catalog['candidates']}
+    top, second = catalog['residual_signature'][:2]
+    assert top['shape'] == 'velocity_sign' and round(100 * top['share']) == 55
+    assert round(100 * second['share']) == 3
     rounds = mine['rounds']
     assert [r['recommended'] for r in rounds] == ['trocar_friction', None]
     (found,) = [c for c in rounds[0]['candidates'] if c['effect'] == 'trocar_friction']
@@ -214,5 +217,8 @@ def test_muscle_diagnosis_runs_as_written_with_its_figures(cli, tmp_path):
     assert first['effect'] == 'springpot' and round(first['delta_bic'], 1) == -129.3
     assert first['rmse_N'] == pytest.approx(208.6, abs=0.1)
     assert 'explains only 12 % of the systematic residual' in d['explanation']
+    top = d['residual_signature'][0]
+    assert top['shape'] == 'velocity' and round(100 * top['share']) == 7
+    assert 'Of the simple shapes, the residual is most like' in d['explanation']
     (branch,) = [c for c in d['candidates'] if c['effect'] == 'extra_relaxation']
     assert round(branch['delta_bic']) == -75

@@ -439,6 +439,10 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
                 f'round {i}: {r.spec.name}: RMSE {r.baseline.rmse_N:.4g} N -> recommended'
                 f' {r.recommended}'
             )
+            if r.residual_signature:
+                top = r.residual_signature[0]
+                print(f'  its residual is most like {top["text"]}'
+                      f' ({100 * top["share"]:.0f} % of its sum of squares)')
     if args.json:
         doc = rounds[0].to_json()
         if args.iterate:

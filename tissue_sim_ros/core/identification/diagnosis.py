@@ -56,6 +56,7 @@ from tissue_sim_ros.core.identification.noise import (
 )
 from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.protocol import not_identifiable, protocol_coverage
+from tissue_sim_ros.core.identification.signature import describe_shares, residual_shares
 from tissue_sim_ros.core.identification.starts import describe_starts
 from tissue_sim_ros.core.io.experiment import Experiment
 
@@ -318,6 +319,7 @@ class Diagnosis:
     not_identifiable: dict = field(default_factory=dict)
     noise_rho: float = 0.0
     identifiability: dict = field(default_factory=dict)
+    residual_signature: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {
@@ -340,6 +342,7 @@ class Diagnosis:
             'explanation': self.explanation,
             'not_identifiable': self.not_identifiable,
             'identifiability': {k: d.as_dict() for k, d in self.identifiability.items()},
+            'residual_signature': self.residual_signature,
             'elapsed_s': self.elapsed_s,
         }
 
@@ -630,6 +633,10 @@ def diagnose(
     if rho:
         why = (f'Noise is coloured (lag-1 correlation {rho:.2f}, {noise:.3g} N): regions and'
                f' BIC account for it ({bic_scale:.2f} effective samples per sample). ' + why)
+    signature = residual_shares(experiments, base.residuals)
+    if recommended is None and failures:
+        # nothing explains the misfit: say what it follows, for an effect of one's own
+        why += ' ' + describe_shares(signature)
     if limits:
         why += (' Not identifiable from these data (not tried, not absent): '
                 + '; '.join(f'{k.replace("_", " ")} (needs {v})' for k, v in limits.items())
@@ -650,6 +657,7 @@ def diagnose(
         limits,
         rho,
         scores,
+        signature,
     )
 
 
