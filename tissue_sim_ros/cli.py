@@ -552,6 +552,27 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_effects(args: argparse.Namespace) -> int:
+    """List every registered effect (the catalog's, then those of --effects files)."""
+    from tissue_sim_ros.core.identification.effects import EFFECTS
+
+    for e in EFFECTS.values():
+        if args.user and e.source == 'catalog':
+            continue
+        forms = f' forms: {", ".join(e.forms)}' if e.forms else ''
+        print(f'{e.id} ({e.kind}, {e.source}): {e.title}.{forms}')
+        if args.user:
+            print(f'  physics: {e.physics}\n  signature: {e.signature}\n'
+                  f'  literature: {e.literature}')
+        for p in e.parameters if len(e.parameters) <= 4 else e.parameters[:2]:
+            start = 'from the data' if callable(p.start) else f'{p.start:g}'
+            print(f'  {p.name} [{p.unit}] in [{p.lower:g}, {p.upper:g}], start {start}:'
+                  f' {p.description}')
+        if len(e.parameters) > 4:
+            print(f'  ... {len(e.parameters) - 2} more of the same kind')
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from tissue_sim_ros.demo import story
 
@@ -868,6 +889,12 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument('--report', help='directory for PNG figures and index.html')
     tb.add_argument('--quiet', action='store_true')
     tb.set_defaults(func=_cmd_teleop_bench)
+    ef = sub.add_parser('effects', help='list the registered effects; with --effects FILE.py,'
+                                        ' check your file (it is loaded and tried)')
+    _add_effects_option(ef)
+    ef.add_argument('--user', action='store_true',
+                    help="only the users' effects, with their whole text")
+    ef.set_defaults(func=_cmd_effects)
     d = sub.add_parser('demo', help='the main job on an embedded default (no arguments needed)')
     d.add_argument('--out-dir', default='tissue-sim-demo', help='where plots go')
     d.add_argument('--quiet', action='store_true')

@@ -324,3 +324,24 @@ def test_the_sensor_bias_is_added_after_the_specimen_factor():
         free = ex.depth_m <= 0  # out of contact: the tissue's force is 0, the bias remains
         assert free.sum() > 5
         np.testing.assert_allclose(ex.force_N[free], 0.03, rtol=1e-12)
+
+
+def test_the_effects_command_lists_and_checks_a_file(tmp_path):
+    import subprocess
+    import sys
+
+    def run(*args):
+        return subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'effects', *args],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=120)
+
+    r = run()
+    assert r.returncode == 0 and r.stdout.count('(structural, catalog)') == 6
+    assert r.stdout.count('(wrapper, catalog)') == 5
+    r = run('--user', '--effects', str(FRICTION_FILE))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f'trocar_friction (wrapper, {FRICTION_FILE})')
+    assert 'friction_N [N] in [0, 5], start from the data' in r.stdout
+    bad = tmp_path / 'bad.py'
+    bad.write_text(_effect_text(params='EffectParameter("gain", "-", 0.0, 1.0, 3.0)'))
+    r = run('--effects', str(bad))
+    assert r.returncode == 2 and 'start 3.0 is not a number within its bounds' in r.stderr
