@@ -191,7 +191,7 @@ M = [
     (
         'mullins softening counts loadings',
         'tissue_sim_ros/core/identification/effects.py',
-        '        return 1.0 - damage * _deepest_earlier(ctx.experiments)[ctx.index]',
+        "        return 1.0 - damage * ctx.cache['damage_softening'][ctx.index]",
         '        return (1.0 - damage) ** _damage_count(ctx)',
         ['test/core/test_effect_references.py'],
     ),

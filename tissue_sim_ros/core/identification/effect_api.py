@@ -137,6 +137,9 @@ class WrapContext:
         Its position in ``experiments``.
     experiments : list of Experiment
         All experiments simulated together (e.g. for what a specimen saw earlier).
+    cache : dict
+        One dict shared by the hooks of one simulation of all the experiments: where a hook
+        keeps what it computes once from ``experiments`` (keyed by its effect id).
     """
 
     values: dict
@@ -144,6 +147,7 @@ class WrapContext:
     experiment: Experiment
     index: int
     experiments: list
+    cache: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

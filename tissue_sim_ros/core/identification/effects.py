@@ -182,7 +182,9 @@ def _damage_stiffness_scale(ctx: WrapContext) -> float:
     if ctx.form == 'stiffness':
         return (1.0 - damage) ** _damage_count(ctx)
     if ctx.form == 'mullins':
-        return 1.0 - damage * _deepest_earlier(ctx.experiments)[ctx.index]
+        if 'damage_softening' not in ctx.cache:  # once per simulation, not per experiment
+            ctx.cache['damage_softening'] = _deepest_earlier(ctx.experiments)
+        return 1.0 - damage * ctx.cache['damage_softening'][ctx.index]
     return 1.0
 
 
@@ -474,9 +476,10 @@ class BuiltModel:
         values = {**base_values, **wrap}
         hooks = [(effect_of(w).wrapper, form_of(w)) for w in self.wrappers]
         forces = sorted((h for h in hooks if h[0].force), key=lambda h: h[0].order)
-        compiled_cache = {}
+        compiled_cache, shared = {}, {}
         for i, ex in enumerate(experiments):
-            ctxs = {form: WrapContext(values, form, ex, i, experiments) for _, form in hooks}
+            ctxs = {form: WrapContext(values, form, ex, i, experiments, shared)
+                    for _, form in hooks}
             scale = 1.0
             for w, form in hooks:
                 if w.stiffness_scale:
