@@ -318,6 +318,10 @@ def register_effect(effect: Effect, source: str = 'catalog') -> Effect:
         taken by another effect (a catalog one included). Registering the same effect
         from the same source again is a no-op (a file loaded twice).
     """
+    if source != 'catalog':
+        # the catalog first (its ids are taken before any user's), and with it the presets'
+        # resolver of PRESET+EFFECT names
+        from tissue_sim_ros.core.identification import effects  # noqa: F401
     _check(effect, source)
     old = EFFECTS.get(effect.id)
     if old is not None:
@@ -400,6 +404,8 @@ def load_effect_file(path) -> list[Effect]:
 
 
 def _register_all(effects: list, where: str) -> list[Effect]:
+    from tissue_sim_ros.core.identification import effects as _catalog  # noqa: F401
+
     for e in effects:
         _check(e, where)
         try_effect(e, where)
