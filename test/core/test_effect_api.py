@@ -345,3 +345,20 @@ def test_the_effects_command_lists_and_checks_a_file(tmp_path):
     bad.write_text(_effect_text(params='EffectParameter("gain", "-", 0.0, 1.0, 3.0)'))
     r = run('--effects', str(bad))
     assert r.returncode == 2 and 'start 3.0 is not a number within its bounds' in r.stderr
+
+
+@pytest.mark.parametrize('seed, bpar', [(1, 40.0), (2, 20.0)])
+def test_a_hidden_structural_user_effect_is_named_first(user_effects, seed, bpar):
+    """A dashpot parallel to the tissue: named ahead of the Maxwell branch that mimics it."""
+    from tissue_sim_ros.core.identification.diagnosis import diagnose
+
+    register_effect(_dashpot_effect(), 'test')
+    spec = ModelSpec('wiechert-linear', ('parallel_dashpot',))
+    truth = true_parameters(spec)
+    truth = truth.with_values(dict(truth.values(), bpar=bpar))
+    data, _ = synthesize(spec, noise_N=0.004, seed=seed, params=truth)
+    d = diagnose(ModelSpec('wiechert-linear'), data, starts=2, workers=2)
+    assert d.recommended == 'parallel_dashpot', [(c['effect'], c['delta_bic'])
+                                                 for c in d.candidates]
+    best = next(c for c in d.candidates if c['effect'] == 'parallel_dashpot')
+    assert best['params']['bpar'] == pytest.approx(bpar, rel=0.1)
