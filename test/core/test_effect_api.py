@@ -362,3 +362,25 @@ def test_a_hidden_structural_user_effect_is_named_first(user_effects, seed, bpar
                                                  for c in d.candidates]
     best = next(c for c in d.candidates if c['effect'] == 'parallel_dashpot')
     assert best['params']['bpar'] == pytest.approx(bpar, rel=0.1)
+
+
+def test_the_forms_a_diagnosis_tries_come_from_the_effect():
+    """Default form first, every form without one, the data's own forms where it says so."""
+    from tissue_sim_ros.core.identification.diagnosis import applicable_effects
+
+    w = Wrapper(force=lambda f, c: f)
+    plain = Effect('e_plain', 't', 'p', 's', 'l', 'wrapper', wrapper=w)
+    forms = Effect('e_forms', 't', 'p', 's', 'l', 'wrapper', wrapper=w, forms=('a', 'b'))
+    default = Effect('e_default', 't', 'p', 's', 'l', 'wrapper', wrapper=w, forms=('a', 'b'),
+                     default_form='b')
+    data_made = Effect('e_data', 't', 'p', 's', 'l', 'wrapper', wrapper=w, forms=('*',),
+                       candidate_forms=lambda spec, exps, workers: [f'e_data:{len(exps)}'])
+    spec = ModelSpec('wiechert-linear')
+    assert plain.candidates(spec, []) == ['e_plain']
+    assert forms.candidates(spec, []) == ['e_forms:a', 'e_forms:b']
+    assert default.candidates(spec, []) == ['e_default', 'e_default:a']
+    assert data_made.candidates(spec, [1, 2, 3]) == ['e_data:3']
+    data, _ = synthesize(spec, seed=1, specimens=['A', 'B', 'A', 'B'])
+    # the catalog's data-made forms reach the diagnosis through the same method
+    assert 'specimen_stiffness:A,B' in applicable_effects(spec, data)
+    assert not [e for e in applicable_effects(spec, data[:1]) if 'specimen' in e]

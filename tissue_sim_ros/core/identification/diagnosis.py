@@ -288,16 +288,7 @@ def applicable_effects(spec: ModelSpec, experiments: list[Experiment],
             continue
         if (only is not None and eid not in only) or (skip and eid in skip):
             continue
-        if eid == 'finite_strain':
-            out += finite_strain_forms(experiments, spec=spec, workers=workers)
-        elif eid == 'specimen_stiffness':
-            specimens = sorted({e.specimen for e in experiments})
-            if 1 < len(specimens) <= MAX_SPECIMENS:
-                out.append(f'specimen_stiffness:{",".join(specimens)}')
-        elif eff.default_form:  # the default form under the plain id, then the others
-            out += [eid] + [f'{eid}:{f}' for f in eff.forms if f != eff.default_form]
-        else:
-            out.append(eid)
+        out += eff.candidates(spec, experiments, workers)
     return out
 
 

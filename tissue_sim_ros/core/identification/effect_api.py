@@ -207,6 +207,10 @@ class Effect:
         Wrapper: its hooks.
     parameters_of_form : callable or None
         Wrapper: ``parameters_of_form(form) -> tuple of names`` where a form adds a subset.
+    candidate_forms : callable or None
+        ``candidate_forms(spec, experiments, workers) -> list of "id:form"``: the forms the
+        diagnosis tries on these data, where the data choose them (the specimens' names,
+        the best-ranked laws); default: see :meth:`candidates`.
     source : str
         Where it was defined (``catalog``, a file path, an entry point); set on registration.
     """
@@ -224,6 +228,7 @@ class Effect:
     transform: Callable | None = field(default=None, repr=False, compare=False)
     wrapper: Wrapper | None = field(default=None, repr=False, compare=False)
     parameters_of_form: Callable | None = field(default=None, repr=False, compare=False)
+    candidate_forms: Callable | None = field(default=None, repr=False, compare=False)
     source: str = 'catalog'
 
     def __post_init__(self) -> None:
@@ -233,6 +238,20 @@ class Effect:
     def parameter(self, name: str) -> EffectParameter | None:
         """Return the declared parameter ``name``, or None."""
         return next((p for p in self.parameters if p.name == name), None)
+
+    def candidates(self, spec, experiments: list, workers: int = 1) -> list[str]:
+        """Return the specs' effect names the diagnosis tries for this effect on these data.
+
+        ``candidate_forms`` where given; else the default form under the plain id and then
+        the other forms, or every form where none is the default, or the plain id.
+        """
+        if self.candidate_forms is not None:
+            return list(self.candidate_forms(spec, experiments, workers))
+        if self.default_form:
+            return [self.id] + [f'{self.id}:{f}' for f in self.forms if f != self.default_form]
+        if self.forms:
+            return [f'{self.id}:{f}' for f in self.forms]
+        return [self.id]
 
     def wrapper_parameters(self, form: str) -> tuple[str, ...]:
         """Return the names a wrapper of this form adds (all declared, unless per form)."""

@@ -220,6 +220,22 @@ def _biased_force(force_N: np.ndarray, ctx: WrapContext) -> np.ndarray:
     return force_N + ctx.values['bias']
 
 
+def _specimen_candidates(spec, experiments, workers: int = 1) -> list[str]:
+    """``specimen_stiffness:NAME1,NAME2,...`` with the data's specimens (2 to 64 of them)."""
+    from tissue_sim_ros.core.identification.diagnosis import MAX_SPECIMENS
+
+    specimens = sorted({e.specimen for e in experiments})
+    return ([f'specimen_stiffness:{",".join(specimens)}']
+            if 1 < len(specimens) <= MAX_SPECIMENS else [])
+
+
+def _finite_strain_candidates(spec, experiments, workers: int = 1) -> list[str]:
+    """Return the laws the data rank best (diagnosis.finite_strain_forms: short fits)."""
+    from tissue_sim_ros.core.identification.diagnosis import finite_strain_forms
+
+    return finite_strain_forms(experiments, spec=spec, workers=workers)
+
+
 _LIT = 'Takacs, Rudas, Haidegger (seed chapter)'
 _CATALOG = [
         Effect(
@@ -318,6 +334,7 @@ _CATALOG = [
                 EffectParameter(f'sscale{i}', '-', 0.2, 5.0, 1.0,
                                 f'stiffness of specimen {i} relative to the first')
                 for i in range(2, 65)),
+            candidate_forms=_specimen_candidates,
             # a factor per specimen but the first
             parameters_of_form=lambda form: tuple(
                 f'sscale{i}' for i in range(2, len(form.split(',')) + 1)),
@@ -396,6 +413,7 @@ _CATALOG = [
             lambda s: _has_linear_equilibrium_spring(_tree(s)),
             tuple(LAWS),
             transform=_finite_strain,
+            candidate_forms=_finite_strain_candidates,
         ),
         Effect(
             'rate_dependent_damping',
