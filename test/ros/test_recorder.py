@@ -5,6 +5,7 @@ file readable up to its last flushed chunk.
 """
 
 import json
+from pathlib import Path
 import shutil
 import signal
 import subprocess
@@ -126,15 +127,8 @@ def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):
     assert stamps == sorted(stamps)
 
 
-_USER_DASHPOT = """
-from tissue_sim_ros.core.identification.effect_api import Effect, EffectParameter
-from tissue_sim_ros.core.mechanics.elements import Damper, Parallel
-
-EFFECTS = [Effect(
-    'rec_dashpot', 'A dashpot parallel to the tissue', 'physics', 'signature', 'literature',
-    'structural', parameters=(EffectParameter('brec', 'N*s/m', 0.0, 1e4, 25.0),),
-    transform=lambda e, form: Parallel(*e.children, Damper('brec')))]
-"""
+#: a user's effect file (effect node_dashpot, parameter bnode), shared with the node tests
+DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
 
 
 def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path):
@@ -142,12 +136,11 @@ def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path):
     from tissue_sim_ros.core.identification.effect_api import load_effect_file, \
         unregister_effect
 
-    effects = tmp_path / 'user_effects.py'
-    effects.write_text(_USER_DASHPOT, encoding='utf-8')
+    effects = DASHPOT_FILE
     node = subprocess.Popen(
         _exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
         + ['--ros-args', '-p', f'effects_modules:={effects}',
-           '-p', 'model:=wiechert-nonlinear+rec_dashpot', '-p', 'tissue.brec:=40.0'],
+           '-p', 'model:=wiechert-nonlinear+node_dashpot', '-p', 'tissue.bnode:=40.0'],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         rec = _start_recorder(tmp_path / 'user', topics=())
@@ -161,13 +154,13 @@ def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path):
         node.send_signal(signal.SIGINT)
         node.wait(timeout=10)
     custom = BagReader(tmp_path / 'user').custom_data
-    assert custom['tissue_sim_ros.model'] == 'wiechert-nonlinear+rec_dashpot'
+    assert custom['tissue_sim_ros.model'] == 'wiechert-nonlinear+node_dashpot'
     assert custom['tissue_sim_ros.effects_modules'] == str(effects)
-    assert json.loads(custom['tissue_sim_ros.params'])['brec'] == 40.0
+    assert json.loads(custom['tissue_sim_ros.params'])['bnode'] == 40.0
     load_effect_file(effects)  # what `tissue-sim replay BAG --effects FILE` does first
     try:
         res = replay_bag(tmp_path / 'user', tolerance_N=1e-9)
         assert res.mode == 'record' and res.passed and res.max_abs_N == 0.0, res.summary()
         assert res.recorded_N.max() > 0.1 and res.wire['n'] > 500, res.summary()
     finally:
-        unregister_effect('rec_dashpot')
+        unregister_effect('node_dashpot')

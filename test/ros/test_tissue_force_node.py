@@ -3,6 +3,8 @@
 Parameters; reset; diagnostics.
 """
 
+from pathlib import Path
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
@@ -276,24 +278,16 @@ def test_on_the_wall_clock_the_hot_path_is_in_no_executor(ros):
     assert ros.spin_until(lambda: node._loop.poses >= 10, 5.0), node._loop.poses
 
 
-_DASHPOT_FILE = """
-from tissue_sim_ros.core.identification.effect_api import Effect, EffectParameter
-from tissue_sim_ros.core.mechanics.elements import Damper, Parallel
-
-EFFECTS = [Effect(
-    'node_dashpot', 'A dashpot parallel to the tissue', 'physics', 'signature', 'literature',
-    'structural', parameters=(EffectParameter('bnode', 'N*s/m', 0.0, 1e4, 25.0),),
-    transform=lambda e, form: Parallel(*e.children, Damper('bnode')))]
-"""
+#: a user's effect file (effect node_dashpot, parameter bnode), shared with test_recorder
+DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
 
 
-def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros, tmp_path):
+def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros):
     """effects_modules + model PRESET+EFFECT: the node steps the user's tree, live value."""
     from tissue_sim_ros.core.identification.effect_api import unregister_effect
     from tissue_sim_ros.core.identification.effects import ModelSpec
 
-    path = tmp_path / 'node_effects.py'
-    path.write_text(_DASHPOT_FILE, encoding='utf-8')
+    path = DASHPOT_FILE
     try:
         node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
             Parameter('use_sim_time', value=True),
