@@ -47,8 +47,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     model = preset(args.model)
     params = load_parameters(args.params, model) if args.params else default_parameters(model)
-    if args.add or args.set:
-        return _simulate_with_effects(args, params)
     columns = {}
     if _is_bag(
         args.input
@@ -59,6 +57,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         columns['measured_force_N'] = measured
     else:
         t, depth, _ = read_trajectory_csv(args.input)
+    if args.add or args.set:
+        return _simulate_with_effects(args, params, t, depth, columns)
     res = simulate(model, params, t, depth, max_step_s=args.max_step_s)
     write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': res.force_N, **columns})
     _say(args, f"{args.out}: {t.size} samples, {model.name} with '{params.name}', "
@@ -80,8 +80,11 @@ def _name_values(pairs: list[str] | None) -> dict:
     return out
 
 
-def _simulate_with_effects(args: argparse.Namespace, params) -> int:
-    """``simulate --add EFFECT``: the preset's (or --params) values, effects at their starts."""
+def _simulate_with_effects(args: argparse.Namespace, params, t, depth, columns: dict) -> int:
+    """``simulate --add EFFECT``: the preset's (or --params) values, effects at their starts.
+
+    ``t``, ``depth`` and ``columns`` (a bag's measured force) as ``_cmd_simulate`` read them.
+    """
     from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
     from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
     from tissue_sim_ros.core.io.experiment import Experiment
@@ -89,15 +92,8 @@ def _simulate_with_effects(args: argparse.Namespace, params) -> int:
 
     spec = ModelSpec(args.model, tuple(args.add or ()))
     built = spec.build()
-    if _is_bag(args.input):
-        from tissue_sim_ros.core.io.replay import read_measurement_bag
-
-        t, depth, measured = read_measurement_bag(args.input)
-    else:
-        t, depth, _ = read_trajectory_csv(args.input)
-        measured = None
     ex = Experiment('S1', Path(args.input).stem, 0, t, depth,
-                    measured if measured is not None else np.zeros_like(t), args.input)
+                    columns.get('measured_force_N', np.zeros_like(t)), args.input)
     values = dict(params.values())
     scale = DataScale.of([ex])
     for n in built.parameter_names:
@@ -115,7 +111,6 @@ def _simulate_with_effects(args: argparse.Namespace, params) -> int:
                                  ' --set NAME=VALUE')
     ps = parameters_for(built, values, spec.name)
     (force,) = built.simulate(ps, [ex], max_step_s=args.max_step_s)
-    columns = {} if measured is None else {'measured_force_N': measured}
     write_csv(args.out, {'time_s': t, 'depth_m': depth, 'force_N': force, **columns})
     _say(args, f'{args.out}: {t.size} samples, {spec.name} with '
                + ', '.join(f'{n}={values[n]:.4g}' for n in built.parameter_names)

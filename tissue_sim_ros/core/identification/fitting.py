@@ -89,17 +89,14 @@ def initial_guess(built: BuiltModel, experiments: list[Experiment]) -> dict:
     kappa x ~ 2 at the deepest point, relaxation times spread over the record length; an
     effect's own parameters start where it declares (``EffectParameter.start``).
     """
-    dmax = max(float(np.max(e.depth_m)) for e in experiments)
-    fmax = max(float(np.max(e.force_N)) for e in experiments)
-    dmax = max(dmax, 1e-5)
+    scale = DataScale.of(experiments)
+    dmax, fmax, dur = scale.peak_depth_m, scale.peak_force_N, scale.duration_s
     k_scale = max(fmax / dmax, 1e-6)
-    dur = max(float(e.time_s[-1]) for e in experiments)
     names = built.parameter_names
     nonlinear = any(n.startswith('kappa') for n in names)
     guess = {}
     if any(n.startswith(FINITE_STRAIN_PREFIX) for n in names):
         guess.update(finite_strain_guess(built, experiments))
-    scale = DataScale.of(experiments)
     for n in names:
         if n in guess:
             continue
