@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 
+from tissue_sim_ros.core import parameter_set_named, Stepper
 from tissue_sim_ros.core.io.bag_read import BagReader
 from tissue_sim_ros.core.io.replay import replay_bag
 from tissue_sim_ros.core.runtime.step_record import STEP_FIELDS, STEP_RECORD_VERSION
@@ -129,38 +130,57 @@ def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):
 
 #: a user's effect file (effect node_dashpot, parameter bnode), shared with the node tests
 DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
+#: a user's element law (effect surface_viscosity), compiled into the stepper
+FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
 
 
-def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path):
-    """A structural user effect through node, recorder and replay (--effects FILE)."""
+@pytest.mark.parametrize('effects, effect, name, value', [
+    (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
+    (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
+], ids=['structural', 'element_law'])
+def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, effects, effect,
+                                                               name, value):
+    """A user effect through node, recorder and replay (--effects FILE)."""
     from tissue_sim_ros.core.identification.effect_api import load_effect_file, \
         unregister_effect
+    from tissue_sim_ros.core.identification.effects import ModelSpec
 
-    effects = DASHPOT_FILE
-    node = subprocess.Popen(
-        _exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
-        + ['--ros-args', '-p', f'effects_modules:={effects}',
-           '-p', 'model:=wiechert-nonlinear+node_dashpot', '-p', 'tissue.bnode:=40.0'],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        rec = _start_recorder(tmp_path / 'user', topics=())
-        _wait_line(rec, 'recording')
-        time.sleep(1.0)
-        _drive(ros, 1.5)
-        rec.send_signal(signal.SIGINT)
-        out, _ = rec.communicate(timeout=30)
-        assert rec.returncode == 0, out
-    finally:
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=10)
-    custom = BagReader(tmp_path / 'user').custom_data
-    assert custom['tissue_sim_ros.model'] == 'wiechert-nonlinear+node_dashpot'
-    assert custom['tissue_sim_ros.effects_modules'] == str(effects)
-    assert json.loads(custom['tissue_sim_ros.params'])['bnode'] == 40.0
+    spec = f'wiechert-nonlinear+{effect}'
     load_effect_file(effects)  # what `tissue-sim replay BAG --effects FILE` does first
     try:
+        # an element law compiles once per version of its file (numba's disk cache): here,
+        # so that the node starts as fast as on a user's second run
+        Stepper(ModelSpec.parse(spec).build().model, _spec_params(spec))
+        node = subprocess.Popen(
+            _exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
+            + ['--ros-args', '-p', f'effects_modules:={effects}',
+               '-p', f'model:={spec}', '-p', f'tissue.{name}:={value}'],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            rec = _start_recorder(tmp_path / 'user', topics=())
+            _wait_line(rec, 'recording')
+            time.sleep(1.0)
+            _drive(ros, 1.5)
+            rec.send_signal(signal.SIGINT)
+            out, _ = rec.communicate(timeout=30)
+            assert rec.returncode == 0, out
+        finally:
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
+        custom = BagReader(tmp_path / 'user').custom_data
+        assert custom['tissue_sim_ros.model'] == spec
+        assert custom['tissue_sim_ros.effects_modules'] == str(effects)
+        assert json.loads(custom['tissue_sim_ros.params'])[name] == value
         res = replay_bag(tmp_path / 'user', tolerance_N=1e-9)
         assert res.mode == 'record' and res.passed and res.max_abs_N == 0.0, res.summary()
         assert res.recorded_N.max() > 0.1 and res.wire['n'] > 500, res.summary()
     finally:
-        unregister_effect('node_dashpot')
+        unregister_effect(effect)
+
+
+def _spec_params(spec: str):
+    """Return the takacs-nonlinear set completed with the effect's declared starts."""
+    from tissue_sim_ros.core.identification.effects import loop_parameters, ModelSpec
+
+    return loop_parameters(ModelSpec.parse(spec).build().model,
+                           parameter_set_named('takacs-nonlinear'))

@@ -280,42 +280,50 @@ def test_on_the_wall_clock_the_hot_path_is_in_no_executor(ros):
 
 #: a user's effect file (effect node_dashpot, parameter bnode), shared with test_recorder
 DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
+#: a user's element law (effect surface_viscosity: eta_film, n_film), compiled into the stepper
+FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
 
 
-def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros):
+@pytest.mark.parametrize('path, effect, name, value', [
+    (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
+    (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
+], ids=['structural', 'element_law'])
+def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros, path, effect, name,
+                                                                  value):
     """effects_modules + model PRESET+EFFECT: the node steps the user's tree, live value."""
     from tissue_sim_ros.core.identification.effect_api import unregister_effect
     from tissue_sim_ros.core.identification.effects import ModelSpec
 
-    path = DASHPOT_FILE
+    spec = f'wiechert-nonlinear+{effect}'
     try:
         node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
             Parameter('use_sim_time', value=True),
             Parameter('effects_modules', value=str(path)),
-            Parameter('model', value='wiechert-nonlinear+node_dashpot'),
-            Parameter('tissue.bnode', value=40.0),
+            Parameter('model', value=spec),
+            Parameter(f'tissue.{name}', value=value),
             Parameter('fade_s', value=1e-3),
             Parameter('max_force_rate_n_per_s', value=1e9),
         ]))
-        assert node.get_parameter('tissue.bnode').value == 40.0
-        assert node.config.model == 'wiechert-nonlinear+node_dashpot'
+        assert node.get_parameter(f'tissue.{name}').value == value
+        assert node.config.model == spec
         n = 400
         t = np.arange(n + 1) * 1e-3
         depth = np.clip(4e-3 * np.sin(np.pi * t / 0.4), -1e-3, None) - 2e-4
         out = _drive_in_sim_time(ros, node, depth)
-        model = ModelSpec.parse('wiechert-nonlinear+node_dashpot').build().model
+        model = ModelSpec.parse(spec).build().model
         params = parameter_set_named('takacs-nonlinear')
         from tissue_sim_ros.core.identification.effects import loop_parameters
 
         full = loop_parameters(model, params)
-        full = full.with_values(dict(full.values(), bnode=40.0))
+        full = full.with_values(dict(full.values(), **{name: value}))
         ref = simulate(model, full, t, np.concatenate([[-1.0], depth[1:]])).force_N
         np.testing.assert_allclose(out, ref[1:], rtol=1e-9, atol=1e-12)
         plain = simulate(preset('wiechert-nonlinear'), params, t,
                          np.concatenate([[-1.0], depth[1:]])).force_N
-        assert np.max(np.abs(ref - plain)) > 0.05  # the dashpot is felt: 40 N s/m at 31 mm/s
+        # the effect is felt: a 40 N s/m dashpot, or a 0.05 N film, at up to 31 mm/s
+        assert np.max(np.abs(ref - plain)) > 0.05
     finally:
-        unregister_effect('node_dashpot')
+        unregister_effect(effect)
 
 
 def test_a_wrapper_effect_in_the_node_model_is_refused_with_the_reason(ros):

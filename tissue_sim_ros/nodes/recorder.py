@@ -128,6 +128,10 @@ def fetch_node_config(
     got = call(client.get_parameters(names))
     if got is None:
         return None
-    return NodeConfig.from_ros_parameters(
-        {n: parameter_value_to_python(v) for n, v in zip(names, got.values)}
-    )
+    values = {n: parameter_value_to_python(v) for n, v in zip(names, got.values)}
+    if values.get('effects_modules'):
+        # the node's user effects declare the units and bounds of their parameters
+        from tissue_sim_ros.core.identification.effect_api import load_effects_modules
+
+        load_effects_modules(values['effects_modules'])
+    return NodeConfig.from_ros_parameters(values)

@@ -9,7 +9,11 @@ residual signature, literature) and one of
   series, parallel), so the compiled stepper runs it unchanged;
 * a **wrapper** (:class:`Wrapper`): functions around the simulation of one experiment,
   written with numpy: the depth the tissue sees, a factor on every spring modulus, and the
-  measured force as a function of the simulated force history.
+  measured force as a function of the simulated force history;
+* a new **element law** (:class:`~tissue_sim_ros.core.mechanics.element_laws.ElementLaw`):
+  ``force(x, v, *parameters)`` in Python, compiled with numba into the stepper and put in
+  parallel with the model (checked on load for finiteness and monotonicity over its depth
+  range, and against finite differences of itself).
 
 The catalog's own entries (``effects.py``) are built with this API and registered with
 :func:`register_effect` like a user's; :func:`load_effect_file` and
@@ -36,6 +40,13 @@ from typing import Callable, Union
 import numpy as np
 
 from tissue_sim_ros.core.io.experiment import Experiment
+from tissue_sim_ros.core.mechanics.element_laws import (
+    check_law,
+    ElementLaw,
+    register_law,
+    unregister_law,
+)
+from tissue_sim_ros.core.mechanics.elements import LawElement, Parallel
 from tissue_sim_ros.core.mechanics.models import register_parameter_kind
 from tissue_sim_ros.errors import ConfigurationError
 
@@ -46,6 +57,7 @@ __all__ = [
     'Effect',
     'EffectParameter',
     'EFFECTS',
+    'ElementLaw',
     'ENTRY_POINT_GROUP',
     'KINDS',
     'load_effect_file',
@@ -61,7 +73,7 @@ __all__ = [
 #: the entry-point group an installed package lists its effects under (each entry: a
 #: module, or an Effect, or a list of them)
 ENTRY_POINT_GROUP = 'tissue_sim_ros.effects'
-KINDS = ('structural', 'wrapper')
+KINDS = ('structural', 'wrapper', 'element_law')
 _ID = re.compile(r'[a-z][a-z0-9_]*\Z')
 _PARAMETER = re.compile(r'[A-Za-z][A-Za-z0-9_]*\Z')
 
@@ -191,7 +203,9 @@ class Effect:
     title, physics, signature, literature : str
         What it is, why tissue does it, what it leaves in the residual, where to read.
     kind : str
-        ``structural`` (``transform`` given) or ``wrapper`` (``wrapper`` given).
+        ``structural`` (``transform`` given), ``wrapper`` (``wrapper`` given) or
+        ``element_law`` (``law`` given: its parameters are the law's, in the order it
+        takes them, and the element goes in parallel with the model).
     applicable : callable
         ``applicable(spec) -> bool``: whether it can extend that ModelSpec (default: it is
         not in it yet).
@@ -205,6 +219,8 @@ class Effect:
         Structural: ``transform(element, form) -> element``.
     wrapper : Wrapper or None
         Wrapper: its hooks.
+    law : ElementLaw or None
+        Element law: the force law.
     parameters_of_form : callable or None
         Wrapper: ``parameters_of_form(form) -> tuple of names`` where a form adds a subset.
     candidate_forms : callable or None
@@ -227,6 +243,7 @@ class Effect:
     parameters: tuple = ()
     transform: Callable | None = field(default=None, repr=False, compare=False)
     wrapper: Wrapper | None = field(default=None, repr=False, compare=False)
+    law: ElementLaw | None = field(default=None, repr=False, compare=False)
     parameters_of_form: Callable | None = field(default=None, repr=False, compare=False)
     candidate_forms: Callable | None = field(default=None, repr=False, compare=False)
     source: str = 'catalog'
@@ -234,6 +251,12 @@ class Effect:
     def __post_init__(self) -> None:
         if self.applicable is None:
             object.__setattr__(self, 'applicable', _not_in_spec(self.id))
+
+    def apply(self, element, form: str = ''):
+        """Return the element tree with this (structural or element-law) effect added."""
+        if self.kind == 'element_law':
+            return Parallel(element, LawElement(self.id, tuple(p.name for p in self.parameters)))
+        return self.transform(element, form or self.default_form)
 
     def parameter(self, name: str) -> EffectParameter | None:
         """Return the declared parameter ``name``, or None."""
@@ -294,6 +317,9 @@ def _check(effect: Effect, where: str) -> None:
         raise _problem(effect, where, f'kind {effect.kind!r}; expected one of {KINDS}')
     if effect.kind == 'structural' and not callable(effect.transform):
         raise _problem(effect, where, 'a structural effect needs transform(element, form)')
+    if effect.kind == 'element_law' and not isinstance(effect.law, ElementLaw):
+        raise _problem(effect, where, 'an element_law effect needs law=ElementLaw(force=f),'
+                                      ' f(x_m, v_m_per_s, *parameters) -> N')
     if effect.kind == 'wrapper':
         w = effect.wrapper
         if not isinstance(w, Wrapper) or not any((w.depth, w.stiffness_scale, w.force)):
@@ -352,6 +378,9 @@ def register_effect(effect: Effect, source: str = 'catalog') -> Effect:
     from dataclasses import replace
 
     effect = replace(effect, source=source)
+    if effect.kind == 'element_law':
+        register_law(effect.id, effect.law, tuple(p.name for p in effect.parameters),
+                     _law_starts(effect), source)
     for p in effect.parameters:
         register_parameter_kind(p.name, p.unit, p.lower, p.upper, p.description or p.name)
         PARAMETER_OWNER[p.name] = effect.id
@@ -365,6 +394,7 @@ def unregister_effect(effect_id: str) -> None:
     if e is None or e.source == 'catalog':
         raise ConfigurationError(f'effect {effect_id!r}: not a registered user effect')
     del EFFECTS[effect_id]
+    unregister_law(effect_id)
     for p in e.parameters:
         PARAMETER_OWNER.pop(p.name, None)
 
@@ -467,6 +497,12 @@ def load_entry_point_effects() -> list[Effect]:
     return out
 
 
+def _law_starts(effect: Effect) -> dict:
+    """Return an element law's parameters at their starts on the test ramp (its check)."""
+    scale = DataScale.of([_test_experiment()])
+    return {p.name: p.start_value(scale) for p in effect.parameters}
+
+
 def _test_experiment() -> Experiment:
     """Return a ramp, hold and release of 1 mm over 3 s at 100 Hz (what hooks are tried on)."""
     t = np.linspace(0.0, 3.0, 301)
@@ -480,11 +516,15 @@ def try_effect(effect: Effect, where: str) -> None:
 
     Structural: the transform of the linear and nonlinear Wiechert trees must return a
     valid element tree. Wrapper: each hook, at its parameters' starts, must return finite
-    values of the right shape.
+    values of the right shape. Element law: it compiles and keeps its contract
+    (:func:`~tissue_sim_ros.core.mechanics.element_laws.check_law`) at its starts.
     """
     ex = _test_experiment()
     scale = DataScale.of([ex])
     values = {p.name: p.start_value(scale) for p in effect.parameters}
+    if effect.kind == 'element_law':
+        check_law(effect.id, effect.law, _law_starts(effect), where)
+        return
     form = effect.default_form or (effect.forms[0] if effect.forms else '')
     if form == '*':
         form = 'S1'

@@ -510,6 +510,7 @@ class BuiltModel:
                     self.model, tree.with_values(vals) if scale != 1.0 else tree
                 )
             p = compiled_cache[scale].vector
+            family = compiled_cache[scale].kernels
             depth = ex.depth_m
             for w, form in hooks:
                 if w.depth:
@@ -517,8 +518,8 @@ class BuiltModel:
             f = np.empty(ex.time_s.size)
             surface = np.empty(ex.time_s.size)
             contact = np.empty(ex.time_s.size)
-            kernels.simulate_history(p, ex.time_s, np.ascontiguousarray(depth, dtype=float),
-                                     max_step_s, f, surface, contact)
+            family.simulate_history(p, ex.time_s, np.ascontiguousarray(depth, dtype=float),
+                                    max_step_s, f, surface, contact)
             for w, form in forces:  # lowest order first: the tissue's force, then the sensor's
                 f = w.force(f, ctxs[form])
             out.append(f)
@@ -602,8 +603,8 @@ class ModelSpec:
         for e in self.effects:
             base, form = split_effect(e)
             effect = EFFECTS[base]
-            if effect.kind == 'structural':
-                element = effect.transform(element, form or effect.default_form)
+            if effect.kind in ('structural', 'element_law'):
+                element = effect.apply(element, form)
             else:
                 wrappers.append(e)
         return BuiltModel(

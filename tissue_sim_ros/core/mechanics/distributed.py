@@ -20,7 +20,6 @@ import math
 
 import numpy as np
 
-from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics.models import compile_model, CompiledModel, Model
 from tissue_sim_ros.core.mechanics.params import ParameterError, ParameterSet
 from tissue_sim_ros.core.mechanics.simulate import _check_step, check_trajectory, DEFAULT_STEP_S
@@ -118,7 +117,8 @@ class DistributedModel:
         t, u = check_trajectory(time_s, depth_m)
         h = _check_step(max_step_s, 'max_step_s')
         force = np.empty(t.size)
-        kernels.distributed_history(self.compiled.vector, t, u, self.weights, self.areas, h, force)
+        self.compiled.kernels.distributed_history(
+            self.compiled.vector, t, u, self.weights, self.areas, h, force)
         return force
 
     # Real-time stepping (node): same kernel, state kept here.
@@ -129,7 +129,7 @@ class DistributedModel:
 
     def reset(self) -> float:
         """Put every cell at rest; return the force (0 N)."""
-        return kernels.rest_cells(
+        return self.compiled.kernels.rest_cells(
             self.compiled.vector, self._states, self.weights, self.areas, 0.0
         )
 
@@ -146,6 +146,6 @@ class DistributedModel:
 
     def step(self, depth_m: float) -> float:
         """Advance all cells one step to tool depth ``depth_m`` (m); return the force (N)."""
-        return kernels.distributed_step(
+        return self.compiled.kernels.distributed_step(
             self.compiled.vector, self._states, self.weights, self.areas, float(depth_m), self._h
         )

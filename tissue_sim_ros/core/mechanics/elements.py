@@ -11,6 +11,8 @@ element compressed by ``x`` (m, positive into the tissue):
 * :class:`FiniteStrainSpring`: an incompressible block of area ``A0`` and height ``H0`` in
   uniaxial compression, ``f = -A0 sigma_eng(1 - x / H0)`` with one of the 11 strain-energy
   laws of hyperelastic.py (an equilibrium element: not inside Maxwell branches).
+* :class:`LawElement`: a user's force law ``f(x, dx/dt, *parameters)``, compiled with numba
+  into the stepper (element_laws.py; an equilibrium element like the finite-strain one).
 * :class:`Parallel`: same deformation, forces add.
 * :class:`Series`: same force, deformations add.
 """
@@ -28,6 +30,7 @@ __all__ = [
     'Damper',
     'OnsetSpring',
     'FiniteStrainSpring',
+    'LawElement',
     'Parallel',
     'Series',
     'Element',
@@ -90,6 +93,19 @@ class FiniteStrainSpring:
 
 
 @dataclass(frozen=True)
+class LawElement:
+    """A user's element law (element_laws.py): ``f = law(x, dx/dt, *parameters)`` (N).
+
+    ``law`` is the id it is registered under (its effect's id); ``parameters`` names its
+    parameters in the order the law takes them. An equilibrium element: in parallel at the
+    tissue surface, not inside Maxwell branches.
+    """
+
+    law: str
+    parameters: tuple = ()
+
+
+@dataclass(frozen=True)
 class Parallel:
     """Elements sharing one deformation; their forces add."""
 
@@ -111,17 +127,18 @@ class Series:
         object.__setattr__(self, 'children', tuple(children))
 
 
-Element = Union[Spring, Damper, OnsetSpring, FiniteStrainSpring, Parallel, Series]
+Element = Union[Spring, Damper, OnsetSpring, FiniteStrainSpring, LawElement, Parallel, Series]
 
 
 def _check_children(kind: str, children: tuple) -> None:
     if len(children) < 2:
         raise ConfigurationError(f'{kind} needs at least two elements, got {len(children)}')
     for c in children:
-        if not isinstance(c, (Spring, Damper, OnsetSpring, FiniteStrainSpring, Parallel, Series)):
+        if not isinstance(c, (Spring, Damper, OnsetSpring, FiniteStrainSpring, LawElement,
+                              Parallel, Series)):
             raise TypeError(
                 f'{kind} element must be Spring, Damper, OnsetSpring, FiniteStrainSpring, '
-                'Parallel or Series, '
+                'LawElement, Parallel or Series, '
                 f'got {type(c).__name__}'
             )
 
@@ -139,6 +156,8 @@ def parameter_names(element: Element) -> tuple[str, ...]:
             out.extend(n for n in (e.b, e.exponent) if n is not None and n not in out)
         elif isinstance(e, FiniteStrainSpring):
             out.extend(n for n in (*e.moduli, e.area, e.height) if n not in out)
+        elif isinstance(e, LawElement):
+            out.extend(n for n in e.parameters if n not in out)
         else:
             for c in e.children:
                 visit(c)
@@ -165,7 +184,7 @@ def is_linear(element: Element) -> bool:
         return element.is_linear
     if isinstance(element, Damper):
         return element.exponent is None
-    if isinstance(element, (OnsetSpring, FiniteStrainSpring)):
+    if isinstance(element, (OnsetSpring, FiniteStrainSpring, LawElement)):
         return False
     return all(is_linear(c) for c in element.children)
 
@@ -180,6 +199,8 @@ def describe(element: Element) -> str:
         return f'{element.k}*(x-{element.onset})^2+'
     if isinstance(element, FiniteStrainSpring):
         return f'{element.law}({",".join(element.moduli)})'
+    if isinstance(element, LawElement):
+        return f'{element.law}[{",".join(element.parameters)}]'
     sep = ' | ' if isinstance(element, Parallel) else ' - '
     parts = [
         describe(c) if not isinstance(c, (Parallel, Series)) else f'({describe(c)})'

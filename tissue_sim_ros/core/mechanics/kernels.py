@@ -29,7 +29,9 @@ the tool to the surface (bilateral: the tissue may pull); ``onset_e >= 0`` makes
 equilibrium element a gated quadratic spring (eq_force); ``n_i != 1`` makes a branch
 dashpot a power law (force b v_ref (|u|/v_ref)^n); the ``nh`` trailing blocks are
 finite-strain equilibrium springs (hyper_force: an incompressible cylinder of area A0 and
-height H0 in uniaxial stress, law family and coefficients as in hyperelastic.py).
+height H0 in uniaxial stress, law family and coefficients as in hyperelastic.py). User
+element laws (element_laws.py) follow: ``nl, nl x (slot, npar, c_0..c_npar-1)``, read by
+``user_total`` in the kernel family compiled for those laws.
 State vector ``s``: ``[x0, in_contact, d_i(nb), scratch d_i(nb), e_i(nb), scratch e_i(nb)]``
 with ``e_i = exp(kappa_i |d_i|)`` kept so each step costs one exponential per branch.
 """
@@ -176,6 +178,17 @@ def hyper_total(p, x):
 
 
 @njit(cache=True, inline='always', error_model='numpy')
+def user_total(p, x, v):
+    """Force (N) of the user element laws at depth x (m) and rate v (m/s): none here.
+
+    element_laws.py compiles a kernel family per set of user laws from this module's
+    source, with this name bound to the laws' sum (the user blocks follow the finite-strain
+    ones in p); in the catalog's kernels it is 0 and compiles away.
+    """
+    return 0.0
+
+
+@njit(cache=True, inline='always', error_model='numpy')
 def _phi1_neg(z):
     """Return (1 - exp(-z))/z for z >= 0.
 
@@ -294,6 +307,7 @@ def _trial_force(p, s, x_end, h):
     for e in range(ne):
         f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x_end)
     f += hyper_total(p, x_end)
+    f += user_total(p, x_end, v)
     base = P_HEAD + 3 * ne
     for i in range(nb):
         k = p[base + i]
@@ -412,6 +426,7 @@ def rest(p, s, depth_m):
     for e in range(ne):
         f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x0)
     f += hyper_total(p, x0)
+    f += user_total(p, x0, 0.0)  # an instantaneous indentation: laws at zero rate
     base = P_HEAD + 3 * ne
     for i in range(nb):
         e = _exp_of(p[base + nb + i], x0)

@@ -17,12 +17,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tissue_sim_ros.core.mechanics import kernels as _catalog_kernels
 from tissue_sim_ros.core.mechanics.elements import (
     Damper,
     describe,
     Element,
     FiniteStrainSpring,
     is_linear,
+    LawElement,
     OnsetSpring,
     parallel_parts,
     parameter_names,
@@ -91,9 +93,11 @@ class CompiledModel:
     ----------
     model : Model
     params : ParameterSet
-    vector : ndarray, shape (4 + 3 ne + 4 nb + 1 + 9 nh,)
+    vector : ndarray, shape (4 + 3 ne + 4 nb + 1 + 9 nh [+ 1 + user blocks],)
         Kernel parameter vector (layout in kernels.py).
     n_equilibrium, n_branches : int
+    law_ids : tuple of str
+        The user element laws its tree holds (element_laws.py), sorted; () for none.
     """
 
     model: Model
@@ -101,6 +105,16 @@ class CompiledModel:
     vector: np.ndarray = field(repr=False)
     n_equilibrium: int
     n_branches: int
+    law_ids: tuple = ()
+
+    @property
+    def kernels(self):
+        """The kernels that step this model: kernels.py's, or its laws' family."""
+        if not self.law_ids:
+            return _catalog_kernels
+        from tissue_sim_ros.core.mechanics.element_laws import kernels_for
+
+        return kernels_for(self.law_ids)
 
     @property
     def bonded(self) -> bool:
@@ -244,10 +258,12 @@ def _finite_strain_block(part: FiniteStrainSpring, params: ParameterSet) -> list
 def _direct_form(element: Element, params: ParameterSet):
     eq_k, eq_kappa, eq_on, c = [], [], [], 0.0
     br_k, br_kappa, br_b, br_n = [], [], [], []
-    hyper = []
+    hyper, laws = [], []
     for part in parallel_parts(element):
         if isinstance(part, FiniteStrainSpring):
             hyper.append(_finite_strain_block(part, params))
+        elif isinstance(part, LawElement):
+            laws.append((part.law, [params.value(n) for n in part.parameters]))
         elif isinstance(part, Spring):
             eq_k.append(params.value(part.k))
             eq_kappa.append(params.value(part.kappa) if part.kappa else 0.0)
@@ -271,10 +287,33 @@ def _direct_form(element: Element, params: ParameterSet):
             br_kappa.append(params.value(spring.kappa) if spring.kappa else 0.0)
             br_b.append(params.value(damper.b))
             br_n.append(params.value(damper.exponent) if damper.exponent else 1.0)
-    return eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper
+    return eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper, laws
 
 
-def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n, hyper) -> np.ndarray:
+def _law_blocks(laws: list) -> tuple[tuple, list]:
+    """(sorted law ids, ``[nl, (slot, npar, values...) ...]``) or ((), []) for none."""
+    if not laws:
+        return (), []
+    from tissue_sim_ros.core.mechanics.element_laws import LAWS
+
+    for law, values in laws:
+        if law not in LAWS:
+            raise ConfigurationError(
+                f"element law '{law}' is not registered: load the effect file that defines it"
+                " (--effects FILE.py, or the node's effects_modules)")
+        if len(values) != len(LAWS[law].parameters):
+            raise ConfigurationError(
+                f"element law '{law}' takes {len(LAWS[law].parameters)} parameters"
+                f' {LAWS[law].parameters}, its element gives {len(values)}')
+    ids = tuple(sorted({law for law, _ in laws}))
+    out = [float(len(laws))]
+    for law, values in laws:
+        out += [float(ids.index(law)), float(len(values)), *values]
+    return ids, out
+
+
+def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n, hyper,
+          law_block=()) -> np.ndarray:
     return np.array(
         [
             len(eq_k),
@@ -290,6 +329,7 @@ def _pack(eq_k, eq_kappa, eq_on, c, bonded, br_k, br_kappa, br_b, br_n, hyper) -
             *br_n,
             len(hyper),
             *(v for block in hyper for v in block),
+            *law_block,
         ],
         dtype=float,
     )
@@ -325,18 +365,20 @@ def compile_model(
             raise ConfigurationError(
                 f"model '{model.name}' ({describe(model.element)}): exponential springs are"
                 ' supported in parallel arrangements of springs, dampers and spring-damper'
-                ' branches only, finite-strain springs as equilibrium (parallel) elements only'
+                ' branches only, finite-strain springs as equilibrium (parallel) elements only,'
+                ' and so are element laws'
             )
         form = foster_form(*impedance(model.element, params))
         direct = _from_foster(form)
-    eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper = direct
-    if not eq_k and not br_k and not hyper and c == 0.0:
+    eq_k, eq_kappa, eq_on, c, br_k, br_kappa, br_b, br_n, hyper, laws = direct
+    if not eq_k and not br_k and not hyper and not laws and c == 0.0:
         raise ConfigurationError(f"model '{model.name}' has no element that carries force")
     if contact not in ('unilateral', 'bonded'):
         raise ConfigurationError(f"contact = {contact!r}; expected 'unilateral' or 'bonded'")
+    law_ids, law_block = _law_blocks(laws)
     vector = _pack(eq_k, eq_kappa, eq_on, c, contact == 'bonded', br_k, br_kappa, br_b, br_n,
-                   hyper)
-    return CompiledModel(model, params, vector, len(eq_k), len(br_k))
+                   hyper, law_block)
+    return CompiledModel(model, params, vector, len(eq_k), len(br_k), law_ids)
 
 
 def _from_foster(form: FosterForm):
@@ -353,6 +395,7 @@ def _from_foster(form: FosterForm):
         list(form.branch_b_ns_per_m),
         [1.0] * nb,
         [],
+        [],
     )
 
 
@@ -364,6 +407,7 @@ def linear_foster(compiled: CompiledModel) -> FosterForm:
         or any(on >= 0.0 for on in compiled.equilibrium_onsets())
         or any(n != 1.0 for n in compiled.branch_exponents())
         or compiled.finite_strain_blocks()
+        or compiled.law_ids
     ):
         raise ConfigurationError(
             f"model '{compiled.model.name}' is nonlinear: no closed-form response"

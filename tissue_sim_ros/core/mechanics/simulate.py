@@ -137,7 +137,7 @@ def simulate(
     force = np.empty(n)
     surface = np.empty(n)
     contact = np.empty(n)
-    kernels.simulate_history(compiled.vector, t, u, h, force, surface, contact)
+    compiled.kernels.simulate_history(compiled.vector, t, u, h, force, surface, contact)
     return SimulationResult(t, u, force, surface, contact > 0.5)
 
 
@@ -166,10 +166,14 @@ class Stepper:
     ) -> None:
         self._compiled = _as_compiled(model, params)
         self._p = self._compiled.vector
+        self._k = self._compiled.kernels  # kernels.py's, or the family of its element laws
         self._h = _check_step(step_s, 'step_s')
         self._state = np.zeros(self._compiled.state_size)
         self.steps = 0
         self.force_N = 0.0
+        if self._compiled.law_ids:
+            # a user law's kernels compile on first call: here, not in a 1 kHz loop's first step
+            self._k.step(self._p, self._state.copy(), 0.0, self._h)
         self.reset()
 
     @property
@@ -198,7 +202,7 @@ class Stepper:
         """Advance one step to tool depth ``depth_m`` (m); return the force (N, >= 0)."""
         if not math.isfinite(depth_m):
             raise InputError(f'depth_m = {depth_m!r} is not finite; state kept')
-        self.force_N = kernels.step(self._p, self._state, depth_m, self._h)
+        self.force_N = self._k.step(self._p, self._state, depth_m, self._h)
         self.steps += 1
         return self.force_N
 
@@ -210,7 +214,7 @@ class Stepper:
         if not np.all(np.isfinite(d)):
             bad = int(np.flatnonzero(~np.isfinite(d))[0])
             raise InputError(f'depths_m[{bad}] = {d[bad]!r} is not finite; state kept')
-        self.force_N = kernels.step_through(self._p, self._state, d, self._h)
+        self.force_N = self._k.step_through(self._p, self._state, d, self._h)
         self.steps += d.size
         return self.force_N
 
@@ -222,7 +226,7 @@ class Stepper:
             raise InputError(f'depths_m[{bad}] = {d[bad]!r} is not finite; state kept')
         out = np.empty(d.size)
         if d.size:
-            kernels.step_through_forces(self._p, self._state, d, self._h, out)
+            self._k.step_through_forces(self._p, self._state, d, self._h, out)
             self.force_N = float(out[-1])
             self.steps += d.size
         return out
@@ -231,7 +235,7 @@ class Stepper:
         """Return the tissue to rest (every element undeformed) at ``depth_m``; the force (N)."""
         self._state[:] = 0.0
         self.steps = 0
-        self.force_N = kernels.rest(self._p, self._state, float(depth_m))
+        self.force_N = self._k.rest(self._p, self._state, float(depth_m))
         return self.force_N
 
     def set_parameters(self, params: ParameterSet) -> None:
