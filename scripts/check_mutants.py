@@ -166,6 +166,35 @@ M = [
         ['test/core/test_finite_strain.py'],
     ),
     (
+        'element law: the rate not passed to the law',
+        'tissue_sim_ros/core/mechanics/kernels.py',
+        '    f += user_total(p, x_end, v)',
+        '    f += user_total(p, x_end, 0.0)',
+        ['test/core/test_element_laws.py::test_two_laws_add_exactly_their_forces_to_the_model'],
+    ),
+    (
+        'element law: the parameters read one slot late',
+        'tissue_sim_ros/core/mechanics/element_laws.py',
+        "        args = ', '.join(f'p[o + 2 + {j}]' for j in range(len(reg.parameters)))",
+        "        args = ', '.join(f'p[o + 3 + {j}]' for j in range(len(reg.parameters)))",
+        ['test/core/test_element_laws.py::test_two_laws_add_exactly_their_forces_to_the_model'],
+    ),
+    (
+        'element law: no monotonicity check',
+        'tissue_sim_ros/core/mechanics/element_laws.py',
+        '    if np.min(drop_x) < -tol:',
+        '    if False:',
+        ['test/core/test_element_laws.py::test_a_malformed_law_gets_one_clear_error'],
+    ),
+    (
+        'element law: the family cache keyed without the law source',
+        'tissue_sim_ros/core/mechanics/element_laws.py',
+        "        h.update(open(inspect.getsourcefile(fn), 'rb').read())",
+        '        pass',
+        ['test/core/test_element_laws.py'
+         '::test_an_edited_law_is_compiled_again_not_served_from_the_cache'],
+    ),
+    (
         'systematic-removal gate off',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    if significant and cv_ok and not material:',

@@ -100,11 +100,14 @@ _CHECKED: dict[tuple, Callable] = {}  # (id, digest, starts) -> compiled: a file
 def _source_digest(law: ElementLaw) -> str:
     """Return a hash of what the compiled law depends on: its file (or code) and the kernels."""
     h = hashlib.sha1()
-    h.update(open(kernels.__file__, 'rb').read())
+    for own in (kernels.__file__, __file__):  # the kernels' source and the family's making
+        h.update(open(own, 'rb').read())
     for fn in (law.force, law.stiffness):
         if fn is None:
             continue
         code = fn.__code__
+        # the module's name too: a cached family refers to the law's module by it
+        h.update(f'{fn.__module__}.{fn.__qualname__}'.encode())
         h.update(code.co_code + repr((code.co_consts, code.co_names)).encode())
         try:
             h.update(open(inspect.getsourcefile(fn), 'rb').read())
@@ -114,11 +117,16 @@ def _source_digest(law: ElementLaw) -> str:
 
 
 def _jit(fn: Callable) -> Callable:
-    """Return ``fn`` compiled by numba, cached on disk where its file allows."""
-    try:
-        return njit(cache=True, error_model='numpy')(fn)
-    except RuntimeError:  # no file to cache beside (a notebook, exec): compiled each run
-        return njit(error_model='numpy')(fn)
+    """Return ``fn`` compiled by numba (not cached on disk: the family that calls it is)."""
+    return njit(error_model='numpy')(fn)
+
+
+def _reason(exc: Exception) -> str:
+    """Return the line of a numba error that says what is wrong (not where it happened)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    said = [ln for ln in lines if not ln.startswith(('Failed in ', 'During:', 'File ', '^'))
+            and not ln.startswith('\x1b')]
+    return (said or lines or [''])[0]
 
 
 def _problem(where: str, law_id: str, text: str) -> ConfigurationError:
@@ -167,9 +175,8 @@ def check_law(law_id: str, law: ElementLaw, starts: dict, where: str = '') -> Ca
     try:
         got = np.array([[compiled(x, v, *args) for x in depths] for v in rates], dtype=float)
     except Exception as exc:  # numba's typing error or the user's own
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ''
         raise _problem(where, law_id, f'does not compile with numba (nopython):'
-                                      f' {type(exc).__name__}: {first}') from exc
+                                      f' {type(exc).__name__}: {_reason(exc)}') from exc
     names = ', '.join(f'{k}={v:g}' for k, v in starts.items())
     bad = ~np.isfinite(got)
     if bad.any():
@@ -185,7 +192,7 @@ def check_law(law_id: str, law: ElementLaw, starts: dict, where: str = '') -> Ca
     tol = MONOTONE_RTOL * scale
     drop_x = np.diff(got, axis=1)
     if np.min(drop_x) < -tol:
-        i, j = np.unravel_index(np.argmin(drop_x), drop_x.shape)
+        i, j = np.argwhere(drop_x < -tol)[0]  # the first fall, at the lowest rate
         raise _problem(where, law_id, f'decreases with depth between x = {depths[j]:g} and'
                                       f' {depths[j + 1]:g} m (v = {rates[i]:g} m/s, {names}):'
                                       ' the contact solver needs a force that does not fall'
