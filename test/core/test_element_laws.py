@@ -148,7 +148,7 @@ def _law_file(tmp_path, body: str, stiffness: str = 'None', header: str = '') ->
      r'stiffness .* N/m at x = .* m differs from finite differences of force'),
 ])
 def test_a_malformed_law_gets_one_clear_error(tmp_path, user_effects, body, stiffness,
-                                             expected):
+                                              expected):
     path = _law_file(tmp_path, body, stiffness)
     before = dict(EFFECTS)
     if expected is None:  # the well-formed law with a right stiffness loads
@@ -162,7 +162,7 @@ def test_a_malformed_law_gets_one_clear_error(tmp_path, user_effects, body, stif
 
 
 def test_an_edited_law_is_compiled_again_not_served_from_the_cache(tmp_path, user_effects):
-    """numba's disk cache holds families by a hash of the law's file: an edit is seen.
+    """Numba's disk cache holds families by a hash of the law's file: an edit is seen.
 
     The edit is to a module constant the law reads (numba freezes it at compile time), not
     to the law's own code.
