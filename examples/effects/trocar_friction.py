@@ -5,12 +5,21 @@ seal grips the shaft, so the force sensor outside the body also measures a dry f
 that opposes the tool's motion, in and out of contact alike. The tissue model cannot
 produce it: it is no force of the tissue.
 
-Use it with ``tissue-sim diagnose DATA --effects examples/effects/trocar_friction.py``.
+Use it with ``tissue-sim diagnose DATA --effects examples/effects/trocar_friction.py``; in
+tissue_force_node with ``effects_modules:=examples/effects/trocar_friction.py
+model:=wiechert-nonlinear+trocar_friction`` (the per-step form, compiled with numba).
 """
+
+import math
 
 import numpy as np
 
-from tissue_sim_ros.core.identification.effect_api import Effect, EffectParameter, Wrapper
+from tissue_sim_ros.core.identification.effect_api import (
+    Effect,
+    EffectParameter,
+    StepUpdate,
+    Wrapper,
+)
 
 #: speed (m/s) over which the friction changes sign: tanh(v / V_SMOOTH) smooths the
 #: Coulomb step so that the fit has a derivative (0.2 mm/s, a tenth of the slowest ramp)
@@ -22,6 +31,14 @@ def friction_force(force_N, ctx):
     ex = ctx.experiment
     speed = np.gradient(ex.depth_m, ex.time_s)  # m/s, > 0 pressing in
     return force_N + ctx.values['friction_N'] * np.tanh(speed / V_SMOOTH_M_PER_S)
+
+
+def friction_step(force_N, depth_m, step_s, state, friction_N):
+    """Return the same per step (tissue_force_node): the speed from the last depth, in state."""
+    speed = (depth_m - state[0]) / step_s if state[1] > 0.0 else 0.0
+    state[0] = depth_m
+    state[1] = 1.0  # state[0] holds a depth
+    return force_N + friction_N * math.tanh(speed / V_SMOOTH_M_PER_S)
 
 
 EFFECTS = [
@@ -39,6 +56,7 @@ EFFECTS = [
             EffectParameter('friction_N', 'N', 0.0, 5.0, lambda d: 0.05 * d.peak_force_N,
                             'dry friction of the shaft in the port'),
         ),
-        wrapper=Wrapper(force=friction_force),
+        wrapper=Wrapper(force=friction_force,
+                        step=StepUpdate(friction_step, state_size=2, jit=True)),
     ),
 ]

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 
-from tissue_sim_ros.core import parameter_set_named, Stepper
+from tissue_sim_ros.core import parameter_set_named
 from tissue_sim_ros.core.io.bag_read import BagReader
 from tissue_sim_ros.core.io.replay import replay_bag
+from tissue_sim_ros.core.runtime.engines import point_engine
 from tissue_sim_ros.core.runtime.step_record import STEP_FIELDS, STEP_RECORD_VERSION
 
 # a live wall-clock recording whose pose-only replay is compared with the node's: alone,
@@ -132,12 +133,15 @@ def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):
 DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
 #: a user's element law (effect surface_viscosity), compiled into the stepper
 FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
+#: a user's wrapper with a per-step update (effect trocar_friction), a stage after the Stepper
+FRICTION_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'trocar_friction.py'
 
 
 @pytest.mark.parametrize('effects, effect, name, value', [
     (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
     (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
-], ids=['structural', 'element_law'])
+    (FRICTION_FILE, 'trocar_friction', 'friction_N', 0.1),
+], ids=['structural', 'element_law', 'wrapper'])
 def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, effects, effect,
                                                                name, value):
     """A user effect through node, recorder and replay (--effects FILE)."""
@@ -150,7 +154,8 @@ def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, ef
     try:
         # an element law compiles once per version of its file (numba's disk cache): here,
         # so that the node starts as fast as on a user's second run
-        Stepper(ModelSpec.parse(spec).build().model, _spec_params(spec))
+        point_engine(ModelSpec.parse(spec).build().model, _spec_params(spec, {name: value}),
+                     1e-3)
         node = subprocess.Popen(
             _exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
             + ['--ros-args', '-p', f'effects_modules:={effects}',
@@ -178,9 +183,9 @@ def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, ef
         unregister_effect(effect)
 
 
-def _spec_params(spec: str):
-    """Return the takacs-nonlinear set completed with the effect's declared starts."""
+def _spec_params(spec: str, given: dict):
+    """Return the takacs-nonlinear set completed with ``given`` and the declared starts."""
     from tissue_sim_ros.core.identification.effects import loop_parameters, ModelSpec
 
     return loop_parameters(ModelSpec.parse(spec).build().model,
-                           parameter_set_named('takacs-nonlinear'))
+                           parameter_set_named('takacs-nonlinear'), given)

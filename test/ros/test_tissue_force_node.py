@@ -282,17 +282,24 @@ def test_on_the_wall_clock_the_hot_path_is_in_no_executor(ros):
 DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
 #: a user's element law (effect surface_viscosity: eta_film, n_film), compiled into the stepper
 FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
+#: a user's wrapper with a per-step update (effect trocar_friction: friction_N)
+FRICTION_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'trocar_friction.py'
 
 
 @pytest.mark.parametrize('path, effect, name, value', [
     (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
     (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
-], ids=['structural', 'element_law'])
-def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros, path, effect, name,
-                                                                  value):
-    """effects_modules + model PRESET+EFFECT: the node steps the user's tree, live value."""
+    (FRICTION_FILE, 'trocar_friction', 'friction_N', 0.1),
+], ids=['structural', 'element_law', 'wrapper'])
+def test_a_user_effect_runs_in_the_node_as_in_the_core(ros, path, effect, name, value):
+    """effects_modules + model PRESET+EFFECT: the node steps the user's effect, live value.
+
+    The core's reference is the engine a replay builds (point_engine): the Stepper, and a
+    wrapper's per-step update after it; the node publishes it limited to [0, max_force].
+    """
     from tissue_sim_ros.core.identification.effect_api import unregister_effect
     from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.runtime.engines import point_engine
 
     spec = f'wiechert-nonlinear+{effect}'
     try:
@@ -314,19 +321,22 @@ def test_a_user_structural_effect_runs_in_the_node_as_in_the_core(ros, path, eff
         params = parameter_set_named('takacs-nonlinear')
         from tissue_sim_ros.core.identification.effects import loop_parameters
 
-        full = loop_parameters(model, params)
-        full = full.with_values(dict(full.values(), **{name: value}))
-        ref = simulate(model, full, t, np.concatenate([[-1.0], depth[1:]])).force_N
-        np.testing.assert_allclose(out, ref[1:], rtol=1e-9, atol=1e-12)
+        full = loop_parameters(model, params, {name: value})
+        engine = point_engine(model, full, 1e-3)
+        engine.reset(-1.0)
+        ref = np.array([engine.step(d) for d in depth[1:]])
+        np.testing.assert_allclose(out, np.clip(ref, 0.0, None), rtol=1e-9, atol=1e-12)
         plain = simulate(preset('wiechert-nonlinear'), params, t,
                          np.concatenate([[-1.0], depth[1:]])).force_N
-        # the effect is felt: a 40 N s/m dashpot, or a 0.05 N film, at up to 31 mm/s
-        assert np.max(np.abs(ref - plain)) > 0.05
+        # the effect is felt: a 40 N s/m dashpot, a 0.05 N film or a 0.1 N friction at up to
+        # 31 mm/s
+        assert np.max(np.abs(ref - plain[1:])) > 0.05
     finally:
         unregister_effect(effect)
 
 
 def test_a_wrapper_effect_in_the_node_model_is_refused_with_the_reason(ros):
-    with pytest.raises(Exception, match='the 1 kHz loop takes only structural effects'):
+    with pytest.raises(Exception, match='act on the force history only .wrapper effects'
+                                        ' without a per-step update'):
         TissueForceNode(context=ros.context, parameter_overrides=[
             Parameter('model', value='wiechert-nonlinear+sensor_lag')])

@@ -33,19 +33,22 @@ from geometry_msgs.msg import (PointStamped, PoseStamped, TwistStamped, Vector3S
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from tissue_sim_ros.core import compile_model, default_parameters, ParameterError, preset, Stepper
+from tissue_sim_ros.core import compile_model, default_parameters, ParameterError, preset
 from tissue_sim_ros.core.io.cdr import CdrError, decode_stamped, PreparedByFrame
 from tissue_sim_ros.core.io.node_config import NodeConfig
 from tissue_sim_ros.core.io.paramfile import load_parameters
 from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
 from tissue_sim_ros.core.mechanics.presets import model_for_set
 from tissue_sim_ros.core.runtime import step_record
+from tissue_sim_ros.core.runtime.engines import point_engine, tree_parameters
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 from tissue_sim_ros.core.teleop.two_port import SlaveEnergyObserver
 from tissue_sim_ros.errors import ConfigurationError
@@ -185,8 +188,11 @@ def default_model(values: dict) -> str:
     return model_for_set(spec, 'wiechert-nonlinear')
 
 
-def _engine(model, values: dict, step_s: float):
-    """Return the engine the parameters ask for: point Stepper or distributed line indenter."""
+def _engine(model, values: dict, step_s: float, given: dict | None = None):
+    """Return the engine the parameters ask for: point Stepper or distributed line indenter.
+
+    ``given``: ``tissue.<name>`` overrides of a spec's effect parameters its set lacks.
+    """
     contact = values['contact']
     if contact == 'point':
         spec = values['params']
@@ -195,10 +201,10 @@ def _engine(model, values: dict, step_s: float):
 
             base = preset(model.name.split('+')[0])
             params = loop_parameters(model, load_parameters(spec, base) if spec
-                                     else default_parameters(base))
+                                     else default_parameters(base), given)
         else:
             params = load_parameters(spec, model) if spec else default_parameters(model)
-        return Stepper(model, params, step_s=step_s), params
+        return point_engine(model, params, step_s), params
     if contact == 'distributed':
         params = load_parameters(values['distributed_params'], model)
         indenter = LineIndenter(
@@ -230,7 +236,7 @@ class TissueForceNode(Node):
             load_effects_modules(values['effects_modules'])
         self._model = preset(values['model'])
         step_s = 1.0 / values['rate_hz']
-        engine, params = _engine(self._model, values, step_s)
+        engine, params = _engine(self._model, values, step_s, self._effect_overrides())
         live = {
             p.name: float(
                 declare(
@@ -626,6 +632,31 @@ class TissueForceNode(Node):
         response.message = 'tissue returned to rest'
         return response
 
+    def _effect_overrides(self) -> dict:
+        """Return the ``tissue.<name>`` overrides given for a spec's effect parameters.
+
+        Read before the parameter set is built (a set lacks an effect's parameter whose start
+        depends on data): declared by type, read, undeclared, and declared again with the
+        others once their bounds are known.
+        """
+        if '+' not in self._model.name:
+            return {}
+        from tissue_sim_ros.core.identification.effects import loop_parameter_names
+
+        given = {}
+        base = set(preset(self._model.name.split('+')[0]).parameter_names)
+        for n in (n for n in loop_parameter_names(self._model) if n not in base):
+            name = f'tissue.{n}'
+            try:
+                p = self.declare_parameter(name, Parameter.Type.DOUBLE)
+            except InvalidParameterTypeException as exc:
+                raise ConfigurationError(f'{name}: {exc}; give a floating-point value'
+                                         f' ({name}:=1.0)') from None
+            if p.type_ != Parameter.Type.NOT_SET:
+                given[n] = float(p.value)
+            self.undeclare_parameter(name)
+        return given
+
     def _on_set_parameters(self, params) -> SetParametersResult:
         tissue = {
             p.name[len('tissue.'):]: p.value for p in params if p.name.startswith('tissue.')
@@ -637,7 +668,8 @@ class TissueForceNode(Node):
                     {k: float(v) for k, v in tissue.items()}
                 )
                 # validates values and the model/parameter match; the swap happens between steps
-                compile_model(self._model, candidate, allow_per_area=candidate.per_area)
+                compile_model(self._model, tree_parameters(self._model, candidate),
+                              allow_per_area=candidate.per_area)
                 staged['params'] = candidate
             geometry = {p.name: list(p.value) for p in params if p.name in LIVE_GEOMETRY}
             if geometry:

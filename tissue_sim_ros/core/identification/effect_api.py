@@ -9,7 +9,9 @@ residual signature, literature) and one of
   series, parallel), so the compiled stepper runs it unchanged;
 * a **wrapper** (:class:`Wrapper`): functions around the simulation of one experiment,
   written with numpy: the depth the tissue sees, a factor on every spring modulus, and the
-  measured force as a function of the simulated force history;
+  measured force as a function of the simulated force history; for the 1 kHz loop
+  (tissue_force_node, a bag's replay) its force hook can also be given per step
+  (:class:`StepUpdate`), checked on load against the history form;
 * a new **element law** (:class:`~tissue_sim_ros.core.mechanics.element_laws.ElementLaw`):
   ``force(x, v, *parameters)`` in Python, compiled with numba into the stepper and put in
   parallel with the model (checked on load for finiteness and monotonicity over its depth
@@ -64,8 +66,10 @@ __all__ = [
     'load_effects_modules',
     'load_entry_point_effects',
     'register_effect',
+    'StepUpdate',
     'try_effect',
     'unregister_effect',
+    'UpdateStage',
     'WrapContext',
     'Wrapper',
 ]
@@ -163,6 +167,28 @@ class WrapContext:
 
 
 @dataclass(frozen=True)
+class StepUpdate:
+    """The per-step form of a wrapper's force hook: what the 1 kHz loop calls each step.
+
+    Attributes
+    ----------
+    update : callable
+        ``update(force_N, depth_m, step_s, state, *parameters) -> force_N``: the measured
+        force (N) from the tissue's force this step (N), the tool depth at its end (m) and
+        the step (s); ``state`` is a float array of ``state_size`` it may change in place
+        (zeros at rest); ``parameters`` are the wrapper's, in their declared order.
+    state_size : int
+        Length of ``state``.
+    jit : bool
+        Compile ``update`` with numba (nopython: math and numpy on scalars and the state).
+    """
+
+    update: Callable
+    state_size: int = 0
+    jit: bool = False
+
+
+@dataclass(frozen=True)
 class Wrapper:
     """A wrapper effect's hooks around the simulation of one experiment (all optional).
 
@@ -179,12 +205,16 @@ class Wrapper:
         Where ``force`` runs among the wrappers of a spec, lowest first. The catalog's:
         ``sensor_lag`` 10, ``specimen_stiffness`` 20, ``damage_softening`` 30,
         ``force_bias`` 40; the default 5 acts on the tissue's force before any sensor.
+    step : StepUpdate or None
+        The force hook per step, for the 1 kHz loop (a wrapper with only a ``force`` hook;
+        without it the loop refuses the wrapper).
     """
 
     depth: Callable[[np.ndarray, WrapContext], np.ndarray] | None = None
     stiffness_scale: Callable[[WrapContext], float] | None = None
     force: Callable[[np.ndarray, WrapContext], np.ndarray] | None = None
     order: float = 5.0
+    step: StepUpdate | None = None
 
 
 def _not_in_spec(effect_id: str) -> Callable:
@@ -567,3 +597,104 @@ def try_effect(effect: Effect, where: str) -> None:
         if not np.all(np.isfinite(out)):
             raise _problem(effect, where, f'wrapper.{name} returned NaN or inf at its'
                                           f" parameters' starts {values}")
+    if w.step is not None:
+        _check_step_update(effect, where, values, form)
+
+
+#: a per-step update agrees with its history hook when, on the test ramp at 1 kHz, 99 % of
+#: the steps differ by at most this share of the largest force the hook adds: the rest may
+#: differ (at the ramp's corners a per-step backward difference and numpy's central one
+#: disagree on one sample each: 4 of 3001 samples for the trocar friction example)
+STEP_AGREEMENT_RTOL = 0.02
+STEP_AGREEMENT_QUANTILE = 0.99
+STEP_CHECK_S = 1e-3
+
+
+def step_runner(effect: Effect, values: dict, form: str = ''):
+    """Return ``(update, args)``: the (compiled where asked) per-step update and its values."""
+    s = effect.wrapper.step
+    update = s.update
+    if s.jit:
+        from numba import njit
+
+        update = njit(error_model='numpy')(update)
+    return update, tuple(float(values[n]) for n in effect.wrapper_parameters(form))
+
+
+def _check_step_update(effect: Effect, where: str, values: dict, form: str) -> None:
+    """Raise unless the wrapper's StepUpdate reproduces its force hook on the test ramp."""
+    w = effect.wrapper
+    s = w.step
+    if not isinstance(s, StepUpdate) or not callable(s.update):
+        raise _problem(effect, where, 'wrapper.step must be StepUpdate(update=f, state_size=n)')
+    if w.depth is not None or w.stiffness_scale is not None or w.force is None:
+        raise _problem(effect, where, 'wrapper.step is the per-step form of a force hook: a'
+                                      ' wrapper with a step update has force and no other hook')
+    ex = _test_experiment()
+    t = np.arange(0.0, ex.time_s[-1] + STEP_CHECK_S / 2, STEP_CHECK_S)
+    fine = Experiment('S1', 'effect-check', 0, t, np.interp(t, ex.time_s, ex.depth_m),
+                      np.interp(t, ex.time_s, ex.force_N), 'effect check')
+    tissue = fine.force_N
+    try:
+        update, args = step_runner(effect, values, form)
+        history = np.asarray(w.force(tissue.copy(), WrapContext(values, form, fine, 0, [fine])),
+                             dtype=float)
+        state = np.zeros(int(s.state_size))
+        stepped = np.array([update(float(f), float(d), STEP_CHECK_S, state, *args)
+                            for f, d in zip(tissue, fine.depth_m)], dtype=float)
+    except Exception as exc:  # the user's update (or numba's error on it)
+        raise _problem(effect, where, f'wrapper.step failed on a test ramp at 1 kHz:'
+                                      f' {type(exc).__name__}: {str(exc).splitlines()[0]}'
+                       ) from exc
+    if not np.all(np.isfinite(stepped)):
+        raise _problem(effect, where, 'wrapper.step returned NaN or inf on a test ramp')
+    added = float(np.max(np.abs(history - tissue)))
+    diff = float(np.quantile(np.abs(stepped - history), STEP_AGREEMENT_QUANTILE))
+    if diff > STEP_AGREEMENT_RTOL * added + 1e-12:
+        raise _problem(effect, where, f'wrapper.step differs from wrapper.force on a test ramp'
+                                      f' at 1 kHz: by {diff:.3g} N or more at'
+                                      f' {1 - STEP_AGREEMENT_QUANTILE:.0%} of the steps, against'
+                                      f' the {added:.3g} N the hook adds at most (allowed'
+                                      f' {STEP_AGREEMENT_RTOL:.0%}): the two forms must be one'
+                                      ' physics')
+
+
+class UpdateStage:
+    """A wrapper's :class:`StepUpdate` as an output stage of the 1 kHz loop.
+
+    What :func:`tissue_sim_ros.core.runtime.engines.point_engine` puts after the Stepper
+    (its Stage contract): the update, compiled once where it asks, its state and values.
+
+    Parameters
+    ----------
+    effect : Effect
+        A wrapper with ``wrapper.step``.
+    values : dict
+        Parameter values by name (the wrapper's among them).
+    form : str
+        The effect's form in the spec.
+    step_s : float
+        The loop's model step (s).
+    """
+
+    def __init__(self, effect: Effect, values: dict, form: str, step_s: float) -> None:
+        self.effect, self.form, self.step_s = effect, form, float(step_s)
+        self.state_size = int(effect.wrapper.step.state_size)
+        self._state = np.zeros(self.state_size)
+        self._update, self._args = step_runner(effect, values, form)
+
+    def step(self, force_N: float, depth_m: float) -> float:
+        """Return the measured force (N) after this step's tissue force (N)."""
+        return float(self._update(force_N, depth_m, self.step_s, self._state, *self._args))
+
+    def reset(self) -> None:
+        self._state[:] = 0.0
+
+    def state(self) -> np.ndarray:
+        return self._state.copy()
+
+    def set_state(self, state) -> None:
+        self._state[:] = np.asarray(state, dtype=float)
+
+    def set_values(self, values: dict) -> None:
+        self._args = tuple(float(values[n]) for n in self.effect.wrapper_parameters(self.form))

@@ -53,6 +53,7 @@ from tissue_sim_ros.core.mechanics.presets import (
     preset,
     register_model_resolver,
 )
+from tissue_sim_ros.core.runtime.engines import register_stage_resolver
 from tissue_sim_ros.errors import ConfigurationError, UnknownNameError
 
 
@@ -631,29 +632,58 @@ def loop_model(name: str) -> Model | None:
     """Return the element tree of a ``base+effect...`` spec for the 1 kHz loop, or None.
 
     None for a name without ``+``. Registered with the presets, so that ``preset(name)``
-    (tissue_force_node, replay) knows specs of structural effects.
+    (tissue_force_node, replay) knows specs of structural, element-law and wrapper effects;
+    a wrapper's per-step update runs after the tree as an output stage (:func:`loop_stages`).
 
     Raises
     ------
     ConfigurationError
-        The spec has a wrapper effect: wrappers act on whole force histories, offline.
+        The spec has a wrapper effect without a per-step update (``Wrapper(step=...)``).
     """
     if '+' not in name:
         return None
     built = ModelSpec.parse(name).build()
-    if built.wrappers:
+    offline = [w for w in built.wrappers if effect_of(w).wrapper.step is None]
+    if offline:
         raise ConfigurationError(
-            f'model {name!r}: {", ".join(built.wrappers)} act on the force history (wrapper'
-            ' effects): fit, diagnose and simulate take them, the 1 kHz loop takes only'
-            ' structural effects')
+            f'model {name!r}: {", ".join(offline)} act on the force history only (wrapper'
+            ' effects without a per-step update): fit, diagnose and simulate take them; the'
+            ' 1 kHz loop takes structural effects, element laws and wrappers given'
+            ' Wrapper(step=StepUpdate(...))')
     return built.model
 
 
-def loop_parameters(model: Model, params: ParameterSet) -> ParameterSet:
+def loop_stages(name: str, values: dict, step_s: float) -> list | None:
+    """Return the output stages of a spec's wrappers for the 1 kHz loop (their order), or None.
+
+    Registered with the runtime's engines (:func:`~tissue_sim_ros.core.runtime.engines.
+    point_engine`); None for a name without ``+`` or without wrappers.
+    """
+    if '+' not in name:
+        return None
+    built = ModelSpec.parse(name).build()
+    if not built.wrappers:
+        return None
+    from tissue_sim_ros.core.identification.effect_api import UpdateStage
+
+    ordered = sorted(built.wrappers, key=lambda w: effect_of(w).wrapper.order)
+    return [UpdateStage(effect_of(w), values, form_of(w), step_s) for w in ordered]
+
+
+def loop_parameter_names(model: Model) -> tuple[str, ...]:
+    """Return every parameter a loop model takes: its tree's and its wrappers' stages'."""
+    if '+' not in model.name:
+        return model.parameter_names
+    return ModelSpec.parse(model.name).build().parameter_names
+
+
+def loop_parameters(model: Model, params: ParameterSet, given: dict | None = None
+                    ) -> ParameterSet:
     """Return ``params`` completed with the declared starts of the effects' own parameters.
 
     For a spec model in the node: the base's set (a named set or YAML) gives what it has;
-    an effect's parameter it lacks takes its declared numeric start.
+    ``given`` (the node's ``tissue.<name>`` overrides) what it lacks; an effect's parameter
+    still missing takes its declared numeric start.
 
     Raises
     ------
@@ -663,18 +693,24 @@ def loop_parameters(model: Model, params: ParameterSet) -> ParameterSet:
     """
     from tissue_sim_ros.core.identification.effect_api import declared_parameter
 
-    values = {n: params[n].value for n in model.parameter_names if n in params}
-    for n in model.parameter_names:
+    names = loop_parameter_names(model)
+    values = {n: params[n].value for n in names if n in params}
+    for n in names:
         if n in values:
+            continue
+        if given and n in given:
+            values[n] = float(given[n])
             continue
         declared = declared_parameter(n)
         if declared is None or callable(declared.start):
             raise ParameterError(
                 f"model '{model.name}' needs a value for '{n}', which set '{params.name}' lacks"
-                ' and whose effect gives no numeric start: put it in a YAML parameter file')
+                ' and whose effect gives no numeric start: give it as tissue.' + n
+                + ' or in a YAML parameter file')
         values[n] = float(declared.start)
     return parameter_set(params.name, [template_parameter(n, v, params.per_area)
                                        for n, v in values.items()])
 
 
 register_model_resolver(loop_model)
+register_stage_resolver(loop_stages)

@@ -15,7 +15,7 @@ from tissue_sim_ros.core.io.bag_read import BagError
 from tissue_sim_ros.core.mechanics.models import template_parameter
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterSet
 from tissue_sim_ros.core.mechanics.presets import preset
-from tissue_sim_ros.core.mechanics.simulate import Stepper
+from tissue_sim_ros.core.runtime.engines import point_engine
 from tissue_sim_ros.core.runtime.force_loop import Engine, ForceLoop, SurfacePlane
 
 
@@ -80,7 +80,7 @@ class NodeConfig:
     def build_loop(self, engine: Engine | None = None) -> ForceLoop:
         """Return the node's :class:`ForceLoop`; ``engine`` defaults to a point-contact Stepper."""
         if engine is None:
-            engine = Stepper(preset(self.model), self.params, step_s=self.step_s)
+            engine = point_engine(preset(self.model), self.params, self.step_s)
         return ForceLoop(
             engine,
             self.step_s,

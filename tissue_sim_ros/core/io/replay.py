@@ -29,8 +29,8 @@ from tissue_sim_ros.core.io.node_config import NodeConfig
 from tissue_sim_ros.core.mechanics.models import template_parameter
 from tissue_sim_ros.core.mechanics.params import parameter_set, ParameterSet
 from tissue_sim_ros.core.mechanics.presets import preset
-from tissue_sim_ros.core.mechanics.simulate import Stepper
 from tissue_sim_ros.core.runtime import step_record
+from tissue_sim_ros.core.runtime.engines import point_engine
 from tissue_sim_ros.core.runtime.force_loop import SurfacePlane
 
 
@@ -149,7 +149,8 @@ class _ReplayEngine:
 
     def __init__(self, cfg: NodeConfig, values) -> None:
         self._model, self._name = preset(cfg.model), cfg.params.name
-        self.stepper = Stepper(self._model, self._params(values), step_s=cfg.step_s)
+        # the node's engine: a Stepper, with the output stages of the spec's wrappers
+        self.stepper = point_engine(self._model, self._params(values), cfg.step_s)
         self.step, self.reset, self.set_state = (
             self.stepper.step, self.stepper.reset, self.stepper.set_state)
 
