@@ -195,6 +195,29 @@ M = [
          '::test_an_edited_law_is_compiled_again_not_served_from_the_cache'],
     ),
     (
+        'loop stages: a snapshot without the stages',
+        'tissue_sim_ros/core/runtime/engines.py',
+        '        return np.concatenate([self.stepper.state(), *(s.state() for s in self.stages)])',
+        '        return np.concatenate([self.stepper.state(), *(s.state() * 0.0 for s in'
+        ' self.stages)])',
+        ['test/core/test_loop_stages.py::test_a_snapshot_restores_the_stages_with_the_tissue'],
+    ),
+    (
+        'loop stages: the per-step form not checked against the history form',
+        'tissue_sim_ros/core/identification/effect_api.py',
+        '    if diff > STEP_AGREEMENT_RTOL * added + 1e-12:',
+        '    if False:',
+        ['test/core/test_loop_stages.py'
+         '::test_a_per_step_update_that_is_not_its_history_hook_is_refused'],
+    ),
+    (
+        'loop stages: wrappers left out of the node engine',
+        'tissue_sim_ros/core/runtime/engines.py',
+        '    stages = stages_for(model.name, params.values(), step_s)',
+        '    stages = []',
+        ['test/core/test_loop_stages.py'],
+    ),
+    (
         'systematic-removal gate off',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    if significant and cv_ok and not material:',
