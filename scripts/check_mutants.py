@@ -713,7 +713,7 @@ M = [
         "            load_effects_modules(values['effects_modules'])",
         '            pass',
         ['test/ros/test_tissue_force_node.py'
-         '::test_a_user_structural_effect_runs_in_the_node_as_in_the_core'],
+         '::test_a_user_effect_runs_in_the_node_as_in_the_core'],
     ),
 ]
 

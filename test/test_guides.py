@@ -34,6 +34,8 @@ RUN_BY = {
         'test/test_guides.py::test_effects_guide_commands_run_as_written_with_its_figures',
     ('docs/effects.md', "### The effect's file"):
         'test/test_guides.py::test_effects_guide_shows_the_example_file',
+    ('docs/effects.md', '## An element law: a shear-thinning surface film'):
+        'test/test_guides.py::test_effects_guide_shows_the_element_law',
     ('docs/effects.md',
      '## A real tissue the catalog was not written for: passive cardiac muscle'):
         'test/test_guides.py::test_muscle_diagnosis_runs_as_written_with_its_figures',
@@ -197,6 +199,18 @@ def test_effects_guide_shows_the_example_file():
     code = source.split('"""', 2)[2].lstrip('\n')
     assert shown == code
     assert 25 <= len([ln for ln in code.splitlines() if ln.strip()]) <= 35
+
+
+def test_effects_guide_shows_the_element_law():
+    """The law in the guide is the example's, its docstring aside (figures: test_element_laws)."""
+    shown = block('docs/effects.md', '## An element law: a shear-thinning surface film',
+                  lang='python')
+    source = (ROOT / 'examples' / 'effects' / 'surface_viscosity.py').read_text(encoding='utf-8')
+    start = source.index('def film_force(')
+    law = source[start:source.index('\n\n\n', start)]
+    lines = law.splitlines()
+    assert lines[1].strip().startswith('"""')
+    assert shown.rstrip('\n') == '\n'.join([lines[0]] + lines[2:])
 
 
 def test_muscle_diagnosis_runs_as_written_with_its_figures(cli, tmp_path):

@@ -10,16 +10,10 @@ tissue_force_node with ``effects_modules:=examples/effects/trocar_friction.py
 model:=wiechert-nonlinear+trocar_friction`` (the per-step form, compiled with numba).
 """
 
-import math
-
 import numpy as np
 
-from tissue_sim_ros.core.identification.effect_api import (
-    Effect,
-    EffectParameter,
-    StepUpdate,
-    Wrapper,
-)
+from tissue_sim_ros.core.identification.effect_api import (Effect, EffectParameter,
+                                                           StepUpdate, Wrapper)
 
 #: speed (m/s) over which the friction changes sign: tanh(v / V_SMOOTH) smooths the
 #: Coulomb step so that the fit has a derivative (0.2 mm/s, a tenth of the slowest ramp)
@@ -34,11 +28,10 @@ def friction_force(force_N, ctx):
 
 
 def friction_step(force_N, depth_m, step_s, state, friction_N):
-    """Return the same per step (tissue_force_node): the speed from the last depth, in state."""
-    speed = (depth_m - state[0]) / step_s if state[1] > 0.0 else 0.0
-    state[0] = depth_m
-    state[1] = 1.0  # state[0] holds a depth
-    return force_N + friction_N * math.tanh(speed / V_SMOOTH_M_PER_S)
+    """Return the same per step (tissue_force_node): the speed from the last depth."""
+    speed = (depth_m - state[0]) / step_s if state[1] else 0.0  # state[1] = 1: state[0] is set
+    state[0], state[1] = depth_m, 1.0
+    return force_N + friction_N * np.tanh(speed / V_SMOOTH_M_PER_S)
 
 
 EFFECTS = [
@@ -56,7 +49,6 @@ EFFECTS = [
             EffectParameter('friction_N', 'N', 0.0, 5.0, lambda d: 0.05 * d.peak_force_N,
                             'dry friction of the shaft in the port'),
         ),
-        wrapper=Wrapper(force=friction_force,
-                        step=StepUpdate(friction_step, state_size=2, jit=True)),
+        wrapper=Wrapper(force=friction_force, step=StepUpdate(friction_step, 2, jit=True)),
     ),
 ]

@@ -268,7 +268,7 @@ def test_a_node_configuration_with_a_user_effect_round_trips_and_builds_its_loop
     assert back.effects_modules == 'my_effects.py' and back.model == name
     loop = back.build_loop()
     assert loop is not None
-    with pytest.raises(ConfigurationError, match='only structural effects'):
+    with pytest.raises(ConfigurationError, match='act on the force history only'):
         loop_model('wiechert-nonlinear+sensor_lag')
     with pytest.raises(Exception, match='--effects FILE.py'):
         preset('wiechert-nonlinear+not_loaded_effect')

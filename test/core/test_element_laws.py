@@ -198,9 +198,22 @@ def test_a_hidden_element_law_is_fitted_and_named_first_by_the_diagnosis(user_ef
     best = next(c for c in d.candidates if c['effect'] == 'surface_viscosity')
     assert best['params']['eta_film'] == pytest.approx(0.02, rel=0.1)
     assert 'Shear-thinning surface film' in d.explanation
+    # the figures docs/effects.md quotes
+    guide = (ROOT / 'docs' / 'effects.md').read_text(encoding='utf-8')
+    rival = next(c for c in d.candidates if c['effect'] == 'rate_dependent_damping')
+    quoted = (f"n = {res.params['n_film'].value:.3f}", f"dBIC \u2212{-round(best['delta_bic']):,}",
+              f"\u2212{-round(rival['delta_bic']):,}", f"eta {best['params']['eta_film']:.4f} N")
+    for text in quoted:
+        assert text.replace(',', ' ') in guide, text  # thousands apart by a space
 
 
-def test_the_simulate_command_adds_an_element_law(tmp_path):
+@pytest.mark.parametrize('path, effect, sets, added_N', [
+    # pressing at 2 mm/s: the film adds 0.04 (2)^0.5 N (the surface follows the tool)
+    (FILM_FILE, 'surface_viscosity', ('eta_film=0.04', 'n_film=0.5'), 0.04 * 2 ** 0.5),
+    # a structural user effect, a 40 N s/m dashpot parallel to the tissue: 0.08 N
+    (ROOT / 'test' / 'data' / 'effects' / 'dashpot.py', 'node_dashpot', ('bnode=40',), 0.08),
+], ids=['element_law', 'structural'])
+def test_the_simulate_command_adds_a_user_effect(tmp_path, path, effect, sets, added_N):
     def run(*args):
         r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
                            capture_output=True, text=True, timeout=300)
@@ -212,10 +225,8 @@ def test_the_simulate_command_adds_an_element_law(tmp_path):
     np.savetxt(tmp_path / 'traj.csv', np.column_stack([t, depth]), delimiter=',',
                header='time_s,depth_m', comments='')
     run('simulate', '--model', 'wiechert-linear', '--input', 'traj.csv', '--out', 'a.csv',
-        '--effects', str(FILM_FILE), '--add', 'surface_viscosity',
-        '--set', 'eta_film=0.04', '--set', 'n_film=0.5')
+        '--effects', str(path), '--add', effect, *(x for v in sets for x in ('--set', v)))
     run('simulate', '--model', 'wiechert-linear', '--input', 'traj.csv', '--out', 'b.csv')
     a = np.genfromtxt(tmp_path / 'a.csv', delimiter=',', names=True)
     b = np.genfromtxt(tmp_path / 'b.csv', delimiter=',', names=True)
-    # pressing at 2 mm/s: the film adds 0.04 (2)^0.5 N (the surface follows the tool)
-    assert a['force_N'][50] - b['force_N'][50] == pytest.approx(0.04 * 2 ** 0.5, rel=1e-6)
+    assert a['force_N'][50] - b['force_N'][50] == pytest.approx(added_N, rel=1e-6)

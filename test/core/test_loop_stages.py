@@ -26,7 +26,7 @@ SPEC = 'wiechert-nonlinear+trocar_friction'
 
 @pytest.fixture
 def friction():
-    """The trocar friction example registered for one test."""
+    """Register the trocar friction example for one test."""
     before = set(EFFECTS)
     load_effect_file(FRICTION_FILE)
     yield

@@ -86,7 +86,8 @@ _PARAMETERS = {
     'rate_hz': (1000.0, 'loop and model step rate (Hz)', True, 1.0, 20000.0),
     'model': ('', "model preset; '' = the one the parameter set is for (ecoflex-*: its "
               'finite-strain law), else wiechert-nonlinear; or PRESET+EFFECT+... with'
-              " structural effects (the catalog's or effects_modules')", True, None, None),
+              ' structural effects, element laws and wrappers with a per-step update (the'
+              " catalog's or effects_modules')", True, None, None),
     'effects_modules': ('', 'user effect files (.py) or modules, comma-separated: their'
                         ' effects can be named in model', True, None, None),
     'params': (

@@ -109,7 +109,7 @@ class CompiledModel:
 
     @property
     def kernels(self):
-        """The kernels that step this model: kernels.py's, or its laws' family."""
+        """Return the kernels that step this model: kernels.py's, or its laws' family."""
         if not self.law_ids:
             return _catalog_kernels
         from tissue_sim_ros.core.mechanics.element_laws import kernels_for
