@@ -8,8 +8,10 @@ checks it and compiles it with numba; a model whose tree holds
 family*: the catalog's kernels (kernels.py) compiled again from their own source with
 ``user_total`` bound to these laws' sum, so every rule of the stepper (contact, branches,
 sub-steps) is the catalog's. Families are cached on disk by numba under a name that holds a
-hash of the kernels' and the laws' source, so an edited law is compiled again and an
-unchanged one loads in about a second.
+hash of the kernels' and the laws' source (the law's whole file, and its module's name), so
+an edited law file is compiled again and an unchanged one loads in about a second; a helper
+the law imports from another file of yours is not hashed (change the law's own file too,
+a comment will do).
 
 The contract a law keeps, checked on registration over its depth range and rates:
 
@@ -27,6 +29,7 @@ from dataclasses import dataclass
 import hashlib
 import inspect
 import math
+from pathlib import Path
 import types
 from typing import Callable
 
@@ -101,7 +104,7 @@ def _source_digest(law: ElementLaw) -> str:
     """Return a hash of what the compiled law depends on: its file (or code) and the kernels."""
     h = hashlib.sha1()
     for own in (kernels.__file__, __file__):  # the kernels' source and the family's making
-        h.update(open(own, 'rb').read())
+        h.update(Path(own).read_bytes())
     for fn in (law.force, law.stiffness):
         if fn is None:
             continue
@@ -110,7 +113,7 @@ def _source_digest(law: ElementLaw) -> str:
         h.update(f'{fn.__module__}.{fn.__qualname__}'.encode())
         h.update(code.co_code + repr((code.co_consts, code.co_names)).encode())
         try:
-            h.update(open(inspect.getsourcefile(fn), 'rb').read())
+            h.update(Path(inspect.getsourcefile(fn)).read_bytes())
         except (OSError, TypeError):  # defined in a notebook or exec: its code is hashed
             pass
     return h.hexdigest()[:16]
