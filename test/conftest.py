@@ -1,9 +1,15 @@
-"""Shared test settings: a ROS domain per pytest process, hypothesis profiles, timings."""
+"""Shared test settings: a ROS domain per pytest process, hypothesis profiles, timings.
+
+And the fixtures of the user-effect tests: a registry cleaned after each test, and the
+three kinds of user effect the node and recorder tests run.
+"""
 
 import os
+from pathlib import Path
 import time
 
 from hypothesis import HealthCheck, settings
+import pytest
 from suite_env import ros_domain_id
 
 
@@ -17,6 +23,33 @@ if _worker:
     os.environ['ROS_DOMAIN_ID'] = str(ros_domain_id(os.getpid(), os.getppid(), _worker))
 else:
     os.environ.setdefault('ROS_DOMAIN_ID', str(ros_domain_id(os.getpid(), os.getppid(), None)))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def user_effects():
+    """Unregister every effect a test registered (the registry is per process)."""
+    from tissue_sim_ros.core.identification.effect_api import EFFECTS, unregister_effect
+
+    before = set(EFFECTS)
+    yield
+    for eid in set(EFFECTS) - before:
+        unregister_effect(eid)
+
+
+@pytest.fixture(params=[
+    # (effect file, effect id, a parameter of it, its value)
+    (ROOT / 'test' / 'data' / 'effects' / 'dashpot.py', 'node_dashpot', 'bnode', 40.0),
+    (ROOT / 'examples' / 'effects' / 'surface_viscosity.py', 'surface_viscosity', 'eta_film',
+     0.05),
+    (ROOT / 'examples' / 'effects' / 'trocar_friction.py', 'trocar_friction', 'friction_N',
+     0.1),
+], ids=['structural', 'element_law', 'wrapper'])
+def user_effect_case(request):
+    """Return a user effect of each kind: a dashpot, an element law, a wrapper with a step."""
+    return request.param
 
 
 settings.register_profile(

@@ -18,7 +18,6 @@ from tissue_sim_ros.core.identification.effect_api import (
     EffectParameter,
     load_effect_file,
     register_effect,
-    unregister_effect,
     Wrapper,
 )
 from tissue_sim_ros.core.identification.effects import EFFECT_IDS, EFFECTS, ModelSpec
@@ -30,15 +29,6 @@ from tissue_sim_ros.errors import ConfigurationError
 
 ROOT = Path(__file__).resolve().parents[2]
 FRICTION_FILE = ROOT / 'examples' / 'effects' / 'trocar_friction.py'
-
-
-@pytest.fixture
-def user_effects():
-    """Unregister every effect a test registered (the registry is per process)."""
-    before = set(EFFECTS)
-    yield
-    for eid in set(EFFECTS) - before:
-        unregister_effect(eid)
 
 
 def _write(tmp_path, body: str, name='my_effects.py') -> Path:

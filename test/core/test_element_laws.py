@@ -33,15 +33,6 @@ ROOT = Path(__file__).resolve().parents[2]
 FILM_FILE = ROOT / 'examples' / 'effects' / 'surface_viscosity.py'
 
 
-@pytest.fixture
-def user_effects():
-    """Unregister every effect a test registered (the registry is per process)."""
-    before = set(EFFECTS)
-    yield
-    for eid in set(EFFECTS) - before:
-        unregister_effect(eid)
-
-
 def _cubic(x, v, k3_law):
     return k3_law * x * x * x if x > 0.0 else 0.0
 

@@ -25,13 +25,9 @@ SPEC = 'wiechert-nonlinear+trocar_friction'
 
 
 @pytest.fixture
-def friction():
+def friction(user_effects):
     """Register the trocar friction example for one test."""
-    before = set(EFFECTS)
     load_effect_file(FRICTION_FILE)
-    yield
-    for eid in set(EFFECTS) - before:
-        unregister_effect(eid)
 
 
 def _engine(friction_N=0.05):

@@ -5,7 +5,6 @@ file readable up to its last flushed chunk.
 """
 
 import json
-from pathlib import Path
 import shutil
 import signal
 import subprocess
@@ -129,26 +128,13 @@ def test_sigkill_leaves_readable_prefix(ros, force_node, tmp_path):
     assert stamps == sorted(stamps)
 
 
-#: a user's effect file (effect node_dashpot, parameter bnode), shared with the node tests
-DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
-#: a user's element law (effect surface_viscosity), compiled into the stepper
-FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
-#: a user's wrapper with a per-step update (effect trocar_friction), a stage after the Stepper
-FRICTION_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'trocar_friction.py'
-
-
-@pytest.mark.parametrize('effects, effect, name, value', [
-    (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
-    (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
-    (FRICTION_FILE, 'trocar_friction', 'friction_N', 0.1),
-], ids=['structural', 'element_law', 'wrapper'])
-def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, effects, effect,
-                                                               name, value):
-    """A user effect through node, recorder and replay (--effects FILE)."""
+def test_a_bag_of_a_node_running_a_user_effect_replays_exactly(ros, tmp_path, user_effect_case):
+    """A user effect of each kind through node, recorder and replay (--effects FILE)."""
     from tissue_sim_ros.core.identification.effect_api import load_effect_file, \
         unregister_effect
     from tissue_sim_ros.core.identification.effects import ModelSpec
 
+    effects, effect, name, value = user_effect_case
     spec = f'wiechert-nonlinear+{effect}'
     load_effect_file(effects)  # what `tissue-sim replay BAG --effects FILE` does first
     try:

@@ -3,7 +3,6 @@
 Parameters; reset; diagnostics.
 """
 
-from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -278,21 +277,10 @@ def test_on_the_wall_clock_the_hot_path_is_in_no_executor(ros):
     assert ros.spin_until(lambda: node._loop.poses >= 10, 5.0), node._loop.poses
 
 
-#: a user's effect file (effect node_dashpot, parameter bnode), shared with test_recorder
-DASHPOT_FILE = Path(__file__).resolve().parents[1] / 'data' / 'effects' / 'dashpot.py'
-#: a user's element law (effect surface_viscosity: eta_film, n_film), compiled into the stepper
-FILM_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'surface_viscosity.py'
-#: a user's wrapper with a per-step update (effect trocar_friction: friction_N)
-FRICTION_FILE = Path(__file__).resolve().parents[2] / 'examples' / 'effects' / 'trocar_friction.py'
-
-
-@pytest.mark.parametrize('path, effect, name, value', [
-    (DASHPOT_FILE, 'node_dashpot', 'bnode', 40.0),
-    (FILM_FILE, 'surface_viscosity', 'eta_film', 0.05),
-    (FRICTION_FILE, 'trocar_friction', 'friction_N', 0.1),
-], ids=['structural', 'element_law', 'wrapper'])
-def test_a_user_effect_runs_in_the_node_as_in_the_core(ros, path, effect, name, value):
+def test_a_user_effect_runs_in_the_node_as_in_the_core(ros, user_effect_case):
     """effects_modules + model PRESET+EFFECT: the node steps the user's effect, live value.
+
+    One user effect of each kind (``user_effect_case``, test/conftest.py).
 
     The core's reference is the engine a replay builds (point_engine): the Stepper, and a
     wrapper's per-step update after it; the node publishes it limited to [0, max_force].
@@ -301,6 +289,7 @@ def test_a_user_effect_runs_in_the_node_as_in_the_core(ros, path, effect, name, 
     from tissue_sim_ros.core.identification.effects import ModelSpec
     from tissue_sim_ros.core.runtime.engines import point_engine
 
+    path, effect, name, value = user_effect_case
     spec = f'wiechert-nonlinear+{effect}'
     try:
         node = ros.add(TissueForceNode(context=ros.context, parameter_overrides=[
