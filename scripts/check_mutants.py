@@ -189,8 +189,8 @@ M = [
     (
         'element law: the family cache keyed without the law source',
         'tissue_sim_ros/core/mechanics/element_laws.py',
-        "        h.update(open(inspect.getsourcefile(fn), 'rb').read())",
-        '        pass',
+        '            h.update(Path(inspect.getsourcefile(fn)).read_bytes())',
+        '            pass',
         ['test/core/test_element_laws.py'
          '::test_an_edited_law_is_compiled_again_not_served_from_the_cache'],
     ),
