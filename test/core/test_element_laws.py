@@ -221,3 +221,27 @@ def test_the_simulate_command_adds_a_user_effect(tmp_path, path, effect, sets, a
     a = np.genfromtxt(tmp_path / 'a.csv', delimiter=',', names=True)
     b = np.genfromtxt(tmp_path / 'b.csv', delimiter=',', names=True)
     assert a['force_N'][50] - b['force_N'][50] == pytest.approx(added_N, rel=1e-6)
+
+
+def test_an_element_law_acts_in_every_cell_of_the_distributed_contact(user_effects):
+    """Pressing, each cell's surface follows its depth: the law adds sum(area * law(w u))."""
+    from tissue_sim_ros.core.mechanics import trajectories
+    from tissue_sim_ros.core.mechanics.distributed import DistributedModel, LineIndenter
+    from tissue_sim_ros.core.mechanics.models import template_parameter
+    from tissue_sim_ros.core.mechanics.params import parameter_set
+
+    register_effect(_cubic_effect(), 'test')
+    spec = ModelSpec('wiechert-linear', ('cubic_law',))
+    per_m2 = {'k0': 5075.0, 'k1': 1095.0, 'k2': 255.0, 'b1': 1.27e7, 'b2': 9.8e4}
+    indenter = LineIndenter(radius_m=5e-3, width_m=20e-3, cell_m=0.5e-3)
+    t, depth = trajectories.ramp(10e-3, 6e-3).sample(1000.0)
+    forces = []
+    for values, model in ((per_m2, preset('wiechert-linear')),
+                          ({**per_m2, 'k3_law': 1e9}, spec.build().model)):
+        params = parameter_set('per-m2', [template_parameter(n, v, True)
+                                          for n, v in values.items()], per_area=True)
+        forces.append(DistributedModel(model, params, indenter).simulate(t, depth))
+    w, a = indenter.cells()
+    law = np.array([np.sum(a * 1e9 * np.maximum(w * u, 0.0) ** 3) for u in depth])
+    np.testing.assert_allclose(forces[1] - forces[0], law, rtol=1e-9, atol=1e-12)
+    assert law.max() > 1e-3
