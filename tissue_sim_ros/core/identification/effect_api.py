@@ -601,10 +601,13 @@ def try_effect(effect: Effect, where: str) -> None:
         _check_step_update(effect, where, values, form)
 
 
-#: a per-step update agrees with its history hook when, on the test ramp at 1 kHz, 99 % of
-#: the steps differ by at most this share of the largest force the hook adds: the rest may
-#: differ (at the ramp's corners a per-step backward difference and numpy's central one
-#: disagree on one sample each: 4 of 3001 samples for the trocar friction example)
+#: a per-step update agrees with its history hook when, on the test ramp at 1 kHz (the
+#: node's default rate, STEP_CHECK_S), 99 % of the steps differ by at most this share of the
+#: largest force the hook adds. The other 1 % (30 steps) may differ: at the ramp's corners
+#: a per-step backward difference and numpy's central one disagree on one sample each.
+#: Measured on the trocar friction example: 3 of 3001 steps differ (by up to the whole
+#: friction), the 99 % quantile is 1e-15 of it; a wrong update (``f + fric`` where the hook
+#: adds a friction against the motion) differs by the whole friction on most steps.
 STEP_AGREEMENT_RTOL = 0.02
 STEP_AGREEMENT_QUANTILE = 0.99
 STEP_CHECK_S = 1e-3

@@ -55,9 +55,13 @@ FAMILY_FUNCTIONS = (
     '_trial_force', 'step', 'step_through', 'step_through_forces', 'rest', 'simulate_history',
     'distributed_step', 'rest_cells', 'distributed_history',
 )
-# Checks on registration: points over the depth range, relative tolerance of a declared
-# stiffness against central differences, and the share of a force scale a law may fall by
-# between neighbouring points (rounding) before it counts as decreasing.
+# Checks on registration. CHECK_POINTS over the depth range (0.5 mm apart on the default
+# 20 mm: a law that falls over a narrower span is not caught). STIFFNESS_RTOL: a declared
+# stiffness against central differences of step 1e-6 of the range, relative to the largest
+# slope; those differences are exact to 1e-11 (a cubic) and 1e-10 (the exponential spring,
+# kappa 900/m) over 20 mm, so 1e-3 refuses a wrong formula (a wrong factor is O(1)) and
+# leaves room for kinks such as max(x, 0)^n. MONOTONE_RTOL: the share of the law's force
+# scale it may fall by between neighbouring points (rounding) before it counts as falling.
 CHECK_POINTS = 41
 STIFFNESS_RTOL = 1e-3
 MONOTONE_RTOL = 1e-9
@@ -160,12 +164,11 @@ def check_law(law_id: str, law: ElementLaw, starts: dict, where: str = '') -> Ca
         It does not compile, returns NaN or inf, differs from its Python self, decreases
         with depth or rate, or its stiffness disagrees with finite differences.
     """
-    key = (law_id, _source_digest(law), tuple(starts.items())) if isinstance(law, ElementLaw) \
-        and callable(getattr(law, 'force', None)) else None
+    if not isinstance(law, ElementLaw) or not callable(law.force):
+        raise _problem(where, law_id, 'law must be ElementLaw(force=f) with f(x, v, *parameters)')
+    key = (law_id, _source_digest(law), tuple(starts.items()))
     if key in _CHECKED:
         return _CHECKED[key]
-    if key is None:
-        raise _problem(where, law_id, 'law must be ElementLaw(force=f) with f(x, v, *parameters)')
     args = tuple(float(v) for v in starts.values())
     lo, hi = (float(v) for v in law.depth_range_m)
     vmax = float(law.rate_range_m_per_s)
