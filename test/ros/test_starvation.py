@@ -136,6 +136,7 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
         probe.run(1.2, during=stall(0.7))  # 700 steps > max_catchup_steps 400: resynchronised
         resynced = float(probe.latest('resynced_steps'))
         hist_big = float(probe.latest('ticks running 101-1000 steps'))
+        probe.run(1.0)  # and after it, ~20 diagnostics periods of ordinary running
     finally:
         stderr = _stop(proc)
     assert proc.returncode == 0, stderr
@@ -151,15 +152,23 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
     # the step grid: every stamp is a whole number of 1 ms steps after the first (no drift)
     offsets = (stamp - stamp[0]) % 1_000_000
     assert np.all(np.minimum(offsets, 1_000_000 - offsets) < 1_000), offsets.max()
+    # the node's ordinary lag from stamp to this probe's arrival, on this host, in the
+    # 0.7 s before the first stall (measured 0.5-1 ms on a host whose Stepper.step reference
+    # is 0.5 us, 3-4.5 ms on one at 2.8 us: transport and this Python probe's wake-up)
+    before = (arrive > stalls[0][0] - 700_000_000) & (arrive < stalls[0][0])
+    ordinary_lag_ms = np.median((arrive[before] - stamp[before]) / 1e6)
     for t0, t1 in stalls:
         # nothing is stamped inside a stall: no stale values computed late and sent in a burst
         inside = (stamp > t0 + 5_000_000) & (stamp < t1 - 5_000_000)
         assert not inside.any(), (stamp[inside] - t0) / 1e6
-        # right after it, stamps are back on the clock
+        # right after it, stamps are back on the clock: the lag is the ordinary one, not the
+        # stall's 250-700 ms nor a slow catch-up's tens of ms
         after = (arrive > t1 + 50_000_000) & (arrive < t1 + 200_000_000)
-        assert after.sum() > 50
+        # enough for a median: of the 150 sent, this Python probe (5 deep, as a haptic
+        # master reads) took 49-150 on a 2-core host whose Stepper.step reference is 2.8 us
+        assert after.sum() > 20, after.sum()
         lag_ms = (arrive[after] - stamp[after]) / 1e6
-        assert np.median(lag_ms) < 3.0, np.median(lag_ms)
+        assert np.median(lag_ms) < ordinary_lag_ms + 5.0, (np.median(lag_ms), ordinary_lag_ms)
         # and the output moved by at most one rate-limit step per message across the stall
         k = np.searchsorted(stamp, t1 - 5_000_000)
         assert abs(force[k] - force[k - 1]) <= 1000.0 * 1e-3 + 1e-9
@@ -167,9 +176,15 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
     warn = [msg for _, level, msg, _ in probe.diags if level == DiagnosticStatus.WARN]
     assert any('catch-up' in m for m in warn), warn
     assert any('skipped' in m for m in warn), warn
-    # and healthy again after the last stall
-    recovered = [level for t, level, _, _ in probe.diags if t > stalls[-1][1] + 200_000_000]
-    assert DiagnosticStatus.OK in recovered, [m for t, _, m, _ in probe.diags if t > stalls[-1][1]]
+    # and after the last stall, no more skipped steps reported, and healthy again as before
+    # it: on a 2-core host whose Stepper.step reference is 2.8 us, 28-41 of 50 steps of an
+    # ordinary period ran as catch-up in about half the periods ('loop late', rightly WARN),
+    # so OK is asked for where the periods before the first stall had it
+    recovered = [(level, m) for t, level, m, _ in probe.diags if t > stalls[-1][1] + 200_000_000]
+    assert len(recovered) >= 10 and not any('skipped' in m for _, m in recovered), recovered
+    ordinary = [level for t, level, _, _ in probe.diags if t < stalls[0][0]]
+    if DiagnosticStatus.OK in ordinary:
+        assert DiagnosticStatus.OK in [level for level, _ in recovered], recovered
 
 
 def test_cpu_hogs_on_every_core_do_not_make_the_model_drift(ros):

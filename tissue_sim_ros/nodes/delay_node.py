@@ -250,9 +250,12 @@ class DelayNode(Node):
         self._values = values
         self._process = LatencyProcess(LatencyConfig.from_mapping(values))
         self._lock = threading.Lock()
-        self._queue: ReleaseQueue[bytes] = ReleaseQueue()
+        # each message with its arrival time (s): what the link delivered is measured on it
+        self._queue: ReleaseQueue[tuple[float, bytes]] = ReleaseQueue()
         self._last_arrival_s = -math.inf
+        # the last 20 000 releases: how late each left (s) and how long it was held (s)
         self._lateness_s: collections.deque = collections.deque(maxlen=20000)
+        self._held_s: collections.deque = collections.deque(maxlen=20000)
         self.overflow = 0
         self.published = 0
         self.largest_burst = 0  # most messages one release tick published
@@ -373,7 +376,7 @@ class DelayNode(Node):
                 else:
                     head = self._queue.next_release_s()
                     for r in d.release_s:
-                        self._queue.push(r, data)
+                        self._queue.push(r, (arrival, data))
                     earlier = head is None or min(d.release_s) < head
         if earlier and self._runner is not None and self._hot is None:
             # the release thread sleeps towards a later release (with hot inputs it took
@@ -393,10 +396,15 @@ class DelayNode(Node):
         self._events.publish(ev)
 
     def _pop_due(self, now: float) -> list:
-        """Messages whose release time has come; records how late each is released."""
+        """Messages whose release time has come.
+
+        Records how late each is released and how long the link held it (arrival to
+        release: the delay the link itself delivered).
+        """
         out = []
-        for release, data in self._queue.pop_due(now):
+        for release, (arrival, data) in self._queue.pop_due(now):
             self._lateness_s.append(now - release)
+            self._held_s.append(now - arrival)
             out.append(data)
         return out
 
@@ -483,10 +491,16 @@ class DelayNode(Node):
                 'callback_errors': getattr(self, 'callback_errors', 0),
             }
             late = np.array(self._lateness_s) * 1e6
+            held = np.array(self._held_s) * 1e3
         if late.size:
             values['release_lateness_p50_us'] = f'{np.percentile(late, 50):.1f}'
             values['release_lateness_p99_us'] = f'{np.percentile(late, 99):.1f}'
             values['release_lateness_max_us'] = f'{late.max():.1f}'
+            # the delay the link itself delivered, from its reception of each message to
+            # its release (a receiver measures this plus the two transport hops)
+            values['held_mean_ms'] = f'{held.mean():.3f}'
+            values['held_p50_ms'] = f'{np.percentile(held, 50):.3f}'
+            values['held_sd_ms'] = f'{held.std():.3f}'
         self._diag.publish(
             diagnostic_array(
                 self,
