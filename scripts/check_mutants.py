@@ -403,6 +403,14 @@ M = [
          '_delay'],
     ),
     (
+        'delay_node: the held delay measured from the release time, not the arrival',
+        'tissue_sim_ros/nodes/delay_node.py',
+        '            self._held_s.append(now - arrival)',
+        '            self._held_s.append(now - release)',
+        ['test/ros/test_entry_points.py::test_a_real_delay_node_delivers_its_configured_delay'
+         '_and_every_message[100Hz]'],
+    ),
+    (
         'bag writer: metadata duration in microseconds',
         'tissue_sim_ros/core/io/bag_write.py',
         '        duration = (self._last_ns - self._first_ns) if final',

@@ -27,6 +27,7 @@ def test_each_mutant_applies_to_its_file_once_and_names_existing_tests(mutant):
     assert original != broken and tests
     for test in tests:
         file, _, func = test.partition('::')
+        func = func.split('[')[0]  # a parametrized test's id names one of its cases
         source = (ROOT / file).read_text(encoding='utf-8')
         assert not func or f'def {func}(' in source, f'{name}: no test {test}'
 
