@@ -153,8 +153,9 @@ def test_sigstop_stall_catches_up_without_drift_or_stale_burst(ros):
     offsets = (stamp - stamp[0]) % 1_000_000
     assert np.all(np.minimum(offsets, 1_000_000 - offsets) < 1_000), offsets.max()
     # the node's ordinary lag from stamp to this probe's arrival, on this host, in the
-    # 0.7 s before the first stall (measured 0.5-1 ms on a host whose Stepper.step reference
-    # is 0.5 us, 3-4.5 ms on one at 2.8 us: transport and this Python probe's wake-up)
+    # 0.7 s before the first stall (3.2-4.5 ms measured on a 2-core host whose Stepper.step
+    # reference is 2.8 us, where the old fixed bound of 3 ms failed: the transport and this
+    # Python probe's wake-up)
     before = (arrive > stalls[0][0] - 700_000_000) & (arrive < stalls[0][0])
     ordinary_lag_ms = np.median((arrive[before] - stamp[before]) / 1e6)
     for t0, t1 in stalls:
