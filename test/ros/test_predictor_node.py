@@ -84,7 +84,6 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros, layer):
     assert st['mode'] == 'model', st
     assert st['nrmse'] < 0.2
     f = np.array([x[1] for x in felt])
-    print(f'\nfelt {f.size}, slave {len(slave)}')
     # the master's feedback arrives as the slave's 1 kHz wrench does, through this same probe
     # (which, sharing its process with both nodes, takes only some of either: 553-827 of
     # ~8 000 felt on a 2-core host whose Stepper.step reference is 2.5 us)
