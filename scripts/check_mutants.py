@@ -618,6 +618,22 @@ M = [
         ['test/core/test_correction.py::test_the_gain_is_the_lag_regression_of_the_error_record'],
     ),
     (
+        'the correction gain 0 without a lag pair for a prior (the model alone for a round trip)',
+        'tissue_sim_ros/core/teleop/correction.py',
+        '        self._without_pairs = 0.0 if fitted else 1.0',
+        '        self._without_pairs = 0.0',
+        ['test/core/test_correction.py'
+         '::test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than_direct'],
+    ),
+    (
+        'the correction gain 1 without a lag pair for a fitted model (its residual fed forward)',
+        'tissue_sim_ros/core/teleop/correction.py',
+        '        self._without_pairs = 0.0 if fitted else 1.0',
+        '        self._without_pairs = 1.0',
+        ['test/core/test_correction.py'
+         '::test_without_a_lag_pair_a_fitted_model_gets_gain_0_and_a_prior_1'],
+    ),
+    (
         'the predictor without its measurement correction',
         'tissue_sim_ros/core/teleop/interface.py',
         '    measurement_correction: bool = True',

@@ -75,8 +75,35 @@ def test_the_gain_is_the_lag_regression_of_the_error_record():
     assert lag_gain(rng.normal(size=n), 5) == pytest.approx(0.0, abs=0.01)
     # an error that reverses over the lag is not fed forward against itself
     assert lag_gain(np.sin(np.arange(n) * np.pi / 50), 50) == 0.0
-    assert lag_gain(np.zeros(100), 3) == 0.0
-    assert lag_gain(np.ones(10), 20) == 0.0  # a record shorter than the lag
+    # no pair of an error and the error one lag before: the gain the caller gives for it
+    # (a fitted model's residual: 0; a prior's bias: 1, the Smith predictor's own)
+    for without_pairs in (0.0, 1.0):
+        assert lag_gain(np.ones(10), 20, without_pairs) == without_pairs  # shorter than the lag
+        assert lag_gain(np.zeros(100), 3, without_pairs) == without_pairs
+        assert lag_gain(np.concatenate([np.zeros(30), -np.ones(10)]), 30,
+                        without_pairs) == without_pairs
+        # one such pair decides: it reverses (-1 after +1)
+        assert lag_gain(np.concatenate([np.zeros(29), [1.0], np.zeros(20), -np.ones(10)]), 30,
+                        without_pairs) == 0.0
+
+
+@pytest.mark.parametrize('fitted, gain', [(True, 0.0), (False, 1.0)])
+def test_without_a_lag_pair_a_fitted_model_gets_gain_0_and_a_prior_1(fitted, gain):
+    # 1.5 s of slave record, 0.5 s off the tissue then pressing in, against a 2 s lag: no
+    # pair of an error and the error one lag before it. A fitted model's residual is fed
+    # forward only once the record shows it lasting (0); a prior's bias at once (1)
+    from tissue_sim_ros.core.mechanics.presets import default_parameters, preset
+    from tissue_sim_ros.core.teleop.correction import MeasurementCorrection
+
+    c = MeasurementCorrection(PredictorConfig())
+    model = preset('wiechert-nonlinear')
+    c.rebuild(model, default_parameters(model), 0.0, fitted=fitted)
+    for i in range(1500):
+        depth = max(0.0, (i - 500) * 2e-6)
+        c.add(i * 1e-3, -depth, 0.5 * 1e3 * depth)  # the record's force: not the model's
+    assert c.latest_error_N != 0.0
+    assert c.gain(2.0) == gain
+    assert c.gain(0.2) == pytest.approx(1.0, abs=0.05)  # pairs there: the regression's
 
 
 def test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedback():
@@ -101,8 +128,9 @@ def test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than
     # 12 s closed loops at 200 ms one way on tissues 0.7x-1.3x the prior's springs (with
     # the lateral tension the prior lacks, and the surface 0.5 mm from where the master
     # believes): over the first palpation cycle the prior is at least 2x better than no
-    # prior where it is close (1.0x, 1.3x: 2.9x, 9.4x), and better than both no prior and
-    # direct feedback where it is 1.4x too stiff (0.7x: 1.56x)
+    # prior where it is close (1.0x, 1.3x: 3.6x, 11.1x), and better than both no prior and
+    # direct feedback where it is 1.4x too stiff (0.7x: 1.995x; 1.56x while the correction
+    # gave a prior's error gain 0 for its first round trip, which 1.8 catches)
     from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
 
     prior = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'])
@@ -114,5 +142,5 @@ def test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than
 
     with_prior = first('predictor', start_with_prior=True, prior=prior)
     without = first('predictor')
-    assert (2.0 if stiffness >= 1.0 else 1.2) * with_prior <= without
+    assert (2.0 if stiffness >= 1.0 else 1.8) * with_prior <= without
     assert with_prior < first('direct')

@@ -68,6 +68,7 @@ Semantics (compared with Linux netem, which this mirrors where netem is well def
 
 from __future__ import annotations
 
+from bisect import bisect_right
 import csv
 from dataclasses import dataclass, field, fields
 import math
@@ -465,11 +466,13 @@ class DrainingDelayPath:
                 inv = 1.0 / speed
                 self._psi = np.concatenate(
                     ([0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(grid))))
-                # P(Y > l), decreasing: reversed for np.interp
+                # P(Y > l), decreasing: reversed for the interpolation; lists, which
+                # _interp1 searches with bisect
                 upper = np.exp(-np.logaddexp(0.0, grid)) * speed / lam
-                # contiguous copies: np.interp copies a reversed view on every call
-                self._upper_rev = np.ascontiguousarray(upper[::-1])
-                self._grid_rev = np.ascontiguousarray(grid[::-1])
+                self._upper_rev = upper[::-1].tolist()
+                self._grid_rev = grid[::-1].tolist()
+                self._psi_list = self._psi.tolist()
+                self._grid_list = grid.tolist()
 
     def _logistic(self) -> float:
         return float(self._rng.logistic())
@@ -480,18 +483,18 @@ class DrainingDelayPath:
         v = float(self._rng.random())
         if v >= self._upper_rev[-1]:  # below the grid, where the path is not capped
             return math.log(max(1.0 - v, 1e-300) / max(v, 1e-300))
-        return float(np.interp(v, self._upper_rev, self._grid_rev))
+        return _interp1(v, self._upper_rev, self._grid_rev)
 
     def _fallen(self, level: float, dt_s: float) -> float:
         """Return where a path at ``level`` is after falling for ``dt_s`` (s)."""
         if not self.capped:
             return level - self.rate_per_s * dt_s
-        grid = self._GRID
+        grid, psi_of = self._grid_list, self._psi_list
         level = min(level, grid[-1])
-        psi = float(np.interp(level, grid, self._psi)) - dt_s
+        psi = _interp1(level, grid, psi_of) - dt_s
         if level < grid[0] or psi < 0.0:  # below the grid: the uncapped fall
             return min(level, grid[0]) + self.rate_per_s * min(psi, 0.0)
-        return float(np.interp(psi, self._psi, grid))
+        return _interp1(psi, psi_of, grid)
 
     def _restart(self, t_s: float) -> None:
         self._t_event, self._l_event = t_s, self._logistic()  # the marginal, capped or not
@@ -509,6 +512,25 @@ class DrainingDelayPath:
             self._t_event = self._t_next
             self._t_next += float(self._rng.exponential(1.0 / lam))
         return self._fallen(self._l_event, max(0.0, t_s - self._t_event))
+
+
+def _interp1(x: float, xp: list, fp: list) -> float:
+    """Return ``np.interp(x, xp, fp)`` for one float on lists (``xp`` increasing).
+
+    The same search (the last ``xp[j] <= x``) and formula as numpy's, so the value is the
+    same to the bit; a call on a scalar costs ~0.3 us here against ~2.5 us for
+    ``np.interp``, and the capped path makes ~17 of them per message.
+    """
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    j = bisect_right(xp, x) - 1
+    x0 = xp[j]
+    if x0 == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - x0)
+    return slope * (x - x0) + fp[j]
 
 
 def _expit(x: float) -> float:

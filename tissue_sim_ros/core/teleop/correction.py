@@ -14,10 +14,11 @@ least-squares gain that predicts ``e(t)`` from ``e(t - lag)`` over the recent re
 
     w(lag) = sum e(t_i) e(t_i - lag) / sum e(t_i - lag)^2,   clipped to [0, 1]
 
-(a delayed error is never amplified, nor turned against itself). At zero delay ``w = 1``
-and the output is the measured force itself; when the error is no longer correlated over
-the round trip (a long delay, an error that changes faster than it returns), ``w`` falls to
-0 and the output is the model alone.
+(a delayed error is never amplified, nor turned against itself; without a lag pair in the
+record, 0 for a fitted model and 1 for a prior). At zero delay ``w = 1`` and the output is
+the measured force itself; when the error is no longer correlated over the round trip (a
+long delay, an error that changes faster than it returns), ``w`` falls to 0 and the output
+is the model alone.
 
 The forward delay is ``PredictorConfig.forward_delay_s`` where the link is known, else
 taken equal to the return delay the samples show (their age): links alike both ways. (It was
@@ -50,22 +51,25 @@ GAIN_REFRESH_S = 0.1
 GAIN_WINDOW_LAGS = 4.0
 
 
-def lag_gain(error_N: np.ndarray, lag_steps: int) -> float:
+def lag_gain(error_N: np.ndarray, lag_steps: int, without_pairs: float = 0.0) -> float:
     """Return w: the least-squares gain predicting ``error_N[i]`` from ``error_N[i - lag]``.
 
     ``error_N`` is sampled uniformly (one entry per step); the gain is clipped to [0, 1]
-    and is 1 at lag 0. With no error to correct (all zero) it is 0.
+    and is 1 at lag 0. Where the record holds no pair of an error and the error one lag
+    before it (a record shorter than the lag, or no error yet one lag back) the data say
+    nothing of how the error decorrelates, and the gain is ``without_pairs``: what the
+    error's origin implies (see :meth:`MeasurementCorrection.rebuild`).
     """
     e = np.asarray(error_N, dtype=float)
     lag = int(lag_steps)
     if lag <= 0:
         return 1.0
     if e.size <= lag:
-        return 0.0
+        return float(without_pairs)
     past, now = e[:-lag], e[lag:]
     den = float(past @ past)
     if not den > 0.0:
-        return 0.0
+        return float(without_pairs)
     return min(max(float(now @ past) / den, 0.0), 1.0)
 
 
@@ -89,6 +93,7 @@ class MeasurementCorrection:
         self._e: deque = deque(maxlen=n)  # measured - model at the slave (N)
         self._stepper: Stepper | None = None
         self._surface_m = 0.0
+        self._without_pairs = 0.0
         self._gains: dict[int, float] = {}
         self._gains_at_s = -math.inf
         self._uniform: np.ndarray | None = None
@@ -144,14 +149,23 @@ class MeasurementCorrection:
             st.step(self._surface_m - z)
         return float(force_N) - st.force_N
 
-    def rebuild(self, model, params: ParameterSet, surface_m: float) -> None:
+    def rebuild(self, model, params: ParameterSet, surface_m: float,
+                fitted: bool = True) -> None:
         """Run a new estimate over the slave record: the errors as that model makes them.
 
         From rest at depth 0, as the master's model is re-run over the master's history,
         each sample interval in whole steps (a gap's positions on the straight line).
+
+        ``fitted``: the model was fitted to this record. Its error is then the fit's
+        residual, whose lasting part the fit has taken in, so until the record holds a
+        lag pair the gain is 0 (the model alone). An unfitted prior's error is a bias of
+        the prior: until a pair shows it decorrelating, the gain is the Smith
+        predictor's own, 1 (the measured force plus the model's change since; at 0 the
+        prior was shown uncorrected for a round trip after the slave had measured it).
         """
         self._stepper = Stepper(model, params, self.step_s)
         self._surface_m = float(surface_m)
+        self._without_pairs = 0.0 if fitted else 1.0
         self._gains_at_s = -math.inf
         if not self._t:
             return
@@ -186,5 +200,5 @@ class MeasurementCorrection:
             grid = np.arange(max(t[0], now - window), now + 0.5 * self.step_s, self.step_s)
             self._uniform = np.interp(grid, t, e)
         if lag not in self._gains:
-            self._gains[lag] = lag_gain(self._uniform, lag)
+            self._gains[lag] = lag_gain(self._uniform, lag, self._without_pairs)
         return self._gains[lag]

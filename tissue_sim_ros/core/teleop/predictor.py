@@ -338,7 +338,8 @@ class ModelMediatedPredictor(PredictorState):
                 # the prior's error is measured as the slave data arrive: the output is the
                 # delayed force plus the prior's change since (w = 1 while the error grows),
                 # so a wrong prior errs only on the change over one round trip
-                self.correction.rebuild(self._model(), params, self._surface_m)
+                self.correction.rebuild(self._model(), params, self._surface_m,
+                                        fitted=False)
 
     # ----------------------------------------------------------- inputs
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
