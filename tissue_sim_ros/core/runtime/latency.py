@@ -518,8 +518,9 @@ def _interp1(x: float, xp: list, fp: list) -> float:
     """Return ``np.interp(x, xp, fp)`` for one float on lists (``xp`` increasing).
 
     The same search (the last ``xp[j] <= x``) and formula as numpy's, so the value is the
-    same to the bit; a call on a scalar costs ~0.3 us here against ~2.5 us for
-    ``np.interp``, and the capped path makes ~17 of them per message.
+    same to the bit; a call on a scalar costs 0.4 us against 1.3 us for ``np.interp``
+    (measured at a 0.84 us ``Stepper.step`` reference), and a capped path makes ~17 of
+    them per message in the paretonormal test's link.
     """
     if x <= xp[0]:
         return fp[0]

@@ -160,8 +160,9 @@ class MeasurementCorrection:
         residual, whose lasting part the fit has taken in, so until the record holds a
         lag pair the gain is 0 (the model alone). An unfitted prior's error is a bias of
         the prior: until a pair shows it decorrelating, the gain is the Smith
-        predictor's own, 1 (the measured force plus the model's change since; at 0 the
-        prior was shown uncorrected for a round trip after the slave had measured it).
+        predictor's own, 1 (the measured force plus the model's change since; with 0 the
+        prior would be shown uncorrected for a round trip after the slave had measured
+        its error).
         """
         self._stepper = Stepper(model, params, self.step_s)
         self._surface_m = float(surface_m)
