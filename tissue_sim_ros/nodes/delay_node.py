@@ -289,7 +289,11 @@ class DelayNode(Node):
 
     # ----------------------------------------------------------- plumbing
     def _now_s(self) -> float:
-        if self._use_wall:
+        if self._use_wall or not self._sim_clock:
+            # without sim time the node's ROS clock reads the system clock (CLOCK_REALTIME,
+            # as time.time does), and an rclpy Time per message and per release was ~12 %
+            # of this node's CPU at 1 kHz (py-spy); the release path is chosen at start,
+            # so a use_sim_time set later takes effect only at a restart either way
             return time.time()
         return self.get_clock().now().nanoseconds * 1e-9
 
