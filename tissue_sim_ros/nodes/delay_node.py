@@ -289,7 +289,7 @@ class DelayNode(Node):
 
     # ----------------------------------------------------------- plumbing
     def _now_s(self) -> float:
-        if self._use_wall or not self._sim_clock:
+        if not self._sim_clock:  # use_wall_clock, or no sim time
             # without sim time the node's ROS clock reads the system clock (CLOCK_REALTIME,
             # as time.time does), and an rclpy Time per message and per release was ~12 %
             # of this node's CPU at 1 kHz (py-spy); the release path is chosen at start,
