@@ -395,6 +395,13 @@ M = [
          '_along_the_laws_tangent'],
     ),
     (
+        'matched subscribers counted from the total, which never falls',
+        'tissue_sim_ros/nodes/common/subscribers.py',
+        '        self.count = int(status.current_count)',
+        '        self.count = int(status.total_count)',
+        ['test/ros/test_subscribers.py'],
+    ),
+    (
         'delay_node: order lost across a live parameter change',
         'tissue_sim_ros/core/runtime/latency.py',
         "'_last_release', '_tx_end',",

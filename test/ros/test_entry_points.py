@@ -366,17 +366,19 @@ def test_every_preset_through_a_real_delay_node_at_1khz_loses_only_what_it_drops
     assert int(counters['received']) == sent
     assert published == sent - int(counters['dropped'])
     assert counters['held_back'] == '0'
-    # the goal: within 1 % of the sent count. Met in most runs, not in all: in 10-40 % of the
-    # space preset's runs one written sample reaches the receiver's middleware ~333 ms late
-    # (its source timestamp is on time), the reliable reader holds every later sample behind
-    # it, and the ~330 held ones arrive within a millisecond, of which a depth-10 history
-    # keeps ~1 in 25 (310-330 lost, 5.2-5.5 % of the sent count). Measured with a receiver
-    # that records the middleware's timestamps: its loop never stalled over 15 ms, the
-    # node released on time (largest burst 4-9), and two receivers side by side mostly lost
-    # the same span. It needs a long first delay (a fixed 2 s link, or 50 ms after 2.5 s of
-    # idle: 20-60 % of runs); a plain rclpy publisher at 1 kHz after 2.5 s of idle lost none
-    # in 20. Not cured by synchronous publication, UDP only, either executor or the timer
-    # loop. This asserts around it; the largest release burst is in the message
+    # the goal: within 1 % of the sent count. Met in most runs, not in all: in 3 of 30 of
+    # the space preset's runs (21 of 76 while the nodes polled their subscriber counts at
+    # 20 Hz: tissue_sim_ros.nodes.common.subscribers) one written sample reaches the
+    # receiver's middleware ~333 ms late (its source timestamp is on time), the reliable
+    # reader holds every later sample behind it, and the ~330 held ones arrive within a
+    # millisecond, of which a depth-10 history keeps ~1 in 25 (310-330 lost, 5.2-5.5 % of
+    # the sent count). Measured with a receiver that records the middleware's timestamps:
+    # its loop never stalled over 15 ms, the node released on time (largest burst 4-9),
+    # and two receivers side by side mostly lost the same span. It needs a long first delay
+    # (a fixed 2 s link, or 50 ms after 2.5 s of idle); a plain rclpy publisher at 1 kHz
+    # after 2.5 s of idle lost none in 20. Not cured by synchronous publication, UDP only,
+    # either executor or the timer loop. This asserts around it; the largest release burst
+    # is in the message
     assert len(delay_ms) >= published - 0.05 * sent, counters
 
 

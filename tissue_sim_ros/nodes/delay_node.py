@@ -49,6 +49,7 @@ from tissue_sim_ros.nodes.common.graph import adapted_qos, message_class, topic_
 from tissue_sim_ros.nodes.common.hot_path import HotInputs, is_raw_hot_path
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.realtime import DeadlineRunner, LOOP_PARAMETERS, runner_options
+from tissue_sim_ros.nodes.common.subscribers import MatchedSubscribers
 
 
 NODE_NAME = 'delay_node'
@@ -261,7 +262,11 @@ class DelayNode(Node):
         self.largest_burst = 0  # most messages one release tick published
         self._pub = None
         self._closing = False
-        self._events = self.create_publisher(Float64MultiArray, '~/events', 1000)
+        # the per-message record is a second publish per message: only while someone
+        # subscribes (the publisher's matched events say when)
+        self._events_watch = MatchedSubscribers()
+        self._events = self.create_publisher(Float64MultiArray, '~/events', 1000,
+                                             event_callbacks=self._events_watch.callbacks())
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._event_msg = Float64MultiArray()
         self._event_msg.layout.dim = [
@@ -271,10 +276,6 @@ class DelayNode(Node):
         ]
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
-        # the per-message record is a second publish per message: only while someone
-        # subscribes, checked at 20 Hz
-        self._events_subscribed = False
-        self.create_timer(0.05, self._check_event_subscribers)
         self._sim_clock = (not self._use_wall) and self.get_parameter('use_sim_time').value
         if self._type_name:
             self._connect(self._type_name)
@@ -386,7 +387,7 @@ class DelayNode(Node):
             # the release thread sleeps towards a later release (with hot inputs it took
             # this message itself and asks for the next release next)
             self._runner.wake()
-        if not self._events_subscribed:
+        if not self._events_watch.subscribed:
             return
         ev = self._event_msg
         ev.data = [
@@ -514,9 +515,6 @@ class DelayNode(Node):
                 values,
             )
         )
-
-    def _check_event_subscribers(self) -> None:
-        self._events_subscribed = self._events.get_subscription_count() > 0
 
     def destroy_node(self) -> None:
         self._closing = True

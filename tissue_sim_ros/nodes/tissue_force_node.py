@@ -58,6 +58,7 @@ from tissue_sim_ros.nodes.common.markers import TissueMarkers
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.realtime import LOOP_PARAMETERS, LoopRunner, runner_options
 from tissue_sim_ros.nodes.common.stamps import ns_to_stamp, stamp_to_ns
+from tissue_sim_ros.nodes.common.subscribers import MatchedSubscribers
 
 
 NODE_NAME = 'tissue_force_node'
@@ -271,16 +272,20 @@ class TissueForceNode(Node):
         self._energy = Vector3Stamped()
         self._slave_energy = SlaveEnergyObserver()  # every step, subscribed or not
         # /tissue/tool_point is a second publish per tick, needed only by a predictor: only
-        # while someone subscribes, checked at 20 Hz
-        self._point_subscribed = False
+        # while someone subscribes (each optional publisher's matched events say when)
+        self._point_watch = MatchedSubscribers()
+        self._energy_watch = MatchedSubscribers()
+        self._steps_watch = MatchedSubscribers()
+        self._markers_watch = MatchedSubscribers()
         # steps, caught-up steps, resynced steps, clock-jump steps at the last diagnostics
         self._diag_prev = (0, 0, 0, 0)
 
         qos = _qos(values['qos_reliability'])
         self._pub = self.create_publisher(WrenchStamped, '/tissue/wrench', qos)
-        self._point_pub = self.create_publisher(PointStamped, '/tissue/tool_point', qos)
-        self._energy_pub = self.create_publisher(Vector3Stamped, '/tissue/energy', qos)
-        self._energy_subscribed = False
+        self._point_pub = self.create_publisher(PointStamped, '/tissue/tool_point', qos,
+                                                event_callbacks=self._point_watch.callbacks())
+        self._energy_pub = self.create_publisher(Vector3Stamped, '/tissue/energy', qos,
+                                                 event_callbacks=self._energy_watch.callbacks())
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._setup_record(values)
         self._setup_markers(values)
@@ -317,7 +322,6 @@ class TissueForceNode(Node):
         else:  # sim time follows /clock through the executor, as the golden bags need
             self._timer = self.create_timer(step_s, self._on_tick)
         self.create_timer(1.0 / values['diagnostics_rate_hz'], self._publish_diagnostics)
-        self.create_timer(0.05, self._check_point_subscribers)
         self.get_logger().info(
             f"{self._model.name} with '{params.name}' ({values['contact']} contact) at"
             f' {values["rate_hz"]:g} Hz; '
@@ -330,7 +334,8 @@ class TissueForceNode(Node):
         """Create the publishers of the step record and loop events (core.runtime.step_record)."""
         self._record_enabled = bool(values['record_steps'])
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self._steps_pub = self.create_publisher(Float64MultiArray, '/tissue/steps', reliable)
+        self._steps_pub = self.create_publisher(Float64MultiArray, '/tissue/steps', reliable,
+                                                event_callbacks=self._steps_watch.callbacks())
         # transient local: a recorder that subscribes after a snapshot still gets it
         latched = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -341,7 +346,6 @@ class TissueForceNode(Node):
             MultiArrayDimension(label=step_record.layout_label(), size=step_record.N_FIELDS,
                                 stride=step_record.N_FIELDS),
         ]
-        self._steps_subscribed = False
         self._snapshot_every = max(1, round(values['snapshot_period_s'] * values['rate_hz']))
         self._last_snapshot_step: int | None = None
         self._has_state = hasattr(self._loop.engine, 'state')
@@ -349,10 +353,10 @@ class TissueForceNode(Node):
     def _setup_markers(self, values: dict) -> None:
         self._markers = TissueMarkers(values['marker_scale_m_per_n'])
         self._markers_enabled = bool(values['markers'])
-        self._marker_pub = self.create_publisher(MarkerArray, '/tissue/markers', 10)
+        self._marker_pub = self.create_publisher(MarkerArray, '/tissue/markers', 10,
+                                                 event_callbacks=self._markers_watch.callbacks())
         self._marker_every_ns = round(1e9 / values['marker_rate_hz'])
         self._next_marker_ns = 0
-        self._markers_subscribed = False
         self._last_position: tuple | None = None  # last accepted pose position (m)
 
     def _on_loop_error(self, exc: BaseException) -> None:
@@ -481,7 +485,7 @@ class TissueForceNode(Node):
 
     def _loop_events(self) -> list[str]:
         """Start/stop the step record; a snapshot when it starts and every snapshot period."""
-        recording = self._steps_subscribed and self._has_state
+        recording = self._record_enabled and self._steps_watch.subscribed and self._has_state
         loop = self._loop
         if not recording:
             loop.record = None
@@ -554,15 +558,16 @@ class TissueForceNode(Node):
             step_s = self._loop.step_s
             for model_time_s, force_N in outputs:
                 self._slave_energy.step(force_N, self._loop.depth_at(model_time_s), step_s)
-            energy_wanted = self._energy_subscribed and r.steps > 0
+            energy_wanted = self._energy_watch.subscribed and r.steps > 0
             if energy_wanted:
                 q_e = self._energy
                 ns_to_stamp(start_ns + round(r.model_time_s * 1e9), q_e.header.stamp)
                 q_e.header.frame_id = frame
                 q_e.vector.x = self._slave_energy.energy_in_J
                 q_e.vector.y = self._slave_energy.energy_out_J
-            point_wanted = self._point_subscribed and r.steps > 0
-            markers_wanted = (self._markers_subscribed and r.steps > 0
+            point_wanted = self._point_watch.subscribed and r.steps > 0
+            markers_wanted = (self._markers_enabled and self._markers_watch.subscribed
+                              and r.steps > 0
                               and now_ns >= self._next_marker_ns)
             if point_wanted or markers_wanted:
                 tip, depth = self._tool_tip(r.model_time_s)
@@ -744,14 +749,6 @@ class TissueForceNode(Node):
         if problems:
             return WARN, '; '.join(problems)
         return OK, 'running'
-
-    def _check_point_subscribers(self) -> None:
-        self._point_subscribed = self._point_pub.get_subscription_count() > 0
-        self._energy_subscribed = self._energy_pub.get_subscription_count() > 0
-        self._steps_subscribed = (self._record_enabled
-                                  and self._steps_pub.get_subscription_count() > 0)
-        self._markers_subscribed = (self._markers_enabled
-                                    and self._marker_pub.get_subscription_count() > 0)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
