@@ -366,7 +366,7 @@ def test_every_preset_through_a_real_delay_node_at_1khz_loses_only_what_it_drops
     assert int(counters['received']) == sent
     assert published == sent - int(counters['dropped'])
     assert counters['held_back'] == '0'
-    # the goal: within 1 % of the sent count. Met in most runs, not in all: in 4 of 31 of
+    # the goal: within 1 % of the sent count. Met in most runs, not in all: in 6 of 51 of
     # the space preset's runs (21 of 76 while the nodes polled their subscriber counts at
     # 20 Hz: tissue_sim_ros.nodes.common.subscribers) one written sample reaches the
     # receiver's middleware ~333 ms late (its source timestamp is on time), the reliable

@@ -10,7 +10,7 @@ sample, written on time, ~333 ms late at its subscribers; the reliable reader ho
 later sample behind it, the ~330 held ones arrive within a millisecond and a depth-10
 subscriber keeps ~1 in 25. With the poll that happened in 16 of 40 runs of a fixed 50 ms
 link started after 2.5 s of idle and in 21 of 76 runs of the space preset; with these
-events instead, 2 of 10 and 4 of 31. A timer that does nothing in place of the poll: 1 of
+events instead, 2 of 10 and 6 of 51. A timer that does nothing in place of the poll: 1 of
 10 at 20 Hz (the fixed link; 0 of 10 with no such timer) and, beside these events, 1 of 8
 at 200 Hz (the space preset). So the count query made the hold more frequent; the
 executor's wake-ups do not seem to. It is rarer now, not gone; its cause
