@@ -13,8 +13,8 @@ link started after 2.5 s of idle and in 21 of 76 runs of the space preset; with 
 events instead, 2 of 10 and 6 of 51. A timer that does nothing in place of the poll: 1 of
 10 at 20 Hz (the fixed link; 0 of 10 with no such timer) and, beside these events, 1 of 8
 at 200 Hz (the space preset). So the count query made the hold more frequent; the
-executor's wake-ups do not seem to. It is rarer now, not gone; its cause
-inside the middleware is not known.
+executor's wake-ups do not seem to. It is rarer now, not gone; its cause inside the
+middleware is not known.
 """
 
 from __future__ import annotations
@@ -28,13 +28,15 @@ __all__ = ['MatchedSubscribers']
 class MatchedSubscribers:
     """The number of subscriptions matched to one publisher, from its ``matched`` events.
 
-    Pass :meth:`callbacks` as the publisher's ``event_callbacks``; :attr:`subscribed` is then
-    current from the first spin after a subscription matches or leaves. Read from any
-    thread (one int, replaced whole).
+    Pass :meth:`callbacks` as the publisher's ``event_callbacks``; ``count`` and
+    ``subscribed`` are then current from the first spin after a subscription matches or
+    leaves. Plain attributes, each replaced whole: read from any thread, at the cost of an
+    attribute read in a 1 kHz loop.
     """
 
     def __init__(self) -> None:
         self.count = 0  # matched subscriptions (the middleware's current_count)
+        self.subscribed = False  # count > 0
 
     def callbacks(self) -> PublisherEventCallbacks:
         """Event callbacks for ``create_publisher(..., event_callbacks=...)``."""
@@ -42,8 +44,4 @@ class MatchedSubscribers:
 
     def _on_matched(self, status) -> None:
         self.count = int(status.current_count)
-
-    @property
-    def subscribed(self) -> bool:
-        """Whether at least one subscription is matched."""
-        return self.count > 0
+        self.subscribed = self.count > 0
