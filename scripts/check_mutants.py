@@ -395,6 +395,20 @@ M = [
          '_along_the_laws_tangent'],
     ),
     (
+        "a parameter subset keeps its parent's index (lookups by name land on other parameters)",
+        'tissue_sim_ros/core/mechanics/params.py',
+        '        return self._trusted(params, {p.name: i for i, p in enumerate(params)})',
+        '        return self._trusted(params, self._index)',
+        ['test/core/test_validation.py'],
+    ),
+    (
+        'a fast with_values skips validating the new value',
+        'tissue_sim_ros/core/mechanics/params.py',
+        '        return out.validated()',
+        '        return out',
+        ['test/core/test_validation.py'],
+    ),
+    (
         'matched subscribers counted from the total, which never falls',
         'tissue_sim_ros/nodes/common/subscribers.py',
         '        self.count = int(status.current_count)',

@@ -1,11 +1,13 @@
 """Bad input gets a clear error naming the parameter/file/line, the value and what was expected."""
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
 from tissue_sim_ros.core import InputError, parameter_set_named, ParameterError, preset, simulate
 from tissue_sim_ros.core.io.data import DataError, read_csv_columns, read_trajectory_csv
 from tissue_sim_ros.core.io.paramfile import load_parameters, save_parameters
+from tissue_sim_ros.core.mechanics.params import Parameter, ParameterSet
 
 
 NONLIN = parameter_set_named('takacs-nonlinear')
@@ -25,6 +27,25 @@ T = np.linspace(0, 1, 11)
 def test_bad_parameter_value(name, value, needle):
     with pytest.raises(ParameterError, match=needle):
         NONLIN.with_values({name: value})
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.dictionaries(st.sampled_from(NONLIN.names),
+                       st.floats(1e-3, 1e3, allow_nan=False), max_size=len(NONLIN)),
+       st.sets(st.sampled_from(NONLIN.names)))
+def test_with_values_and_subset_equal_a_set_built_and_validated_whole(values, names):
+    # the fast paths share the index and skip re-validating unchanged parameters: they
+    # must give what building the set from scratch gives, lookups included
+    fast = NONLIN.with_values(values)
+    whole = ParameterSet(NONLIN.name, tuple(
+        Parameter(p.name, values.get(p.name, p.value), p.unit, p.lower, p.upper,
+                  p.description, p.fixed) for p in NONLIN), NONLIN.per_area, NONLIN.source)
+    assert fast == whole and fast.values() == whole.values()
+    assert all(fast[n] == whole[n] for n in NONLIN.names)
+    part = fast.subset(names)
+    assert part.names == tuple(n for n in NONLIN.names if n in names)
+    assert all(part[n] == whole[n] for n in part.names)
+    assert NONLIN.values() == parameter_set_named('takacs-nonlinear').values()  # untouched
 
 
 def test_unknown_and_missing_parameters():

@@ -16,6 +16,7 @@ finite-strain laws are alternative forms of stiffening; the evidence picks one).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 import re
 
 import numpy as np
@@ -473,15 +474,19 @@ class BuiltModel:
     model: Model
     wrappers: tuple[str, ...]
 
-    @property
+    @cached_property
     def parameter_names(self) -> tuple[str, ...]:
         return self.model.parameter_names + tuple(
             n for w in self.wrappers for n in effect_of(w).wrapper_parameters(form_of(w)))
 
+    @cached_property
+    def _tree_names(self) -> frozenset[str]:
+        return frozenset(self.model.parameter_names)
+
     def split(self, params: ParameterSet) -> tuple[ParameterSet, dict]:
         """(tree parameters, wrapper values)."""
-        tree_names = set(self.model.parameter_names)
-        tree = parameter_set(params.name, [p for p in params if p.name in tree_names])
+        tree_names = self._tree_names
+        tree = params.subset(tree_names)
         wrap = {p.name: p.value for p in params if p.name not in tree_names}
         return tree, wrap
 
@@ -504,12 +509,10 @@ class BuiltModel:
                 if w.stiffness_scale:
                     scale *= float(w.stiffness_scale(ctxs[form]))
             if scale not in compiled_cache:
-                vals = {
-                    k: v * scale if _is_stiffness(k) else v for k, v in base_values.items()
-                }
-                compiled_cache[scale] = compile_model(
-                    self.model, tree.with_values(vals) if scale != 1.0 else tree
-                )
+                scaled = tree.with_values({
+                    k: v * scale for k, v in base_values.items() if _is_stiffness(k)
+                }) if scale != 1.0 else tree
+                compiled_cache[scale] = compile_model(self.model, scaled)
             p = compiled_cache[scale].vector
             family = compiled_cache[scale].kernels
             depth = ex.depth_m

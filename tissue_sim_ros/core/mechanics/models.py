@@ -14,6 +14,7 @@ Compilation rules (why: one kernel serves every model):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -73,8 +74,9 @@ class Model:
     element: Element
     description: str = ''
 
-    @property
+    @cached_property
     def parameter_names(self) -> tuple[str, ...]:
+        # read on every compilation, i.e. every model evaluation of a fit: walked once
         return parameter_names(self.element)
 
     @property

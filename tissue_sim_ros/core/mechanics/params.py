@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import math
-from typing import Iterable, Iterator, Mapping
+from typing import Container, Iterable, Iterator, Mapping
 
 from tissue_sim_ros.errors import TissueSimError
 
@@ -75,6 +75,13 @@ class Parameter:
                 f'[{self.lower:g}, {self.upper:g}] {self.unit} ({self.description})'
             )
         return self if v == self.value else replace(self, value=v)
+
+    def with_value(self, value: float) -> 'Parameter':
+        """Return a copy holding ``value``, validated (:meth:`validated`'s errors)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out.__dict__['value'] = value
+        return out.validated()
 
 
 def stiffness(name: str, value: float, what: str, per_area: bool = False) -> Parameter:
@@ -174,11 +181,29 @@ class ParameterSet:
                 f"unknown parameter(s) {sorted(unknown)} for set '{self.name}' (it has:"
                 f' {", ".join(self.names)})'
             )
-        params = tuple(
-            replace(p, value=new_values[p.name]) if p.name in new_values else p
-            for p in self.parameters
-        )
-        return replace(self, parameters=params, _index={})
+        params = list(self.parameters)
+        for name, v in new_values.items():
+            i = self._index[name]
+            if v is not params[i].value:
+                params[i] = params[i].with_value(v)
+        return self._trusted(tuple(params), self._index)
+
+    def subset(self, names: Container[str]) -> 'ParameterSet':
+        """Return the set of the parameters whose name is in ``names``, in this set's order."""
+        params = tuple(p for p in self.parameters if p.name in names)
+        return self._trusted(params, {p.name: i for i, p in enumerate(params)})
+
+    def _trusted(self, params: tuple[Parameter, ...], index: Mapping[str, int]
+                 ) -> 'ParameterSet':
+        # a fit builds sets per model evaluation (a third of a candidate fit's time went to
+        # re-validating and re-indexing unchanged parameters): every parameter here is
+        # validated already and its name unique, so construction is only assignment
+        out = object.__new__(type(self))
+        for name, value in (('name', self.name), ('parameters', params),
+                            ('per_area', self.per_area), ('source', self.source),
+                            ('_index', index)):
+            object.__setattr__(out, name, value)
+        return out
 
     def scaled_to_area(self, area_m2: float) -> 'ParameterSet':
         """Turn a per-m^2 set into one for a contact patch of ``area_m2`` (force in N).
