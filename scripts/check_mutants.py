@@ -395,6 +395,20 @@ M = [
          '_along_the_laws_tangent'],
     ),
     (
+        "the demo: a background step's verdict dropped",
+        'tissue_sim_ros/demo/background.py',
+        '        run.ok &= ok',
+        '        run.ok &= True',
+        ['test/core/test_demo_background.py'],
+    ),
+    (
+        "the demo: a background step's printed lines dropped",
+        'tissue_sim_ros/demo/background.py',
+        '    run.say = lines.append',
+        '    run.say = lambda line: None',
+        ['test/core/test_demo_background.py'],
+    ),
+    (
         "a parameter subset keeps its parent's index (lookups by name land on other parameters)",
         'tissue_sim_ros/core/mechanics/params.py',
         '        return self._trusted(params, {p.name: i for i, p in enumerate(params)})',

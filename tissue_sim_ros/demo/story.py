@@ -29,6 +29,7 @@ from tissue_sim_ros.core.mechanics.distributed import DistributedModel
 from tissue_sim_ros.core.mechanics.models import linear_foster
 from tissue_sim_ros.core.mechanics.reference import reference_parallel
 from tissue_sim_ros.core.mechanics.transfer import ramp_response
+from tissue_sim_ros.demo.background import BackgroundStep
 from tissue_sim_ros.errors import TissueSimError
 
 
@@ -260,20 +261,26 @@ def step_live_loop(run: DemoRun) -> None:
         run.say(f'    step record: {live["model_steps"]} model steps, {live["resynced_steps"]} '
                 f'resynced, {live["unpublished_steps"]} not on the wire (a catch-up beyond '
                 'publish_catchup_steps)')
-    from tissue_sim_ros.core.io.link_report import link_config, read_link_events, write_link_report
+    from tissue_sim_ros.core.identification.parallel import parallel_map
+    from tissue_sim_ros.core.io.link_report import link_config, read_link_events
     from tissue_sim_ros.core.runtime.link_stats import agreement_lines
 
     configured = _configured_link('intercontinental')
-    link_html = []
-    for name, topic, folder in (
+    config = link_config('intercontinental')
+    links = (
         ('forward link /master/pose -> /tool/pose', '/forward_link/events', 'forward_link'),
         ('return link /tissue/wrench -> /master/wrench', '/return_link/events', 'return_link'),
-    ):
-        _, events = read_link_events(bag, topic)
-        config = link_config('intercontinental')
-        doc = write_link_report(events, run.outp / folder, config, title=name)
+    )
+    # each report runs the core for its reference (seconds of work): one link per core. The
+    # bag is read here: a child forked after the recorder hung in the MCAP reader's
+    # decompression (a lock the recorder's threads held at the fork)
+    events = [read_link_events(bag, topic)[1] for _, topic, _ in links]
+    reports = parallel_map(_link_report, [(ev, run.outp / folder, config, name)
+                                          for (name, _, folder), ev in zip(links, events)],
+                           len(links))
+    link_html = []
+    for (name, _, folder), (doc, span_s) in zip(links, reports):
         got, want = doc['delivered'], doc['configured']
-        span_s = float(events[-1, 1] - events[0, 1])
         run.say(
             f'    {name}: {got["messages"]} messages, {got["dropped"]} dropped'
             f' ({100 * got["loss"]:.1f} %), {got["order_violations"]} order violations\n'
@@ -293,6 +300,15 @@ def step_live_loop(run: DemoRun) -> None:
         '<h3>The links: delivered beside configured (tissue-sim link-report)</h3>'
         + ''.join(link_html)
     )
+
+
+def _link_report(job) -> tuple[dict, float]:
+    """Write one link's report from its events (a parallel_map job); (figures, span in s)."""
+    from tissue_sim_ros.core.io.link_report import write_link_report
+
+    events, folder, config, name = job
+    doc = write_link_report(events, folder, config, title=name)
+    return doc, float(events[-1, 1] - events[0, 1])
 
 
 def step_replay(run: DemoRun) -> None:
@@ -461,6 +477,12 @@ STEPS = (
 )
 
 
+#: Steps that depend on nothing the others make: started in forked processes once the live
+#: loop is done, shown in their turn (background.py). Side by side, the phantom's diagnosis
+#: fits while the bundled data's is in a serial stage, and the bench fills the gaps.
+BACKGROUND = (step_diagnosis_phantom, step_teleop)
+
+
 def main(out_dir: str = 'tissue-sim-demo', quiet: bool = False) -> int:
     """Run every step of :data:`STEPS`; exit status 0 when every check held."""
     run = DemoRun(out_dir, quiet)
@@ -468,9 +490,17 @@ def main(out_dir: str = 'tissue-sim-demo', quiet: bool = False) -> int:
         'tissue_sim_ros demo: the nonlinear Wiechert tissue of Takacs, Rudas and Haidegger, end'
         ' to end'
     )
+    started: dict = {}
     for number, (title, step) in enumerate(STEPS):
-        run.say(f'{run.clock()} [{number}/{len(STEPS) - 1}] {title} ...')
-        step(run)
+        if STEPS[number - 1][1] is step_live_loop:  # the 1 kHz nodes are done: share the cores
+            started = {s: BackgroundStep(s, run) for _, s in STEPS if s in BACKGROUND}
+        if step in started:
+            run.say(f'{run.clock()} [{number}/{len(STEPS) - 1}] {title} (ran beside the steps'
+                    ' before it) ...')
+            started.pop(step).show(run)
+        else:
+            run.say(f'{run.clock()} [{number}/{len(STEPS) - 1}] {title} ...')
+            step(run)
     run.say(f'{run.clock()} done: report {run.results["index"].resolve()}')
     return 0 if run.ok else 1
 
