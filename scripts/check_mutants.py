@@ -395,6 +395,14 @@ M = [
          '_along_the_laws_tangent'],
     ),
     (
+        'teleop-bench: a scheme run in a worker draws another seed than one run in turn',
+        'tissue_sim_ros/core/teleop/bench.py',
+        '    return run_scheme(scheme, cfg)',
+        '    return run_scheme(scheme, replace(cfg, seed=cfg.seed + 1))',
+        ['test/core/test_teleop.py::test_schemes_side_by_side_give_the_figures_of_schemes_one'
+         '_after_the_other'],
+    ),
+    (
         "the demo: a background step's verdict dropped",
         'tissue_sim_ros/demo/background.py',
         '        run.ok &= ok',

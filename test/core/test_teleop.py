@@ -15,6 +15,22 @@ def at_200ms():
     return teleop_bench(TeleopConfig(delay_s=0.2, duration_s=12.0))
 
 
+def test_schemes_side_by_side_give_the_figures_of_schemes_one_after_the_other(at_200ms):
+    # the module's run used every core: one after the other must give the same figures,
+    # series and ratio to the bit (simulated time; only the run's wall clock differs)
+    one = teleop_bench(TeleopConfig(delay_s=0.2, duration_s=12.0), workers=1)
+    assert list(one['schemes']) == list(at_200ms['schemes']) == list(SCHEMES)
+
+    def figures(m):
+        return {k: v for k, v in m.items() if k != 'wall_s'}
+
+    for name in SCHEMES:
+        assert figures(one['schemes'][name]) == figures(at_200ms['schemes'][name]), name
+        for key, series in one['series'][name].items():
+            assert np.array_equal(series, at_200ms['series'][name][key], equal_nan=True), key
+    assert one['predictor_vs_direct_rms_ratio'] == at_200ms['predictor_vs_direct_rms_ratio']
+
+
 def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
     s = at_200ms['schemes']
     # a short run: the first contact, felt through direct feedback until data arrive, weighs

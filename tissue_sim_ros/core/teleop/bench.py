@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
 from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES, TRUE_EFFECT_VALUES
 from tissue_sim_ros.core.mechanics import trajectories as P
 from tissue_sim_ros.core.mechanics.simulate import Stepper
@@ -381,12 +382,22 @@ def run_scheme(
     return {'metrics': _metrics(cfg, run), 'series': run.series}
 
 
-def teleop_bench(
-    cfg: TeleopConfig, schemes=SCHEMES, progress: Callable[[str], None] | None = None
-) -> dict:
-    """Every scheme at one configuration.
+def _scheme_job(job: tuple) -> dict:
+    """``run_scheme(scheme, cfg)`` for a parallel_map job ``(scheme, cfg)``."""
+    scheme, cfg = job
+    return run_scheme(scheme, cfg)
 
-    ``{"delay_ms", "schemes": {name: metrics}, "series": ...}``.
+
+def teleop_bench(
+    cfg: TeleopConfig, schemes=SCHEMES, progress: Callable[[str], None] | None = None,
+    workers: int | None = None,
+) -> dict:
+    """Every scheme at one configuration, the schemes on up to ``workers`` processes.
+
+    ``{"delay_ms", "schemes": {name: metrics}, "series": ...}``. Each scheme is a closed
+    loop in simulated time, independent of the others and exactly repeatable, so where
+    they run does not change a figure (``workers`` None: every core this process may use;
+    1: one after the other, with a progress line every 5 s of simulated time).
     """
     result = {
         'delay_ms': cfg.delay_s * 1e3,
@@ -399,14 +410,29 @@ def teleop_bench(
         'schemes': {},
         'series': {},
     }
-    for s in schemes:
+    schemes = tuple(schemes)
+    workers = min(default_workers() if workers is None else max(1, int(workers)), len(schemes))
+    if workers <= 1:
+        for s in schemes:
+            if progress:
+                progress(f'  {s}: {cfg.duration_s:g} s closed loop at {cfg.delay_s * 1e3:g} ms'
+                         ' one way ...')
+            r = run_scheme(s, cfg, progress)
+            result['schemes'][s] = r['metrics']
+            result['series'][s] = r['series']
+    else:
         if progress:
-            progress(
-                f'  {s}: {cfg.duration_s:g} s closed loop at {cfg.delay_s * 1e3:g} ms one way ...'
-            )
-        r = run_scheme(s, cfg, progress)
-        result['schemes'][s] = r['metrics']
-        result['series'][s] = r['series']
+            progress(f'  {len(schemes)} schemes ({", ".join(schemes)}): {cfg.duration_s:g} s'
+                     f' closed loop each at {cfg.delay_s * 1e3:g} ms one way, {workers} at a'
+                     ' time ...')
+
+        def finished(job, r):
+            result['schemes'][job[0]] = r['metrics']
+            result['series'][job[0]] = r['series']
+            if progress:
+                progress(f'  {job[0]}: done, RMS {r["metrics"]["rms_N"] * 1e3:.1f} mN')
+
+        parallel_map(_scheme_job, [(s, cfg) for s in schemes], workers, finished)
     d, p = result['schemes'].get('direct'), result['schemes'].get('predictor')
     if d and p and p['rms_N'] > 0:
         result['predictor_vs_direct_rms_ratio'] = d['rms_N'] / p['rms_N']
