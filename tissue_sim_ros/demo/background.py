@@ -12,6 +12,7 @@ Where ``fork`` is not available (Windows, macOS defaults) a step runs in its tur
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import pickle
 import traceback
@@ -53,6 +54,9 @@ class BackgroundStep:
         self._proc = None
         if 'fork' not in multiprocessing.get_all_start_methods():
             return
+        # what the steps before left for the collector is finalised here, where its threads
+        # are: collected in the child, an rclpy node joined a thread the fork did not copy
+        gc.collect()
         ctx = multiprocessing.get_context('fork')
         self._recv, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, args=(send, step, run), daemon=False)

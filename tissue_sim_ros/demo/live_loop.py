@@ -92,6 +92,7 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     writer = BagWriter(bag_dir)
+    rec = driver = None
     try:
         rec = Recorder(writer, LINK_TOPICS, context=ctx)
         driver = rclpy.create_node('palpation_driver', context=ctx)
@@ -148,6 +149,12 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
         _stop(procs)
         writer.close()
         ex.shutdown()
+        # destroyed here, not by the garbage collector: a demo step forked later inherits
+        # any node left to it, and its collection there joined the middleware's listener
+        # thread, which a forked child does not have (the phantom's diagnosis hung so)
+        for node in (rec, driver):
+            if node is not None:
+                node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     return link_statistics(bag_dir, sent)
 
