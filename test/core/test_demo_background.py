@@ -55,3 +55,21 @@ def test_only_steps_after_the_live_loop_run_in_the_background():
     # the live loop's 1 kHz nodes need the cores: nothing may run beside it or before it
     order = [step for _, step in STEPS]
     assert BACKGROUND and all(order.index(s) > order.index(step_live_loop) for s in BACKGROUND)
+
+
+def _a_hanging_step(run):
+    import time
+
+    time.sleep(30)
+
+
+def test_a_hung_background_step_ends_the_demo_with_its_name(tmp_path, monkeypatch):
+    import tissue_sim_ros.demo.background as background
+
+    monkeypatch.setattr(background, 'RESULT_TIMEOUT_S', 0.5)
+    run, _ = _run(tmp_path)
+    step = BackgroundStep(_a_hanging_step, run)
+    with pytest.raises(RuntimeError, match='_a_hanging_step gave no result within 0.5 s'):
+        step.show(run)
+    step._proc.join(5.0)
+    assert not step._proc.is_alive()  # killed, not left behind

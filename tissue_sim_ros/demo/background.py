@@ -21,6 +21,11 @@ from typing import Callable
 
 __all__ = ['BackgroundStep']
 
+#: how long :meth:`BackgroundStep.show` waits for a step (s): 5x the slowest step measured
+#: (the phantom's diagnosis, 60 s beside the others at a 1.2 us reference), so a hung child
+#: ends the demo with its name instead of never
+RESULT_TIMEOUT_S = 300.0
+
 
 def _child(send, step: Callable, run) -> None:
     lines: list[str] = []
@@ -75,6 +80,10 @@ class BackgroundStep:
             self.step(run)
             return
         try:
+            if not self._recv.poll(RESULT_TIMEOUT_S):
+                self._proc.kill()
+                raise RuntimeError(f'demo step {self.step.__name__} gave no result within'
+                                   f' {RESULT_TIMEOUT_S:g} s (a hung child; killed)')
             payload = pickle.loads(self._recv.recv_bytes())  # before join: a full pipe blocks
         except EOFError:
             payload = ('error', [], "the step's process ended without a result (exit code"

@@ -271,9 +271,9 @@ def step_live_loop(run: DemoRun) -> None:
         ('forward link /master/pose -> /tool/pose', '/forward_link/events', 'forward_link'),
         ('return link /tissue/wrench -> /master/wrench', '/return_link/events', 'return_link'),
     )
-    # each report runs the core for its reference (seconds of work): one link per core. The
-    # bag is read here: a child forked after the recorder hung in the MCAP reader's
-    # decompression (a lock the recorder's threads held at the fork)
+    # each report runs the core for its reference (seconds of work): one link per core; the
+    # bag is read here, once (a child forked while the loop's nodes still waited for the
+    # collector hung in the read: live_loop.run_live now destroys them)
     events = [read_link_events(bag, topic)[1] for _, topic, _ in links]
     reports = parallel_map(_link_report, [(ev, run.outp / folder, config, name)
                                           for (name, _, folder), ev in zip(links, events)],
