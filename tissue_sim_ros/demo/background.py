@@ -21,10 +21,11 @@ from typing import Callable
 
 __all__ = ['BackgroundStep']
 
-#: how long :meth:`BackgroundStep.show` waits for a step (s): 5x the slowest step measured
-#: (the phantom's diagnosis, 60 s beside the others at a 1.2 us reference), so a hung child
-#: ends the demo with its name instead of never
-RESULT_TIMEOUT_S = 300.0
+#: how long :meth:`BackgroundStep.show` waits for a step (s): 20x the slowest step measured
+#: (the phantom's diagnosis, 60 s beside the others at a 1.2 us reference), so that a host
+#: 2-3x slower and shared with a test suite still finishes, and a hung child ends the demo
+#: with its name instead of never
+RESULT_TIMEOUT_S = 1200.0
 
 
 def _child(send, step: Callable, run) -> None:
