@@ -692,6 +692,22 @@ M = [
         ['test/core/test_two_port.py::test_the_observed_energy_is_never_negative'],
     ),
     (
+        'the predictor through the two-port layer on the split budget',
+        'tissue_sim_ros/core/teleop/bench.py',
+        "    budget = 'net' if predictor is not None else 'split'",
+        "    budget = 'split'",
+        ['test/core/test_two_port.py'
+         '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
+    ),
+    (
+        "the net budget without the operator's work",
+        'tissue_sim_ros/core/teleop/two_port.py',
+        "        local = self.energy_in_J if self.budget == 'net' else 0.0",
+        '        local = 0.0',
+        ['test/core/test_two_port.py'
+         '::test_the_net_budget_lets_a_local_spring_return_what_the_operator_stored'],
+    ),
+    (
         'the two-port cut force returns at once',
         'tissue_sim_ros/core/teleop/two_port.py',
         '        if self.enabled and f > self._allowed_N:',

@@ -11,16 +11,18 @@ import pytest
 
 from tissue_sim_ros.core.teleop.bench import chatter_per_s, run_scheme, TeleopConfig
 from tissue_sim_ros.core.teleop.two_port import SlaveEnergyObserver, TwoPortPassivity
+from tissue_sim_ros.errors import ConfigurationError
 
 _steps = st.lists(st.tuples(st.floats(-1.0, 5.0), st.floats(-0.2, 0.2),
                             st.floats(0.0, 1e-3)), min_size=1, max_size=300)
 
 
 @settings(max_examples=200, deadline=None)
-@given(steps=_steps, rise=st.sampled_from([float('inf'), 5.0, 0.5]))
-def test_the_observed_energy_is_never_negative(steps, rise):
+@given(steps=_steps, rise=st.sampled_from([float('inf'), 5.0, 0.5]),
+       budget=st.sampled_from(TwoPortPassivity.BUDGETS))
+def test_the_observed_energy_is_never_negative(steps, rise, budget):
     # any wanted force (N), hand rate (m/s) and slave energy arriving in any increments (J)
-    pc = TwoPortPassivity(max_rise_n_per_s=rise)
+    pc = TwoPortPassivity(max_rise_n_per_s=rise, budget=budget)
     received = 0.0
     for f, v, de in steps:
         received += de
@@ -28,8 +30,37 @@ def test_the_observed_energy_is_never_negative(steps, rise):
         r = pc.step(f, v, 1e-3)
         assert r.energy_J >= 0.0
         assert r.force_N >= 0.0
-        assert pc.energy_out_J <= pc.received_J
+        # what the operator was handed: no more than the slave returned (split), or than
+        # that plus the operator's own work on the master port (net), to rounding
+        own = pc.energy_in_J if budget == 'net' else 0.0
+        assert pc.energy_out_J <= pc.received_J + own + 1e-15
         assert r.force_N <= max(f, 0.0)  # the layer only ever lowers the force
+
+
+def _spring_cycle(pc, k=200.0, d_max=4e-3, n=4000, dt=1e-3):
+    """Press a spring f = k d in to d_max and let it push the hand back out; felt forces."""
+    depth = np.concatenate([np.linspace(0.0, d_max, n), np.linspace(d_max, 0.0, n)])
+    felt = [pc.step(k * d, (d - d0) / dt, dt).force_N for d0, d in zip(depth, depth[1:])]
+    return np.asarray(felt), k * depth[1:]
+
+
+def test_the_net_budget_lets_a_local_spring_return_what_the_operator_stored():
+    # nothing arrives from the slave: a master-side spring may give back the k d_max^2 / 2
+    # the operator pressed into it (net), never more; the split budget cuts it to zero
+    net, want = _spring_cycle(TwoPortPassivity(budget='net'))
+    split, _ = _spring_cycle(TwoPortPassivity(budget='split'))
+    unloading = slice(4000, None)
+    assert np.max(np.abs(net - want)) < 1e-9 * 200.0 * 4e-3 * 4000  # returned in full...
+    assert np.max(split[unloading]) == 0.0  # ...where the split budget has nothing
+    pc = TwoPortPassivity(budget='net')
+    _spring_cycle(pc)
+    # the balance of an ideal spring: in = out (the rectangle rule's O(step) error apart)
+    assert pc.energy_in_J == pytest.approx(0.5 * 200.0 * 4e-3**2, rel=2e-3)
+    assert pc.energy_J == pytest.approx(0.0, abs=2e-3 * pc.energy_in_J)
+    # and nothing beyond: pushing the hand out with no work put in is cut
+    assert TwoPortPassivity(budget='net').step(1.0, -0.01, 1e-3).force_N == 0.0
+    with pytest.raises(ConfigurationError, match="budget = 'both'"):
+        TwoPortPassivity(budget='both')
 
 
 def test_without_the_layer_the_same_port_goes_negative():
@@ -59,15 +90,20 @@ def test_chatter_counts_switches_between_zero_and_the_wanted_force():
     assert chatter_per_s(wanted, wanted, 1e-3) == 0.0
 
 
-def test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects():
-    # 20 s closed loops at 200 ms one way (exactly repeatable): the one-port controller
-    # chattered (26 switches between zero and the wanted force per second of contact); the
-    # two-port one keeps the observed energy >= 0 with the error within 20 % of the
-    # predictor's own
-    cfg = TeleopConfig(delay_s=0.2, duration_s=20.0)
+@pytest.mark.parametrize('delay_s', [0.05, 0.2], ids=['50ms', '200ms'])
+def test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects(
+        delay_s):
+    # 20 s closed loops (exactly repeatable): the one-port controller chattered at 200 ms
+    # (26 switches between zero and the wanted force per second of contact); the two-port
+    # one keeps the observed energy >= 0 with the error within 20 % of the predictor's own.
+    # 50 ms is where the split budget cost +97 % (60 s runs): the force rising at the
+    # model's takeover found nothing received yet
+    cfg = TeleopConfig(delay_s=delay_s, duration_s=20.0)
     alone = run_scheme('predictor', cfg)['metrics']
-    one_port = run_scheme('predictor_passive', cfg)['metrics']
     two_port = run_scheme('predictor_two_port', cfg)['metrics']
     assert two_port['observed_energy_min_J'] >= 0.0
-    assert two_port['chatter_per_s'] <= 1.0 < one_port['chatter_per_s']
+    assert two_port['chatter_per_s'] <= 1.0
     assert two_port['rms_N'] <= 1.2 * alone['rms_N']
+    assert two_port['passivity_limited_steps'] > 0 or delay_s < 0.2  # it does act at 200 ms
+    if delay_s == 0.2:
+        assert run_scheme('predictor_passive', cfg)['metrics']['chatter_per_s'] > 1.0

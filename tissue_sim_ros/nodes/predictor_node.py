@@ -78,7 +78,8 @@ class PredictorNode(Node):
         )
         layer = declare(
             self, 'passivity_layer', 'one_port', "one_port (the master port's own energy) |"
-            " two_port (spends the energy the slave's tissue returned, /master/slave_energy)",
+            " two_port (spends the energy the slave's tissue returned, /master/slave_energy,"
+            " plus, in predictor mode, the operator's work on the local model)",
             read_only=True)
         if layer not in ('one_port', 'two_port'):
             raise ConfigurationError(
@@ -142,7 +143,9 @@ class PredictorNode(Node):
         self._surface = SurfacePlane(tuple(point), tuple(normal))
         self._predictor = ModelMediatedPredictor(cfg, auto_refit=False)
         self._pc = (TwoPortPassivity(enabled=bool(passivity),
-                                     max_rise_n_per_s=cfg.max_update_rate_n_per_s)
+                                     max_rise_n_per_s=cfg.max_update_rate_n_per_s,
+                                     # the predictor's force is its local model's
+                                     budget='net' if self._mode == 'predictor' else 'split')
                     if layer == 'two_port'
                     else PassivityController(max_damping, enabled=bool(passivity)))
         self._step_s = 1.0 / rate

@@ -16,8 +16,9 @@ the operator feels is one of these schemes:
 * ``predictor_passive``: the predictor through the passivity controller;
 * ``predictor_two_port``: the predictor through the two-port controller
   (:mod:`~tissue_sim_ros.core.teleop.two_port`), whose budget is the energy the slave's
-  tissue returned, carried on the return link with the slave's data
-  (``direct_two_port``, not in the default set: delayed direct feedback through it).
+  tissue returned, carried on the return link with the slave's data, plus the operator's
+  work on the master-side model (its ``net`` budget; ``direct_two_port``, not in the default
+  set: delayed direct feedback through it, with the ``split`` budget).
 
 Each scheme is one closed-loop run with the same network realisation (same link seeds).
 Its error is measured against the real tissue's force at the operator's own pose (a
@@ -237,7 +238,10 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
     predictor_class = PREDICTOR_OF_SCHEME.get(scheme)
     predictor: Predictor | None = predictor_class(pcfg) if predictor_class else None
     two_port = scheme.endswith('two_port')
-    pc = (TwoPortPassivity(max_rise_n_per_s=cfg.two_port_rise_n_per_s) if two_port else
+    # the predictor's force is its master-side model's: the operator's work on it counts
+    budget = 'net' if predictor is not None else 'split'
+    pc = (TwoPortPassivity(max_rise_n_per_s=cfg.two_port_rise_n_per_s, budget=budget)
+          if two_port else
           PassivityController(cfg.max_damping_ns_per_m, enabled=scheme.endswith('passive')))
     slave_energy = SlaveEnergyObserver()
     hand = cfg.hand

@@ -18,6 +18,28 @@ carries the tool's motion to the slave and the tissue's force back:
 
 in every step: where the force the scheme wants would spend more than ``E_obs``, the force
 is lowered to spend exactly what is left (a variable damping ``alpha v`` with ``v < 0``).
+This is the ``split`` budget, for feedback whose force comes through the channel (delayed
+direct feedback): the operator's work on the master port is then the channel's forward
+flow, which the slave spends.
+
+**The net budget, for a model on the master side** (``budget='net'``: the predictor of
+model-mediated teleoperation). The force displayed is a local model's, and the operator's
+work on the master port goes into that model, which stores or dissipates it: it is the
+master side's to give back. (The predictor's model, once it takes over from the delayed
+force, is re-run over the master's whole history, so it holds the energy of the
+indentation the operator made before; the work counts from the start.) The budget is the
+master port's own balance plus what the tissue has handed back,
+
+    E_obs(n) = E_in_S(received by step n) + E_in_M(n) - E_out_M(n) >= 0,
+
+``E_in_M`` the operator's work on the master port (``f v > 0``). The guarantee: the
+operator never takes out more energy than it put in plus what the real tissue has returned
+into the channel. With the split budget a local model must wait a round trip for the
+tissue's report of each retraction before it may return the energy the operator has just
+stored in it; on the bench that cost +97 % error at 50 ms and 6x on a 1 ms link, all of it
+in the first palpation cycle, where the force rising at the model's takeover found the
+budget empty. The one-port controller's budget is ``E_in_M - E_out_M`` alone; the tissue's
+returned energy is what keeps the net budget from switching the force off.
 Unlike the one-port controller (:mod:`~tissue_sim_ros.core.teleop.passivity`), whose
 budget is the master's own port energy, the budget here grows as the slave's energy
 arrives, so after a first cycle the master releases the force the tissue has actually
@@ -81,11 +103,24 @@ class TwoPortPassivity(PortCounters):
     enabled : bool
         False: observe only (the force passes unchanged; ``energy_J`` may go negative),
         which is how a scheme without the layer is measured.
+    max_rise_n_per_s : float
+        After a limited step the force comes back no faster than this (N/s).
+    budget : {'split', 'net'}
+        ``split``: E_in_S(received) - E_out_M, for force that comes through the channel;
+        ``net``: plus the operator's work E_in_M, for a model on the master side (see the
+        module docstring).
     """
 
-    def __init__(self, enabled: bool = True, max_rise_n_per_s: float = math.inf) -> None:
+    BUDGETS = ('split', 'net')
+
+    def __init__(self, enabled: bool = True, max_rise_n_per_s: float = math.inf,
+                 budget: str = 'split') -> None:
         if not max_rise_n_per_s > 0.0:
             raise ConfigurationError(f'max_rise_n_per_s = {max_rise_n_per_s!r} must be > 0 N/s')
+        if budget not in self.BUDGETS:
+            raise ConfigurationError(f'budget = {budget!r}; expected one of'
+                                     f' {", ".join(self.BUDGETS)}')
+        self.budget = budget
         self.enabled = bool(enabled)
         self.max_rise_n_per_s = float(max_rise_n_per_s)
         self._allowed_N = math.inf  # the force a limited release may rise to next step
@@ -98,6 +133,12 @@ class TwoPortPassivity(PortCounters):
         """Take the slave's running E_in_S (J) from its data; stale or bad reports are ignored."""
         if math.isfinite(energy_in_J) and energy_in_J > self.received_J:
             self.received_J = float(energy_in_J)
+
+    @property
+    def budget_J(self) -> float:
+        """Return E_obs (J): the energy the master may still hand the operator."""
+        local = self.energy_in_J if self.budget == 'net' else 0.0
+        return self.received_J + local - self.energy_out_J
 
     def step(self, force_N: float, depth_rate_m_per_s: float, dt_s: float) -> PassivityStep:
         """Observe (and, if enabled, limit) one master step; see ``PassivityController.step``."""
@@ -114,7 +155,7 @@ class TwoPortPassivity(PortCounters):
             f = self._allowed_N
             work = f * v * dt_s
         if work < 0.0:  # the channel pushes the operator's hand: energy leaves at the master
-            budget = self.received_J - self.energy_out_J
+            budget = self.budget_J
             if self.enabled and -work > budget:
                 self.active_steps += 1
                 self.limited_steps += 1
@@ -124,13 +165,13 @@ class TwoPortPassivity(PortCounters):
                 self.dissipated_J += (f - f_out) * abs(v) * dt_s
                 f = f_out
                 # exactly the budget is spent (f_out |v| dt may round above it)
-                self.energy_out_J = max(self.energy_out_J, self.received_J)
+                self.energy_out_J = max(self.energy_out_J, self.energy_out_J + budget)
             else:
                 self.energy_out_J -= work
         else:
             self.energy_in_J += work
         want = max(force_N, 0.0) if math.isfinite(force_N) else 0.0
         self._allowed_N = (f + self.max_rise_n_per_s * dt_s) if f < want else math.inf
-        self.energy_J = self.received_J - self.energy_out_J
+        self.energy_J = self.budget_J
         self.min_energy_J = min(self.min_energy_J, self.energy_J)
         return PassivityStep(f, self.energy_J, alpha, limited)
