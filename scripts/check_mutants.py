@@ -687,9 +687,11 @@ M = [
     (
         'the two-port layer spends energy it has not received',
         'tissue_sim_ros/core/teleop/two_port.py',
-        '            if self.enabled and -work > budget:',
-        '            if self.enabled and -work > budget + 1e-6:',
-        ['test/core/test_two_port.py::test_the_observed_energy_is_never_negative'],
+        '            if self.enabled and -work > left_J:',
+        '            if self.enabled and -work > left_J + 1e-6:',
+        ['test/core/test_two_port.py::test_the_observed_energy_is_never_negative',
+         'test/core/test_two_port.py'
+         '::test_a_step_that_would_spend_just_over_the_budget_spends_exactly_the_budget'],
     ),
     (
         'the predictor through the two-port layer on the split budget',
@@ -702,8 +704,8 @@ M = [
     (
         "the net budget without the operator's work",
         'tissue_sim_ros/core/teleop/two_port.py',
-        "        local = self.energy_in_J if self.budget == 'net' else 0.0",
-        '        local = 0.0',
+        "        return self.received_J + (self.energy_in_J if self.budget == 'net' else 0.0)",
+        '        return self.received_J',
         ['test/core/test_two_port.py'
          '::test_the_net_budget_lets_a_local_spring_return_what_the_operator_stored'],
     ),

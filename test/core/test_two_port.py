@@ -31,9 +31,9 @@ def test_the_observed_energy_is_never_negative(steps, rise, budget):
         assert r.energy_J >= 0.0
         assert r.force_N >= 0.0
         # what the operator was handed: no more than the slave returned (split), or than
-        # that plus the operator's own work on the master port (net), to rounding
+        # that plus the operator's own work on the master port (net)
         own = pc.energy_in_J if budget == 'net' else 0.0
-        assert pc.energy_out_J <= pc.received_J + own + 1e-15
+        assert pc.energy_out_J <= pc.received_J + own
         assert r.force_N <= max(f, 0.0)  # the layer only ever lowers the force
 
 
@@ -61,6 +61,23 @@ def test_the_net_budget_lets_a_local_spring_return_what_the_operator_stored():
     assert TwoPortPassivity(budget='net').step(1.0, -0.01, 1e-3).force_N == 0.0
     with pytest.raises(ConfigurationError, match="budget = 'both'"):
         TwoPortPassivity(budget='both')
+
+
+@pytest.mark.parametrize('budget', TwoPortPassivity.BUDGETS)
+def test_a_step_that_would_spend_just_over_the_budget_spends_exactly_the_budget(budget):
+    # the boundary: 0.1 mJ has arrived and the wanted force would hand out 0.5 uJ more in
+    # one step of a retracting hand; it is lowered to spend exactly 0.1 mJ, and no more
+    pc = TwoPortPassivity(budget=budget)
+    pc.on_slave_energy(1e-4)
+    v, dt = -0.01, 1e-3
+    r = pc.step((1e-4 + 5e-7) / (abs(v) * dt), v, dt)
+    assert r.limited
+    assert r.force_N * abs(v) * dt == pytest.approx(1e-4, rel=1e-12)
+    assert r.energy_J == 0.0 and pc.energy_out_J == 1e-4
+    # and a step within it passes unchanged
+    pc = TwoPortPassivity(budget=budget)
+    pc.on_slave_energy(1e-4)
+    assert pc.step((1e-4 - 5e-7) / (abs(v) * dt), v, dt).force_N == (1e-4 - 5e-7) / 1e-5
 
 
 def test_without_the_layer_the_same_port_goes_negative():

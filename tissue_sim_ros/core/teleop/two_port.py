@@ -135,10 +135,14 @@ class TwoPortPassivity(PortCounters):
             self.received_J = float(energy_in_J)
 
     @property
+    def _arrived_J(self) -> float:
+        """Energy the master may hand out in all (J): received, plus its own port's if net."""
+        return self.received_J + (self.energy_in_J if self.budget == 'net' else 0.0)
+
+    @property
     def budget_J(self) -> float:
         """Return E_obs (J): the energy the master may still hand the operator."""
-        local = self.energy_in_J if self.budget == 'net' else 0.0
-        return self.received_J + local - self.energy_out_J
+        return self._arrived_J - self.energy_out_J
 
     def step(self, force_N: float, depth_rate_m_per_s: float, dt_s: float) -> PassivityStep:
         """Observe (and, if enabled, limit) one master step; see ``PassivityController.step``."""
@@ -155,17 +159,18 @@ class TwoPortPassivity(PortCounters):
             f = self._allowed_N
             work = f * v * dt_s
         if work < 0.0:  # the channel pushes the operator's hand: energy leaves at the master
-            budget = self.budget_J
-            if self.enabled and -work > budget:
+            left_J = self.budget_J
+            if self.enabled and -work > left_J:
                 self.active_steps += 1
                 self.limited_steps += 1
                 limited = True
-                f_out = max(budget, 0.0) / (abs(v) * dt_s)
+                f_out = max(left_J, 0.0) / (abs(v) * dt_s)
                 alpha = (f - f_out) / abs(v)
                 self.dissipated_J += (f - f_out) * abs(v) * dt_s
                 f = f_out
-                # exactly the budget is spent (f_out |v| dt may round above it)
-                self.energy_out_J = max(self.energy_out_J, self.energy_out_J + budget)
+                # exactly the budget is spent (f_out |v| dt may round above it): the total
+                # itself, so that E_obs is exactly 0, never -1 ulp
+                self.energy_out_J = max(self.energy_out_J, self._arrived_J)
             else:
                 self.energy_out_J -= work
         else:
