@@ -38,8 +38,8 @@ into the channel. With the split budget a local model must wait a round trip for
 tissue's report of each retraction before it may return the energy the operator has just
 stored in it; on the bench that cost +97 % error at 50 ms and 6x on a 1 ms link, all of it
 in the first palpation cycle, where the force rising at the model's takeover found the
-budget empty. The one-port controller's budget is ``E_in_M - E_out_M`` alone; the tissue's
-returned energy is what keeps the net budget from switching the force off.
+budget empty.
+
 Unlike the one-port controller (:mod:`~tissue_sim_ros.core.teleop.passivity`), whose
 budget is the master's own port energy, the budget here grows as the slave's energy
 arrives, so after a first cycle the master releases the force the tissue has actually
