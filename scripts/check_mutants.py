@@ -718,6 +718,22 @@ M = [
          '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
     ),
     (
+        'the prior shown at the mean of its range',
+        'tissue_sim_ros/core/teleop/interface.py',
+        '        return 2.0 * low * high / (low + high)',
+        '        return 0.5 * (low + high)',
+        ['test/core/test_correction.py'
+         '::test_the_prior_weight_has_the_smallest_worst_relative_error_over_its_range'],
+    ),
+    (
+        "the prior's error measured against its unweighted force",
+        'tissue_sim_ros/core/teleop/predictor.py',
+        '                                        fitted=False, force_scale=self._model_scale)',
+        '                                        fitted=False)',
+        ['test/core/test_correction.py'
+         '::test_at_zero_delay_a_weighted_prior_passes_the_measured_force'],
+    ),
+    (
         'a one-parameter fit with LSMR',
         'tissue_sim_ros/core/identification/fitting.py',
         "                tr_solver=tr_solver if n_free > 1 else 'exact',",

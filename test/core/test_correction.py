@@ -5,6 +5,8 @@ lag regression of the error's own record; and on the closed-loop bench the corre
 predictor is never worse than direct feedback without delay.
 """
 
+import math
+
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -18,6 +20,7 @@ from tissue_sim_ros.core.teleop.bench import reference_depth, run_scheme, Teleop
 from tissue_sim_ros.core.teleop.correction import lag_gain
 from tissue_sim_ros.core.teleop.interface import PredictorConfig
 from tissue_sim_ros.core.teleop.predictor import Estimate, ModelMediatedPredictor
+from tissue_sim_ros.errors import ConfigurationError
 
 
 def _real_tissue(stiffness_scale: float) -> Stepper:
@@ -60,6 +63,61 @@ def test_at_zero_delay_the_output_is_the_measured_force(
             worst = max(worst, abs(out - f))
     assert p.using_model
     assert worst <= 1e-9
+
+
+@settings(max_examples=15, deadline=None)
+@given(stiffness=st.floats(0.3, 3.0), low=st.floats(0.2, 1.0), width=st.floats(0.0, 2.0))
+def test_at_zero_delay_a_weighted_prior_passes_the_measured_force(stiffness, low, width):
+    # the prior is shown at its weight and its error is measured against that same weighted
+    # force: with no delay the output is the measured force from the first sample on
+    tissue = _real_tissue(stiffness)
+    cfg = PredictorConfig(start_with_prior=True, prior_set='takacs-nonlinear',
+                          prior_scale_range=(low, low + width))
+    p = ModelMediatedPredictor(cfg, auto_refit=False)
+    t = np.arange(2000) * 1e-3
+    depth = reference_depth(t)
+    worst = 0.0
+    for k in range(t.size):
+        f = tissue.step(float(depth[k]))
+        p.on_slave_sample(t[k], -depth[k], f)
+        worst = max(worst, abs(p.step(-depth[k], t[k]) - f))
+    assert p.using_model and depth.max() > 1e-3
+    assert worst <= 1e-9
+
+
+@settings(max_examples=50, deadline=None)
+@given(low=st.floats(0.05, 5.0), width=st.floats(0.0, 5.0), other=st.floats(0.01, 10.0))
+def test_the_prior_weight_has_the_smallest_worst_relative_error_over_its_range(
+        low, width, other):
+    # shown at weight a, a prior errs by |a - s| / s of a real force s times its own; over
+    # s in [low, high] the worst of that is at an end. The weight is the harmonic mean, no
+    # other weight does better, and its worst error is (high - low) / (high + low)
+    high = low + width
+    w = PredictorConfig(prior_scale_range=(low, high)).prior_weight
+
+    def worst(a):
+        return max(abs(a - low) / low, abs(a - high) / high)
+
+    assert worst(w) <= worst(other) + 1e-12
+    assert worst(w) == pytest.approx((high - low) / (high + low), abs=1e-12)
+    assert PredictorConfig(prior_scale_range=(1.0, 1.0)).prior_weight == 1.0
+
+
+@pytest.mark.parametrize('bad', [(0.0, 1.5), (-1.0, 1.0), (1.5, 0.5), (0.5, math.nan),
+                                 (0.5, math.inf), (0.5,), (0.5, 1.0, 1.5), 'wide', None])
+def test_a_bad_prior_scale_range_is_named_with_what_is_expected(bad):
+    with pytest.raises(ConfigurationError, match=r'prior_scale_range = .*0 < low <= high'):
+        PredictorConfig(prior_scale_range=bad)
+
+
+def test_a_prior_set_for_another_law_and_a_finite_strain_model_are_refused_up_front():
+    # a set the model has no parameter of would have started it from its defaults; a
+    # finite-strain law failed only at the first refit, for want of a specimen's geometry
+    with pytest.raises(ConfigurationError, match=r"'ecoflex-00-30' sets h_mu1.*has none of"):
+        PredictorConfig(prior_set='ecoflex-00-30', start_with_prior=True)
+    with pytest.raises(ConfigurationError, match='area and height.*wiechert-nonlinear'):
+        PredictorConfig(model='hyperelastic-ogden-2', prior_set='ecoflex-00-30')
+    assert PredictorConfig(prior_set='takacs-nonlinear').prior_weight == 0.75
 
 
 def test_the_gain_is_the_lag_regression_of_the_error_record():
@@ -122,15 +180,15 @@ def test_on_the_bench_the_corrected_predictor_is_never_worse_than_direct_feedbac
     assert alone['metrics']['rms_N'] > 2 * rms[0.0, 'direct']
 
 
-@pytest.mark.parametrize('stiffness', [0.7, 1.0, 1.3])
+@pytest.mark.parametrize('stiffness', [0.5, 0.7, 1.0, 1.3, 1.5])
 def test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than_direct(
         stiffness):
-    # 12 s closed loops at 200 ms one way on tissues 0.7x-1.3x the prior's springs (with
+    # 12 s closed loops at 200 ms one way on tissues 0.5x-1.5x the prior's springs (with
     # the lateral tension the prior lacks, and the surface 0.5 mm from where the master
-    # believes): over the first palpation cycle the prior is at least 2x better than no
-    # prior where it is close (1.0x, 1.3x: 3.6x, 11.1x), and better than both no prior and
-    # direct feedback where it is 1.4x too stiff (0.7x: 1.995x; 1.56x while the correction
-    # gave a prior's error gain 0 for its first round trip, which 1.8 catches)
+    # believes): over the first palpation cycle the prior, shown at the weight of its
+    # default +-50 % range (0.75), is at least 2x better than no prior at every stiffness
+    # (0.5x-1.5x: 2.50, 5.10, 7.23, 4.40, 3.03x). Shown at full weight (a range of (1, 1))
+    # it was 2.00x at 0.7x, where the prior is 1.4x too stiff, and 0.84x at 0.5x
     from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
 
     prior = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'])
@@ -142,5 +200,5 @@ def test_a_prior_lowers_the_first_contact_error_and_a_wrong_one_is_no_worse_than
 
     with_prior = first('predictor', start_with_prior=True, prior=prior)
     without = first('predictor')
-    assert (2.0 if stiffness >= 1.0 else 1.8) * with_prior <= without
+    assert 2.0 * with_prior <= without
     assert with_prior < first('direct')

@@ -103,3 +103,21 @@ def test_predictor_node_rejects_an_unknown_mode(ros):
             context=ros.context,
             parameter_overrides=[Parameter('mode', Parameter.Type.STRING, 'magic')],
         )
+
+
+def test_predictor_node_starts_with_a_named_prior_at_its_ranges_weight(ros):
+    from rclpy.parameter import Parameter
+
+    pred = ros.add(PredictorNode(context=ros.context, parameter_overrides=[
+        Parameter('prior_set', Parameter.Type.STRING, 'takacs-nonlinear'),
+        Parameter('prior_scale_range', Parameter.Type.DOUBLE_ARRAY, [0.7, 1.3])]))
+    # the model runs from the first step, before any slave data, at the harmonic mean
+    assert pred.status()['mode'] == 'model'
+    assert pred._predictor.config.prior_weight == pytest.approx(2 * 0.7 * 1.3 / 2.0)
+    with pytest.raises(ValueError, match='prior_scale_range'):
+        PredictorNode(context=ros.context, parameter_overrides=[
+            Parameter('prior_set', Parameter.Type.STRING, 'takacs-nonlinear'),
+            Parameter('prior_scale_range', Parameter.Type.DOUBLE_ARRAY, [1.3, 0.7])])
+    with pytest.raises(ValueError, match='ecoflex-00-30.*has none of'):
+        PredictorNode(context=ros.context, parameter_overrides=[
+            Parameter('prior_set', Parameter.Type.STRING, 'ecoflex-00-30')])

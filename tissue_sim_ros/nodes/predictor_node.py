@@ -106,9 +106,20 @@ class PredictorNode(Node):
         normal = declare(
             self, 'surface_normal', [0.0, 0.0, 1.0], 'outward surface normal', read_only=True
         )
+        prior_set = declare(
+            self, 'prior_set', '', "a named parameter set of the model's (e.g. "
+            'takacs-nonlinear, Table 10.1) it runs from the first step, before any slave data;'
+            " '': the delayed force until the first fit", read_only=True)
+        prior_scale_range = declare(
+            self, 'prior_scale_range', [0.5, 1.5], 'how much softer / stiffer than the prior '
+            "the tissue may be (its force as a multiple of the prior's); the prior is shown at "
+            'the harmonic mean of the two', read_only=True)
         cfg = PredictorConfig(
             model=model,
             step_s=1.0 / rate,
+            prior_set=prior_set,
+            start_with_prior=bool(prior_set),
+            prior_scale_range=tuple(prior_scale_range),
             refit_period_s=declare(
                 self,
                 'refit_period_s',

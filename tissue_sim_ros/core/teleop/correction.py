@@ -93,6 +93,7 @@ class MeasurementCorrection:
         self._e: deque = deque(maxlen=n)  # measured - model at the slave (N)
         self._stepper: Stepper | None = None
         self._surface_m = 0.0
+        self._force_scale = 1.0
         self._without_pairs = 0.0
         self._gains: dict[int, float] = {}
         self._gains_at_s = -math.inf
@@ -147,10 +148,10 @@ class MeasurementCorrection:
         for k in range(1, n + 1):  # a lost sample: the steps in between on the straight line
             z = z0 + (position_m - z0) * k / n
             st.step(self._surface_m - z)
-        return float(force_N) - st.force_N
+        return float(force_N) - self._force_scale * st.force_N
 
     def rebuild(self, model, params: ParameterSet, surface_m: float,
-                fitted: bool = True) -> None:
+                fitted: bool = True, force_scale: float = 1.0) -> None:
         """Run a new estimate over the slave record: the errors as that model makes them.
 
         From rest at depth 0, as the master's model is re-run over the master's history,
@@ -163,8 +164,12 @@ class MeasurementCorrection:
         predictor's own, 1 (the measured force plus the model's change since; with 0 the
         prior would be shown uncorrected for a round trip after the slave had measured
         its error).
+
+        ``force_scale``: the share of the model's force the master displays (a prior's
+        weight, ``PredictorConfig.prior_weight``); the error is against that force.
         """
         self._stepper = Stepper(model, params, self.step_s)
+        self._force_scale = float(force_scale)
         self._surface_m = float(surface_m)
         self._without_pairs = 0.0 if fitted else 1.0
         self._gains_at_s = -math.inf
@@ -180,7 +185,7 @@ class MeasurementCorrection:
         frac = (np.arange(sample.size) - (ends - steps + 1)[sample] + 1) / steps[sample]
         z_prev = np.concatenate([[z[0]], z[:-1]])
         path = z_prev[sample] + (z[sample] - z_prev[sample]) * frac
-        forces = self._stepper.run_forces(self._surface_m - path)
+        forces = self._force_scale * self._stepper.run_forces(self._surface_m - path)
         self._e.clear()
         self._e.extend((f - forces[ends]).tolist())
 

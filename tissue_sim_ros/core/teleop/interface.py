@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Protocol
 
-from tissue_sim_ros.core.mechanics.presets import parameter_set_named
+from tissue_sim_ros.core.mechanics.presets import parameter_set_named, preset
 from tissue_sim_ros.errors import ConfigurationError
 
 
@@ -79,6 +79,14 @@ class PredictorConfig:
         Display the prior model (at the nominal surface) from the start instead of the
         delayed force, until the first fit confirms or replaces it. The first contact is
         then felt at once, with the prior's error instead of a round trip's.
+    prior_scale_range : tuple of float
+        (low, high): how much softer or stiffer than the prior the real tissue may be, as
+        the ratio of its force to the prior's (1 = the prior is right). The prior is shown
+        weighted by :attr:`prior_weight`, the harmonic mean ``2 low high / (low + high)``:
+        the weight whose worst relative error over the range is smallest,
+        ``(high - low) / (high + low)`` (0.5 for the default +-50 %: a prior anywhere in its
+        range errs at most half of the force, where no prior shows none of it until the
+        slave data return). (1, 1): the prior taken as exact.
     measurement_correction : bool
         Add the model's error measured at the slave, fed forward with the gain its own
         record gives for the round trip (``teleop.correction``: the Smith-predictor
@@ -108,6 +116,7 @@ class PredictorConfig:
     prior: dict = field(default_factory=dict)
     prior_set: str = ''
     start_with_prior: bool = False
+    prior_scale_range: tuple = (0.5, 1.5)
     max_refit_period_s: float = 4.0
     confidence_window_s: float = 5.0
     contact_rate_hz: float = 200.0
@@ -133,8 +142,28 @@ class PredictorConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigurationError(f'predictor {name} = {v!r}; expected a finite number > 0')
+        own = preset(self.model).parameter_names
+        if 'A0_m2' in own:
+            raise ConfigurationError(
+                f"predictor model = {self.model!r}: a finite-strain law needs the specimen's"
+                ' area and height, which a tool contact does not have; a per-depth model'
+                ' (N against m), e.g. wiechert-nonlinear')
         if self.prior_set:
-            parameter_set_named(self.prior_set)  # an unknown name fails here, with the list
+            named = parameter_set_named(self.prior_set)  # an unknown name fails here
+            if not set(named.names) & set(own):
+                # a set for another law would start the model from its defaults, silently
+                raise ConfigurationError(
+                    f'predictor prior_set = {self.prior_set!r} sets {", ".join(named.names)};'
+                    f' the predictor model {self.model!r} has none of them'
+                    f' ({", ".join(own)}): a set for {self.model}, or that set\'s model')
+        try:
+            low, high = (float(v) for v in self.prior_scale_range)
+        except (TypeError, ValueError):
+            low = high = math.nan
+        if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+            raise ConfigurationError(
+                f'predictor prior_scale_range = {self.prior_scale_range!r}; expected (low,'
+                " high), 0 < low <= high: the real tissue's force as a multiple of the prior's")
         if self.forward_delay_s is not None and not (
                 math.isfinite(self.forward_delay_s) and self.forward_delay_s >= 0):
             raise ConfigurationError(f'predictor forward_delay_s = {self.forward_delay_s!r};'
@@ -143,6 +172,18 @@ class PredictorConfig:
             raise ConfigurationError(
                 f'max_fit_samples = {self.max_fit_samples!r} must be >= 20 and max_nfev >= 1'
             )
+
+    @property
+    def prior_weight(self) -> float:
+        """The factor the prior's force is shown with: the harmonic mean of its scale range.
+
+        Over the range ``[low, high]`` of the real force's ratio ``s`` to the prior's, a
+        prior shown with weight ``a`` errs by ``|a - s| / s`` of the real force; the largest
+        of that over the range is smallest where the two ends err alike,
+        ``(a - low) / low = (high - a) / high``, i.e. at ``a = 2 low high / (low + high)``.
+        """
+        low, high = (float(v) for v in self.prior_scale_range)
+        return 2.0 * low * high / (low + high)
 
 
 class Predictor(Protocol):

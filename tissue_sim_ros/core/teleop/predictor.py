@@ -323,6 +323,7 @@ class ModelMediatedPredictor(PredictorState):
         )
         self._time_s = -self.config.step_s  # the master's time of the last step (s)
         self.correction = MeasurementCorrection(self.config)
+        self._model_scale = 1.0  # the displayed share of the model's force (a prior's weight)
         if self.config.start_with_prior:
             params = default_parameters(self._model())
             if self.config.prior_set:
@@ -333,13 +334,16 @@ class ModelMediatedPredictor(PredictorState):
                     {k: v for k, v in self.config.prior.items() if k in params.names}
                 )
             self._stepper = Stepper(self._model(), params, self.config.step_s)
+            # bounded by its uncertainty: shown at the weight whose worst error over the
+            # stated range of the real tissue is smallest (PredictorConfig.prior_weight)
+            self._model_scale = self.config.prior_weight
             self.using_model = True
             if self.config.measurement_correction:
                 # the prior's error is measured as the slave data arrive: the output is the
                 # delayed force plus the prior's change since (w = 1 while the error grows),
                 # so a wrong prior errs only on the change over one round trip
                 self.correction.rebuild(self._model(), params, self._surface_m,
-                                        fitted=False)
+                                        fitted=False, force_scale=self._model_scale)
 
     # ----------------------------------------------------------- inputs
     def on_slave_sample(self, time_s: float, position_m: float, force_N: float) -> None:
@@ -380,6 +384,7 @@ class ModelMediatedPredictor(PredictorState):
             stepper.run(est.surface_m - np.fromiter(self._history, float, len(self._history)))
             self._stepper = stepper
             self._surface_m = est.surface_m
+            self._model_scale = 1.0
             self.using_model = True
             self.updates += 1
             if self.config.measurement_correction:
@@ -427,7 +432,7 @@ class ModelMediatedPredictor(PredictorState):
                         else float(time_s))
         self._history.append(float(master_position_m))
         if self.using_model and self._stepper is not None:
-            source = (self._stepper.step(self._surface_m - master_position_m)
+            source = (self._model_scale * self._stepper.step(self._surface_m - master_position_m)
                       + self._correction_N())
         else:
             source = self._direct_N
