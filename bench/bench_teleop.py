@@ -23,15 +23,9 @@ import json
 from pathlib import Path
 import time
 
-from tissue_sim_ros.core.identification.synth import SYNTH_BASE_VALUES
 from tissue_sim_ros.core.teleop.bench import (EXTRA_SCHEMES, run_scheme, SCHEMES, teleop_bench,
                                               TeleopConfig)
-from tissue_sim_ros.core.teleop.interface import PredictorConfig
 from tissue_sim_ros.core.teleop.report import result_to_json, sweep_png, write_teleop_report
-
-#: the prior of the stiffness rows: the bench tissue's own base springs (without the
-#: unmodelled effect), which the rows scale
-PRIOR = dict(SYNTH_BASE_VALUES['wiechert-nonlinear'])
 
 
 def users_sweep(duration_s: float, out: Path) -> None:
@@ -49,16 +43,16 @@ def users_sweep(duration_s: float, out: Path) -> None:
     figures = []
     for label, change in rows:
         cfg = TeleopConfig(delay_s=0.2, duration_s=duration_s, **change)
-        schemes = ('direct', 'predictor', 'predictor_two_port')
+        # predictor_prior: the nominal tissue's own springs as the prior, which the
+        # stiffness rows scale away from
+        schemes = ('direct', 'predictor', 'predictor_two_port', 'predictor_prior')
         m = {s: run_scheme(s, cfg)['metrics'] for s in schemes}
-        prior_cfg = TeleopConfig(delay_s=0.2, duration_s=duration_s, **change,
-                                 predictor=PredictorConfig(start_with_prior=True, prior=PRIOR))
-        m['prior'] = run_scheme('predictor', prior_cfg)['metrics']
+        m['prior'] = m.pop('predictor_prior')
         figures.append({'row': label, **m})
         ms = {k: v['rms_N'] * 1e3 for k, v in m.items()}
         first = {k: v['first_contact_rms_N'] * 1e3 for k, v in m.items()}
         line = (f'| {label} | {ms["direct"]:.1f} | {ms["predictor"]:.1f} |'
-                f' {ms["predictor_two_port"]:.1f} | {ms["direct"] / ms["predictor"]:.2f}x |'
+                f' {ms["predictor_two_port"]:.1f} | {ms["direct"] / ms["predictor"]:.2f}× |'
                 f' {first["direct"]:.0f} / {first["predictor"]:.0f} / {first["prior"]:.0f} |'
                 f' {m["predictor_two_port"]["chatter_per_s"]:.2f} |')
         print(line, flush=True)

@@ -51,6 +51,8 @@ RUN_BY = {
     ('docs/teleop.md', '# Model-mediated teleoperation'):
         'test/test_readme.py::'
         'test_readme_teleop_bench_command_runs_as_written_and_matches_its_table',
+    ('docs/teleop.md', '## A prior for the first touch, on the bench'):
+        'test/test_readme.py::test_teleop_guide_prior_command_runs_as_written_with_its_figures',
 }
 
 

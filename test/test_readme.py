@@ -124,3 +124,29 @@ def test_readme_teleop_bench_command_runs_as_written_and_matches_its_table(tmp_p
     assert cells[5] == f'{doc["schemes"]["predictor_two_port"]["rms_N"] * 1e3:.1f}'
     assert cells[6] == f'{doc["predictor_vs_direct_rms_ratio"]:.2f}×'
     assert doc['predictor_vs_direct_rms_ratio'] >= 5.0
+
+
+def test_teleop_guide_prior_command_runs_as_written_with_its_figures(tmp_path):
+    import json
+    import shlex
+    import subprocess
+    import sys
+
+    (cmd,) = commands(block('docs/teleop.md', '## A prior for the first touch, on the bench'))
+    args = shlex.split(cmd)
+    r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args[1:]], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / 'prior.json').read_text())
+    fc = {k: doc['schemes'][k]['first_contact_rms_N'] * 1e3
+          for k in ('predictor', 'predictor_prior')}
+    line = (f'first palpation cycle: {fc["predictor_prior"]:.1f} mN with the prior against'
+            f' {fc["predictor"]:.1f} without ({doc["prior_first_contact_ratio"]:.2f}x lower)')
+    assert line in r.stdout
+    guide = text('docs/teleop.md')
+    assert f'prints `{line}`' in guide
+    # and it is the users table's 0.7x row (30 s runs there)
+    row = next(ln for ln in guide.splitlines() if ln.startswith('| stiffness 0.7x the prior |'))
+    cells = [c.strip() for c in row.strip('|').split('|')]
+    assert cells[5].split(' / ')[1:] == [f'{fc["predictor"]:.0f}', f'{fc["predictor_prior"]:.0f}']
+    assert doc['prior_first_contact_ratio'] >= 2.0

@@ -505,7 +505,12 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
 
     if args.delay_ms < 0 or not math.isfinite(args.delay_ms):
         raise ConfigurationError(f'--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms')
+    from tissue_sim_ros.core.teleop.interface import PredictorConfig
+
     schemes = tuple(args.scheme or SCHEMES)
+    if not (math.isfinite(args.tissue_stiffness) and args.tissue_stiffness > 0):
+        raise ConfigurationError(f'--tissue-stiffness {args.tissue_stiffness!r}: expected a'
+                                 " finite multiple > 0 of the nominal tissue's springs")
     cfg = TeleopConfig(
         delay_s=args.delay_ms / 1e3,
         duration_s=args.duration_s,
@@ -513,6 +518,9 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
         loss_probability=args.loss,
         max_damping_ns_per_m=args.max_damping,
         seed=args.seed,
+        tissue_stiffness_scale=args.tissue_stiffness,
+        predictor=PredictorConfig(prior_set=args.prior_set,
+                                  prior_scale_range=tuple(args.prior_scale_range)),
     )
     say = (lambda m: None) if args.quiet else (lambda m: print(m, flush=True))
     result = teleop_bench(cfg, schemes, progress=say)
@@ -523,7 +531,9 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
         print(f'{"scheme":<20} {"RMS [mN]":>9} {"peak [mN]":>9} {"injected [mJ]":>13}  notes')
         for s, m in result['schemes'].items():
             note = ''
-            if 'converged_after_contact_s' in m:
+            if m.get('converged_after_contact_s', math.nan) < 0:
+                note = (f'a prior from the first step; {m["fallbacks"]} fallbacks')
+            elif 'converged_after_contact_s' in m:
                 note = (
                     f'model in use {m["converged_after_contact_s"]:.2f} s after contact, then RMS '
                     f'{m["rms_after_convergence_N"] * 1e3:.2f} mN; {m["fallbacks"]} fallbacks'
@@ -539,6 +549,12 @@ def _cmd_teleop_bench(args: argparse.Namespace) -> int:
                 'predictor vs delayed direct feedback:'
                 f' {result["predictor_vs_direct_rms_ratio"]:.2f}x lower RMS error'
             )
+        if 'prior_first_contact_ratio' in result:
+            fc = {k: result['schemes'][k]['first_contact_rms_N'] * 1e3
+                  for k in ('predictor', 'predictor_prior')}
+            print(f'first palpation cycle: {fc["predictor_prior"]:.1f} mN with the prior against'
+                  f' {fc["predictor"]:.1f} without ({result["prior_first_contact_ratio"]:.2f}x'
+                  ' lower)')
         if args.json:
             print(f'wrote {args.json}')
     if args.report:
@@ -871,14 +887,26 @@ def build_parser() -> argparse.ArgumentParser:
             'predictor_passive',
             'predictor_two_port',
             'predictor_recursive',
+            'predictor_prior',
         ),
         help=(
             'scheme to run (repeatable); default the five of the JSON (direct, direct_passive,'
             ' predictor, predictor_passive, predictor_two_port); predictor_recursive: the RLS'
             ' polynomial baseline, direct_two_port: delayed direct feedback through the'
-            ' two-port layer, for comparison'
+            ' two-port layer, for comparison; predictor_prior: the predictor shown a prior'
+            ' from the first step (--prior-set, else the nominal tissue)'
         ),
     )
+    tb.add_argument('--tissue-stiffness', type=float, default=1.0,
+                    help="the real tissue's springs as a multiple of the nominal ones (what a"
+                         ' prior gets wrong)')
+    tb.add_argument('--prior-set', default='',
+                    help="predictor_prior's named parameter set (e.g. takacs-nonlinear);"
+                         " default: the nominal tissue's own springs")
+    tb.add_argument('--prior-scale-range', type=float, nargs=2, default=(0.5, 1.5),
+                    metavar=('LOW', 'HIGH'),
+                    help='how much softer / stiffer than the prior the tissue may be (its'
+                         " force as a multiple of the prior's; default 0.5 1.5)")
     tb.add_argument('--seed', type=int, default=1, help='link seed (same seed, same network)')
     tb.add_argument('--json', help='write the figures as JSON')
     tb.add_argument('--report', help='directory for PNG figures and index.html')

@@ -109,3 +109,12 @@ def test_cli_teleop_bench_writes_the_documented_json(tmp_path, capsys):
 def test_cli_rejects_a_negative_delay(capsys):
     assert cli(['teleop-bench', '--delay-ms', '-5']) == 2
     assert '--delay-ms' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('args, named', [(['--tissue-stiffness', '0'], '--tissue-stiffness'),
+                                         (['--prior-scale-range', '1.5', '0.5'],
+                                          'prior_scale_range'),
+                                         (['--prior-set', 'ecoflex-00-30'], 'prior_set')])
+def test_cli_teleop_bench_names_a_bad_prior_or_tissue_option(args, named, capsys):
+    assert cli(['teleop-bench', '--delay-ms', '200', *args]) == 2
+    assert named in capsys.readouterr().err

@@ -18,7 +18,12 @@ the operator feels is one of these schemes:
   (:mod:`~tissue_sim_ros.core.teleop.two_port`), whose budget is the energy the slave's
   tissue returned, carried on the return link with the slave's data, plus the operator's
   work on the master-side model (its ``net`` budget; ``direct_two_port``, not in the default
-  set: delayed direct feedback through it, with the ``split`` budget).
+  set: delayed direct feedback through it, with the ``split`` budget);
+* ``predictor_prior`` (not in the default set): the predictor started with a prior, shown
+  from the first step (``PredictorConfig.start_with_prior``): ``cfg.predictor``'s own prior
+  if it names one, else the real tissue's nominal springs (without its unmodelled effect
+  and before ``tissue_stiffness_scale``), so a scaled tissue makes the prior wrong by that
+  much. Its ``first_contact_rms_N`` against the predictor's is the prior's gain.
 
 Each scheme is one closed-loop run with the same network realisation (same link seeds).
 Its error is measured against the real tissue's force at the operator's own pose (a
@@ -63,15 +68,16 @@ __all__ = [
 ]
 
 SCHEMES = ('direct', 'direct_passive', 'predictor', 'predictor_passive', 'predictor_two_port')
-#: Extra schemes for comparison (not in the default set): the RLS polynomial baseline and
-#: delayed direct feedback through the two-port controller.
-EXTRA_SCHEMES = ('predictor_recursive', 'direct_two_port')
+#: Extra schemes for comparison (not in the default set): the RLS polynomial baseline,
+#: delayed direct feedback through the two-port controller, the predictor with a prior.
+EXTRA_SCHEMES = ('predictor_recursive', 'direct_two_port', 'predictor_prior')
 #: The predictor each predictor scheme runs (the direct schemes run none).
 PREDICTOR_OF_SCHEME = {
     'predictor': ModelMediatedPredictor,
     'predictor_passive': ModelMediatedPredictor,
     'predictor_two_port': ModelMediatedPredictor,
     'predictor_recursive': RecursivePredictor,
+    'predictor_prior': ModelMediatedPredictor,
 }
 
 
@@ -187,6 +193,11 @@ def real_tissue(spec_name: str, stiffness_scale: float = 1.0):
     return built.model, parameters_for(built, values, f'real tissue ({spec_name})')
 
 
+def nominal_prior(spec_name: str) -> dict:
+    """Return the real tissue's nominal base values (``predictor_prior``'s default prior)."""
+    return dict(SYNTH_BASE_VALUES[spec_name.split('+')[0]])
+
+
 def reference_depth(t_s: np.ndarray) -> np.ndarray:
     """Operator's intended depth below the believed surface (m): palpations with pauses."""
     cycle = P.palpation()
@@ -235,6 +246,10 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
     fwd_q: ReleaseQueue = ReleaseQueue()  # (sent time s, tool z m)
     ret_q: ReleaseQueue = ReleaseQueue()  # (model time s, tool z m, force N, E_in_S J)
     pcfg = PredictorConfig(**{**asdict(cfg.predictor), 'step_s': h})
+    if scheme == 'predictor_prior':
+        named = bool(pcfg.prior or pcfg.prior_set)
+        pcfg = replace(pcfg, start_with_prior=True,
+                       prior=pcfg.prior if named else nominal_prior(cfg.tissue))
     predictor_class = PREDICTOR_OF_SCHEME.get(scheme)
     predictor: Predictor | None = predictor_class(pcfg) if predictor_class else None
     two_port = scheme.endswith('two_port')
@@ -409,6 +424,7 @@ def teleop_bench(
         'loss': cfg.loss_probability,
         'duration_s': cfg.duration_s,
         'tissue': cfg.tissue,
+        'tissue_stiffness_scale': cfg.tissue_stiffness_scale,
         'surface_m': cfg.surface_m,
         'max_damping_ns_per_m': cfg.max_damping_ns_per_m,
         'schemes': {},
@@ -440,4 +456,8 @@ def teleop_bench(
     d, p = result['schemes'].get('direct'), result['schemes'].get('predictor')
     if d and p and p['rms_N'] > 0:
         result['predictor_vs_direct_rms_ratio'] = d['rms_N'] / p['rms_N']
+    with_prior = result['schemes'].get('predictor_prior')
+    if p and with_prior and with_prior['first_contact_rms_N'] > 0:
+        result['prior_first_contact_ratio'] = (p['first_contact_rms_N']
+                                               / with_prior['first_contact_rms_N'])
     return result

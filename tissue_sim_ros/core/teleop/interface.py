@@ -175,7 +175,7 @@ class PredictorConfig:
 
     @property
     def prior_weight(self) -> float:
-        """The factor the prior's force is shown with: the harmonic mean of its scale range.
+        """Return the weight the prior's force is shown at: the harmonic mean of its range.
 
         Over the range ``[low, high]`` of the real force's ratio ``s`` to the prior's, a
         prior shown with weight ``a`` errs by ``|a - s| / s`` of the real force; the largest
