@@ -91,8 +91,13 @@ def test_predictor_node_learns_the_tissue_and_displays_the_model(ros, layer):
     assert np.all(np.isfinite(f)) and np.all(f >= 0.0) and f.max() > 0.05
     e = np.array(energy)
     assert e.shape[1] == 3 and np.all(e[:, 0] >= 0.0)
-    if layer == 'two_port':  # the tissue returned energy on every retraction, and it came
-        assert pred._pc.received_J > 0.0 and pred._pc.energy_out_J <= pred._pc.received_J
+    if layer == 'two_port':  # the tissue returned energy on every retraction, and it came;
+        # in predictor mode (the net budget) the operator's own work on the model counts too,
+        # so the energy handed out may exceed what was received (by 3e-7 J in 1 of 40 runs,
+        # which this line, then `energy_out_J <= received_J`, failed)
+        pc = pred._pc
+        assert pc.budget == 'net' and pc.received_J > 0.0
+        assert pc.energy_out_J <= pc.received_J + pc.energy_in_J and pc.budget_J >= 0.0
 
 
 def test_predictor_node_rejects_an_unknown_mode(ros):
@@ -113,7 +118,29 @@ def test_predictor_node_starts_with_a_named_prior_at_its_ranges_weight(ros):
         Parameter('prior_scale_range', Parameter.Type.DOUBLE_ARRAY, [0.7, 1.3])]))
     # the model runs from the first step, before any slave data, at the harmonic mean
     assert pred.status()['mode'] == 'model'
-    assert pred._predictor.config.prior_weight == pytest.approx(2 * 0.7 * 1.3 / 2.0)
+    weight = pred._predictor.config.prior_weight
+    assert weight == pytest.approx(2 * 0.7 * 1.3 / 2.0)
+    # pressed 2 mm in over 0.5 s and held, with no slave: what the operator feels is the
+    # prior at its weight (the core's Stepper on the same path, within 3 %, for the wall
+    # clock: 0.01 % in three runs; the unweighted prior is 10 % above it)
+    from tissue_sim_ros.core.mechanics.presets import parameter_set_named, preset
+    from tissue_sim_ros.core.mechanics.simulate import Stepper
+
+    probe = ros.node('prior_probe')
+    felt = []
+    probe.create_subscription(WrenchStamped, '/master/feedback_wrench',
+                              lambda m: felt.append(m.wrench.force.z), qos_profile_sensor_data)
+    master = probe.create_publisher(PoseStamped, '/master/pose', qos_profile_sensor_data)
+    msg, t0 = PoseStamped(), time.monotonic()
+    while (t := time.monotonic() - t0) < 1.0:
+        msg.pose.position.z = -2e-3 * min(t / 0.5, 1.0)
+        master.publish(msg)
+        ros.spin_for(0.002)
+    path = 2e-3 * np.minimum(np.arange(1000) / 500.0, 1.0)
+    model = preset('wiechert-nonlinear')
+    expected = Stepper(model, parameter_set_named('takacs-nonlinear'), 1e-3).run_forces(path)
+    assert felt and felt[-1] == pytest.approx(weight * expected[-1], rel=0.03), (
+        felt[-1], weight * expected[-1])
     with pytest.raises(ValueError, match='prior_scale_range'):
         PredictorNode(context=ros.context, parameter_overrides=[
             Parameter('prior_set', Parameter.Type.STRING, 'takacs-nonlinear'),
