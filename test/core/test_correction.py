@@ -32,6 +32,28 @@ def _real_tissue(stiffness_scale: float) -> Stepper:
     return Stepper(built.model, parameters_for(built, values), 1e-3)
 
 
+def _worst_error_at_zero_delay(p, tissue: Stepper, steps: int, apply_at: int = -2,
+                               est: Estimate | None = None) -> float:
+    """Return max |output - measured| (N) of ``p`` on the bench's palpations with no delay.
+
+    Each slave sample arrives in the step it was measured; ``est`` is applied at step
+    ``apply_at`` and the steps up to the one after it are not counted.
+    """
+    t = np.arange(steps) * 1e-3
+    depth = reference_depth(t)
+    assert depth.max() > 1e-3  # the record presses in
+    worst = 0.0
+    for k in range(t.size):
+        f = tissue.step(float(depth[k]))
+        p.on_slave_sample(t[k], -depth[k], f)
+        if k == apply_at:
+            p.apply(est)
+        out = p.step(-depth[k], t[k])
+        if k > apply_at + 1:
+            worst = max(worst, abs(out - f))
+    return worst
+
+
 @settings(max_examples=15, deadline=None)
 @given(stiffness=st.floats(0.3, 3.0), model_scale=st.floats(0.2, 5.0),
        surface_mm=st.floats(-1.0, 1.0), apply_at=st.integers(200, 2500))
@@ -50,17 +72,8 @@ def test_at_zero_delay_the_output_is_the_measured_force(
     wrong = {k: v * model_scale if k in ('k0', 'k1', 'k2') else v for k, v in base.items()}
     est = Estimate(parameter_set_named('takacs-nonlinear').with_values(wrong),
                    surface_mm * 1e-3, 0.01, 0.0, 100, 1.0, 0.0)
-    t = np.arange(3400) * 1e-3
-    depth = reference_depth(t)
-    worst = 0.0
-    for k in range(t.size):
-        f = tissue.step(float(depth[k]))
-        p.on_slave_sample(t[k], -depth[k], f)
-        if k == apply_at:
-            p.apply(est)
-        out = p.step(-depth[k], t[k])
-        if k > apply_at + 1:  # the switch's own offset is within one rate-limit step
-            worst = max(worst, abs(out - f))
+    # the switch's own offset is within one rate-limit step: from the step after it
+    worst = _worst_error_at_zero_delay(p, tissue, 3400, apply_at, est)
     assert p.using_model
     assert worst <= 1e-9
 
@@ -74,14 +87,8 @@ def test_at_zero_delay_a_weighted_prior_passes_the_measured_force(stiffness, low
     cfg = PredictorConfig(start_with_prior=True, prior_set='takacs-nonlinear',
                           prior_scale_range=(low, low + width))
     p = ModelMediatedPredictor(cfg, auto_refit=False)
-    t = np.arange(2000) * 1e-3
-    depth = reference_depth(t)
-    worst = 0.0
-    for k in range(t.size):
-        f = tissue.step(float(depth[k]))
-        p.on_slave_sample(t[k], -depth[k], f)
-        worst = max(worst, abs(p.step(-depth[k], t[k]) - f))
-    assert p.using_model and depth.max() > 1e-3
+    worst = _worst_error_at_zero_delay(p, tissue, 2000)
+    assert p.using_model
     assert worst <= 1e-9
 
 
