@@ -710,6 +710,21 @@ M = [
          '::test_the_net_budget_lets_a_local_spring_return_what_the_operator_stored'],
     ),
     (
+        "the operator's work spent on a force through the channel",
+        'tissue_sim_ros/core/teleop/two_port.py',
+        '        spendable_J = (self._arrived_J if from_model else self.received_J)',
+        '        spendable_J = self._arrived_J',
+        ['test/core/test_two_port.py::test_the_observed_energy_is_never_negative'],
+    ),
+    (
+        "the bench's predictor never says its force is the delayed one",
+        'tissue_sim_ros/core/teleop/bench.py',
+        '            f_fb = pc.step(wanted, v, h, from_model=predictor.using_model).force_N',
+        '            f_fb = pc.step(wanted, v, h, from_model=True).force_N',
+        ['test/core/test_two_port.py'
+         '::test_on_the_bench_the_two_port_layer_on_the_predictor_neither_chatters_nor_injects'],
+    ),
+    (
         'the two-port cut force returns at once',
         'tissue_sim_ros/core/teleop/two_port.py',
         '        if self.enabled and f > self._allowed_N:',

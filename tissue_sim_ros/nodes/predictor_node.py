@@ -337,7 +337,12 @@ class PredictorNode(Node):
                 0.0 if self._prev_pos is None else -(pos - self._prev_pos) / self._step_s
             )  # depth rate
             self._prev_pos = pos
-            r = self._pc.step(wanted, rate, self._step_s)
+            if isinstance(self._pc, TwoPortPassivity):
+                # the predictor's delayed force came through the channel: received energy only
+                r = self._pc.step(wanted, rate, self._step_s, from_model=(
+                    self._mode == 'predictor' and self._predictor.using_model))
+            else:
+                r = self._pc.step(wanted, rate, self._step_s)
             n = self._surface.normal
             force = (r.force_N * n[0], r.force_N * n[1], r.force_N * n[2])
             if self._raw:

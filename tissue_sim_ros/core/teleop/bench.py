@@ -293,7 +293,10 @@ def _closed_loop(scheme: str, cfg: TeleopConfig, progress: Callable[[str], None]
             if predictor is not None:
                 predictor.on_slave_sample(ts, zs, fs)
         wanted = predictor.step(z_master, tk) if predictor is not None else direct
-        f_fb = pc.step(wanted, v, h).force_N
+        if two_port and predictor is not None:  # the delayed force came through the channel
+            f_fb = pc.step(wanted, v, h, from_model=predictor.using_model).force_N
+        else:
+            f_fb = pc.step(wanted, v, h).force_N
         out['depth_m'][k], out['felt_N'][k], out['true_N'][k] = d, f_fb, f_true
         out['slave_N'][k], out['energy_J'][k] = direct, pc.energy_J
         out['wanted_N'][k] = wanted

@@ -34,7 +34,13 @@ master port's own balance plus what the tissue has handed back,
 
 ``E_in_M`` the operator's work on the master port (``f v > 0``). The guarantee: the
 operator never takes out more energy than it put in plus what the real tissue has returned
-into the channel. With the split budget a local model must wait a round trip for the
+into the channel. The operator's work may be spent only in the steps whose force is the
+model's (``step(..., from_model=True)``): while a predictor shows the delayed force (before
+its first fit, or falling back), that force came through the channel, the operator's work
+went on to the slave, and, as with the split budget, only the received energy may be
+spent (the work still counts towards ``E_in_M``). Spent in those steps too, it let the
+delayed force of a first hold switch between zero and its value 24 times in 0.1 s on the
+bench (a tissue 1.5x the nominal one; 1.44 switches per s of contact over 30 s, 0.18 now). With the split budget a local model must wait a round trip for the
 tissue's report of each retraction before it may return the energy the operator has just
 stored in it; on the bench that cost +97 % error at 50 ms and 6x on a 1 ms link, all of it
 in the first palpation cycle, where the force rising at the model's takeover found the
@@ -144,9 +150,17 @@ class TwoPortPassivity(PortCounters):
         """Return E_obs (J): the energy the master may still hand the operator."""
         return self._arrived_J - self.energy_out_J
 
-    def step(self, force_N: float, depth_rate_m_per_s: float, dt_s: float) -> PassivityStep:
-        """Observe (and, if enabled, limit) one master step; see ``PassivityController.step``."""
+    def step(self, force_N: float, depth_rate_m_per_s: float, dt_s: float,
+             from_model: bool = True) -> PassivityStep:
+        """Observe (and, if enabled, limit) one master step; see ``PassivityController.step``.
+
+        ``from_model``: this step's force is the master-side model's (with the net budget the
+        operator's work may then be spent); False: it came through the channel (a
+        predictor showing the delayed force), and only the received energy may be spent,
+        as with the split budget. The operator's work counts in either case.
+        """
         _check_dt(dt_s)
+        spendable_J = (self._arrived_J if from_model else self.received_J)
         f = max(force_N, 0.0) if math.isfinite(force_N) else 0.0
         v = depth_rate_m_per_s if math.isfinite(depth_rate_m_per_s) else 0.0
         self.steps += 1
@@ -159,7 +173,7 @@ class TwoPortPassivity(PortCounters):
             f = self._allowed_N
             work = f * v * dt_s
         if work < 0.0:  # the channel pushes the operator's hand: energy leaves at the master
-            left_J = self.budget_J
+            left_J = spendable_J - self.energy_out_J
             if self.enabled and -work > left_J:
                 self.active_steps += 1
                 self.limited_steps += 1
@@ -170,7 +184,7 @@ class TwoPortPassivity(PortCounters):
                 f = f_out
                 # exactly the budget is spent (f_out |v| dt may round above it): the total
                 # itself, so that E_obs is exactly 0, never -1 ulp
-                self.energy_out_J = max(self.energy_out_J, self._arrived_J)
+                self.energy_out_J = max(self.energy_out_J, spendable_J)
             else:
                 self.energy_out_J -= work
         else:
