@@ -69,8 +69,8 @@ def delays_table(results: list[dict]) -> list[str]:
     lines = ['| one-way delay | direct RMS / peak [mN] | direct + PC | predictor | predictor +'
              ' PC | predictor + two-port | predictor vs direct | predictor in use after'
              ' contact, then RMS | two-port: switches 0 ↔ force per s | energy injected,'
-             ' direct / predictor [mJ] |',
-             '|---|---|---|---|---|---|---|---|---|---|']
+             ' direct / predictor [mJ] | predictor with a prior (the nominal tissue) |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in results:
         s = r['schemes']
         rms = {k: v['rms_N'] * 1e3 for k, v in s.items()}
@@ -83,7 +83,8 @@ def delays_table(results: list[dict]) -> list[str]:
             f' {p["converged_after_contact_s"]:.2f} s,'
             f' {p["rms_after_convergence_N"] * 1e3:.1f} mN |'
             f' {s["predictor_two_port"]["chatter_per_s"]:.2f} |'
-            f' {s["direct"]["energy_J"] * 1e3:.1f} / {p["energy_J"] * 1e3:.2f} |')
+            f' {s["direct"]["energy_J"] * 1e3:.1f} / {p["energy_J"] * 1e3:.2f} |'
+            + (f' {rms["predictor_prior"]:.1f} |' if 'predictor_prior' in rms else ' – |'))
     return lines
 
 

@@ -40,11 +40,12 @@ its first fit, or falling back), that force came through the channel, the operat
 went on to the slave, and, as with the split budget, only the received energy may be
 spent (the work still counts towards ``E_in_M``). Spent in those steps too, it let the
 delayed force of a first hold switch between zero and its value 24 times in 0.1 s on the
-bench (a tissue 1.5x the nominal one; 1.44 switches per s of contact over 30 s, 0.18 now). With the split budget a local model must wait a round trip for the
-tissue's report of each retraction before it may return the energy the operator has just
-stored in it; on the bench that cost +97 % error at 50 ms and 6x on a 1 ms link, all of it
-in the first palpation cycle, where the force rising at the model's takeover found the
-budget empty.
+bench (a tissue 1.5x the nominal one; 1.44 switches per s of contact over 30 s, 0.18 now).
+
+With the split budget a local model must wait a round trip for the tissue's report of each
+retraction before it may return the energy the operator has just stored in it; on the
+bench that cost +97 % error at 50 ms and 6x on a 1 ms link, all of it in the first
+palpation cycle, where the force rising at the model's takeover found the budget empty.
 
 Unlike the one-port controller (:mod:`~tissue_sim_ros.core.teleop.passivity`), whose
 budget is the master's own port energy, the budget here grows as the slave's energy
