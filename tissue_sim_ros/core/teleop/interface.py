@@ -85,8 +85,8 @@ class PredictorConfig:
         weighted by :attr:`prior_weight`, the harmonic mean ``2 low high / (low + high)``:
         the weight whose worst relative error over the range is smallest,
         ``(high - low) / (high + low)`` (0.5 for the default +-50 %: a prior anywhere in its
-        range errs at most half of the force, where no prior shows none of it until the
-        slave data return). (1, 1): the prior taken as exact.
+        range errs by at most half of the force; without a prior the master shows none of it
+        until the slave data return). (1, 1): the prior taken as exact.
     measurement_correction : bool
         Add the model's error measured at the slave, fed forward with the gain its own
         record gives for the round trip (``teleop.correction``: the Smith-predictor
