@@ -636,7 +636,7 @@ M = [
         '        at_noise = not log_.best_over_noise > NOISE_CONSISTENT  # NaN: no yardstick',
         '        at_noise = True',
         ['test/core/test_starts.py'
-         '::test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise'],
+         '::test_auto_keeps_going_while_its_starts_agree_far_above_the_noise'],
     ),
     (
         'the refinement with the exact trust-region solver',

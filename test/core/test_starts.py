@@ -191,6 +191,24 @@ def test_auto_does_not_stop_on_starts_that_agree_far_above_the_noise():
     assert f.starts['run'] > AUTO_MIN_STARTS  # not stopped at the three that agreed
 
 
+def test_auto_keeps_going_while_its_starts_agree_far_above_the_noise():
+    """The rule the test above was written for, on data that still exercise it.
+
+    That cell's guess now reaches the noise by itself (1.06x, through the lag start), so
+    it no longer fails when ``auto`` stops on any agreement (a mutant it let pass). The
+    same tissue at 50 Hz fitted without the lag it has: every start ends far above the
+    noise (17x), and ``auto`` runs them all.
+    """
+    from tissue_sim_ros.core.identification import grid as G
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+
+    cell = G.Cell('table10.1-nonlinear', 'depth-sequence', 'white-50Hz', 'sensor_lag')
+    data, _, spec, _sigma = G.cell_data(cell)
+    f = fit(ModelSpec(spec.base), data, uncertainty=False)
+    assert f.starts['best_over_noise'] > 5.0
+    assert f.starts['run'] > AUTO_MIN_STARTS and not f.starts['stopped_early'], f.starts
+
+
 @pytest.mark.parametrize('cost, value, expected', [
     ('lsq', 4 * 0.002 ** 2, 1.0),  # four experiments, each at the noise: mean squares
     ('lsq', 4 * (1.15 * 0.002) ** 2, 1.15),
