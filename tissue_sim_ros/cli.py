@@ -501,12 +501,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 def _cmd_teleop_bench(args: argparse.Namespace) -> int:
     from tissue_sim_ros.core.teleop.bench import SCHEMES, teleop_bench, TeleopConfig
+    from tissue_sim_ros.core.teleop.interface import PredictorConfig
     from tissue_sim_ros.core.teleop.report import result_to_json, write_teleop_report
 
     if args.delay_ms < 0 or not math.isfinite(args.delay_ms):
         raise ConfigurationError(f'--delay-ms {args.delay_ms!r}: expected a finite delay >= 0 ms')
-    from tissue_sim_ros.core.teleop.interface import PredictorConfig
-
     schemes = tuple(args.scheme or SCHEMES)
     if not (math.isfinite(args.tissue_stiffness) and args.tissue_stiffness > 0):
         raise ConfigurationError(f'--tissue-stiffness {args.tissue_stiffness!r}: expected a'
