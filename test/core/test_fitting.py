@@ -128,11 +128,13 @@ def test_a_fit_of_many_samples_starts_coarse_and_ends_at_the_full_resolution_opt
         assert abs(multi.params[p.name].value - p.value) <= 0.1 * se + 1e-12, p.name
 
 
-def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead():
-    # the diagnosis' 1 kHz lag cell (98 574 samples): the base fit leaves k0 at ~1e-18 (a
-    # Jacobian column of ~0), along which the exact trust-region solver crawled until its
-    # evaluation cap (490 simulations, 10 s for this one candidate); the refinement now
-    # stops on its tolerance, at an optimum that a few exact iterations do not improve
+def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead(
+        monkeypatch):
+    # the diagnosis' 1 kHz lag cell (98 574 samples): the base fit leaves k0 near zero (a
+    # Jacobian column of ~0), along which the exact trust-region solver crawls (it once ran
+    # to its evaluation cap, 490 simulations, 10 s for this one candidate); the refinement
+    # stops on its tolerance, at an optimum that a few exact iterations do not improve, in
+    # fewer evaluations than the exact solver's refinement from the same coarse optimum
     from scipy.optimize import least_squares
 
     from tissue_sim_ros.core.identification import fitting as F
@@ -155,6 +157,12 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
                           bounds=(problem.transform.lo, problem.transform.hi), max_nfev=5,
                           diff_step=F.DIFF_STEP)
     assert float(np.sum(again.fun ** 2)) >= start * (1 - 1e-5)
+    monkeypatch.setattr(F, 'REFINE_TR_SOLVER', 'exact')
+    exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values()))
+    print(f'refinement: {cand.refine_nfev} evaluations, RMSE {cand.rmse_N:.8g} N; the exact'
+          f' solver\'s {exact.refine_nfev}, RMSE {exact.rmse_N:.8g} N')
+    assert cand.refine_nfev < exact.refine_nfev
+    assert cand.rmse_N <= exact.rmse_N * (1 + 1e-4)
 
 
 def test_a_fit_of_one_free_parameter_works():
