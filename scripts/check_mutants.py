@@ -647,6 +647,22 @@ M = [
          '::test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter_is_dead'],
     ),
     (
+        'the crawl switch never fires',
+        'tissue_sim_ros/core/identification/fitting.py',
+        'CRAWL_GAIN = 1e-3',
+        'CRAWL_GAIN = 0.0',
+        ['test/core/test_fitting.py'
+         '::test_a_solve_that_crawls_goes_on_with_lsmr_to_as_low_a_cost_in_fewer_evaluations'],
+    ),
+    (
+        'a crawl stops the solve instead of going on with LSMR',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '    if crawl.crawled and r.nfev < max_nfev:',
+        '    if False:',
+        ['test/core/test_fitting.py'
+         '::test_a_solve_that_crawls_goes_on_with_lsmr_to_as_low_a_cost_in_fewer_evaluations'],
+    ),
+    (
         'the measurement correction at a fixed half gain',
         'tissue_sim_ros/core/teleop/predictor.py',
         '        return c.gain(lag) * error_N',
@@ -751,8 +767,9 @@ M = [
     (
         'a one-parameter fit with LSMR',
         'tissue_sim_ros/core/identification/fitting.py',
-        "                tr_solver=tr_solver if n_free > 1 else 'exact',",
-        '                tr_solver=tr_solver,',
+        "                          tr_solver=tr_solver if theta0.size > 1 else 'exact',"
+        ' **options)',
+        '                          tr_solver=tr_solver, **options)',
         ['test/core/test_fitting.py::test_a_fit_of_one_free_parameter_works'],
     ),
     (

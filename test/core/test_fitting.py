@@ -160,9 +160,46 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
     monkeypatch.setattr(F, 'REFINE_TR_SOLVER', 'exact')
     exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values()))
     print(f'refinement: {cand.refine_nfev} evaluations, RMSE {cand.rmse_N:.8g} N; the exact'
-          f' solver\'s {exact.refine_nfev}, RMSE {exact.rmse_N:.8g} N')
+          f" solver's {exact.refine_nfev}, RMSE {exact.rmse_N:.8g} N")
     assert cand.refine_nfev < exact.refine_nfev
     assert cand.rmse_N <= exact.rmse_N * (1 + 1e-4)
+
+
+def test_a_solve_that_crawls_goes_on_with_lsmr_to_as_low_a_cost_in_fewer_evaluations():
+    # a nonlinear Wiechert baseline on 1 606 samples (a 250 Hz cell's every 8th, so a fit
+    # without a coarse stage): one of its branches goes dead, and the exact trust-region
+    # solver crawls along the valley (each 10 iterations gaining < 1e-3 of the cost); the
+    # switch to LSMR from there ends lower, sooner
+    from scipy.optimize import least_squares
+
+    from tissue_sim_ros.core.identification import fitting as F
+    from tissue_sim_ros.core.identification import grid as G
+
+    cell = G.Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7-250Hz', 'lateral_tension')
+    data, _, truth_spec, _ = G.cell_data(cell)
+    data = [F._subsample(e, 8) for e in data]
+    assert F.coarse_every(data) == 1
+    problem = F._Problem(ModelSpec(truth_spec.base), data, None, None, F.FIT_MAX_STEP_S)
+    theta = problem.transform.to_theta(problem.guess)
+    cap = 30 * (theta.size + 1)
+    switched = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap,
+                                'exact')
+    exact = least_squares(problem.weighted_residuals, theta, method='trf', x_scale='jac',
+                          bounds=(problem.transform.lo, problem.transform.hi), max_nfev=cap,
+                          diff_step=F.DIFF_STEP, ftol=1e-7, xtol=1e-7, tr_solver='exact')
+    assert exact.status > 0  # the exact solver alone converges too: the same problem
+    assert switched.crawled
+    assert switched.cost <= exact.cost * (1 + 1e-6), (switched.cost, exact.cost)
+    assert switched.nfev < exact.nfev, (switched.nfev, exact.nfev)
+    held = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap, 'exact',
+                            crawl_switch=False)
+    assert not held.crawled and held.nfev == exact.nfev
+    # where the exact step is well posed nothing switches (a linear fit of three parameters)
+    sls = F._Problem(ModelSpec('sls'), synthesize(ModelSpec('sls'), 0.002, seed=4)[0], None,
+                     None, F.FIT_MAX_STEP_S)
+    plain = F._least_squares(sls.weighted_residuals, sls.transform.to_theta(sls.guess),
+                             sls.transform, 120, 'exact')
+    assert not plain.crawled and plain.status > 0
 
 
 def test_a_fit_of_one_free_parameter_works():

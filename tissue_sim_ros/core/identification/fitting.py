@@ -74,6 +74,21 @@ REFINE_NFEV = 10
 #: median (up to 2.5x on Table 10.1's linear set at 250 Hz): LSMR's two-dimensional
 #: subspace steps need more iterations where the exact step is well posed.
 REFINE_TR_SOLVER = 'lsmr'
+#: A crawl, and the switch out of it: a solve with the exact solver that has run more than
+#: CRAWL_WINDOW iterations whose last CRAWL_WINDOW together lowered the cost by less than
+#: CRAWL_GAIN of itself goes on from where it is with LSMR (same tolerances, the evaluations
+#: left). Where the exact step is well posed it converges before that and nothing changes;
+#: where a branch has gone dead it crawls along the valley, and LSMR from the crawl's point
+#: gets there sooner: a nonlinear Wiechert baseline on 1 606 samples (a 250 Hz cell's every
+#: 8th, test_fitting) 41 evaluations against 76, to a lower cost; the 250 Hz baseline itself
+#: 4 starts of 182-258 iterations (10 iterations gaining 3e-6-3e-5 of the cost), 28 s,
+#: against the same cost to 6 digits in 5.1 s. A cost choice, not a decision about the data:
+#: 1e-3, 1e-4 and 1e-5 all end at that cost (4.8, 5.1 and 9.5 s). Not in a coarse stage:
+#: there the crawl walks the valley at 1/m of the full cost and LSMR, stopping sooner, left
+#: the walk to the full-resolution refinement (a 1 kHz cell: 400 refinement evaluations
+#: instead of 172, 167 -> 220 s serial), so the switch runs in fits without a coarse stage.
+CRAWL_WINDOW = 10
+CRAWL_GAIN = 1e-3
 #: whether fits add the data-chosen starts (starts.py) by default; benches set it False to
 #: run the former strategy side by side
 DATA_STARTS = True
@@ -354,6 +369,7 @@ def _solve(
     data_starts: bool = True,
     noise_N: float = math.nan,
     tr_solver: str = 'exact',
+    crawl_switch: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
@@ -365,7 +381,8 @@ def _solve(
     far above the noise may share a wrong basin (three did at 47x the noise, where a
     fourth found the noise), so there every start runs. An integer n runs the guess,
     n - 1 perturbations and the others, every one. ``tr_solver``: least_squares' trust-region
-    solver (``"exact"`` or ``"lsmr"``, see REFINE_TR_SOLVER).
+    solver (``"exact"`` or ``"lsmr"``, see REFINE_TR_SOLVER); ``crawl_switch``: whether an
+    exact solve that crawls goes on with LSMR (CRAWL_GAIN).
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
@@ -402,21 +419,8 @@ def _solve(
     while queue:
         label, th = queue.pop(0)
         if cost == 'lsq':
-            r = least_squares(
-                problem.weighted_residuals,
-                th,
-                bounds=(tr.lo, tr.hi),
-                method='trf',
-                x_scale='jac',
-                max_nfev=max_nfev or 30 * (n_free + 1),
-                diff_step=DIFF_STEP,
-                ftol=1e-7,
-                xtol=1e-7,
-                # LSMR's 2-d subspace needs two unknowns: with one, scipy 1.17 fails where
-                # the step meets the trust region's edge (IndexError in
-                # solve_trust_region_2d), so one free parameter takes the exact solver
-                tr_solver=tr_solver if n_free > 1 else 'exact',
-            )
+            r = _least_squares(problem.weighted_residuals, th, tr,
+                               max_nfev or 30 * (n_free + 1), tr_solver, crawl_switch)
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
             r = minimize(
@@ -443,6 +447,49 @@ def _solve(
             log_.stopped_early = True
             break
     return best[1], best[2], log_
+
+
+class _Crawl:
+    """least_squares callback: stop (StopIteration) once the solve crawls (CRAWL_GAIN)."""
+
+    def __init__(self):
+        self.costs: list[float] = []
+        self.crawled = False
+
+    def __call__(self, intermediate_result) -> None:
+        self.costs.append(float(intermediate_result.cost))
+        if (len(self.costs) > CRAWL_WINDOW
+                and self.costs[-CRAWL_WINDOW - 1] - self.costs[-1] < CRAWL_GAIN * self.costs[-1]):
+            self.crawled = True
+            raise StopIteration
+
+
+def _least_squares(fun, theta0: np.ndarray, tr: _Transform, max_nfev: int, tr_solver: str,
+                   crawl_switch: bool = True):
+    """Solve with least_squares' trf; an exact-solver solve that crawls goes on with LSMR.
+
+    Returns least_squares' result, ``nfev`` counting both parts and ``crawled`` set when the
+    switch happened (see CRAWL_GAIN; ``crawl_switch`` False: the exact solver throughout).
+    """
+    options = {'bounds': (tr.lo, tr.hi), 'method': 'trf', 'x_scale': 'jac',
+               'diff_step': DIFF_STEP, 'ftol': 1e-7, 'xtol': 1e-7}
+    # LSMR's 2-d subspace needs two unknowns: with one, scipy 1.17 fails where the step
+    # meets the trust region's edge (IndexError in solve_trust_region_2d), so one free
+    # parameter takes the exact solver, and never switches
+    if theta0.size < 2 or tr_solver != 'exact' or not crawl_switch:
+        r = least_squares(fun, theta0, max_nfev=max_nfev,
+                          tr_solver=tr_solver if theta0.size > 1 else 'exact', **options)
+        r.crawled = False
+        return r
+    crawl = _Crawl()
+    r = least_squares(fun, theta0, max_nfev=max_nfev, tr_solver='exact', callback=crawl,
+                      **options)
+    if crawl.crawled and r.nfev < max_nfev:
+        used = r.nfev
+        r = least_squares(fun, r.x, max_nfev=max_nfev - used, tr_solver='lsmr', **options)
+        r.nfev += used
+    r.crawled = crawl.crawled
+    return r
 
 
 def _over_noise(value: float, cost: str, n_experiments: int, noise_N: float) -> float:
@@ -579,8 +626,11 @@ def fit(
         # the starts on every m-th sample; the best refined on all of them
         coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                           max_step_s)
+        # no crawl switch in the coarse stage: there the exact solver's crawl walks the
+        # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
+        # full-resolution refinement (CRAWL_GAIN)
         theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
-                                      also_from, data_starts, noise_N)
+                                      also_from, data_starts, noise_N, crawl_switch=False)
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
