@@ -188,7 +188,9 @@ def test_effects_guide_commands_run_as_written_with_its_figures(cli, tmp_path):
     assert [r['recommended'] for r in rounds] == ['trocar_friction', None]
     (found,) = [c for c in rounds[0]['candidates'] if c['effect'] == 'trocar_friction']
     assert found['params']['friction_N'] == pytest.approx(0.0299, abs=5e-5)
-    assert round(found['delta_bic']) == -10465 and 'dBIC \u221210 465' in guide
+    # within one unit of the guide's figure (-10 465.5 today: a rounding at the half would
+    # flip with the last digit of the fit)
+    assert abs(found['delta_bic'] + 10466) < 1 and 'dBIC \u221210 466' in guide
     assert rounds[1]['baseline']['rmse_N'] == pytest.approx(0.00497, rel=2e-3)
     assert 'Friction of the tool shaft' in rounds[0]['explanation']
     assert any((tmp_path / 'mine').glob('round1_fit.png'))
