@@ -2,10 +2,14 @@
 
 ``python link_receiver.py TOPIC OUT.npy``: prints ``ready`` once a publisher is matched,
 then records, for every PoseStamped received, the wall clock minus the message's stamp
-(ns); on SIGINT it writes them to OUT.npy and exits 0. A receiver that shares its thread
-with the test's 1 kHz publisher loses messages of its own (measured 13-116 of 10 000
-while the link had relayed all of them), so the link is measured here instead, at
-SCHED_FIFO priority 10 where the system allows it.
+(ns); on SIGINT it writes them to OUT.npy and exits 0. Beside it, OUT.npy with the suffix
+``.middleware.npy`` holds per message the middleware's source and reception timestamps,
+the wall clock at the take (ns) and the writer's sequence number, which tell a sample the
+middleware held (reception late after the source) from a receiver that stalled (the take
+late after the reception). A receiver that shares its thread with the test's 1 kHz
+publisher loses messages of its own (measured 13-116 of 10 000 while the link had relayed
+all of them), so the link is measured here instead, at SCHED_FIFO priority 10 where the
+system allows it.
 """
 
 import os
@@ -16,10 +20,9 @@ import time
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
-
-from tissue_sim_ros.nodes.common.realtime import make_executor
 
 
 def _realtime_if_allowed() -> str:
@@ -41,19 +44,25 @@ def main() -> int:
     policy = _realtime_if_allowed()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('link_receiver')
-    got = []
-    sub = node.create_subscription(
-        PoseStamped, topic,
-        lambda m: got.append(time.time_ns() - (m.header.stamp.sec * 10**9
-                                               + m.header.stamp.nanosec)),
-        QoSProfile(depth=10))
-    executor = make_executor('auto')
-    executor.add_node(node)
+    got, middleware = [], []
+    # taken here with the message info (the EventsExecutor fails on an info callback);
+    # a callback that does nothing, since only this loop takes
+    sub = node.create_subscription(PoseStamped, topic, lambda m: None, QoSProfile(depth=10))
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     ready, t0 = False, time.monotonic()
     while not stop:
-        executor.spin_once(timeout_sec=0.01)
+        with sub.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(sub.handle)
+            wait_set.wait(10_000_000)  # 10 ms, so a SIGINT is seen
+            while (taken := sub.handle.take_message(PoseStamped, False)) is not None:
+                m, info = taken
+                now_ns = time.time_ns()
+                got.append(now_ns - (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec))
+                middleware.append((info['source_timestamp'], info['received_timestamp'], now_ns,
+                                   info.get('publication_sequence_number') or 0))
         if not ready and sub.get_publisher_count() > 0:
             print('ready', flush=True)
             print(f'scheduling {policy}', file=sys.stderr, flush=True)
@@ -62,7 +71,8 @@ def main() -> int:
             print(f'no publisher on {topic} within 30 s', flush=True)
             return 3
     np.save(out, np.array(got, dtype=np.int64))
-    executor.shutdown()
+    np.save(out.replace('.npy', '.middleware.npy'),
+            np.array(middleware, dtype=np.int64).reshape(-1, 4))
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -254,11 +254,21 @@ def publish_while_spinning(pub, msg, rate_hz, duration_s, ros):
     return sent
 
 
+# Fast DDS announces a participant every 3 s; at a subscriber's first periodic announcement
+# it once loses the samples of a 14-136 ms window, and the reliable reader holds the rest
+# until the next heartbeat (a depth-10 receiver lost 230-305 of 10 000 in 5 of 14 runs of a
+# 150 ms link at 1 kHz that streamed across it, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# as here; 0 of 6 streaming from 4 s after the receiver started). The links are measured
+# after it: the start-up transient is the middleware's, not the link's
+RECEIVER_SETTLE_S = 3.5
+
+
 def measure_real_link(ros, tmp_path, link_args, rate_hz, duration_s, settle_s=1.5):
     """Run a real delay_node /m/pose -> /s/pose and measure it at a receiver of its own.
 
-    The receiver (``link_receiver.py``: a depth-10 subscriber in a process of its own)
-    takes each delay from the publisher's stamp; the node's own counters come from
+    The stream starts ``RECEIVER_SETTLE_S`` after the receiver is ready. The receiver
+    (``link_receiver.py``: a depth-10 subscriber in a process of its own) takes each
+    delay from the publisher's stamp; the node's own counters come from
     ``/diagnostics``. Returns ``(sent, delays_ms, counters)``.
     """
     proc = start(exe('delay_node', 'tissue_sim_ros.nodes.delay_node') + [
@@ -269,6 +279,7 @@ def measure_real_link(ros, tmp_path, link_args, rate_hz, duration_s, settle_s=1.
     counters = {}
     try:
         assert receiver.stdout.readline().strip() == 'ready'
+        ready_s = time.monotonic()
         probe = ros.node('link_probe')
         pub = probe.create_publisher(PoseStamped, '/m/pose', QoSProfile(depth=10))
         probe.create_subscription(
@@ -276,7 +287,9 @@ def measure_real_link(ros, tmp_path, link_args, rate_hz, duration_s, settle_s=1.
             lambda m: counters.update({kv.key: kv.value for st in m.status for kv in st.values}),
             10)
         assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
-        ros.spin_for(0.5)
+        # the link is measured from after the receiver's first periodic announcement
+        # (nodes/common/transport.py: Fast DDS loses a window of samples there once)
+        ros.spin_for(max(0.5, ready_s + RECEIVER_SETTLE_S - time.monotonic()))
         sent = publish_while_spinning(pub, PoseStamped(), rate_hz, duration_s, ros)
         ros.spin_for(settle_s)
     finally:
@@ -284,7 +297,22 @@ def measure_real_link(ros, tmp_path, link_args, rate_hz, duration_s, settle_s=1.
         rc_receiver, log_receiver = stop(receiver)
     assert rc == 0, log
     assert rc_receiver == 0, log_receiver
+    counters.update(receiver_holds(tmp_path / 'delays.middleware.npy'))
     return sent, np.load(tmp_path / 'delays.npy') / 1e6, counters
+
+
+def receiver_holds(path):
+    """Return the longest the middleware held a sample, and the receiver one it had (ms).
+
+    From the receiver's per-message source and reception timestamps and its take time: a
+    middleware hold is reception - source, a receiver stall take - reception. Each as text,
+    beside the node's counters, so a failing count says where the messages went.
+    """
+    t = np.load(path).astype(float) / 1e6
+    if not t.size:
+        return {'middleware_hold_max_ms': 'n/a', 'receiver_stall_max_ms': 'n/a'}
+    return {'middleware_hold_max_ms': f'{np.max(t[:, 1] - t[:, 0]):.1f}',
+            'receiver_stall_max_ms': f'{np.max(t[:, 2] - t[:, 1]):.1f}'}
 
 
 @pytest.mark.serial  # 1 kHz through a real process: alone, after the parallel phase
@@ -297,7 +325,7 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     The delay the link held each message (its /diagnostics) is the configured one within
     2 %; the receiver, from the publisher's stamps, sees that plus the transport. The node
     relays every message (its counters) and (no loss configured) the subscriber gets at
-    least 95 % of them. The short correlation time gives 10 s of run
+    least 99 % of them. The short correlation time gives 10 s of run
     ~500 independent delays (the mean's standard error ~0.2 ms). The path's falls are
     capped at a quarter of time's speed, so no message is held back and none leaves in a burst;
     with the per-message model the same link delivers a running maximum, in bursts a
@@ -316,10 +344,10 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     # the link itself relays every message (its counters), and the subscriber gets them
     assert (counters['received'], counters['published']) == (str(sent), str(sent)), counters
     assert counters['held_back'] == '0'
-    # the issue's goal is 99 % at the receiver: met in most runs (9 936-10 000 of 10 000), not
-    # in all: this Python receiver on a shared 2-core host sometimes stops taking for
-    # ~250 ms (seen 9 737 and 9 741) while the link has relayed everything (asserted above)
-    assert sent > 0.9 * rate_hz * duration_s and len(delay_ms) >= 0.95 * sent
+    # the issue's goal: 99 % at the receiver. (Before the link went over UDP, Fast DDS's
+    # shared memory sometimes held a sample ~250 ms with every later one behind it: 9 737
+    # and 9 741 of 10 000 were seen; nodes/common/transport.py)
+    assert sent > 0.9 * rate_hz * duration_s and len(delay_ms) >= 0.99 * sent
     # the delay the link itself delivered, from its reception of each message to its release
     # (its own figure): the configured one within 2 %. As a median: the mean also carries the
     # host's stalls of the node process (release lateness p99 6-33 ms and a held mean of
@@ -362,24 +390,20 @@ def test_every_preset_through_a_real_delay_node_at_1khz_loses_only_what_it_drops
           f' {counters.get("release_lateness_p50_us")} us, p99'
           f' {counters.get("release_lateness_p99_us")} us, max'
           f' {counters.get("release_lateness_max_us")} us, largest burst'
-          f' {counters.get("largest_burst")}')
+          f' {counters.get("largest_burst")}; longest middleware hold'
+          f' {counters["middleware_hold_max_ms"]} ms, receiver stall'
+          f' {counters["receiver_stall_max_ms"]} ms')
     assert int(counters['received']) == sent
     assert published == sent - int(counters['dropped'])
     assert counters['held_back'] == '0'
-    # the goal: within 1 % of the sent count. Met in most runs, not in all: in 6 of 51 of
-    # the space preset's runs (21 of 76 while the nodes polled their subscriber counts at
-    # 20 Hz: tissue_sim_ros.nodes.common.subscribers) one written sample reaches the
-    # receiver's middleware ~333 ms late (its source timestamp is on time), the reliable
-    # reader holds every later sample behind it, and the ~330 held ones arrive within a
-    # millisecond, of which a depth-10 history keeps ~1 in 25 (310-330 lost, 5.2-5.5 % of
-    # the sent count). Measured with a receiver that records the middleware's timestamps:
-    # its loop never stalled over 15 ms, the node released on time (largest burst 4-9),
-    # and two receivers side by side mostly lost the same span. It needs a long first delay
-    # (a fixed 2 s link, or 50 ms after 2.5 s of idle); a plain rclpy publisher at 1 kHz
-    # after 2.5 s of idle lost none in 20. Not cured by synchronous publication, UDP only,
-    # either executor or the timer loop. This asserts around it; the largest release burst
-    # is in the message
-    assert len(delay_ms) >= published - 0.05 * sent, counters
+    # the process runs Fast DDS over UDP (nodes/common/transport.py): over its shared memory
+    # a sample sometimes reached the receiver's middleware 154-271 ms late in the link's
+    # first 0.4 s of output, the reliable reader held every later sample behind it and the
+    # depth-10 history kept ~1 in 25 (the space preset lost 151-256 in 5 of 30 runs under
+    # two CPU hogs, and in 6 of 51 quiet ones; over UDP 0 of 30 under the hogs)
+    assert counters['transport'].startswith('Fast DDS over UDPv4'), counters
+    # the goal: the receiver misses at most 1 % of the sent count beyond the link's drops
+    assert len(delay_ms) >= published - 0.01 * sent, counters
 
 
 @pytest.mark.serial
@@ -397,6 +421,6 @@ def test_a_fixed_50ms_link_releases_within_300us_of_its_release_times(ros, tmp_p
           f' {np.median(delay_ms) - 50:+.2f} ms median, p99'
           f' {np.percentile(delay_ms, 99) - 50:+.2f} ms; received {len(delay_ms)} of {sent}')
     assert abs(late_p50) < 300.0
-    # (the count is the preset tests' claim; here a receiver stall would only blur it: seen
-    # once in ten runs, 946 of 1 000 at 200 Hz with the receiver at SCHED_FIFO)
-    assert len(delay_ms) > 0.5 * sent
+    # every message arrives: over Fast DDS's shared memory 946 of 1 000 were once seen at
+    # 200 Hz (a ~270 ms hold; nodes/common/transport.py), over UDP the preset tests' 1 %
+    assert len(delay_ms) >= 0.99 * sent

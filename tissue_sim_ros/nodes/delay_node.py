@@ -50,6 +50,7 @@ from tissue_sim_ros.nodes.common.hot_path import HotInputs, is_raw_hot_path
 from tissue_sim_ros.nodes.common.params import declare, declare_all, run_node
 from tissue_sim_ros.nodes.common.realtime import DeadlineRunner, LOOP_PARAMETERS, runner_options
 from tissue_sim_ros.nodes.common.subscribers import MatchedSubscribers
+from tissue_sim_ros.nodes.common.transport import use_link_transport
 
 
 NODE_NAME = 'delay_node'
@@ -123,6 +124,10 @@ def preset_values(name: str) -> dict:
 
 class DelayNode(Node):
     """One direction of a link: input_topic -> output_topic with emulated latency."""
+
+    # what carries the link in the middleware, as main() chose it (transport.py); a node
+    # made in a process of another's keeps that process's transports
+    transport = 'as the process was started'
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -494,6 +499,7 @@ class DelayNode(Node):
                 'published': self.published,
                 'largest_burst': self.largest_burst,
                 'callback_errors': getattr(self, 'callback_errors', 0),
+                'transport': self.transport,
             }
             late = np.array(self._lateness_s) * 1e6
             held = np.array(self._held_s) * 1e3
@@ -528,7 +534,16 @@ class DelayNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(DelayNode, NODE_NAME, args)
+    # before rclpy.init: Fast DDS reads its transports when the participant is made
+    transport = use_link_transport()
+
+    def make() -> DelayNode:
+        node = DelayNode()
+        node.transport = transport
+        node.get_logger().info(f'transport: {transport}')
+        return node
+
+    return run_node(make, NODE_NAME, args)
 
 
 if __name__ == '__main__':
