@@ -500,6 +500,20 @@ M = [
         ['test/core/test_latency.py::test_preserve_order_never_overtakes_and_reorder_does'],
     ),
     (
+        'link transport: Fast DDS left on shared memory',
+        'tissue_sim_ros/nodes/common/transport.py',
+        "    return ({'FASTDDS_BUILTIN_TRANSPORTS': LINK_TRANSPORT},",
+        '    return ({},',
+        ['test/ros/test_transport.py'],
+    ),
+    (
+        "link transport: the user's own Fast DDS settings overridden",
+        'tissue_sim_ros/nodes/common/transport.py',
+        '        if environ.get(name):',
+        '        if False:',
+        ['test/ros/test_transport.py'],
+    ),
+    (
         'delay_node: jitter drawn per message by default',
         'tissue_sim_ros/nodes/delay_node.py',
         "            str(defaults.get('jitter_model', 'time')),",
