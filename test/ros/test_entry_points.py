@@ -355,11 +355,14 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     # the median of this normal jitter is its mean)
     assert held_p50_ms == pytest.approx(150.0, rel=0.02), counters
     # the receiver, from the publisher's stamps, sees that plus two transport hops and its
-    # own wake-up: 1.0-1.7 ms more (medians) on that host, at 100 Hz and 1 kHz, so the
-    # issue's goal, the mean within 2 % at the receiver, is not always met there (152.5-155.8
-    # ms at 1 kHz). Never less, and never by as much as a message held back behind another
-    # would add
+    # own wake-up: 1.0-1.7 ms more (medians) on that host, at 100 Hz and 1 kHz. Never less,
+    # and never by as much as a message held back behind another would add
     assert 0.0 < np.median(delay_ms) - held_p50_ms < 10.0, (np.median(delay_ms), held_p50_ms)
+    # the goal: the mean at the receiver within 2 % of the configured one. Over UDP
+    # and from after the receiver's start-up (see measure_real_link): 150.9-151.2 ms quiet,
+    # 151.5-152.5 ms under two CPU hogs (5 runs each rate; Stepper.step 1.24 us). (Over
+    # shared memory, on a host with a 2.5-2.8 us reference, 152.5-155.8 ms was seen)
+    assert np.mean(delay_ms) == pytest.approx(150.0, rel=0.02), np.mean(delay_ms)
     # it jitters, by about what it was told: the spread as a robust sigma (1.4826 x the
     # median absolute deviation), since a stall of this Python receiver makes the messages
     # it takes late look delayed (a CI run: 584 of 600 received, sd 9.3 ms, while the node
