@@ -344,9 +344,9 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     # the link itself relays every message (its counters), and the subscriber gets them
     assert (counters['received'], counters['published']) == (str(sent), str(sent)), counters
     assert counters['held_back'] == '0'
-    # the issue's goal: 99 % at the receiver. (Before the link went over UDP, Fast DDS's
-    # shared memory sometimes held a sample ~250 ms with every later one behind it: 9 737
-    # and 9 741 of 10 000 were seen; nodes/common/transport.py)
+    # the issue's goal: 99 % at the receiver. (Before the stream started after the
+    # receiver's start-up, Fast DDS sometimes held a sample ~250 ms with every later one
+    # behind it: 9 737 and 9 741 of 10 000 were seen; RECEIVER_SETTLE_S)
     assert sent > 0.9 * rate_hz * duration_s and len(delay_ms) >= 0.99 * sent
     # the delay the link itself delivered, from its reception of each message to its release
     # (its own figure): the configured one within 2 %. As a median: the mean also carries the
@@ -399,11 +399,10 @@ def test_every_preset_through_a_real_delay_node_at_1khz_loses_only_what_it_drops
     assert int(counters['received']) == sent
     assert published == sent - int(counters['dropped'])
     assert counters['held_back'] == '0'
-    # the process runs Fast DDS over UDP (nodes/common/transport.py): over its shared memory
-    # a sample sometimes reached the receiver's middleware 154-271 ms late in the link's
-    # first 0.4 s of output, the reliable reader held every later sample behind it and the
-    # depth-10 history kept ~1 in 25 (the space preset lost 151-256 in 5 of 30 runs under
-    # two CPU hogs, and in 6 of 51 quiet ones; over UDP 0 of 30 under the hogs)
+    # the process runs Fast DDS over UDPv4 (nodes/common/transport.py): with the default
+    # discovery range that alone kept a subscriber's start-up from costing ~0.25 s of the
+    # stream (this preset under two CPU hogs: 151-256 lost in 5 of 30 runs over shared
+    # memory, 0 of 30 over UDP); here the stream starts after it (RECEIVER_SETTLE_S)
     assert counters['transport'].startswith('Fast DDS over UDPv4'), counters
     # the goal: the receiver misses at most 1 % of the sent count beyond the link's drops
     assert len(delay_ms) >= published - 0.01 * sent, counters
@@ -424,6 +423,6 @@ def test_a_fixed_50ms_link_releases_within_300us_of_its_release_times(ros, tmp_p
           f' {np.median(delay_ms) - 50:+.2f} ms median, p99'
           f' {np.percentile(delay_ms, 99) - 50:+.2f} ms; received {len(delay_ms)} of {sent}')
     assert abs(late_p50) < 300.0
-    # every message arrives: over Fast DDS's shared memory 946 of 1 000 were once seen at
-    # 200 Hz (a ~270 ms hold; nodes/common/transport.py), over UDP the preset tests' 1 %
+    # every message arrives, within the preset tests' 1 % (946 of 1 000 were once seen at
+    # 200 Hz, before the stream started after the receiver's start-up: RECEIVER_SETTLE_S)
     assert len(delay_ms) >= 0.99 * sent
