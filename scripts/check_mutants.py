@@ -1,14 +1,16 @@
 """Mutation check: apply one deliberate bug at a time, run the test meant to catch it.
 
 Each entry is (name, file, original text, broken text, tests). The file is restored after
-each run, whatever happens. ``CAUGHT`` means the tests failed against the broken code, as
-they must. Run from the repository root with the venv's python:
+each run, whatever happens. ``CAUGHT`` means a test failed against the broken code, as
+they must; ``ERROR`` (tests that could not run: a fixture or collection error) counts as
+not caught. Run from the repository root with the venv's python:
 
     .venv/bin/python scripts/check_mutants.py [NAME-SUBSTRING ...]   # or --list
 
 Exit status 1 when any mutant is missed.
 """
 
+import os
 from pathlib import Path
 import subprocess
 import sys
@@ -865,6 +867,25 @@ M = [
 ]
 
 
+# the tests run with the venv's tools first on PATH (colcon, the ament linters), as the
+# suite does: without it a ROS test's fixture errored and its mutant counted as caught
+ENV = dict(os.environ, PATH=os.pathsep.join([str(Path(sys.executable).parent),
+                                             os.environ.get('PATH', '')]))
+
+
+def outcome(returncode: int, last_line: str) -> str:
+    """CAUGHT when a test failed; MISSED when all passed; ERROR when they could not run.
+
+    A run that only errored (a fixture or a collection error, no failed test) did not
+    test the mutant, so it is not a catch.
+    """
+    if returncode == 0:
+        return 'MISSED'
+    if ' failed' in last_line:
+        return 'CAUGHT'
+    return 'ERROR'
+
+
 def main(argv: list[str]) -> int:
     if argv[:1] == ['--list']:
         for name, f, _a, _b, tests in M:
@@ -887,17 +908,18 @@ def main(argv: list[str]) -> int:
                 capture_output=True,
                 text=True,
                 timeout=900,
+                env=ENV,
             )
         finally:
             p.write_text(s)
         ran += 1
         last = (r.stdout.strip().splitlines() or [''])[-1]
-        if r.returncode == 0:
+        verdict = outcome(r.returncode, last)
+        if verdict != 'CAUGHT':
             missed.append(name)
-        print(f'{"CAUGHT " if r.returncode != 0 else "MISSED "} {name:60s} '
-              f'{time.monotonic() - t0:5.1f} s  {last}', flush=True)
+        print(f'{verdict:7s} {name:60s} {time.monotonic() - t0:5.1f} s  {last}', flush=True)
     print(f'{ran - len(missed)} of {ran} mutants caught in {time.monotonic() - t_all:.0f} s'
-          + (f'; missed: {", ".join(missed)}' if missed else ''))
+          + (f'; not caught: {", ".join(missed)}' if missed else ''))
     return 1 if missed or not ran else 0
 
 
