@@ -322,6 +322,14 @@ M = [
          '_while_the_protocol_leaves_effects_untested'],
     ),
     (
+        'a region touching by one sample counted as cleared',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        "            if not any(r2['t_start_s'] <= reg['t_end_s']",
+        "            if not any(r2['t_start_s'] < reg['t_end_s']",
+        ['test/core/test_diagnosis.py::test_a_region_is_cleared_exactly_when_no_region_of_the'
+         '_candidate_overlaps_it'],
+    ),
+    (
         'held-out consistency gate off',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    cv_ok = cv_better and cv_consistent',

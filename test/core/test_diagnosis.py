@@ -18,7 +18,9 @@ from tissue_sim_ros.core.identification.diagnosis import (
     diagnose,
     diagnose_iteratively,
     estimate_noise,
+    failure_regions,
     protocol_limits,
+    regions_cleared,
 )
 from tissue_sim_ros.core.identification.effects import EFFECTS, ModelSpec
 from tissue_sim_ros.core.identification.synth import (
@@ -27,6 +29,7 @@ from tissue_sim_ros.core.identification.synth import (
     TRUE_EFFECT_VALUES,
     true_parameters,
 )
+from tissue_sim_ros.core.io.experiment import Experiment
 
 
 PHANTOM = Path(__file__).resolve().parents[2] / 'tissue_sim_ros' / 'data' / 'phantom'
@@ -101,6 +104,38 @@ def test_two_hidden_effects_are_found_one_after_the_other():
     assert found[-1] is None
     rmse = [r.baseline.rmse_N for r in rounds]
     assert rmse[0] > rmse[1] > rmse[2] and rmse[2] <= 1.3 * 0.004
+
+
+def _bumped(n, spans, size=1.0):
+    """Return zeros with a bump of ``size`` N over each (start, stop) sample span."""
+    r = np.zeros(n)
+    for i, j in spans:
+        r[i:j] = size
+    return r
+
+
+def test_a_region_is_cleared_exactly_when_no_region_of_the_candidate_overlaps_it():
+    t = np.arange(400) * 0.01
+    exps = [Experiment('S', name, 0, t, np.minimum(t, 2.0) * 1e-3, np.zeros(400))
+            for name in ('a', 'b')]
+    base = [_bumped(400, [(50, 100), (200, 260)]), _bumped(400, [(300, 360)])]
+    failures = [f for e, r in zip(exps, base) for f in failure_regions(e, r, 0.05)]
+    # a moving mean of 25 samples widens each bump by 11 samples before and 10 after
+    assert [(f['experiment'], f['t_start_s'], f['t_end_s']) for f in failures] == [
+        ('S/a', pytest.approx(0.39), pytest.approx(1.10)),
+        ('S/a', pytest.approx(1.89), pytest.approx(2.70)),
+        ('S/b', pytest.approx(2.89), pytest.approx(3.70))]
+    # the candidate's region from 2.70 s shares one sample with a's second: not cleared
+    kept = [_bumped(400, [(50, 100), (281, 320)]), base[1]]
+    assert regions_cleared(failures, exps, kept, 0.05) == []
+    # from 2.71 s it shares none; b's region lies where a's candidate region is, but in
+    # another experiment, and b's own candidate region lies where a's first was
+    moved = [_bumped(400, [(282, 330)]), _bumped(400, [(50, 100)])]
+    assert regions_cleared(failures, exps, moved, 0.05) == failures
+    # a repeated label: the candidate regions of both experiments that bear it count
+    twins = [exps[0], Experiment('S', 'a', 1, t, exps[0].depth_m, np.zeros(400))]
+    assert regions_cleared(failures[:2], twins, [_bumped(400, []), base[0]], 0.05) == []
+    assert regions_cleared(failures[:2], twins, [base[0], _bumped(400, [])], 0.05) == []
 
 
 def test_noise_estimate_ignores_smooth_signal():

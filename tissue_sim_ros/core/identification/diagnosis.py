@@ -162,6 +162,23 @@ def failure_regions(
     return out
 
 
+def regions_cleared(failures: list[dict], experiments: list[Experiment],
+                    residuals: list[np.ndarray], noise_N: float) -> list[dict]:
+    """Return the regions of ``failures`` that no failure region of ``residuals`` overlaps.
+
+    ``residuals``: a candidate's (measured - model, N), one array per experiment; regions
+    of the same experiment overlap when their time spans do.
+    """
+    # the candidate's regions once per experiment: computed per baseline region, a 1 kHz
+    # cell with 113 regions and 12 candidates spent 46 of its 71 s here
+    theirs: dict[str, list] = {}
+    for e, r in zip(experiments, residuals):  # (labels can repeat)
+        theirs.setdefault(e.label, []).extend(failure_regions(e, r, noise_N))
+    return [reg for reg in failures
+            if not any(r2['t_start_s'] <= reg['t_end_s'] and r2['t_end_s'] >= reg['t_start_s']
+                       for r2 in theirs.get(reg['experiment'], ()))]
+
+
 def phase_table(experiments: list[Experiment], residuals: list[np.ndarray]) -> list[dict]:
     """RMSE, max |error| and bias per experiment and phase."""
     rows = []
@@ -561,18 +578,7 @@ def diagnose(
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
         removed = 1.0 - (remaining / base_sys) ** 2 if base_sys > 0 else 0.0
-        cleared = [
-            reg
-            for reg in failures
-            if not any(
-                r2['experiment'] == reg['experiment']
-                and r2['t_start_s'] <= reg['t_end_s']
-                and r2['t_end_s'] >= reg['t_start_s']
-                for e, r in zip(experiments, f.residuals)
-                if e.label == reg['experiment']
-                for r2 in failure_regions(e, r, region_noise)
-            )
-        ]
+        cleared = regions_cleared(failures, experiments, f.residuals, region_noise)
         cands.append(
             {
                 'effect': eid,
