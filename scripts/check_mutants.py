@@ -330,6 +330,13 @@ M = [
          '_candidate_overlaps_it'],
     ),
     (
+        'the cheapest job handed out first',
+        'tissue_sim_ros/core/identification/parallel.py',
+        '    order = (sorted(range(len(items)), key=lambda i: -costs[i]) if costs is not None',
+        '    order = (sorted(range(len(items)), key=lambda i: costs[i]) if costs is not None',
+        ['test/core/test_parallel.py'],
+    ),
+    (
         'held-out consistency gate off',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    cv_ok = cv_better and cv_consistent',

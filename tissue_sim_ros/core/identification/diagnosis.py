@@ -40,6 +40,7 @@ from tissue_sim_ros.core.identification.effects import (
 from tissue_sim_ros.core.identification.fitting import (
     contribution_flags,
     element_contributions,
+    evaluation_seconds,
     fit,
     FitResult,
 )
@@ -365,6 +366,18 @@ def _fit_candidate(job) -> FitResult:
                perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1))
 
 
+def _candidate_cost(spec: ModelSpec, eid: str, experiments: list[Experiment],
+                    init: dict) -> float:
+    """Return a candidate fit's expected cost (s): one evaluation's time x (parameters + 1).
+
+    The schedule's figure (parallel_map ``costs``): on a 1 kHz lag cell the candidate with a
+    power-law damper (43 ms per evaluation, the others 13-16 ms) was handed out last and ran
+    27 s alone while the other core idled.
+    """
+    seconds, n_free = evaluation_seconds(spec.plus(eid), experiments, init)
+    return seconds * (n_free + 1)
+
+
 CV_FOLDS = 4  # held-out folds; each holds out every 4th time block of every experiment
 CV_BLOCK_WINDOWS = 2  # a block lasts at least this many moving-mean windows
 # a parameter whose relative standard error exceeds this is not determined by the data: the
@@ -564,16 +577,17 @@ def diagnose(
         f' failure regions; trying {len(candidates_ids)} effects'
     )
 
-    fits = {}
-
     def report(job, f):
-        fits[job[1]] = f
         say(f'  + {job[1]:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}'
             f' ({f.starts.get("at_best", 0)} of {f.starts.get("run", 0)} starts at its best)')
 
     jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values())
             for eid in candidates_ids]
-    parallel_map(_fit_candidate, jobs, workers, report)
+    costs = ([_candidate_cost(spec, eid, experiments, base.params.values())
+              for eid in candidates_ids] if workers > 1 and len(jobs) > 1 else None)
+    fitted = parallel_map(_fit_candidate, jobs, workers, report, costs=costs)
+    # in the candidates' order, whatever order they finished in
+    fits = dict(zip(candidates_ids, fitted))
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)

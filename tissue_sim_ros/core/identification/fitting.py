@@ -41,7 +41,7 @@ from tissue_sim_ros.errors import ConfigurationError
 
 
 __all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions', 'check_optimum',
-           'OptimumCheck', 'CHECK_STARTS']
+           'OptimumCheck', 'CHECK_STARTS', 'evaluation_seconds']
 
 log = logging.getLogger(__name__)
 SIGNED = {'offset', 'bias', 'bias_rate'}
@@ -737,6 +737,23 @@ def check_optimum(result: FitResult, experiments: list[Experiment],
         p.name for p in best.params
         if not math.isclose(p.value, result.params[p.name].value, rel_tol=0.05, abs_tol=1e-12)]
     return OptimumCheck(result.rmse_N, best.rmse_N, figures, best)
+
+
+def evaluation_seconds(spec: ModelSpec, experiments: list[Experiment],
+                       init: dict | None = None, max_step_s: float = FIT_MAX_STEP_S
+                       ) -> tuple[float, int]:
+    """Return (seconds of one model evaluation at ``init``, free parameters) of a fit.
+
+    Timed once, after a first evaluation that compiles what it needs: what a fit of
+    ``spec`` costs per evaluation on these data, for scheduling independent fits (a power-law
+    damper's evaluation took 3.3x the others' on a 1 kHz record).
+    """
+    problem = _Problem(spec, experiments, init, None, max_step_s)
+    theta = problem.transform.to_theta(problem.guess)
+    problem.weighted_residuals(theta)
+    t0 = time.perf_counter()
+    problem.weighted_residuals(theta)
+    return time.perf_counter() - t0, len(problem.free)
 
 
 def coarse_every(experiments: list[Experiment]) -> int:

@@ -12,10 +12,10 @@ cores made the same four fits 1.6x *slower* than serial (measured); one each, 1.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed, ProcessPoolExecutor
 import multiprocessing
 import os
-from typing import Callable, Iterable, TypeVar
+from typing import Callable, Iterable, Sequence, TypeVar
 
 from threadpoolctl import threadpool_limits
 
@@ -43,29 +43,40 @@ def default_workers() -> int:
 
 
 def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int,
-                 on_result: Callable[[T, R], None] | None = None) -> list[R]:
+                 on_result: Callable[[T, R], None] | None = None,
+                 costs: Sequence[float] | None = None) -> list[R]:
     """Return ``[fn(x) for x in items]`` in order, on up to ``workers`` forked processes.
 
     ``fn`` must be a module-level function and ``items`` and the results picklable;
-    ``on_result(item, result)`` is called in order as results arrive (progress lines).
-    With ``workers`` <= 1, a single item, inside a worker, or without ``fork`` (Windows,
-    macOS defaults) it runs in this process.
+    ``on_result(item, result)`` is called as results arrive (progress lines; in item order
+    where it runs serially). ``costs``: the expected cost of each item (any unit); the
+    costliest are handed out first, so that no long job starts last while the other
+    workers idle (longest-processing-time-first scheduling). With ``workers`` <= 1, a
+    single item, inside a worker, or without ``fork`` (Windows, macOS defaults) it runs in
+    this process, in item order.
     """
     items = list(items)
+    if costs is not None and len(costs) != len(items):
+        raise ValueError(f'parallel_map: {len(costs)} costs for {len(items)} items')
     n = min(max(1, int(workers)), len(items))
-    out = []
     if n <= 1 or _IN_WORKER or 'fork' not in multiprocessing.get_all_start_methods():
-        results = map(fn, items)
-        for x, r in zip(items, results):
-            out.append(r)
+        out = []
+        for x in items:
+            out.append(fn(x))
             if on_result:
-                on_result(x, r)
+                on_result(x, out[-1])
         return out
+    # a stable sort: equal costs keep the items' order
+    order = (sorted(range(len(items)), key=lambda i: -costs[i]) if costs is not None
+             else list(range(len(items))))
+    out: list = [None] * len(items)
     ctx = multiprocessing.get_context('fork')
     with threadpool_limits(limits=1), ProcessPoolExecutor(
             max_workers=n, mp_context=ctx, initializer=_start_worker) as pool:
-        for x, r in zip(items, pool.map(fn, items)):
-            out.append(r)
+        futures = {pool.submit(fn, items[i]): i for i in order}
+        for done in as_completed(futures):
+            i = futures[done]
+            out[i] = done.result()
             if on_result:
-                on_result(x, r)
+                on_result(items[i], out[i])
     return out

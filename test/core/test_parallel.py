@@ -1,0 +1,69 @@
+"""parallel_map: results in item order, every result reported once, costliest handed out first."""
+
+import os
+import time
+
+import pytest
+
+from tissue_sim_ros.core.identification import parallel
+from tissue_sim_ros.core.identification.parallel import parallel_map
+
+
+def _job(item):
+    """Sleep ``item`` s; return (item, start time, pid)."""
+    start = time.monotonic()
+    time.sleep(item)
+    return item, start, os.getpid()
+
+
+needs_fork = pytest.mark.skipif(
+    'fork' not in parallel.multiprocessing.get_all_start_methods(), reason='no fork here')
+
+
+@needs_fork
+def test_the_costliest_item_is_handed_out_first_and_results_keep_the_item_order():
+    items = [0.05, 0.05, 0.05, 1.0]
+    seen = []
+    out = parallel_map(_job, items, 2, lambda x, r: seen.append(r[0]), costs=[1, 1, 1, 8])
+    assert [r[0] for r in out] == items
+    assert sorted(seen) == sorted(items) and len(seen) == len(items)
+    assert len({r[2] for r in out}) == 2 and os.getpid() not in {r[2] for r in out}
+    # the long one went out first: at most one short one (taken by the other worker as it
+    # came up) started before it
+    assert out[3][1] < sorted(r[1] for r in out[:3])[1]
+    # and the short ones ran beside it, on the other worker (handed out last, the long one
+    # would have run after them; a second of margin for a loaded machine)
+    assert all(r[2] != out[3][2] for r in out[:3])
+    # results are reported as they arrive: the short ones before the long one
+    assert seen[-1] == 1.0
+
+
+@needs_fork
+def test_without_costs_items_are_handed_out_in_their_order():
+    out = parallel_map(_job, [0.2, 0.05, 0.05], 2)
+    assert [r[0] for r in out] == [0.2, 0.05, 0.05]
+    assert out[0][1] <= out[2][1]
+
+
+def test_one_worker_runs_in_this_process_in_item_order():
+    seen = []
+    out = parallel_map(_job, [0.0, 0.01], 1, lambda x, r: seen.append(x), costs=[1, 5])
+    assert [r[0] for r in out] == [0.0, 0.01] and seen == [0.0, 0.01]
+    assert {r[2] for r in out} == {os.getpid()}
+
+
+def test_costs_must_match_the_items():
+    with pytest.raises(ValueError, match='2 costs for 3 items'):
+        parallel_map(_job, [0.0, 0.0, 0.0], 2, costs=[1, 2])
+
+
+def test_a_fits_evaluation_is_timed_with_its_free_parameters():
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.fitting import evaluation_seconds, fit
+    from tissue_sim_ros.core.identification.synth import synthesize
+
+    spec = ModelSpec('wiechert-linear')
+    data, _ = synthesize(spec, noise_N=0.003, seed=1)
+    f = fit(spec, data, starts=1, uncertainty=False, max_nfev=5)
+    seconds, n_free = evaluation_seconds(spec.plus('force_bias'), data, f.params.values())
+    assert n_free == f.n_free + 1 and 0.0 < seconds < 1.0
