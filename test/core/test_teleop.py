@@ -31,6 +31,25 @@ def test_schemes_side_by_side_give_the_figures_of_schemes_one_after_the_other(at
     assert one['predictor_vs_direct_rms_ratio'] == at_200ms['predictor_vs_direct_rms_ratio']
 
 
+def test_a_report_keeps_the_schemes_order_whatever_order_they_finish_in(monkeypatch):
+    # the pool reports schemes as they finish (CI once saw direct_passive finish before
+    # direct and the report came out in that order); the report must not depend on it
+    import tissue_sim_ros.core.teleop.bench as bench
+
+    def backwards(fn, items, workers, on_result=None, costs=None):
+        out = [{'metrics': {'rms_N': 1.0, 'first_contact_rms_N': 1.0, 'name': s},
+                'series': {'name': s}} for s, _ in items]
+        for item, r in reversed(list(zip(items, out))):
+            on_result(item, r)
+        return out
+
+    monkeypatch.setattr(bench, 'parallel_map', backwards)
+    report = teleop_bench(TeleopConfig(delay_s=0.2, duration_s=1.0), workers=2)
+    assert list(report['schemes']) == list(report['series']) == list(SCHEMES)
+    assert all(report['schemes'][s]['name'] == s == report['series'][s]['name']
+               for s in SCHEMES)
+
+
 def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
     s = at_200ms['schemes']
     # a short run: the first contact, felt through direct feedback until data arrive, weighs

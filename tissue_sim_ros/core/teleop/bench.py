@@ -450,12 +450,14 @@ def teleop_bench(
                      ' time ...')
 
         def finished(job, r):
-            result['schemes'][job[0]] = r['metrics']
-            result['series'][job[0]] = r['series']
             if progress:
                 progress(f'  {job[0]}: done, RMS {r["metrics"]["rms_N"] * 1e3:.1f} mN')
 
-        parallel_map(_scheme_job, [(s, cfg) for s in schemes], workers, finished)
+        # results arrive in finishing order; the report keeps the schemes' order
+        runs = parallel_map(_scheme_job, [(s, cfg) for s in schemes], workers, finished)
+        for s, r in zip(schemes, runs):
+            result['schemes'][s] = r['metrics']
+            result['series'][s] = r['series']
     d, p = result['schemes'].get('direct'), result['schemes'].get('predictor')
     if d and p and p['rms_N'] > 0:
         result['predictor_vs_direct_rms_ratio'] = d['rms_N'] / p['rms_N']
