@@ -694,6 +694,29 @@ M = [
          '::test_a_solve_that_crawls_goes_on_with_lsmr_to_as_low_a_cost_in_fewer_evaluations'],
     ),
     (
+        'a stall stops nothing',
+        'tissue_sim_ros/core/identification/fitting.py',
+        'STALL_BIC_UNITS = 1.0',
+        'STALL_BIC_UNITS = 0.0',
+        ['test/core/test_fitting.py::test_a_stalled_fit_ends_within_the_verdicts_resolution_of'
+         '_the_full_walk'],
+    ),
+    (
+        'a stall at exactly a unit per window',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        if gain < self.stall_gain * self.costs[-1]:',
+        '        if gain <= self.stall_gain * self.costs[-1]:',
+        ['test/core/test_fitting.py::test_a_solve_stops_once_a_window_gains_less_than_a_bic_unit'],
+    ),
+    (
+        "a coarse stage's stall counted on its own samples",
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        coarse.bic_samples = sum(e.time_s.size for e in experiments)\n',
+        '',
+        ['test/core/test_fitting.py::test_every_solve_of_a_fit_counts_the_whole_datas_samples'
+         '_for_its_stall'],
+    ),
+    (
         'the measurement correction at a fixed half gain',
         'tissue_sim_ros/core/teleop/predictor.py',
         '        return c.gain(lag) * error_N',

@@ -202,6 +202,91 @@ def test_a_solve_that_crawls_goes_on_with_lsmr_to_as_low_a_cost_in_fewer_evaluat
     assert not plain.crawled and plain.status > 0
 
 
+class _Step:
+    def __init__(self, cost):
+        self.cost = cost
+
+
+def _feed(crawl, costs):
+    """Feed ``costs`` to a least_squares callback; return the iteration it stopped at."""
+    for i, c in enumerate(costs):
+        try:
+            crawl(_Step(c))
+        except StopIteration:
+            return i
+    return None
+
+
+def test_a_solve_stops_once_a_window_gains_less_than_a_bic_unit():
+    from tissue_sim_ros.core.identification import fitting as F
+
+    n, w = 10_000, F.CRAWL_WINDOW
+    unit = F.STALL_BIC_UNITS / n  # a BIC unit, as a fraction of the cost
+    # a window gaining 1.5 units goes on (and is no crawl: 1.5e-4 < 1e-3 would be one)
+    steady = [1.0 * (1 - 0.15 * unit) ** i for i in range(3 * w)]
+    assert _feed(F._Crawl(n, switch=False), steady) is None
+    # 0.5 units per window: stopped once a window has passed, as a stall, not a crawl
+    slow = F._Crawl(n)
+    assert _feed(slow, [1.0 * (1 - 0.05 * unit) ** i for i in range(3 * w)]) == w
+    assert slow.stalled and not slow.crawled
+    # a crawl (above a unit, below CRAWL_GAIN) switches where allowed and stops nothing else
+    crawl = F._Crawl(n)
+    crawling = [1.0 * (1 - 2e-5) ** i for i in range(3 * w)]
+    assert _feed(crawl, crawling) == w and crawl.crawled and not crawl.stalled
+    assert _feed(F._Crawl(n, switch=False), crawling) is None
+    # no samples given: never a stall
+    assert _feed(F._Crawl(0, switch=False), [1.0] * (3 * w)) is None
+    # exactly a unit per window is not a stall (the stop is strict): n = 1024 makes every
+    # figure exact in binary
+    unit = F.STALL_BIC_UNITS / 1024
+    assert _feed(F._Crawl(1024, switch=False), [1.0 + unit] + [1.0] * w) is None
+    assert _feed(F._Crawl(1024, switch=False), [1.0 + unit / 2] + [1.0] * w) == w
+
+
+def test_a_stalled_fit_ends_within_the_verdicts_resolution_of_the_full_walk():
+    # the crawling baseline of the test above, without the LSMR switch: the exact solver
+    # alone walks to its tolerance; stopped on the BIC scale it ends sooner, and the cost
+    # it leaves is a few BIC units at most (the verdicts compare at 10)
+    from tissue_sim_ros.core.identification import fitting as F
+    from tissue_sim_ros.core.identification import grid as G
+
+    cell = G.Cell('fast-nonlinear', 'depth-sequence', 'ar1-0.7-250Hz', 'lateral_tension')
+    data, _, truth_spec, _ = G.cell_data(cell)
+    data = [F._subsample(e, 8) for e in data]
+    problem = F._Problem(ModelSpec(truth_spec.base), data, None, None, F.FIT_MAX_STEP_S)
+    theta = problem.transform.to_theta(problem.guess)
+    cap, n = 30 * (theta.size + 1), problem.bic_samples
+    walked = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap,
+                              'exact', crawl_switch=False)
+    stopped = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap,
+                               'exact', crawl_switch=False, n_samples=n)
+    left = n * (stopped.cost - walked.cost) / walked.cost
+    print(f'stopped after {stopped.nfev} of {walked.nfev} evaluations, {left:.2f} BIC units'
+          ' above the full walk')
+    assert stopped.stalled and not walked.stalled
+    assert stopped.nfev < walked.nfev
+    assert -1.0 < left < 5.0
+
+
+def test_every_solve_of_a_fit_counts_the_whole_datas_samples_for_its_stall(monkeypatch):
+    # the coarse stage too: on every m-th sample a BIC unit is still one of the whole data
+    from tissue_sim_ros.core.identification import fitting as F
+
+    spec = ModelSpec('sls')
+    data, _ = synthesize(spec, 0.002, seed=4)
+    monkeypatch.setattr(F, 'COARSE_SAMPLES', 200)
+    assert F.coarse_every(data) > 1
+    seen, solve = [], F._least_squares
+
+    def spy(fun, theta0, tr, max_nfev, tr_solver, crawl_switch=True, n_samples=0):
+        seen.append(n_samples)
+        return solve(fun, theta0, tr, max_nfev, tr_solver, crawl_switch, n_samples)
+
+    monkeypatch.setattr(F, '_least_squares', spy)
+    F.fit(spec, data, starts=2, uncertainty=False)
+    assert len(seen) >= 3 and set(seen) == {sum(e.time_s.size for e in data)}
+
+
 def test_a_fit_of_one_free_parameter_works():
     # every parameter but one held (a held-out refit where the rest is undetermined), started
     # far off so that steps meet the trust region's edge: the solver must work in one

@@ -89,6 +89,15 @@ REFINE_TR_SOLVER = 'lsmr'
 #: instead of 172, 167 -> 220 s serial), so the switch runs in fits without a coarse stage.
 CRAWL_WINDOW = 10
 CRAWL_GAIN = 1e-3
+#: A stall, and the stop: a solve whose last CRAWL_WINDOW iterations together lowered the
+#: cost by less than STALL_BIC_UNITS / n of itself (n: the samples of the whole data, also in
+#: a coarse stage) stops there. n times the relative drop is the drop of the fit's BIC (the
+#: diagnosis' scale; with white noise, the most a drop can weigh), so the walk it ends could
+#: not move a comparison the verdicts make at 10 units (identifiability.BIC_SIGNIFICANT,
+#: diagnosis.FORM_TIE_BIC) by more than a unit per window. Where the exact solver's coarse
+#: starts crawled (a 250 Hz baseline: 8 376 evaluations, 10 iterations gaining 0.06 of a
+#: unit) the diagnosis went from 184 to 69 s serial, the baseline's RMSE equal to 6 digits.
+STALL_BIC_UNITS = 1.0
 #: whether fits add the data-chosen starts (starts.py) by default; benches set it False to
 #: run the former strategy side by side
 DATA_STARTS = True
@@ -329,6 +338,8 @@ class _Problem:
                             for m in sample_mask]
         self.measured = [e.force_N for e in experiments]
         self.nfev = 0
+        #: the samples a fit's BIC counts (STALL_BIC_UNITS): a coarse stage's whole data's
+        self.bic_samples = sum(e.time_s.size for e in experiments)
 
     def params(self, theta: np.ndarray) -> ParameterSet:
         return self.template.with_values(dict(self.guess, **self.transform.to_values(theta)))
@@ -420,7 +431,8 @@ def _solve(
         label, th = queue.pop(0)
         if cost == 'lsq':
             r = _least_squares(problem.weighted_residuals, th, tr,
-                               max_nfev or 30 * (n_free + 1), tr_solver, crawl_switch)
+                               max_nfev or 30 * (n_free + 1), tr_solver, crawl_switch,
+                               problem.bic_samples)
             value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
         else:
             r = minimize(
@@ -450,26 +462,40 @@ def _solve(
 
 
 class _Crawl:
-    """least_squares callback: stop (StopIteration) once the solve crawls (CRAWL_GAIN)."""
+    """least_squares callback: stop (StopIteration) once the solve stalls or crawls.
 
-    def __init__(self):
+    ``stalled``: the last CRAWL_WINDOW iterations gained less than STALL_BIC_UNITS / n of
+    the cost (``n``: the data's samples; 0: never); ``crawled`` (where ``switch``): less
+    than CRAWL_GAIN of it, where the caller goes on with LSMR.
+    """
+
+    def __init__(self, n_samples: int = 0, switch: bool = True):
         self.costs: list[float] = []
-        self.crawled = False
+        self.stall_gain = STALL_BIC_UNITS / n_samples if n_samples > 0 else 0.0
+        self.switch = switch
+        self.crawled = self.stalled = False
 
     def __call__(self, intermediate_result) -> None:
         self.costs.append(float(intermediate_result.cost))
-        if (len(self.costs) > CRAWL_WINDOW
-                and self.costs[-CRAWL_WINDOW - 1] - self.costs[-1] < CRAWL_GAIN * self.costs[-1]):
+        if len(self.costs) <= CRAWL_WINDOW:
+            return
+        gain = self.costs[-CRAWL_WINDOW - 1] - self.costs[-1]
+        if gain < self.stall_gain * self.costs[-1]:
+            self.stalled = True
+            raise StopIteration
+        if self.switch and gain < CRAWL_GAIN * self.costs[-1]:
             self.crawled = True
             raise StopIteration
 
 
 def _least_squares(fun, theta0: np.ndarray, tr: _Transform, max_nfev: int, tr_solver: str,
-                   crawl_switch: bool = True):
+                   crawl_switch: bool = True, n_samples: int = 0):
     """Solve with least_squares' trf; an exact-solver solve that crawls goes on with LSMR.
 
-    Returns least_squares' result, ``nfev`` counting both parts and ``crawled`` set when the
-    switch happened (see CRAWL_GAIN; ``crawl_switch`` False: the exact solver throughout).
+    Returns least_squares' result, ``nfev`` counting both parts, ``crawled`` set when the
+    switch happened (see CRAWL_GAIN; ``crawl_switch`` False: the exact solver throughout)
+    and ``stalled`` when a part stopped on STALL_BIC_UNITS (``n_samples``: the whole data's
+    samples; 0: no such stop).
     """
     options = {'bounds': (tr.lo, tr.hi), 'method': 'trf', 'x_scale': 'jac',
                'diff_step': DIFF_STEP, 'ftol': 1e-7, 'xtol': 1e-7}
@@ -477,18 +503,23 @@ def _least_squares(fun, theta0: np.ndarray, tr: _Transform, max_nfev: int, tr_so
     # meets the trust region's edge (IndexError in solve_trust_region_2d), so one free
     # parameter takes the exact solver, and never switches
     if theta0.size < 2 or tr_solver != 'exact' or not crawl_switch:
-        r = least_squares(fun, theta0, max_nfev=max_nfev,
+        stall = _Crawl(n_samples, switch=False)
+        r = least_squares(fun, theta0, max_nfev=max_nfev, callback=stall,
                           tr_solver=tr_solver if theta0.size > 1 else 'exact', **options)
-        r.crawled = False
+        r.crawled, r.stalled = False, stall.stalled
         return r
-    crawl = _Crawl()
+    crawl = _Crawl(n_samples)
     r = least_squares(fun, theta0, max_nfev=max_nfev, tr_solver='exact', callback=crawl,
                       **options)
+    stalled = crawl.stalled
     if crawl.crawled and r.nfev < max_nfev:
         used = r.nfev
-        r = least_squares(fun, r.x, max_nfev=max_nfev - used, tr_solver='lsmr', **options)
+        stall = _Crawl(n_samples, switch=False)
+        r = least_squares(fun, r.x, max_nfev=max_nfev - used, tr_solver='lsmr', callback=stall,
+                          **options)
         r.nfev += used
-    r.crawled = crawl.crawled
+        stalled = stall.stalled
+    r.crawled, r.stalled = crawl.crawled, stalled
     return r
 
 
@@ -626,6 +657,7 @@ def fit(
         # the starts on every m-th sample; the best refined on all of them
         coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                           max_step_s)
+        coarse.bic_samples = sum(e.time_s.size for e in experiments)
         # no crawl switch in the coarse stage: there the exact solver's crawl walks the
         # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
         # full-resolution refinement (CRAWL_GAIN)
