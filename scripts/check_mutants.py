@@ -711,10 +711,29 @@ M = [
     (
         "a coarse stage's stall counted on its own samples",
         'tissue_sim_ros/core/identification/fitting.py',
-        '        coarse.bic_samples = sum(e.time_s.size for e in experiments)\n',
-        '',
-        ['test/core/test_fitting.py::test_every_solve_of_a_fit_counts_the_whole_datas_samples'
-         '_for_its_stall'],
+        "        coarse.bic_samples = 0 if stall_stop == 'none' else n_samples\n",
+        "        coarse.bic_samples = 0 if stall_stop == 'none' else sum(\n"
+        '            e.time_s.size for e in coarse.experiments)\n',
+        ['test/core/test_fitting.py::test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the'
+         '_whole_datas_samples'],
+    ),
+    (
+        "the reported optimum's refinement stops on a stall too",
+        'tissue_sim_ros/core/identification/fitting.py',
+        "        problem.bic_samples = n_samples if stall_stop == 'all' else 0\n"
+        '        problem.nfev = coarse.nfev',
+        '        problem.bic_samples = n_samples\n'
+        '        problem.nfev = coarse.nfev',
+        ['test/core/test_fitting.py::test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the'
+         '_whole_datas_samples'],
+    ),
+    (
+        'a best start that stalled is left where it stopped',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '    if finish_stalled and best_stalled:',
+        '    if False:',
+        ['test/core/test_fitting.py::test_a_best_start_that_stalled_walks_on_to_the_optimum'
+         '_where_asked'],
     ),
     (
         'the measurement correction at a fixed half gain',

@@ -255,7 +255,7 @@ def test_a_stalled_fit_ends_within_the_verdicts_resolution_of_the_full_walk():
     data = [F._subsample(e, 8) for e in data]
     problem = F._Problem(ModelSpec(truth_spec.base), data, None, None, F.FIT_MAX_STEP_S)
     theta = problem.transform.to_theta(problem.guess)
-    cap, n = 30 * (theta.size + 1), problem.bic_samples
+    cap, n = 30 * (theta.size + 1), sum(e.time_s.size for e in data)
     walked = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap,
                               'exact', crawl_switch=False)
     stopped = F._least_squares(problem.weighted_residuals, theta, problem.transform, cap,
@@ -268,23 +268,61 @@ def test_a_stalled_fit_ends_within_the_verdicts_resolution_of_the_full_walk():
     assert -1.0 < left < 5.0
 
 
-def test_every_solve_of_a_fit_counts_the_whole_datas_samples_for_its_stall(monkeypatch):
-    # the coarse stage too: on every m-th sample a BIC unit is still one of the whole data
+def test_a_best_start_that_stalled_walks_on_to_the_optimum_where_asked(monkeypatch):
+    # finish_stalled (the default fit's coarse stage): the starts that lose stop on a stall,
+    # the best walks on to where a solve without the stop ends; without it, it stays. A
+    # stall made to come after 2 iterations, far from the optimum
     from tissue_sim_ros.core.identification import fitting as F
 
     spec = ModelSpec('sls')
     data, _ = synthesize(spec, 0.002, seed=4)
-    monkeypatch.setattr(F, 'COARSE_SAMPLES', 200)
-    assert F.coarse_every(data) > 1
+    problem = F._Problem(spec, data, None, None, F.FIT_MAX_STEP_S)
+
+    def cost_at(n_samples, finish):
+        problem.bic_samples = n_samples
+        th, _, _ = F._solve(problem, 'lsq', 1, 0, None, None, data_starts=False,
+                            finish_stalled=finish)
+        return float(np.sum(problem.weighted_residuals(th) ** 2))
+
+    walked = cost_at(0, False)
+    monkeypatch.setattr(F, 'CRAWL_WINDOW', 2)
+    monkeypatch.setattr(F, 'STALL_BIC_UNITS', 1e9)
+    n = sum(e.time_s.size for e in data)
+    stopped = cost_at(n, False)
+    assert stopped > 1.5 * walked  # the stop came early
+    assert cost_at(n, True) == pytest.approx(walked, rel=1e-4)
+    assert cost_at(0, True) == pytest.approx(walked, rel=1e-12)  # no stall, nothing to finish
+
+
+def test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the_whole_datas_samples(monkeypatch):
+    # the coarse stage counts the whole data's samples (on every m-th sample a BIC unit is
+    # still one of the whole data); by default the reported optimum's refinement never
+    # stops on a stall, a fit compared by BIC ("all") does, "none" nowhere
+    from tissue_sim_ros.core.identification import fitting as F
+
+    spec = ModelSpec('sls')
+    data, _ = synthesize(spec, 0.002, seed=4)
+    n = sum(e.time_s.size for e in data)
     seen, solve = [], F._least_squares
 
     def spy(fun, theta0, tr, max_nfev, tr_solver, crawl_switch=True, n_samples=0):
-        seen.append(n_samples)
+        seen.append((tr_solver, n_samples))
         return solve(fun, theta0, tr, max_nfev, tr_solver, crawl_switch, n_samples)
 
     monkeypatch.setattr(F, '_least_squares', spy)
-    F.fit(spec, data, starts=2, uncertainty=False)
-    assert len(seen) >= 3 and set(seen) == {sum(e.time_s.size for e in data)}
+    F.fit(spec, data, starts=2, uncertainty=False)  # no coarse stage: one full stage
+    assert len(seen) >= 2 and {k for _, k in seen} == {0}
+    monkeypatch.setattr(F, 'COARSE_SAMPLES', 200)
+    assert F.coarse_every(data) > 1
+    expected = {'coarse': (n, 0), 'all': (n, n), 'none': (0, 0)}
+    for where, (in_starts, in_refinement) in expected.items():
+        seen.clear()
+        F.fit(spec, data, starts=2, uncertainty=False, stall_stop=where)
+        assert len(seen) >= 3, where
+        # the refinement is the last solve (LSMR, F.REFINE_TR_SOLVER); the starts' before
+        assert {k for _, k in seen[:-1]} == {in_starts} and seen[-1][1] == in_refinement, where
+    with pytest.raises(F.ConfigurationError, match="stall_stop = 'sometimes'"):
+        F.fit(spec, data, stall_stop='sometimes')
 
 
 def test_a_fit_of_one_free_parameter_works():

@@ -362,8 +362,9 @@ def _fit_candidate(job) -> FitResult:
     cspec = spec.plus(eid)
     names = cspec.build().parameter_names
     added = [n for n in names if n not in init]
+    # compared by BIC, not reported: every solve may stop on a stall (fitting.STALL_BIC_UNITS)
     return fit(cspec, experiments, starts=starts, init=init, uncertainty=False,
-               perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1))
+               perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1), stall_stop='all')
 
 
 def _candidate_cost(spec: ModelSpec, eid: str, experiments: list[Experiment],

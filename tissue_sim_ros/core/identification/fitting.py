@@ -338,8 +338,9 @@ class _Problem:
                             for m in sample_mask]
         self.measured = [e.force_N for e in experiments]
         self.nfev = 0
-        #: the samples a fit's BIC counts (STALL_BIC_UNITS): a coarse stage's whole data's
-        self.bic_samples = sum(e.time_s.size for e in experiments)
+        #: the samples a fit's BIC counts, for the stall stop (STALL_BIC_UNITS; a coarse
+        #: stage's: the whole data's); 0: its solves never stop on a stall (fit() sets it)
+        self.bic_samples = 0
 
     def params(self, theta: np.ndarray) -> ParameterSet:
         return self.template.with_values(dict(self.guess, **self.transform.to_values(theta)))
@@ -381,6 +382,7 @@ def _solve(
     noise_N: float = math.nan,
     tr_solver: str = 'exact',
     crawl_switch: bool = True,
+    finish_stalled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
@@ -393,7 +395,8 @@ def _solve(
     fourth found the noise), so there every start runs. An integer n runs the guess,
     n - 1 perturbations and the others, every one. ``tr_solver``: least_squares' trust-region
     solver (``"exact"`` or ``"lsmr"``, see REFINE_TR_SOLVER); ``crawl_switch``: whether an
-    exact solve that crawls goes on with LSMR (CRAWL_GAIN).
+    exact solve that crawls goes on with LSMR (CRAWL_GAIN); ``finish_stalled``: where the
+    best start stopped on a stall (``problem.bic_samples``), it goes on to the tolerance.
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
@@ -426,6 +429,7 @@ def _solve(
         queue += [relaxed] if relaxed is not None else []
     queue += [(f'random {i + 1}', th) for i, th in enumerate(random_points)]
     log_, best, lag_tried = StartLog(), None, not chosen
+    best_stalled = False
     minimum = min(AUTO_MIN_STARTS, len(queue))
     while queue:
         label, th = queue.pop(0)
@@ -448,6 +452,7 @@ def _solve(
             progress(f'start {log_.run}/{log_.run + len(queue)} ({label}): cost {value:.4g}')
         if best is None or value < best[0]:
             best = (value, theta, jac)
+            best_stalled = cost == 'lsq' and r.stalled
         if not lag_tried:  # the lag the best optimum so far lacks, tried next
             lag_tried = True
             extra = lag_start(problem, best[1])
@@ -458,6 +463,13 @@ def _solve(
         if auto and queue and log_.run >= minimum and log_.confirmed() and at_noise:
             log_.stopped_early = True
             break
+    if finish_stalled and best_stalled:
+        # the stall stop spared the starts that lose their walk; the best walks on
+        r = _least_squares(problem.weighted_residuals, best[1], tr, max_nfev or 30 * (n_free + 1),
+                           tr_solver, crawl_switch)
+        value = float(np.sum(r.fun**2))
+        if value <= best[0]:
+            best = (value, r.x, r.jac)
     return best[1], best[2], log_
 
 
@@ -578,6 +590,7 @@ def fit(
     sample_mask: list[np.ndarray] | None = None,
     also_from: list[dict] | None = None,
     data_starts: bool | None = None,
+    stall_stop: str = 'coarse',
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -632,6 +645,12 @@ def fit(
         where more than one start is asked for; False gives the guess and perturbations
         alone (the strategy before starts.py, kept for side-by-side benches); None: the
         module's DATA_STARTS.
+    stall_stop : {"coarse", "all", "none"}
+        Where a solve stops once it stalls on the BIC scale (STALL_BIC_UNITS): in the
+        coarse stage's starts only (default: they rank starts, and the reported optimum is
+        refined to the solver's tolerance), in every solve ("all": fits that are compared
+        by BIC, not reported, such as the diagnosis' candidates; their parameters may end
+        ~0.1 standard error from the optimum), or nowhere.
 
     Returns
     -------
@@ -649,6 +668,10 @@ def fit(
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
     data_starts = DATA_STARTS if data_starts is None else data_starts
+    if stall_stop not in ('coarse', 'all', 'none'):
+        raise ConfigurationError(f"stall_stop = {stall_stop!r}; expected 'coarse', 'all' or"
+                                 " 'none'")
+    n_samples = sum(e.time_s.size for e in experiments)
     # the yardstick of starts="auto": measured on every sample (a subsample's second
     # differences carry the signal's curvature)
     noise_N = noise_sd(experiments) if starts == 'auto' else math.nan
@@ -657,14 +680,16 @@ def fit(
         # the starts on every m-th sample; the best refined on all of them
         coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                           max_step_s)
-        coarse.bic_samples = sum(e.time_s.size for e in experiments)
+        coarse.bic_samples = 0 if stall_stop == 'none' else n_samples
         # no crawl switch in the coarse stage: there the exact solver's crawl walks the
         # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
         # full-resolution refinement (CRAWL_GAIN)
         theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
-                                      also_from, data_starts, noise_N, crawl_switch=False)
+                                      also_from, data_starts, noise_N, crawl_switch=False,
+                                      finish_stalled=stall_stop == 'coarse')
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
+        problem.bic_samples = n_samples if stall_stop == 'all' else 0
         problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
         cap = REFINE_NFEV * (len(problem.free) + 1)
         theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress,
@@ -672,6 +697,7 @@ def fit(
         refined = (problem.nfev - coarse.nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
+        problem.bic_samples = n_samples if stall_stop == 'all' else 0
         # a held-out refit of data that would have a coarse stage: full resolution from an
         # optimum, as the refinement
         large = sample_mask is not None and cost == 'lsq' and coarse_every(experiments) > 1
