@@ -194,6 +194,7 @@ def test_a_hidden_element_law_is_fitted_and_named_first_by_the_diagnosis(user_ef
     rival = next(c for c in d.candidates if c['effect'] == 'rate_dependent_damping')
     quoted = (f"n = {res.params['n_film'].value:.3f}", f"dBIC \u2212{-round(best['delta_bic']):,}",
               f"\u2212{-round(rival['delta_bic']):,}", f"eta {best['params']['eta_film']:.4f} N")
+    print('the figures docs/effects.md quotes:', quoted)
     for text in quoted:
         assert text.replace(',', ' ') in guide, text  # thousands apart by a space
 
