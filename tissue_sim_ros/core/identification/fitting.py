@@ -94,9 +94,11 @@ CRAWL_GAIN = 1e-3
 #: a coarse stage) stops there. n times the relative drop is the drop of the fit's BIC (the
 #: diagnosis' scale; with white noise, the most a drop can weigh), so the walk it ends could
 #: not move a comparison the verdicts make at 10 units (identifiability.BIC_SIGNIFICANT,
-#: diagnosis.FORM_TIE_BIC) by more than a unit per window. Where the exact solver's coarse
+#: diagnosis.FORM_TIE_BIC) by more than a unit per window. It stops only where fits are
+#: ranked or compared (fit's ``stall_stop``): a reported optimum stopped this way was 0.19
+#: standard errors from the full walk's on a 500 Hz test. Where the exact solver's coarse
 #: starts crawled (a 250 Hz baseline: 8 376 evaluations, 10 iterations gaining 0.06 of a
-#: unit) the diagnosis went from 184 to 69 s serial, the baseline's RMSE equal to 6 digits.
+#: unit) that diagnosis went from 109 to 42 s on 2 cores, beside the code without the stop.
 STALL_BIC_UNITS = 1.0
 #: whether fits add the data-chosen starts (starts.py) by default; benches set it False to
 #: run the former strategy side by side
