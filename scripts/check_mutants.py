@@ -728,6 +728,14 @@ M = [
          '_whole_datas_samples'],
     ),
     (
+        'a lone start stops on a stall',
+        'tissue_sim_ros/core/identification/fitting.py',
+        "        ranked = stall_stop == 'starts' and (bool(also_from) or starts != 1)\n",
+        "        ranked = stall_stop == 'starts'\n",
+        ['test/core/test_fitting.py::test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the'
+         '_whole_datas_samples'],
+    ),
+    (
         'a best start that stalled is left where it stopped',
         'tissue_sim_ros/core/identification/fitting.py',
         '    if finish_stalled and best_stalled:',

@@ -295,9 +295,10 @@ def test_a_best_start_that_stalled_walks_on_to_the_optimum_where_asked(monkeypat
 
 
 def test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the_whole_datas_samples(monkeypatch):
-    # the coarse stage counts the whole data's samples (on every m-th sample a BIC unit is
-    # still one of the whole data); by default the reported optimum's refinement never
-    # stops on a stall, a fit compared by BIC ("all") does, "none" nowhere
+    # the starts of a fit of several starts are ranked, so they may stop on a stall (in a
+    # coarse stage counting the whole data's samples: on every m-th sample a BIC unit is
+    # still one of the whole data); a lone start and the reported optimum's refinement
+    # never do by default; a fit compared by BIC ("all") stops everywhere, "none" nowhere
     from tissue_sim_ros.core.identification import fitting as F
 
     spec = ModelSpec('sls')
@@ -306,21 +307,32 @@ def test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the_whole_datas_samples(
     seen, solve = [], F._least_squares
 
     def spy(fun, theta0, tr, max_nfev, tr_solver, crawl_switch=True, n_samples=0):
-        seen.append((tr_solver, n_samples))
+        seen.append(n_samples)
         return solve(fun, theta0, tr, max_nfev, tr_solver, crawl_switch, n_samples)
 
     monkeypatch.setattr(F, '_least_squares', spy)
-    F.fit(spec, data, starts=2, uncertainty=False)  # no coarse stage: one full stage
-    assert len(seen) >= 2 and {k for _, k in seen} == {0}
+
+    def counted(finish_at_end, **kw):
+        # a best start that stalled walks on in one more solve, without the stop (0)
+        seen.clear()
+        F.fit(spec, data, uncertainty=False, **kw)
+        body = seen[:-1] if finish_at_end and seen[-1] == 0 else seen
+        return seen, set(body)
+
+    # no coarse stage
+    got, ranked = counted(True, starts=2)
+    assert len(got) >= 2 and ranked == {n}
+    assert counted(False, starts=1)[1] == {0}
+    assert counted(False, starts=1, stall_stop='all')[1] == {n}
+    assert counted(False, starts=2, stall_stop='none')[1] == {0}
     monkeypatch.setattr(F, 'COARSE_SAMPLES', 200)
     assert F.coarse_every(data) > 1
-    expected = {'coarse': (n, 0), 'all': (n, n), 'none': (0, 0)}
-    for where, (in_starts, in_refinement) in expected.items():
-        seen.clear()
-        F.fit(spec, data, starts=2, uncertainty=False, stall_stop=where)
-        assert len(seen) >= 3, where
-        # the refinement is the last solve (LSMR, F.REFINE_TR_SOLVER); the starts' before
-        assert {k for _, k in seen[:-1]} == {in_starts} and seen[-1][1] == in_refinement, where
+    for where, in_starts, in_refinement in (('starts', n, 0), ('all', n, n), ('none', 0, 0)):
+        got, _ = counted(False, starts=2, stall_stop=where)
+        assert len(got) >= 3, where
+        # the refinement is the last solve; the starts' (and any finish: 0) before it
+        assert set(got[:-1]) <= {in_starts, 0} and got[0] == in_starts, where
+        assert got[-1] == in_refinement, where
     with pytest.raises(F.ConfigurationError, match="stall_stop = 'sometimes'"):
         F.fit(spec, data, stall_stop='sometimes')
 

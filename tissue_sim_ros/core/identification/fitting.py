@@ -592,7 +592,7 @@ def fit(
     sample_mask: list[np.ndarray] | None = None,
     also_from: list[dict] | None = None,
     data_starts: bool | None = None,
-    stall_stop: str = 'coarse',
+    stall_stop: str = 'starts',
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -647,12 +647,13 @@ def fit(
         where more than one start is asked for; False gives the guess and perturbations
         alone (the strategy before starts.py, kept for side-by-side benches); None: the
         module's DATA_STARTS.
-    stall_stop : {"coarse", "all", "none"}
+    stall_stop : {"starts", "all", "none"}
         Where a solve stops once it stalls on the BIC scale (STALL_BIC_UNITS): in the
-        coarse stage's starts only (default: they rank starts, and the reported optimum is
-        refined to the solver's tolerance), in every solve ("all": fits that are compared
-        by BIC, not reported, such as the diagnosis' candidates; their parameters may end
-        ~0.1 standard error from the optimum), or nowhere.
+        starts of a fit of more than one start, or of its coarse stage (default: there the
+        solves are ranked; the best, if it stalled, walks on to the solver's tolerance,
+        and so does the full-resolution refinement), in every solve ("all": fits that are
+        compared by BIC, not reported, such as the diagnosis' candidates; their parameters
+        may end ~0.1 standard error from the optimum), or nowhere.
 
     Returns
     -------
@@ -670,8 +671,8 @@ def fit(
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
     data_starts = DATA_STARTS if data_starts is None else data_starts
-    if stall_stop not in ('coarse', 'all', 'none'):
-        raise ConfigurationError(f"stall_stop = {stall_stop!r}; expected 'coarse', 'all' or"
+    if stall_stop not in ('starts', 'all', 'none'):
+        raise ConfigurationError(f"stall_stop = {stall_stop!r}; expected 'starts', 'all' or"
                                  " 'none'")
     n_samples = sum(e.time_s.size for e in experiments)
     # the yardstick of starts="auto": measured on every sample (a subsample's second
@@ -688,7 +689,7 @@ def fit(
         # full-resolution refinement (CRAWL_GAIN)
         theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
                                       also_from, data_starts, noise_N, crawl_switch=False,
-                                      finish_stalled=stall_stop == 'coarse')
+                                      finish_stalled=stall_stop == 'starts')
         found = dict(coarse.guess, **coarse.transform.to_values(theta))
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.bic_samples = n_samples if stall_stop == 'all' else 0
@@ -699,13 +700,16 @@ def fit(
         refined = (problem.nfev - coarse.nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
-        problem.bic_samples = n_samples if stall_stop == 'all' else 0
+        # one start (a bootstrap or held-out refit from an optimum) has nothing to rank
+        ranked = stall_stop == 'starts' and (bool(also_from) or starts != 1)
+        problem.bic_samples = n_samples if stall_stop == 'all' or ranked else 0
         # a held-out refit of data that would have a coarse stage: full resolution from an
         # optimum, as the refinement
         large = sample_mask is not None and cost == 'lsq' and coarse_every(experiments) > 1
         theta, jac, starts_log = _solve(problem, cost, starts, seed, max_nfev, progress,
                                         perturb, also_from, data_starts, noise_N,
-                                        tr_solver=REFINE_TR_SOLVER if large else 'exact')
+                                        tr_solver=REFINE_TR_SOLVER if large else 'exact',
+                                        finish_stalled=ranked)
     result = _statistics(problem, theta)
     result.coarse_every = every
     if every > 1:
