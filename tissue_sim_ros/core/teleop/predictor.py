@@ -117,6 +117,10 @@ def run_refit_job(job: RefitJob) -> dict:
         # predictor's model lacks, a lower error in the window and a worse prediction
         # (bench_teleop at 0 ms: 8.05 mN against 3.0 mN)
         data_starts=False,
+        # every start to its tolerance, as the teleop bench's figures were measured (the
+        # stall stop in the starts moved the two-port's RMS at 200 ms by 0.1 mN; not
+        # evaluated for the predictor)
+        stall_stop='none',
     )
     return dict(r.params.values(), _elapsed_s=r.elapsed_s)
 
