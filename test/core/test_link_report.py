@@ -156,3 +156,19 @@ def test_a_short_run_of_the_configured_link_agrees_and_the_per_message_link_does
     assert not bad['agrees'] and not bad['mean_ms']['agrees'], bad
     good = agreement(link_stats(events_of(replace(normal, seed=8), 2900)), normal_ref)
     assert good['agrees'], good
+
+
+def test_a_long_run_still_gets_the_spread_of_runs_as_long_from_its_reference(monkeypatch):
+    # the reference run is capped in messages; a measured run so long that the cap held
+    # fewer than the 80 quarter-window starts a range needs got "no measured spread" (the
+    # demo's link in a loaded CI: 22 s at 1 kHz, 69 starts, half its judged lines missing).
+    # The cap now never holds fewer; shown here with a small cap at 10 ms spacing
+    from tissue_sim_ros.core.runtime import link_stats as L
+
+    monkeypatch.setattr(L, 'REFERENCE_MAX_MESSAGES', 2_000)
+    config = LatencyConfig(delay_s=0.05, jitter_s=0.005, jitter_correlation_s=0.01, seed=3)
+    ref = L.configured_reference(config, 0.01, 5.0, None, window_s=5.0)  # 22 x 500 messages
+    assert ref.window_ranges['windows'] >= 80
+    assert all(len(ref.window_ranges[k]) == 2 for k in L.JUDGED)
+    lines = L.agreement_lines(L.agreement(ref, ref), 5.0)
+    assert sum(' s show ' in ln for ln in lines) == len(L.JUDGED)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import math
+
 import numpy as np
 
 from tissue_sim_ros.core.runtime.latency import LatencyConfig, LatencyError, LatencyProcess
@@ -172,6 +174,10 @@ def link_stats(events: np.ndarray, lags_s=None) -> LinkStats:
     )
 
 
+#: messages of a reference run (configured_reference) beyond what a range of windows needs
+REFERENCE_MAX_MESSAGES = 400_000
+
+
 def _window_ranges(rows: np.ndarray, window_s: float) -> dict:
     """Return the spread of the judged figures over runs of ``window_s`` within ``rows``.
 
@@ -257,7 +263,10 @@ def configured_reference(config: LatencyConfig, spacing_s: float, duration_s: fl
     """
     duration_s = max(duration_s, 1000.0 * config.jitter_correlation_s,
                      60.0 * (window_s or 0.0))
-    n = int(min(max(duration_s / spacing_s, 1000), 400_000))
+    # never fewer than the runs a range needs (_window_ranges: 80 quarter-window starts, 21
+    # windows; one more for the dropped): a 22 s demo link at 1 kHz had 69 and no range
+    cap = max(REFERENCE_MAX_MESSAGES, math.ceil(22.0 * (window_s or 0.0) / spacing_s))
+    n = int(min(max(duration_s / spacing_s, 1000), cap))
     proc = LatencyProcess(replace(config, seed=config.seed + 1))
     rows = []
     for i in range(n):
