@@ -264,7 +264,7 @@ def configured_reference(config: LatencyConfig, spacing_s: float, duration_s: fl
     duration_s = max(duration_s, 1000.0 * config.jitter_correlation_s,
                      60.0 * (window_s or 0.0))
     # never fewer than the runs a range needs (_window_ranges: 80 quarter-window starts, 21
-    # windows; one more for the dropped): a 22 s demo link at 1 kHz had 69 and no range
+    # windows; one more for the dropped): a 22 s run at 1 kHz had 69 starts and no range
     cap = max(REFERENCE_MAX_MESSAGES, math.ceil(22.0 * (window_s or 0.0) / spacing_s))
     n = int(min(max(duration_s / spacing_s, 1000), cap))
     proc = LatencyProcess(replace(config, seed=config.seed + 1))
