@@ -176,6 +176,8 @@ def link_stats(events: np.ndarray, lags_s=None) -> LinkStats:
 
 #: messages of a reference run (configured_reference) beyond what a range of windows needs
 REFERENCE_MAX_MESSAGES = 400_000
+#: quarter-window starts a range of the judged figures needs (20 disjoint runs' worth)
+RANGE_MIN_STARTS = 80
 
 
 def _window_ranges(rows: np.ndarray, window_s: float) -> dict:
@@ -201,7 +203,7 @@ def _window_ranges(rows: np.ndarray, window_s: float) -> dict:
         figures['p99_ms'].append(np.percentile(w, 99))
     tail = 50.0 * (1.0 - WINDOW_SHARE)
     out: dict = {'windows': len(figures['mean_ms'])}
-    if out['windows'] >= 80:  # 20 disjoint runs' worth; fewer: no 95 % range is measured
+    if out['windows'] >= RANGE_MIN_STARTS:  # fewer: no 95 % range is measured
         for name, values in figures.items():
             out[name] = (float(np.percentile(values, tail)),
                          float(np.percentile(values, 100.0 - tail)))
@@ -263,9 +265,11 @@ def configured_reference(config: LatencyConfig, spacing_s: float, duration_s: fl
     """
     duration_s = max(duration_s, 1000.0 * config.jitter_correlation_s,
                      60.0 * (window_s or 0.0))
-    # never fewer than the runs a range needs (_window_ranges: 80 quarter-window starts, 21
-    # windows; one more for the dropped): a 22 s run at 1 kHz had 69 starts and no range
-    cap = max(REFERENCE_MAX_MESSAGES, math.ceil(22.0 * (window_s or 0.0) / spacing_s))
+    # never fewer than the runs a range needs (RANGE_MIN_STARTS quarter-window starts span
+    # RANGE_MIN_STARTS / 4 + 1 windows; one more for the dropped): a 22 s run at 1 kHz had
+    # 69 starts and no range
+    windows = RANGE_MIN_STARTS / 4 + 2
+    cap = max(REFERENCE_MAX_MESSAGES, math.ceil(windows * (window_s or 0.0) / spacing_s))
     n = int(min(max(duration_s / spacing_s, 1000), cap))
     proc = LatencyProcess(replace(config, seed=config.seed + 1))
     rows = []
