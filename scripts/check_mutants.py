@@ -929,6 +929,22 @@ M = [
         ['test/ros/test_tissue_force_node.py'
          '::test_a_user_effect_runs_in_the_node_as_in_the_core'],
     ),
+    (
+        "a subset refit's linearised step left in scaled columns",
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        steps.append((rows, np.clip(theta + step / scale,',
+        '        steps.append((rows, np.clip(theta + step,',
+        ['test/core/test_fitting.py'
+         '::test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset'],
+    ),
+    (
+        'a subset refit starts where its step raised the cost',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '                   if after < before else dict(values))',
+        '                   if True else dict(values))',
+        ['test/core/test_fitting.py'
+         '::test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset'],
+    ),
 ]
 
 

@@ -356,3 +356,39 @@ def test_a_fit_of_one_free_parameter_works():
                       sample_mask=mask)
             assert res.n_free == 1
             assert res.params.value(free) == pytest.approx(values[free], rel=0.05), (free, far)
+
+
+def _subset_cost(result, masks):
+    """Return the cost a refit on ``masks`` minimises (each experiment's mean square there)."""
+    return sum(float(np.mean(r[m] ** 2)) for r, m in zip(result.residuals, masks))
+
+
+def test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset(monkeypatch):
+    # the infinitesimal jackknife: from the full-data optimum, one Gauss-Newton step with
+    # the full-data Jacobian lands (nearly) at the subset's own optimum; a start that does
+    # not lower the subset's cost (here: the step from a negated Jacobian) is not taken
+    from tissue_sim_ros.core.identification import fitting as F
+
+    spec = ModelSpec('wiechert-nonlinear')
+    data, _ = synthesize(spec, noise_N=0.004, seed=2, rate_hz=200.0)
+    full = fit(spec, data, starts=1, uncertainty=False)
+    values = full.params.values()
+    masks = [[(np.arange(e.time_s.size) // 150 + j + k) % 4 != 0 for j, e in enumerate(data)]
+             for k in range(2)]
+    starts = F.subset_refit_starts(spec, data, values, masks)
+    assert len(starts) == 2
+    for mask, start in zip(masks, starts):
+        refit = fit(spec, data, starts=1, init=values, uncertainty=False, sample_mask=mask)
+        at_start = fit(spec, data, starts=1, init=start, uncertainty=False, sample_mask=mask,
+                       max_nfev=1)
+        at_full = _subset_cost(full, mask)
+        optimum = _subset_cost(refit, mask)
+        gained = at_full - _subset_cost(at_start, mask)
+        print(f'subset cost: full-data optimum {at_full:.8g}, linearised start '
+              f'{_subset_cost(at_start, mask):.8g}, refit {optimum:.8g}')
+        assert at_full > optimum  # the subset's optimum differs from the full data's
+        assert gained >= 0.9 * (at_full - optimum)
+        assert start != values
+    real = F._jacobian
+    monkeypatch.setattr(F, '_jacobian', lambda *a: -real(*a))
+    assert F.subset_refit_starts(spec, data, values, masks) == [values, values]

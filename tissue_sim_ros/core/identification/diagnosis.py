@@ -43,6 +43,7 @@ from tissue_sim_ros.core.identification.fitting import (
     evaluation_seconds,
     fit,
     FitResult,
+    subset_refit_starts,
 )
 from tissue_sim_ros.core.identification.identifiability import (
     BIC_SIGNIFICANT,
@@ -433,9 +434,8 @@ def _held_out_job(job) -> tuple[np.ndarray, np.ndarray]:
     A parallel_map job: (mean squared error of each held-out block, N^2; the held-out
     residuals, N), both in experiment order, then time order.
     """
-    spec, experiments, values, fixed_names, held_out, max_nfev = job
-    fixed = {n: values[n] for n in fixed_names if n in values}
-    f = fit(spec, experiments, starts=1, init=values, fixed=fixed, max_nfev=max_nfev,
+    spec, experiments, start, fixed, held_out, max_nfev = job
+    f = fit(spec, experiments, starts=1, init=start, fixed=fixed, max_nfev=max_nfev,
             uncertainty=False, sample_mask=[~m for m in held_out])
     out = []
     for r, m in zip(f.residuals, held_out):
@@ -498,11 +498,19 @@ def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Expe
     """Return each model's :class:`HeldOut` error on the folds of :func:`held_out_folds`.
 
     ``models``: (spec, full-data fitted values); every model is refitted on the same
-    folds, warm-started from its values, with ``fixed_names`` kept at them.
+    folds, with ``fixed_names`` kept at its values, each refit started from the
+    linearised refit (:func:`~tissue_sim_ros.core.identification.fitting.subset_refit_starts`,
+    one Jacobian per model): a 1 kHz base's fold refit took 1.3 s from there and 10.6 s
+    from the full-data values, to the same held-out error.
     """
     folds = held_out_folds(experiments)
-    jobs = [(s_, experiments, v_, fixed_names, mask, 10 * (len(v_) + 1))
-            for s_, v_ in models for mask in folds]
+    jobs = []
+    for s_, v_ in models:
+        fixed = {n: v_[n] for n in fixed_names if n in v_}
+        starts = subset_refit_starts(s_, experiments, v_, [[~m for m in mask] for mask in folds],
+                                     fixed)
+        jobs += [(s_, experiments, start, fixed, mask, 10 * (len(v_) + 1))
+                 for start, mask in zip(starts, folds)]
     blocks = parallel_map(_held_out_job, jobs, workers)
     k = len(folds)
     out = []

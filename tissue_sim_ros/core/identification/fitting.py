@@ -41,7 +41,7 @@ from tissue_sim_ros.errors import ConfigurationError
 
 
 __all__ = ['fit', 'FitResult', 'initial_guess', 'element_contributions', 'check_optimum',
-           'OptimumCheck', 'CHECK_STARTS', 'evaluation_seconds']
+           'OptimumCheck', 'CHECK_STARTS', 'evaluation_seconds', 'subset_refit_starts']
 
 log = logging.getLogger(__name__)
 SIGNED = {'offset', 'bias', 'bias_rate'}
@@ -818,6 +818,63 @@ def evaluation_seconds(spec: ModelSpec, experiments: list[Experiment],
     t0 = time.perf_counter()
     problem.weighted_residuals(theta)
     return time.perf_counter() - t0, len(problem.free)
+
+
+def subset_refit_starts(spec: ModelSpec, experiments: list[Experiment], values: dict,
+                        sample_masks: list[list[np.ndarray]], fixed: dict | None = None,
+                        max_step_s: float = FIT_MAX_STEP_S) -> list[dict]:
+    """Return, per subset of the samples, a start for its refit from a full-data optimum.
+
+    Each start is the Gauss-Newton step of the subset's least squares from ``values`` with
+    the full-data Jacobian (one Jacobian for every subset, the infinitesimal jackknife's
+    linearisation), in the optimiser's coordinates and within its bounds; directions the
+    finite-difference sensitivities do not resolve (singular values below DIFF_STEP of the
+    largest, columns scaled) do not move. Where the step does not lower the subset's cost
+    (a model far from linear over it), the start is ``values`` itself.
+
+    Parameters
+    ----------
+    spec, experiments, values, fixed
+        The model, its data, the full-data fitted values and those held fixed (SI units).
+    sample_masks : list of list of bool ndarray
+        Per subset, per experiment, the samples its refit uses (as ``fit``'s ``sample_mask``).
+
+    Returns
+    -------
+    list of dict
+        One start per subset (parameter values, SI units).
+
+    Notes
+    -----
+    Measured on a 1 kHz record (4 experiments, 98 574 samples, a base without the hidden
+    sensor lag, 4 held-out folds): refits from these starts reached the same held-out error
+    (4 digits) in 3 folds with 68-125 evaluations instead of 75-537; in the fourth, where the
+    base is far from linear, both ran to their cap and this start ended lower in cost.
+    """
+    problem = _Problem(spec, experiments, values, fixed, max_step_s)
+    theta = problem.transform.to_theta(problem.guess)
+    r_full = problem.weighted_residuals(theta)
+    jac = _jacobian(problem.weighted_residuals, theta, problem.transform)
+    full_w = np.concatenate([np.full(e.time_s.size, w)
+                             for e, w in zip(experiments, problem.weights)])
+    scale = np.linalg.norm(jac, axis=0)
+    scale[scale == 0.0] = 1.0
+    steps = []
+    for masks in sample_masks:
+        # a subset's refit weighs each experiment by 1 / sqrt(its samples in the subset)
+        rows = np.concatenate([np.asarray(m, dtype=float) / math.sqrt(max(int(np.sum(m)), 1))
+                               for m in masks]) / full_w
+        a = jac * rows[:, None] / scale
+        step, *_ = np.linalg.lstsq(a, -r_full * rows, rcond=DIFF_STEP)
+        steps.append((rows, np.clip(theta + step / scale, problem.transform.lo + 1e-12,
+                                    problem.transform.hi - 1e-12)))
+    out = []
+    for rows, moved in steps:
+        before = float(np.sum((r_full * rows) ** 2))
+        after = float(np.sum((problem.weighted_residuals(moved) * rows) ** 2))
+        out.append(dict(problem.guess, **problem.transform.to_values(moved))
+                   if after < before else dict(values))
+    return out
 
 
 def coarse_every(experiments: list[Experiment]) -> int:
