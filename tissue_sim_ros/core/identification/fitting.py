@@ -849,7 +849,8 @@ def subset_refit_starts(spec: ModelSpec, experiments: list[Experiment], values: 
     Measured on a 1 kHz record (4 experiments, 98 574 samples, a base without the hidden
     sensor lag, 4 held-out folds): refits from these starts reached the same held-out error
     (4 digits) in 3 folds with 68-125 evaluations instead of 75-537; in the fourth, where the
-    base is far from linear, both ran to their cap and this start ended lower in cost.
+    base is far from linear, the step raised the fold's cost, so that refit started at the
+    optimum as before (and ran to its cap).
     """
     problem = _Problem(spec, experiments, values, fixed, max_step_s)
     theta = problem.transform.to_theta(problem.guess)
