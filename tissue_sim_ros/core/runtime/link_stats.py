@@ -174,9 +174,12 @@ def link_stats(events: np.ndarray, lags_s=None) -> LinkStats:
     )
 
 
-#: messages of a reference run (configured_reference) beyond what a range of windows needs
+#: messages of a reference run (configured_reference) beyond what a range of windows needs:
+#: a cost cap, not a statistic (the intercontinental preset at 1 kHz: 400 000 messages took
+#: 7.4 s, 100 000 took 3.9 s, Stepper.step 1.20 us)
 REFERENCE_MAX_MESSAGES = 400_000
-#: quarter-window starts a range of the judged figures needs (20 disjoint runs' worth)
+#: quarter-window starts a range of the judged figures needs: a 95 % range cuts 2.5 % off
+#: each end, which is at least one whole run of 20 disjoint ones (20 runs x 4 starts)
 RANGE_MIN_STARTS = 80
 
 
