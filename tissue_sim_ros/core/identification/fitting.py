@@ -304,6 +304,16 @@ class _Transform:
         }
 
 
+def _mask_weights(sample_mask: list[np.ndarray]) -> list[np.ndarray]:
+    """Return per-sample residual weights of a fit on ``sample_mask``.
+
+    Samples left out weigh nothing; each experiment still counts equally (1 / sqrt of its
+    samples in the mask).
+    """
+    return [np.asarray(m, dtype=float) / math.sqrt(max(int(np.sum(m)), 1))
+            for m in sample_mask]
+
+
 class _Problem:
     """Stage 1 (prepare): what the optimiser sees.
 
@@ -335,9 +345,8 @@ class _Problem:
         self.transform = _Transform(self.template, self.free)
         if sample_mask is None:
             self.weights = [1.0 / math.sqrt(e.time_s.size) for e in experiments]
-        else:  # samples left out weigh nothing; each experiment still counts equally
-            self.weights = [np.asarray(m, dtype=float) / math.sqrt(max(int(np.sum(m)), 1))
-                            for m in sample_mask]
+        else:
+            self.weights = _mask_weights(sample_mask)
         self.measured = [e.force_N for e in experiments]
         self.nfev = 0
         #: the samples a fit's BIC counts, for the stall stop (STALL_BIC_UNITS; a coarse
@@ -862,9 +871,8 @@ def subset_refit_starts(spec: ModelSpec, experiments: list[Experiment], values: 
     scale[scale == 0.0] = 1.0
     steps = []
     for masks in sample_masks:
-        # a subset's refit weighs each experiment by 1 / sqrt(its samples in the subset)
-        rows = np.concatenate([np.asarray(m, dtype=float) / math.sqrt(max(int(np.sum(m)), 1))
-                               for m in masks]) / full_w
+        # the subset's weights (as its refit's) relative to the full data's
+        rows = np.concatenate(_mask_weights(masks)) / full_w
         a = jac * rows[:, None] / scale
         step, *_ = np.linalg.lstsq(a, -r_full * rows, rcond=DIFF_STEP)
         steps.append((rows, np.clip(theta + step / scale, problem.transform.lo + 1e-12,
