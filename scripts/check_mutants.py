@@ -359,6 +359,23 @@ M = [
         ['test/ros/test_shutdown.py::test_a_signal_landing_inside_rclpy_code_does_not_deadlock'],
     ),
     (
+        'a node process takes signals in every thread',
+        'tissue_sim_ros/nodes/common/params.py',
+        '    previous_handlers = init_with_signals_blocked(args)',
+        "    previous_handlers = __import__('tissue_sim_ros.nodes.common.shutdown',"
+        " fromlist=['_']).init_with_main_thread_signals(args)",
+        ['test/ros/test_shutdown.py::test_a_running_node_takes_sigint_and_sigterm_in_its_main'
+         '_thread_alone'],
+    ),
+    (
+        "the EventsExecutor's timer thread started after the signals are accepted",
+        'tissue_sim_ros/nodes/common/params.py',
+        '    executor.spin_once(timeout_sec=0.0)\n',
+        '',
+        ['test/ros/test_shutdown.py::test_a_running_node_takes_sigint_and_sigterm_in_its_main'
+         '_thread_alone'],
+    ),
+    (
         'refit worker closed gently',
         'tissue_sim_ros/nodes/common/worker.py',
         '            pool.terminate()',

@@ -16,7 +16,6 @@ def test_sigint_and_sigterm_are_recorded_and_nothing_else():
     for signum in (signal.SIGINT, signal.SIGTERM):
         before = signal.getsignal(signum)
         previous = shutdown.init_with_main_thread_signals([])
-        shutdown.accept_signals(previous)
         try:
             assert rclpy.ok() and not shutdown.requested()
             os.kill(os.getpid(), signum)
@@ -31,12 +30,46 @@ def test_sigint_and_sigterm_are_recorded_and_nothing_else():
         assert signal.getsignal(signum) is before  # put back for whoever runs next
 
 
+HELD_WHILE_BLOCKED = """
+import os
+import signal
+import sys
+import time
+import rclpy
+from tissue_sim_ros.nodes.common import shutdown
+
+signum = getattr(signal, sys.argv[1])
+signals = shutdown.init_with_signals_blocked([])
+node = rclpy.create_node('held')  # the middleware's threads, started inside the block
+os.kill(os.getpid(), signum)  # to the process: any thread that does not block it may take it
+time.sleep(0.3)
+print('before', shutdown.requested(), flush=True)
+shutdown.accept_signals(signals)
+end = time.monotonic() + 2.0
+while not shutdown.requested() and time.monotonic() < end:
+    time.sleep(0.01)
+print('after', shutdown.requested(), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.parametrize('signame', ['SIGINT', 'SIGTERM'])
+def test_a_signal_sent_during_the_build_is_held_then_taken_once_accepted(signame):
+    # a node process: a Ctrl-C while the node is being built is neither lost nor taken by a
+    # middleware thread; the main thread takes it as soon as it accepts signals
+    out = subprocess.run([sys.executable, '-c', HELD_WHILE_BLOCKED, signame],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['before', 'False', 'after', 'True'], (out.stdout, out.stderr)
+
+
 SIGNAL_MASKS = """
 import os
 import rclpy
 from tissue_sim_ros.nodes.common import shutdown
 
-signals = shutdown.init_with_main_thread_signals([])
+signals = shutdown.init_with_signals_blocked([])
 node = rclpy.create_node('masks')  # the middleware's threads for a node too
 shutdown.accept_signals(signals)  # built: the main thread takes them
 for tid in os.listdir('/proc/self/task'):
@@ -82,7 +115,7 @@ BUSY_IN_RCLPY = """
 import rclpy
 from tissue_sim_ros.nodes.common import shutdown
 
-shutdown.accept_signals(shutdown.init_with_main_thread_signals([]))
+shutdown.init_with_main_thread_signals([])
 print('ready', flush=True)
 while not shutdown.requested():
     rclpy.ok()  # holds the context's lock most of the time
@@ -173,3 +206,56 @@ def test_ctrl_c_during_the_build_ends_the_node_right_after_it():
     assert r.returncode == 0, r.stderr
     assert 'Traceback' not in r.stderr
     assert time.monotonic() - t0 < 30.0  # it did not spin on until a timeout
+
+
+def _thread_masks(pid):
+    """(thread id, is the main thread, SIGINT blocked, SIGTERM blocked) per thread of ``pid``."""
+    rows = []
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/status') as f:
+                blocked = next(int(line.split()[1], 16) for line in f if line.startswith('SigBlk'))
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # a thread that ended meanwhile
+        rows.append((tid, int(tid) == pid, bool(blocked & (1 << 1)), bool(blocked & (1 << 14))))
+    return rows
+
+
+RUN_NODE_MAIN = """
+import importlib
+import os
+import sys
+
+module = importlib.import_module(sys.argv[1])
+# the threads its imports started (numpy's BLAS workers): not the node's, not ours to mask
+print('imported', *os.listdir('/proc/self/task'), file=sys.stderr, flush=True)
+sys.argv = [sys.argv[1]]
+sys.exit(module.main())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='reads /proc')
+@pytest.mark.parametrize('node', ['tissue_force_node', 'delay_node', 'predictor_node'])
+def test_a_running_node_takes_sigint_and_sigterm_in_its_main_thread_alone(node):
+    # the node's main(), spinning: every thread started from rclpy.init on (middleware, loop,
+    # release, the EventsExecutor's timers) blocks both signals, so only the main thread
+    # takes Ctrl-C and the handler sees it; then it stops on SIGINT
+    proc = subprocess.Popen([sys.executable, '-c', RUN_NODE_MAIN, f'tissue_sim_ros.nodes.{node}'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        imported = proc.stderr.readline().split()
+        assert imported[:1] == ['imported'], imported
+        first = proc.stderr.readline()
+        assert f'[{node}]' in first, first  # its start-up line: built
+        time.sleep(1.5)  # spinning, every thread of the spin started
+        threads = [row for row in _thread_masks(proc.pid)
+                   if row[1] or row[0] not in imported[1:]]
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, first + err
+    assert len(threads) >= 3, threads
+    for tid, main, sigint_blocked, sigterm_blocked in threads:
+        assert (sigint_blocked, sigterm_blocked) == (not main, not main), (tid, threads)

@@ -12,7 +12,7 @@ from rclpy.node import Node
 
 from tissue_sim_ros.errors import TissueSimError
 from tissue_sim_ros.nodes.common.shutdown import (accept_signals, bounded_teardown,
-                                                  init_with_main_thread_signals, requested,
+                                                  init_with_signals_blocked, requested,
                                                   restore_signals)
 
 
@@ -56,7 +56,7 @@ def run_node(make: Callable[[], Node], name: str, args=None) -> int:
     its traceback, unless rclpy was shut down during the build: exit 0); spin until Ctrl-C or
     shutdown; clean up (within ``TEARDOWN_LIMIT_S``, else exit 1 with every thread's stack).
     """
-    previous_handlers = init_with_main_thread_signals(args)
+    previous_handlers = init_with_signals_blocked(args)
     try:
         return _build_and_spin(make, name, previous_handlers)
     finally:
@@ -84,8 +84,11 @@ def _build_and_spin(make: Callable[[], Node], name: str, signals: dict) -> int:
         print(f'{name}: interrupted during start-up', file=sys.stderr)
         return 0
     executor.add_node(node)
-    # the node's and the middleware's threads exist and block SIGINT/SIGTERM: from here on
-    # the main thread takes them (one that came during the build is taken now)
+    # the EventsExecutor starts its timers' thread at its first spin: started here, still
+    # inside the block (after accept_signals it would take signals the handler never saw)
+    executor.spin_once(timeout_sec=0.0)
+    # the node's, the executor's and the middleware's threads exist and block SIGINT/SIGTERM:
+    # from here on the main thread takes them (one that came during the build is taken now)
     accept_signals(signals)
     try:
         spin_resiliently(node, executor, until=requested)

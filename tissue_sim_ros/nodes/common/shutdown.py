@@ -43,12 +43,14 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _requested = threading.Event()  # set by the handler; read by the spin loop
 
 
-def init_with_main_thread_signals(args=None) -> dict:
-    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set :func:`requested`.
+def init_with_signals_blocked(args=None) -> dict:
+    """``rclpy.init`` without rclpy's signal handlers, SIGINT/SIGTERM blocked until accepted.
 
-    The signals are blocked in the calling thread first, so every thread rclpy, the
-    middleware and the node start inherits the block; call :func:`accept_signals` once
-    the node is built. Returns what it replaced, for :func:`restore_signals`.
+    What a node process calls: the signals are blocked in the calling thread first, so
+    every thread rclpy, the middleware and the node start inherits the block; call
+    :func:`accept_signals` once the node is built, and the main thread alone takes them
+    from there (a signal that came in between is taken then). They set :func:`requested`.
+    Returns what it replaced, for :func:`accept_signals` and :func:`restore_signals`.
     """
     _requested.clear()
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
@@ -61,18 +63,32 @@ def init_with_main_thread_signals(args=None) -> dict:
     return {'handlers': handlers, 'mask': old_mask}
 
 
+def init_with_main_thread_signals(args=None) -> dict:
+    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set :func:`requested`.
+
+    The signals are taken from the start (:func:`init_with_signals_blocked`, then
+    :func:`accept_signals`). Threads started after this call do not block them, so a
+    process whose middleware starts threads later (it builds a node) should call
+    :func:`init_with_signals_blocked` instead, as :func:`~.params.run_node` does. Returns
+    what it replaced, for :func:`restore_signals`.
+    """
+    previous = init_with_signals_blocked(args)
+    accept_signals(previous)
+    return previous
+
+
 def accept_signals(previous: dict) -> None:
     """Let the calling (main) thread take SIGINT and SIGTERM; the other threads block them."""
     signal.pthread_sigmask(signal.SIG_SETMASK, previous['mask'])
 
 
 def requested() -> bool:
-    """Whether SIGINT or SIGTERM came since :func:`init_with_main_thread_signals`."""
+    """Whether SIGINT or SIGTERM came since the last ``init_with_*`` call of this module."""
     return _requested.is_set()
 
 
 def restore_signals(previous: dict) -> None:
-    """Put back what :func:`init_with_main_thread_signals` replaced (handlers, mask)."""
+    """Put back what an ``init_with_*`` call of this module replaced (handlers, mask)."""
     for signum, handler in previous['handlers'].items():
         signal.signal(signum, handler)
     signal.pthread_sigmask(signal.SIG_SETMASK, previous['mask'])
