@@ -370,7 +370,7 @@ M = [
     (
         "the EventsExecutor's timer thread started after the signals are accepted",
         'tissue_sim_ros/nodes/common/params.py',
-        '    executor.spin_once(timeout_sec=0.0)\n',
+        '    spin_resiliently(node, executor, once=True)\n',
         '',
         ['test/ros/test_shutdown.py::test_a_running_node_takes_sigint_and_sigterm_in_its_main'
          '_thread_alone'],

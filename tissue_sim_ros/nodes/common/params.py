@@ -86,7 +86,7 @@ def _build_and_spin(make: Callable[[], Node], name: str, signals: dict) -> int:
     executor.add_node(node)
     # the EventsExecutor starts its timers' thread at its first spin: started here, still
     # inside the block (after accept_signals it would take signals the handler never saw)
-    executor.spin_once(timeout_sec=0.0)
+    spin_resiliently(node, executor, once=True)
     # the node's, the executor's and the middleware's threads exist and block SIGINT/SIGTERM:
     # from here on the main thread takes them (one that came during the build is taken now)
     accept_signals(signals)
@@ -102,8 +102,11 @@ def _build_and_spin(make: Callable[[], Node], name: str, signals: dict) -> int:
     return 0
 
 
-def spin_resiliently(node: Node, executor, until: Callable[[], bool] = lambda: False) -> None:
+def spin_resiliently(node: Node, executor, until: Callable[[], bool] = lambda: False,
+                     once: bool = False) -> None:
     """Spin ``executor`` until shutdown (or ``until()``); a failing callback is survived.
+
+    ``once``: one spin that does not wait (what is ready now), then return.
 
     rclpy.spin lets an exception from a callback, or from a take that fails (seen after a
     SIGSTOP stall: ``take_message`` raising RuntimeError), end the process. Here it is
@@ -114,7 +117,7 @@ def spin_resiliently(node: Node, executor, until: Callable[[], bool] = lambda: F
     node.callback_errors = getattr(node, 'callback_errors', 0)
     while rclpy.ok(context=executor.context) and not until():
         try:
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.0 if once else 0.1)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             raise
         except Exception as exc:  # noqa: BLE001 - any callback's failure: log, count, run on
@@ -124,3 +127,5 @@ def spin_resiliently(node: Node, executor, until: Callable[[], bool] = lambda: F
             node.get_logger().error(
                 f'a callback failed ({type(exc).__name__}: {exc}); the node runs on',
                 throttle_duration_sec=1.0)
+        if once:
+            return
