@@ -955,6 +955,14 @@ M = [
          '::test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset'],
     ),
     (
+        "a subset refit's step without the fold's weights in the Jacobian",
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        a = jac * rows[:, None] / scale',
+        '        a = jac / scale',
+        ['test/core/test_fitting.py'
+         '::test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset'],
+    ),
+    (
         'a subset refit starts where its step raised the cost',
         'tissue_sim_ros/core/identification/fitting.py',
         '                   if after < before else dict(values))',

@@ -360,7 +360,7 @@ def test_a_fit_of_one_free_parameter_works():
 
 def _subset_cost(result, masks):
     """Return the cost a refit on ``masks`` minimises (each experiment's mean square there)."""
-    return sum(float(np.mean(r[m] ** 2)) for r, m in zip(result.residuals, masks))
+    return sum(float(np.mean(r[m] ** 2)) for r, m in zip(result.residuals, masks) if m.any())
 
 
 def test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset(monkeypatch):
@@ -375,8 +375,11 @@ def test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset(monkeypatc
     values = full.params.values()
     masks = [[(np.arange(e.time_s.size) // 150 + j + k) % 4 != 0 for j, e in enumerate(data)]
              for k in range(2)]
+    # and a fold without the first experiment (the specimen split's kind): its rows weigh
+    # nothing there, in the Jacobian as in the residual, and the others' weights change
+    masks.append([np.full(e.time_s.size, j != 0) for j, e in enumerate(data)])
     starts = F.subset_refit_starts(spec, data, values, masks)
-    assert len(starts) == 2
+    assert len(starts) == 3
     for mask, start in zip(masks, starts):
         refit = fit(spec, data, starts=1, init=values, uncertainty=False, sample_mask=mask)
         at_start = fit(spec, data, starts=1, init=start, uncertainty=False, sample_mask=mask,
@@ -389,6 +392,20 @@ def test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset(monkeypatc
         assert at_full > optimum  # the subset's optimum differs from the full data's
         assert gained >= 0.9 * (at_full - optimum)
         assert start != values
+        # and it is the Gauss-Newton step of the subset's own least squares (its own
+        # residual and Jacobian, the fold's weights in both), computed here independently
+        own = F._Problem(spec, data, values, None, F.FIT_MAX_STEP_S, sample_mask=mask)
+        tr = own.transform
+        theta = tr.to_theta(own.guess)
+        jac = F._jacobian(own.weighted_residuals, theta, tr)
+        col = np.linalg.norm(jac, axis=0)
+        step = np.linalg.lstsq(jac / col, -own.weighted_residuals(theta), rcond=None)[0] / col
+        expected = np.clip(theta + step, tr.lo, tr.hi)
+        moved = tr.to_theta(dict(own.guess, **start)) - theta
+        # (measured 1e-14-2e-9 of the step; with the fold's weights left off the Jacobian,
+        # 16 % of it, though that start still gains 91 % of what the refit gains)
+        assert np.linalg.norm(moved - (expected - theta)) <= 1e-6 * np.linalg.norm(
+            expected - theta), (moved, expected - theta)
     real = F._jacobian
     monkeypatch.setattr(F, '_jacobian', lambda *a: -real(*a))
-    assert F.subset_refit_starts(spec, data, values, masks) == [values, values]
+    assert F.subset_refit_starts(spec, data, values, masks) == [values] * 3
