@@ -337,6 +337,15 @@ M = [
         ['test/core/test_parallel.py'],
     ),
     (
+        'a held-out refit far from linear not handed out first',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '    return [seconds * (n_free + 1) * (cap if start == values else 1)'
+        ' for start in starts]',
+        '    return [seconds * (n_free + 1) for start in starts]',
+        ['test/core/test_parallel.py::test_a_held_out_refit_whose_linearised_start_was_refused'
+         '_is_handed_out_first'],
+    ),
+    (
         'held-out consistency gate off',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    cv_ok = cv_better and cv_consistent',

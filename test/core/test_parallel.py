@@ -3,6 +3,7 @@
 import os
 import time
 
+import numpy as np
 import pytest
 
 from tissue_sim_ros.core.identification import parallel
@@ -67,3 +68,48 @@ def test_a_fits_evaluation_is_timed_with_its_free_parameters():
     f = fit(spec, data, starts=1, uncertainty=False, max_nfev=5)
     seconds, n_free = evaluation_seconds(spec.plus('force_bias'), data, f.params.values())
     assert n_free == f.n_free + 1 and 0.0 < seconds < 1.0
+
+
+def test_a_held_out_refit_whose_linearised_start_was_refused_is_handed_out_first(monkeypatch):
+    """A fold where the model is far from linear runs to its cap: it must not start last.
+
+    On a 1 kHz lag cell that base fold ran to its cap (14 s), the others 1-3 s; its start
+    is the full-data optimum itself, which is how held_out_errors tells it apart.
+    """
+    from tissue_sim_ros.core.identification import diagnosis as D
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.fitting import fit
+    from tissue_sim_ros.core.identification.synth import synthesize
+
+    spec = ModelSpec('wiechert-linear')
+    data, _ = synthesize(spec, noise_N=0.003, seed=1)
+    values = fit(spec, data, starts=1, uncertainty=False, max_nfev=5).params.values()
+
+    def starts(s, e, v, masks, fixed):
+        # every step taken, but the second model's third fold: that start is the optimum
+        return [dict(v) if (s.effects and i == 2) else {k: x * 1.01 for k, x in v.items()}
+                for i in range(len(masks))]
+
+    monkeypatch.setattr(D, 'subset_refit_starts', starts)
+    seen = {}
+
+    def record(fn, jobs, workers, on_result=None, costs=None):
+        seen.update(jobs=jobs, costs=costs)
+        return [(np.array([1.0]), np.array([0.0]))] * len(jobs)
+
+    monkeypatch.setattr(D, 'parallel_map', record)
+    biased = spec.plus('force_bias')
+    models = [(spec, values), (biased, {**values, 'bias': 0.01})]
+    D.held_out_errors(models, data, [], workers=2)
+    costs = seen['costs']
+    k = D.CV_FOLDS
+    assert len(costs) == len(seen['jobs']) == 2 * k
+    assert int(np.argmax(costs)) == k + 2
+    # the refused fold is expected to run to its cap, the others one iteration
+    cap = seen['jobs'][k + 2][-1]
+    assert costs[k + 2] / costs[k + 3] == pytest.approx(cap)
+    # one model's folds cost alike where every step was taken
+    assert len(set(costs[:k])) == 1
+    # serial: no costs to compute
+    D.held_out_errors(models, data, [], workers=1)
+    assert seen['costs'] is None

@@ -493,6 +493,20 @@ class HeldOut:
         return gain / (2.0 * noise_N * math.sqrt(spread))
 
 
+def _held_out_costs(spec: ModelSpec, experiments: list[Experiment], values: dict,
+                    starts: list[dict], cap: int) -> list[float]:
+    """Return the expected cost (s) of each fold refit of one model, for parallel_map.
+
+    One evaluation's time x (parameters + 1) per solver iteration; a refit whose
+    linearised start was refused (``start == values``: the model is far from linear over
+    that fold) is expected to run to its ``cap`` of iterations, the others to stop within
+    one or a few. On a 1 kHz lag cell such a base fold ran to its cap (14 s) while the
+    others took 1-3 s, so it must not be handed out last.
+    """
+    seconds, n_free = evaluation_seconds(spec, experiments, values)
+    return [seconds * (n_free + 1) * (cap if start == values else 1) for start in starts]
+
+
 def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Experiment],
                     fixed_names: list[str], workers: int) -> list[HeldOut]:
     """Return each model's :class:`HeldOut` error on the folds of :func:`held_out_folds`.
@@ -501,17 +515,20 @@ def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Expe
     folds, with ``fixed_names`` kept at its values, each refit started from the
     linearised refit (:func:`~tissue_sim_ros.core.identification.fitting.subset_refit_starts`,
     one Jacobian per model): a 1 kHz base's fold refit took 1.3 s from there and 10.6 s
-    from the full-data values, to the same held-out error.
+    from the full-data values, to the same held-out error. The refits whose linearised
+    step was refused go to the workers first (:func:`_held_out_costs`).
     """
     folds = held_out_folds(experiments)
-    jobs = []
+    jobs, costs = [], []
     for s_, v_ in models:
         fixed = {n: v_[n] for n in fixed_names if n in v_}
         starts = subset_refit_starts(s_, experiments, v_, [[~m for m in mask] for mask in folds],
                                      fixed)
-        jobs += [(s_, experiments, start, fixed, mask, 10 * (len(v_) + 1))
-                 for start, mask in zip(starts, folds)]
-    blocks = parallel_map(_held_out_job, jobs, workers)
+        cap = 10 * (len(v_) + 1)
+        jobs += [(s_, experiments, start, fixed, mask, cap) for start, mask in zip(starts, folds)]
+        if workers > 1:
+            costs += _held_out_costs(s_, experiments, v_, starts, cap)
+    blocks = parallel_map(_held_out_job, jobs, workers, costs=costs or None)
     k = len(folds)
     out = []
     for i in range(len(models)):
