@@ -337,6 +337,34 @@ M = [
         ['test/core/test_parallel.py'],
     ),
     (
+        "the best candidate's other forms left unrefined",
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '            if split_effect(e)[0] == kind or (f.bic - floor) * bic_scale'
+        ' <= REFINE_BEHIND_BIC]',
+        '            if (f.bic - floor) * bic_scale <= REFINE_BEHIND_BIC]',
+        ['test/core/test_diagnosis.py::test_only_candidates_that_could_still_reach_the_best_are'
+         '_refined'],
+    ),
+    (
+        'the refinement gap counted without the BIC scale of coloured noise',
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '            if split_effect(e)[0] == kind or (f.bic - floor) * bic_scale'
+        ' <= REFINE_BEHIND_BIC]',
+        '            if split_effect(e)[0] == kind or (f.bic - floor) <= REFINE_BEHIND_BIC]',
+        ['test/core/test_diagnosis.py::test_only_candidates_that_could_still_reach_the_best_are'
+         '_refined'],
+    ),
+    (
+        'a refinement alone runs the coarse stage again',
+        'tissue_sim_ros/core/identification/fitting.py',
+        "        if stage == 'refine':\n"
+        '            found, coarse_nfev, starts_log = init, 0, StartLog()',
+        '        if False:\n'
+        '            found, coarse_nfev, starts_log = init, 0, StartLog()',
+        ['test/core/test_fitting.py::test_a_fit_in_two_calls_coarse_then_refine_is_the_fit'
+         '_in_one'],
+    ),
+    (
         'a held-out refit far from linear not handed out first',
         'tissue_sim_ros/core/identification/diagnosis.py',
         '    return [seconds * (n_free + 1) * (cap if start == values else 1)'
@@ -747,9 +775,9 @@ M = [
         "the reported optimum's refinement stops on a stall too",
         'tissue_sim_ros/core/identification/fitting.py',
         "        problem.bic_samples = n_samples if stall_stop == 'all' else 0\n"
-        '        problem.nfev = coarse.nfev',
+        '        problem.nfev = coarse_nfev',
         '        problem.bic_samples = n_samples\n'
-        '        problem.nfev = coarse.nfev',
+        '        problem.nfev = coarse_nfev',
         ['test/core/test_fitting.py::test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the'
          '_whole_datas_samples'],
     ),

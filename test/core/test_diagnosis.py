@@ -406,3 +406,26 @@ def test_a_simpler_form_is_kept_unless_the_richer_one_predicts_consistently_bett
     held['force_bias:drift'] = HeldOut(float(np.sqrt(better.mean())), better)
     out, note = _prefer_simpler_form(cands, [const], held)
     assert out[0] is drift and note == ''
+
+
+def test_only_candidates_that_could_still_reach_the_best_are_refined():
+    """Refined: every form of the coarse-stage best's effect, and what is near it.
+
+    Near: within REFINE_BEHIND_BIC on the diagnosis' BIC scale; the rest keep their
+    coarse-stage fit.
+    """
+    from types import SimpleNamespace
+
+    from tissue_sim_ros.core.identification.diagnosis import (
+        refined_candidates,
+        REFINE_BEHIND_BIC,
+    )
+
+    gap = REFINE_BEHIND_BIC
+    coarse = {'sensor_lag': -50_000.0, 'sensor_lag:second': -50_000.0 + 3 * gap,
+              'force_bias': -50_000.0 + gap, 'contact_offset': -50_000.0 + gap + 1.0,
+              'lateral_tension': -50_000.0 + 1.5 * gap}
+    fits = {e: SimpleNamespace(bic=b) for e, b in coarse.items()}
+    assert refined_candidates(fits, 1.0) == ['sensor_lag', 'sensor_lag:second', 'force_bias']
+    # coloured noise: BIC differences count on (1 - rho) / (1 + rho) of the samples
+    assert refined_candidates(fits, 0.5) == list(coarse)

@@ -148,7 +148,7 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
     assert F.coarse_every(data) > 1
     base = F.fit(spec, data, starts=3, uncertainty=False)
     assert base.refine_nfev < base.refine_cap
-    cand = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values()))
+    cand = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all'))
     assert 0 < cand.refine_nfev < cand.refine_cap, (cand.refine_nfev, cand.refine_cap)
     problem = F._Problem(cand.spec, data, cand.params.values(), None, F.FIT_MAX_STEP_S)
     theta = problem.transform.to_theta(problem.guess)
@@ -158,7 +158,7 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
                           diff_step=F.DIFF_STEP)
     assert float(np.sum(again.fun ** 2)) >= start * (1 - 1e-5)
     monkeypatch.setattr(F, 'REFINE_TR_SOLVER', 'exact')
-    exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values()))
+    exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all'))
     print(f'refinement: {cand.refine_nfev} evaluations, RMSE {cand.rmse_N:.8g} N; the exact'
           f" solver's {exact.refine_nfev}, RMSE {exact.rmse_N:.8g} N")
     assert cand.refine_nfev < exact.refine_nfev
@@ -409,3 +409,25 @@ def test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset(monkeypatc
     real = F._jacobian
     monkeypatch.setattr(F, '_jacobian', lambda *a: -real(*a))
     assert F.subset_refit_starts(spec, data, values, masks) == [values] * 3
+
+
+def test_a_fit_in_two_calls_coarse_then_refine_is_the_fit_in_one():
+    """A fit's stages one at a time end where the whole fit ends.
+
+    stage='coarse' stops at the coarse-stage optimum; stage='refine' from it runs the
+    same solve as stage='all' and only lowers the cost.
+    """
+    from tissue_sim_ros.core.identification import fitting as F
+
+    spec = ModelSpec('wiechert-linear', ('force_bias',))
+    data, _ = synthesize(spec, noise_N=0.003, seed=2, rate_hz=500.0)
+    assert F.coarse_every(data) > 1
+    kw = {'starts': 2, 'uncertainty': False, 'stall_stop': 'all'}
+    whole = F.fit(spec, data, **kw)
+    coarse = F.fit(spec, data, stage='coarse', **kw)
+    assert coarse.refine_nfev == 0 and coarse.n_samples == whole.n_samples
+    refined = F.fit(spec, data, stage='refine', init=coarse.params.values(), **kw)
+    assert refined.rss == pytest.approx(whole.rss, rel=1e-12)
+    assert refined.refine_nfev > 0 and refined.rss <= coarse.rss
+    with pytest.raises(F.ConfigurationError, match="stage = 'fine'"):
+        F.fit(spec, data, stage='fine')

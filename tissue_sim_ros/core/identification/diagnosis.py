@@ -38,6 +38,7 @@ from tissue_sim_ros.core.identification.effects import (
     split_effect,
 )
 from tissue_sim_ros.core.identification.fitting import (
+    coarse_every,
     contribution_flags,
     element_contributions,
     evaluation_seconds,
@@ -358,14 +359,33 @@ class Diagnosis:
 
 
 def _fit_candidate(job) -> FitResult:
-    """Fit ``spec`` + one effect, warm-started from the baseline (a parallel_map job)."""
-    spec, eid, experiments, starts, init = job
+    """Fit ``spec`` + one effect, warm-started from the baseline (a parallel_map job).
+
+    ``stage``: as :func:`~tissue_sim_ros.core.identification.fitting.fit`'s ("refine":
+    ``init`` is the candidate's own coarse-stage optimum).
+    """
+    spec, eid, experiments, starts, init, stage = job
     cspec = spec.plus(eid)
     names = cspec.build().parameter_names
     added = [n for n in names if n not in init]
     # compared by BIC, not reported: every solve may stop on a stall (fitting.STALL_BIC_UNITS)
     return fit(cspec, experiments, starts=starts, init=init, uncertainty=False,
-               perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1), stall_stop='all')
+               perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1), stall_stop='all',
+               stage=stage)
+
+
+def refined_candidates(coarse: dict, bic_scale: float) -> list[str]:
+    """Return the candidates whose coarse-stage fit is refined at full resolution.
+
+    ``coarse``: effect id -> its coarse-stage FitResult (statistics on every sample). Every
+    form of the effect whose coarse optimum has the lowest BIC is refined, and every
+    candidate within REFINE_BEHIND_BIC of it (on the diagnosis' BIC scale); the rest keep
+    their coarse optimum, which a refinement could not bring near the best.
+    """
+    best = min(coarse, key=lambda e: coarse[e].bic)
+    kind, floor = split_effect(best)[0], coarse[best].bic
+    return [e for e, f in coarse.items()
+            if split_effect(e)[0] == kind or (f.bic - floor) * bic_scale <= REFINE_BEHIND_BIC]
 
 
 def _candidate_cost(spec: ModelSpec, eid: str, experiments: list[Experiment],
@@ -380,6 +400,12 @@ def _candidate_cost(spec: ModelSpec, eid: str, experiments: list[Experiment],
     return seconds * (n_free + 1)
 
 
+# a candidate this far behind the best at its coarse-stage optimum (both evaluated on every
+# sample, diagnosis BIC units) is not refined at full resolution: over 28 grid cells with a
+# coarse stage (250 Hz-1 kHz) a refinement lowered a candidate's BIC by 292 units at most,
+# and the kinds of effect that were not best were 810-42 800 units behind (the clean cells:
+# everything within 20 units, so everything refined)
+REFINE_BEHIND_BIC = 1000.0
 CV_FOLDS = 4  # held-out folds; each holds out every 4th time block of every experiment
 CV_BLOCK_WINDOWS = 2  # a block lasts at least this many moving-mean windows
 # a parameter whose relative standard error exceeds this is not determined by the data: the
@@ -603,17 +629,45 @@ def diagnose(
         f' failure regions; trying {len(candidates_ids)} effects'
     )
 
-    def report(job, f):
+    def report(job, f, where=''):
         say(f'  + {job[1]:<24} RMSE {f.rmse_N:.4g} N, dBIC {(f.bic - base.bic) * bic_scale:+.1f}'
-            f' ({f.starts.get("at_best", 0)} of {f.starts.get("run", 0)} starts at its best)')
+            f' ({f.starts.get("at_best", 0)} of {f.starts.get("run", 0)} starts at its best'
+            f'{where})')
 
-    jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values())
-            for eid in candidates_ids]
     costs = ([_candidate_cost(spec, eid, experiments, base.params.values())
-              for eid in candidates_ids] if workers > 1 and len(jobs) > 1 else None)
-    fitted = parallel_map(_fit_candidate, jobs, workers, report, costs=costs)
-    # in the candidates' order, whatever order they finished in
-    fits = dict(zip(candidates_ids, fitted))
+              for eid in candidates_ids] if workers > 1 and len(candidates_ids) > 1 else None)
+    if coarse_every(experiments) > 1 and candidates_ids:
+        # data with a coarse stage: every candidate's starts there, then the full-resolution
+        # refinement only where it could matter (refined_candidates)
+        jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(), 'coarse')
+                for eid in candidates_ids]
+        fits = dict(zip(candidates_ids, parallel_map(_fit_candidate, jobs, workers,
+                                                     costs=costs)))
+        keep = refined_candidates(fits, bic_scale)
+        for eid in candidates_ids:
+            if eid not in keep:
+                report((spec, eid), fits[eid], ', coarse stage')
+
+        def report_refined(job, f):
+            f.starts = fits[job[1]].starts  # the starts ran in the coarse stage
+            report(job, f)
+
+        jobs = [(spec, eid, experiments, 1, fits[eid].params.values(), 'refine')
+                for eid in keep]
+        refined = parallel_map(_fit_candidate, jobs, workers, report_refined,
+                               costs=[costs[candidates_ids.index(e)] for e in keep]
+                               if costs and len(keep) > 1 else None)
+        fits.update(zip(keep, refined))
+        if len(keep) < len(candidates_ids):
+            say(f'  {len(candidates_ids) - len(keep)} candidates more than'
+                f' {REFINE_BEHIND_BIC:g} BIC units behind at their coarse-stage optimum were'
+                ' not refined')
+    else:
+        jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(), 'all')
+                for eid in candidates_ids]
+        fitted = parallel_map(_fit_candidate, jobs, workers, report, costs=costs)
+        # in the candidates' order, whatever order they finished in
+        fits = dict(zip(candidates_ids, fitted))
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
@@ -635,6 +689,9 @@ def diagnose(
                 'params': {p.name: p.value for p in f.params},
                 'starts': {k: v for k, v in f.starts.items() if k not in ('costs', 'labels')},
                 'starts_at_best': f'{f.starts.get("at_best", 0)}/{f.starts.get("run", 0)}',
+                # False: left at its coarse-stage optimum (refined_candidates); its figures
+                # are then an upper bound of what a refinement would give
+                'refined': f.coarse_every == 1 or f.refine_nfev > 0,
             }
         )
     cands.sort(key=lambda c: c['delta_bic'])

@@ -602,6 +602,7 @@ def fit(
     also_from: list[dict] | None = None,
     data_starts: bool | None = None,
     stall_stop: str = 'starts',
+    stage: str = 'all',
 ) -> FitResult:
     """Fit ``spec`` to ``experiments``, in stages: prepare, solve, statistics, uncertainties.
 
@@ -663,6 +664,12 @@ def fit(
         and so does the full-resolution refinement), in every solve ("all": fits that are
         compared by BIC, not reported, such as the diagnosis' candidates; their parameters
         may end ~0.1 standard error from the optimum), or nowhere.
+    stage : {"all", "coarse", "refine"}
+        Where the data have a coarse stage (``coarse_every`` > 1): both stages ("all"),
+        the coarse stage's starts alone ("coarse": the statistics are those of its optimum
+        on every sample, ``refine_nfev`` 0), or the full-resolution refinement alone from
+        ``init`` ("refine": ``init`` is a coarse-stage optimum). Without a coarse stage
+        every value fits as "all".
 
     Returns
     -------
@@ -680,6 +687,8 @@ def fit(
         raise ConfigurationError('sample_mask needs one boolean array per experiment, one '
                                  'entry per sample')
     data_starts = DATA_STARTS if data_starts is None else data_starts
+    if stage not in ('all', 'coarse', 'refine'):
+        raise ConfigurationError(f"stage = {stage!r}; expected 'all', 'coarse' or 'refine'")
     if stall_stop not in ('starts', 'all', 'none'):
         raise ConfigurationError(f"stall_stop = {stall_stop!r}; expected 'starts', 'all' or"
                                  " 'none'")
@@ -690,23 +699,31 @@ def fit(
     every = coarse_every(experiments) if cost == 'lsq' and sample_mask is None else 1
     if every > 1:
         # the starts on every m-th sample; the best refined on all of them
-        coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
-                          max_step_s)
-        coarse.bic_samples = 0 if stall_stop == 'none' else n_samples
-        # no crawl switch in the coarse stage: there the exact solver's crawl walks the
-        # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
-        # full-resolution refinement (CRAWL_GAIN)
-        theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress, perturb,
-                                      also_from, data_starts, noise_N, crawl_switch=False,
-                                      finish_stalled=stall_stop == 'starts')
-        found = dict(coarse.guess, **coarse.transform.to_values(theta))
+        if stage == 'refine':
+            found, coarse_nfev, starts_log = init, 0, StartLog()
+        else:
+            coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
+                              max_step_s)
+            coarse.bic_samples = 0 if stall_stop == 'none' else n_samples
+            # no crawl switch in the coarse stage: there the exact solver's crawl walks the
+            # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
+            # full-resolution refinement (CRAWL_GAIN)
+            theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress,
+                                          perturb, also_from, data_starts, noise_N,
+                                          crawl_switch=False,
+                                          finish_stalled=stall_stop == 'starts')
+            found = dict(coarse.guess, **coarse.transform.to_values(theta))
+            coarse_nfev = coarse.nfev
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.bic_samples = n_samples if stall_stop == 'all' else 0
-        problem.nfev = coarse.nfev  # counted as evaluations, though each costs 1/m
+        problem.nfev = coarse_nfev  # counted as evaluations, though each costs 1/m
         cap = REFINE_NFEV * (len(problem.free) + 1)
-        theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress,
-                               tr_solver=REFINE_TR_SOLVER)
-        refined = (problem.nfev - coarse.nfev, cap * (len(problem.free) + 1))
+        if stage == 'coarse':
+            theta, jac = problem.transform.to_theta(problem.guess), None
+        else:
+            theta, jac, _ = _solve(problem, cost, 1, seed, cap, progress,
+                                   tr_solver=REFINE_TR_SOLVER)
+        refined = (problem.nfev - coarse_nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
         # one start (a bootstrap or held-out refit from an optimum) has nothing to rank

@@ -158,6 +158,7 @@ def write_report(
                     'systematic_removed',
                     'regions_cleared',
                     'starts_at_best',
+                    'refined',
                 ],
             )
         )

@@ -129,8 +129,11 @@ class StartLog:
 
         Over the starts within ``within`` of the best cost, each parameter compared in the
         optimiser's coordinates (log for positive parameters: a factor; signed ones as
-        ``exp`` of their difference); 1.0 when one start alone found the best.
+        ``exp`` of their difference); 1.0 when one start alone found the best, or none ran
+        (a refinement alone, ``fit(..., stage="refine")``).
         """
+        if not self.costs:
+            return 1.0
         idx = self.at_best(within)
         ref = self.thetas[self.best]
         diffs = [float(np.max(np.abs(self.thetas[i] - ref))) for i in idx if i != self.best]
