@@ -636,13 +636,15 @@ def diagnose(
 
     costs = ([_candidate_cost(spec, eid, experiments, base.params.values())
               for eid in candidates_ids] if workers > 1 and len(candidates_ids) > 1 else None)
-    if coarse_every(experiments) > 1 and candidates_ids:
-        # data with a coarse stage: every candidate's starts there, then the full-resolution
-        # refinement only where it could matter (refined_candidates)
-        jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(), 'coarse')
-                for eid in candidates_ids]
-        fits = dict(zip(candidates_ids, parallel_map(_fit_candidate, jobs, workers,
-                                                     costs=costs)))
+    # data with a coarse stage: every candidate's starts there, then the full-resolution
+    # refinement only where it could matter (refined_candidates)
+    staged = coarse_every(experiments) > 1 and bool(candidates_ids)
+    jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(),
+             'coarse' if staged else 'all') for eid in candidates_ids]
+    # in the candidates' order, whatever order they finished in
+    fits = dict(zip(candidates_ids, parallel_map(_fit_candidate, jobs, workers,
+                                                 None if staged else report, costs=costs)))
+    if staged:
         keep = refined_candidates(fits, bic_scale)
         for eid in candidates_ids:
             if eid not in keep:
@@ -662,12 +664,6 @@ def diagnose(
             say(f'  {len(candidates_ids) - len(keep)} candidates more than'
                 f' {REFINE_BEHIND_BIC:g} BIC units behind at their coarse-stage optimum were'
                 ' not refined')
-    else:
-        jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(), 'all')
-                for eid in candidates_ids]
-        fitted = parallel_map(_fit_candidate, jobs, workers, report, costs=costs)
-        # in the candidates' order, whatever order they finished in
-        fits = dict(zip(candidates_ids, fitted))
     cands = []
     for eid, f in fits.items():
         remaining = systematic_rms(experiments, f.residuals)
