@@ -653,6 +653,27 @@ M = [
          '::test_auto_stops_once_two_starts_agree_and_an_integer_runs_every_start'],
     ),
     (
+        'starts on workers: the lag start no longer follows the first optimum',
+        'tissue_sim_ros/core/identification/fitting.py',
+        "        if not lag_tried and 'tau_sensor' in tr.free:",
+        '        if False:',
+        ['test/core/test_starts.py::test_starts_on_worker_processes_give_the_serial_fit'],
+    ),
+    (
+        'starts on workers: read back in the order they finished',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '        for (label, _), (outcome, nfev) in zip(queue, outcomes):',
+        '        for (label, _), (outcome, nfev) in zip(queue, outcomes[::-1]):',
+        ['test/core/test_starts.py::test_starts_on_worker_processes_give_the_serial_fit'],
+    ),
+    (
+        'starts on workers: their evaluations not counted',
+        'tissue_sim_ros/core/identification/fitting.py',
+        '            problem.nfev += nfev',
+        '            problem.nfev += 0',
+        ['test/core/test_starts.py::test_starts_on_worker_processes_give_the_serial_fit'],
+    ),
+    (
         'starts: the optimum check always agrees',
         'tissue_sim_ros/core/identification/fitting.py',
         '        return self.ratio <= OPTIMUM_TOLERANCE',

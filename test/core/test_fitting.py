@@ -315,7 +315,8 @@ def test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the_whole_datas_samples(
     def counted(finish_at_end, **kw):
         # a best start that stalled walks on in one more solve, without the stop (0)
         seen.clear()
-        F.fit(spec, data, uncertainty=False, **kw)
+        # in this process: a spy does not see the solves of the starts' worker processes
+        F.fit(spec, data, uncertainty=False, workers=1, **kw)
         body = seen[:-1] if finish_at_end and seen[-1] == 0 else seen
         return seen, set(body)
 

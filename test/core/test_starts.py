@@ -219,3 +219,38 @@ def test_a_cost_is_read_as_a_multiple_of_the_noise(cost, value, expected):
 
     assert _over_noise(value, cost, 4, 0.002) == pytest.approx(expected)
     assert math.isnan(_over_noise(value, cost, 4, math.nan))
+
+
+@pytest.mark.parametrize('effects', [(), ('sensor_lag',)])
+def test_starts_on_worker_processes_give_the_serial_fit(effects, monkeypatch):
+    # an integer number of starts is solved on the workers and read back in the starts'
+    # order: the same log (labels, costs, end points), optimum and evaluations as in this
+    # process; with a free tau_sensor the lag start (here a planted one) still follows the
+    # first optimum, which runs before the others
+    from tissue_sim_ros.core.identification import fitting as F
+
+    spec = ModelSpec('sls', effects)
+    exps, truth = _data(spec, **({'tau_sensor': 0.05} if effects else {}))
+    if effects:
+        def planted(problem, theta):
+            th = theta.copy()
+            th[problem.free.index('tau_sensor')] += 1.0
+            return ('lag from residual (planted)', th)
+
+        monkeypatch.setattr(F, 'lag_start', planted)
+    serial = fit(spec, exps, starts=3, uncertainty=False, workers=1)
+    pooled_jobs, real_map = [], F.parallel_map
+
+    def spy(fn, items, workers, *args, **kwargs):
+        pooled_jobs.append((fn, len(items), workers))
+        return real_map(fn, items, workers, *args, **kwargs)
+
+    monkeypatch.setattr(F, 'parallel_map', spy)
+    pooled = fit(spec, exps, starts=3, uncertainty=False, workers=2)
+    assert pooled_jobs == [(F._start_job, serial.starts['run'] - (1 if effects else 0), 2)]
+    assert pooled.starts['labels'] == serial.starts['labels']
+    assert pooled.starts['costs'] == serial.starts['costs']
+    assert pooled.rss == serial.rss and pooled.nfev == serial.nfev
+    assert pooled.params.values() == serial.params.values()
+    if effects:
+        assert serial.starts['labels'][1] == 'lag from residual (planted)'

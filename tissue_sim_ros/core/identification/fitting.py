@@ -24,7 +24,8 @@ from scipy.optimize import least_squares, minimize
 from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.noise import NOISE_CONSISTENT, noise_sd
-from tissue_sim_ros.core.identification.parallel import default_workers, parallel_map
+from tissue_sim_ros.core.identification.parallel import (default_workers, parallel_map,
+                                                         pool_available)
 from tissue_sim_ros.core.identification.starts import (
     AUTO_MIN_STARTS,
     auto_start_count,
@@ -331,6 +332,8 @@ class _Problem:
         sample_mask: list[np.ndarray] | None = None,
     ) -> None:
         self.spec, self.experiments, self.max_step_s = spec, experiments, max_step_s
+        #: what a worker needs to build the same problem (a start solved there: _start_job)
+        self.args = (spec, experiments, init, fixed, max_step_s, sample_mask)
         self.built = spec.build()
         if GEOMETRY[0] in self.built.parameter_names:
             # the specimen's geometry is data, never a fit parameter
@@ -394,6 +397,7 @@ def _solve(
     tr_solver: str = 'exact',
     crawl_switch: bool = True,
     finish_stalled: bool = False,
+    workers: int = 1,
 ) -> tuple[np.ndarray, np.ndarray | None, StartLog]:
     """Stage 2 (solve): every start, the best optimum; (theta, Jacobian or None, log).
 
@@ -408,6 +412,9 @@ def _solve(
     solver (``"exact"`` or ``"lsmr"``, see REFINE_TR_SOLVER); ``crawl_switch``: whether an
     exact solve that crawls goes on with LSMR (CRAWL_GAIN); ``finish_stalled``: where the
     best start stopped on a stall (``problem.bic_samples``), it goes on to the tolerance.
+    ``workers``: processes for the starts of an integer ``starts`` (each start is solved
+    alone; the results are read in the starts' order, so the best and the log are those of
+    the serial run); ``"auto"``, whose stop depends on the starts before, runs serially.
     """
     tr, n_free = problem.transform, len(problem.free)
     rng = np.random.default_rng(seed)
@@ -442,34 +449,45 @@ def _solve(
     log_, best, lag_tried = StartLog(), None, not chosen
     best_stalled = False
     minimum = min(AUTO_MIN_STARTS, len(queue))
-    while queue:
-        label, th = queue.pop(0)
-        if cost == 'lsq':
-            r = _least_squares(problem.weighted_residuals, th, tr,
-                               max_nfev or 30 * (n_free + 1), tr_solver, crawl_switch,
-                               problem.bic_samples)
-            value, theta, jac = float(np.sum(r.fun**2)), r.x, r.jac
-        else:
-            r = minimize(
-                problem.rmse_sum,
-                th,
-                method='L-BFGS-B',
-                bounds=list(zip(tr.lo, tr.hi)),
-                options={'maxfun': max_nfev or 80 * (n_free + 1)},
-            )
-            value, theta, jac = float(r.fun), r.x, None
+    nfev_cap = max_nfev or (30 if cost == 'lsq' else 80) * (n_free + 1)
+    options = (cost, nfev_cap, tr_solver, crawl_switch)
+
+    def record(label, outcome, total):
+        nonlocal best, best_stalled
+        value, theta, jac, stalled = outcome
         log_.add(label, value, theta)
         if progress:
-            progress(f'start {log_.run}/{log_.run + len(queue)} ({label}): cost {value:.4g}')
+            progress(f'start {log_.run}/{total} ({label}): cost {value:.4g}')
         if best is None or value < best[0]:
             best = (value, theta, jac)
-            best_stalled = cost == 'lsq' and r.stalled
+            best_stalled = stalled
+        log_.best_over_noise = _over_noise(best[0], cost, len(problem.experiments), noise_N)
+
+    if not auto and len(queue) > 1 and pool_available(workers):
+        if not lag_tried and 'tau_sensor' in tr.free:
+            # the lag start follows from the first optimum (lag_start): that one runs first
+            label, th = queue.pop(0)
+            record(label, _run_start(problem, th, *options), log_.run + 1 + len(queue))
+            extra = lag_start(problem, best[1])
+            if extra is not None:
+                queue.insert(0, extra)
+        lag_tried = True  # lag_start gives None where tau_sensor is not free
+        outcomes = parallel_map(
+            _start_job, [(problem.args, problem.bic_samples, th, options) for _, th in queue],
+            workers)
+        total = log_.run + len(queue)
+        for (label, _), (outcome, nfev) in zip(queue, outcomes):
+            problem.nfev += nfev
+            record(label, outcome, total)
+        queue = []
+    while queue:
+        label, th = queue.pop(0)
+        record(label, _run_start(problem, th, *options), log_.run + 1 + len(queue))
         if not lag_tried:  # the lag the best optimum so far lacks, tried next
             lag_tried = True
             extra = lag_start(problem, best[1])
             if extra is not None:
                 queue.insert(0, extra)
-        log_.best_over_noise = _over_noise(best[0], cost, len(problem.experiments), noise_N)
         at_noise = not log_.best_over_noise > NOISE_CONSISTENT  # NaN: no yardstick
         if auto and queue and log_.run >= minimum and log_.confirmed() and at_noise:
             log_.stopped_early = True
@@ -482,6 +500,32 @@ def _solve(
         if value <= best[0]:
             best = (value, r.x, r.jac)
     return best[1], best[2], log_
+
+
+def _run_start(problem: _Problem, theta0: np.ndarray, cost: str, max_nfev: int,
+               tr_solver: str, crawl_switch: bool) -> tuple[float, np.ndarray,
+                                                            np.ndarray | None, bool]:
+    """Solve one local start: (its final cost, end point, Jacobian or None, stalled)."""
+    tr = problem.transform
+    if cost == 'lsq':
+        r = _least_squares(problem.weighted_residuals, theta0, tr, max_nfev, tr_solver,
+                           crawl_switch, problem.bic_samples)
+        return float(np.sum(r.fun**2)), r.x, r.jac, bool(r.stalled)
+    r = minimize(problem.rmse_sum, theta0, method='L-BFGS-B', bounds=list(zip(tr.lo, tr.hi)),
+                 options={'maxfun': max_nfev})
+    return float(r.fun), r.x, None, False
+
+
+def _start_job(job) -> tuple[tuple, int]:
+    """One start solved in a worker (a parallel_map job): (_run_start's result, evaluations).
+
+    The problem is built again from its arguments there (``_Problem.args``), so the start
+    sees exactly what it would have seen in the calling process.
+    """
+    args, bic_samples, theta0, options = job
+    problem = _Problem(*args)
+    problem.bic_samples = bic_samples
+    return _run_start(problem, theta0, *options), problem.nfev
 
 
 class _Crawl:
@@ -642,7 +686,9 @@ def fit(
         Residual-bootstrap refits used for the standard errors when the covariance is
         unreliable (0: none).
     workers : int or None
-        Processes for the bootstrap refits (None: every core this process may use).
+        Processes for the starts of an integer ``starts`` and for the bootstrap refits
+        (None: every core this process may use). Each start is solved alone and the
+        results are read in the starts' order, so the fit is the serial one.
     perturb : list of str or None
         Parameters the later starts perturb (None: every positive one). A warm start
         from a fitted base perturbs only what it adds.
@@ -692,6 +738,7 @@ def fit(
     if stall_stop not in ('starts', 'all', 'none'):
         raise ConfigurationError(f"stall_stop = {stall_stop!r}; expected 'starts', 'all' or"
                                  " 'none'")
+    workers = default_workers() if workers is None else workers
     n_samples = sum(e.time_s.size for e in experiments)
     # the yardstick of starts="auto": measured on every sample (a subsample's second
     # differences carry the signal's curvature)
@@ -711,7 +758,8 @@ def fit(
             theta, _, starts_log = _solve(coarse, cost, starts, seed, max_nfev, progress,
                                           perturb, also_from, data_starts, noise_N,
                                           crawl_switch=False,
-                                          finish_stalled=stall_stop == 'starts')
+                                          finish_stalled=stall_stop == 'starts',
+                                          workers=workers)
             found = dict(coarse.guess, **coarse.transform.to_values(theta))
             coarse_nfev = coarse.nfev
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
@@ -735,7 +783,7 @@ def fit(
         theta, jac, starts_log = _solve(problem, cost, starts, seed, max_nfev, progress,
                                         perturb, also_from, data_starts, noise_N,
                                         tr_solver=REFINE_TR_SOLVER if large else 'exact',
-                                        finish_stalled=ranked)
+                                        finish_stalled=ranked, workers=workers)
     result = _statistics(problem, theta)
     result.coarse_every = every
     if every > 1:
@@ -747,7 +795,7 @@ def fit(
         _uncertainty(result, jac, theta, problem.transform, experiments)
         if bootstrap and result.correlation is None:
             _bootstrap(result, spec, experiments, bootstrap, max_step_s, seed, progress,
-                       default_workers() if workers is None else workers)
+                       workers)
     result.elapsed_s = time.perf_counter() - t_start
     return result
 

@@ -20,7 +20,7 @@ from typing import Callable, Iterable, Sequence, TypeVar
 from threadpoolctl import threadpool_limits
 
 
-__all__ = ['parallel_map', 'default_workers']
+__all__ = ['parallel_map', 'default_workers', 'pool_available']
 
 T = TypeVar('T')
 R = TypeVar('R')
@@ -42,6 +42,16 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def pool_available(workers: int) -> bool:
+    """Return whether :func:`parallel_map` with ``workers`` would use worker processes.
+
+    False with ``workers`` <= 1, inside a worker (no pools inside pools) or without
+    ``fork``: the caller may then keep its work in this process instead of handing it over.
+    """
+    return (int(workers) > 1 and not _IN_WORKER
+            and 'fork' in multiprocessing.get_all_start_methods())
+
+
 def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int,
                  on_result: Callable[[T, R], None] | None = None,
                  costs: Sequence[float] | None = None) -> list[R]:
@@ -59,7 +69,7 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int,
     if costs is not None and len(costs) != len(items):
         raise ValueError(f'parallel_map: {len(costs)} costs for {len(items)} items')
     n = min(max(1, int(workers)), len(items))
-    if n <= 1 or _IN_WORKER or 'fork' not in multiprocessing.get_all_start_methods():
+    if n <= 1 or not pool_available(n):
         out = []
         for x in items:
             out.append(fn(x))
