@@ -674,6 +674,13 @@ M = [
         ['test/core/test_starts.py::test_starts_on_worker_processes_give_the_serial_fit'],
     ),
     (
+        'pools: a daemonic process forks workers',
+        'tissue_sim_ros/core/identification/parallel.py',
+        '            and not multiprocessing.current_process().daemon',
+        '            and True',
+        ['test/core/test_parallel.py::test_a_fit_in_a_daemonic_worker_solves_its_starts_there'],
+    ),
+    (
         'starts: the optimum check always agrees',
         'tissue_sim_ros/core/identification/fitting.py',
         '        return self.ratio <= OPTIMUM_TOLERANCE',

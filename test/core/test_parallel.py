@@ -113,3 +113,24 @@ def test_a_held_out_refit_whose_linearised_start_was_refused_is_handed_out_first
     # serial: no costs to compute
     D.held_out_errors(models, data, [], workers=1)
     assert seen['costs'] is None
+
+
+@needs_fork
+def test_a_fit_in_a_daemonic_worker_solves_its_starts_there():
+    # a node's refit runs in a daemonic pool process (nodes/common/worker.py), which may not
+    # have children: a fit of several starts there must keep them in that process, and
+    # give what the same fit gives here
+    import multiprocessing
+
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.fitting import fit
+    from tissue_sim_ros.core.identification.synth import synthesize
+
+    data, _ = synthesize(ModelSpec('sls'), noise_N=0.002, seed=4)
+    assert parallel.pool_available(2) and not parallel.pool_available(1)
+    with multiprocessing.get_context('spawn').Pool(processes=1) as pool:
+        assert pool.apply(parallel.pool_available, (2,)) is False
+        there = pool.apply(fit, (ModelSpec('sls'), data),
+                           {'starts': 2, 'uncertainty': False, 'workers': 2})
+    here = fit(ModelSpec('sls'), data, starts=2, uncertainty=False, workers=1)
+    assert there.starts['costs'] == here.starts['costs'] and there.rss == here.rss

@@ -45,10 +45,12 @@ def default_workers() -> int:
 def pool_available(workers: int) -> bool:
     """Return whether :func:`parallel_map` with ``workers`` would use worker processes.
 
-    False with ``workers`` <= 1, inside a worker (no pools inside pools) or without
-    ``fork``: the caller may then keep its work in this process instead of handing it over.
+    False with ``workers`` <= 1, inside a worker (no pools inside pools), in a daemonic
+    process (which may not have children: a node's refit worker, nodes/common/worker.py)
+    or without ``fork``: the caller then keeps its work in this process.
     """
     return (int(workers) > 1 and not _IN_WORKER
+            and not multiprocessing.current_process().daemon
             and 'fork' in multiprocessing.get_all_start_methods())
 
 

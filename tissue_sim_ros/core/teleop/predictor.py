@@ -121,6 +121,8 @@ def run_refit_job(job: RefitJob) -> dict:
         # stall stop in the starts moved the two-port's RMS at 200 ms by 0.1 mN; not
         # evaluated for the predictor)
         stall_stop='none',
+        # in this process: a refit runs beside a 1 kHz loop, which must keep its cores
+        workers=1,
     )
     return dict(r.params.values(), _elapsed_s=r.elapsed_s)
 
