@@ -463,14 +463,22 @@ def _solve(
             best_stalled = stalled
         log_.best_over_noise = _over_noise(best[0], cost, len(problem.experiments), noise_N)
 
+    def run_next():
+        label, th = queue.pop(0)
+        record(label, _run_start(problem, th, *options), log_.run + 1 + len(queue))
+
+    def lag_next():
+        nonlocal lag_tried
+        lag_tried = True  # the lag the best optimum so far lacks, tried next
+        extra = lag_start(problem, best[1])
+        if extra is not None:
+            queue.insert(0, extra)
+
     if not auto and len(queue) > 1 and pool_available(workers):
         if not lag_tried and 'tau_sensor' in tr.free:
-            # the lag start follows from the first optimum (lag_start): that one runs first
-            label, th = queue.pop(0)
-            record(label, _run_start(problem, th, *options), log_.run + 1 + len(queue))
-            extra = lag_start(problem, best[1])
-            if extra is not None:
-                queue.insert(0, extra)
+            # the lag start follows from the first optimum: that one runs first
+            run_next()
+            lag_next()
         lag_tried = True  # lag_start gives None where tau_sensor is not free
         outcomes = parallel_map(
             _start_job, [(problem.args, problem.bic_samples, th, options) for _, th in queue],
@@ -481,21 +489,17 @@ def _solve(
             record(label, outcome, total)
         queue = []
     while queue:
-        label, th = queue.pop(0)
-        record(label, _run_start(problem, th, *options), log_.run + 1 + len(queue))
-        if not lag_tried:  # the lag the best optimum so far lacks, tried next
-            lag_tried = True
-            extra = lag_start(problem, best[1])
-            if extra is not None:
-                queue.insert(0, extra)
+        run_next()
+        if not lag_tried:
+            lag_next()
         at_noise = not log_.best_over_noise > NOISE_CONSISTENT  # NaN: no yardstick
         if auto and queue and log_.run >= minimum and log_.confirmed() and at_noise:
             log_.stopped_early = True
             break
     if finish_stalled and best_stalled:
         # the stall stop spared the starts that lose their walk; the best walks on
-        r = _least_squares(problem.weighted_residuals, best[1], tr, max_nfev or 30 * (n_free + 1),
-                           tr_solver, crawl_switch)
+        r = _least_squares(problem.weighted_residuals, best[1], tr, nfev_cap, tr_solver,
+                           crawl_switch)
         value = float(np.sum(r.fun**2))
         if value <= best[0]:
             best = (value, r.x, r.jac)

@@ -71,7 +71,7 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int,
     if costs is not None and len(costs) != len(items):
         raise ValueError(f'parallel_map: {len(costs)} costs for {len(items)} items')
     n = min(max(1, int(workers)), len(items))
-    if n <= 1 or not pool_available(n):
+    if not pool_available(n):
         out = []
         for x in items:
             out.append(fn(x))
