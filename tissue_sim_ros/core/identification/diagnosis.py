@@ -404,7 +404,9 @@ def _candidate_cost(spec: ModelSpec, eid: str, experiments: list[Experiment],
 # sample, diagnosis BIC units) is not refined at full resolution: over 28 grid cells with a
 # coarse stage (250 Hz-1 kHz) a refinement lowered a candidate's BIC by 292 units at most,
 # and the kinds of effect that were not best were 810-42 800 units behind (the clean cells:
-# everything within 20 units, so everything refined)
+# everything within 20 units, so everything refined); over 13 more cells (docs/diagnosis.md)
+# another kind's refinement gained 480 units at most (about 320 on a coloured-noise scale
+# where it gained 1 827 unscaled), and no other kind stood between 1 000 and 4 000 behind
 REFINE_BEHIND_BIC = 1000.0
 CV_FOLDS = 4  # held-out folds; each holds out every 4th time block of every experiment
 CV_BLOCK_WINDOWS = 2  # a block lasts at least this many moving-mean windows
