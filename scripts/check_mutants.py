@@ -1035,6 +1035,42 @@ M = [
         ['test/core/test_fitting.py'
          '::test_a_subset_refit_starts_at_the_linearised_refit_of_that_subset'],
     ),
+    (
+        'workers variable: 0 taken as a worker count',
+        'tissue_sim_ros/core/identification/parallel.py',
+        '        if n < 1:',
+        '        if n < 0:',
+        ['test/core/test_parallel.py::test_the_workers_variable_sets_the_default'
+         '_and_a_bad_value_says_what_was_expected'],
+    ),
+    (
+        'force memo: a run on a shifted depth taken for the unshifted one',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        '                   self._digest(depth_m))',
+        '                   b"")',
+        ['test/core/test_force_memo.py'],
+    ),
+    (
+        'force memo: the kept force handed out, not a copy',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        '                return entry[1].copy()',
+        '                return entry[1]',
+        ['test/core/test_force_memo.py'],
+    ),
+    (
+        'force memo: the most recent run forgotten first',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        '                    _, gone = self._entries.popitem(last=False)',
+        '                    _, gone = self._entries.popitem()',
+        ['test/core/test_force_memo.py'],
+    ),
+    (
+        'force memo: a digest kept without its array (its id reused)',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        '        self._digests[id(a)] = (a, d)',
+        '        self._digests[id(a)] = (None, d)',
+        ['test/core/test_force_memo.py'],
+    ),
 ]
 
 

@@ -31,7 +31,12 @@ export TISSUE_SIM_SUITE_SUMMARY="$summary"
 # The machine's reference figure before and after: times scale with it (docs/performance.md).
 python bench/bench_core.py --reference | tee -a "$summary.ref"
 status=0
-python -m pytest test -q -n 2 --dist loadgroup -m 'not serial' --durations=15 || status=$?
+# Phase 1's two xdist workers fill both cores, so each runs its fits and diagnoses in its own
+# process (TISSUE_SIM_WORKERS=1: forked pools would only add processes) and BLAS on one
+# thread (OpenBLAS's spinning second thread took a core from the other worker): on the two
+# diagnosis test files 150 s instead of 200 s (docs/development.md).
+TISSUE_SIM_WORKERS=1 OPENBLAS_NUM_THREADS=1 \
+  python -m pytest test -q -n 2 --dist loadgroup -m 'not serial' --durations=15 || status=$?
 python -m pytest test -q -p no:xdist -m serial --durations=15 || { s=$?; [ "$status" -ne 0 ] || status=$s; }
 python bench/bench_core.py --reference | tee -a "$summary.ref"
 awk '{n += $1; s += $2; printf "phase %d: %d tests in %.0f s\n", NR, $1, $2}

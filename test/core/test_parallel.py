@@ -8,6 +8,7 @@ import pytest
 
 from tissue_sim_ros.core.identification import parallel
 from tissue_sim_ros.core.identification.parallel import parallel_map
+from tissue_sim_ros.errors import ConfigurationError
 
 
 def _job(item):
@@ -134,3 +135,18 @@ def test_a_fit_in_a_daemonic_worker_solves_its_starts_there():
                            {'starts': 2, 'uncertainty': False, 'workers': 2})
     here = fit(ModelSpec('sls'), data, starts=2, uncertainty=False, workers=1)
     assert there.starts['costs'] == here.starts['costs'] and there.rss == here.rss
+
+
+def test_the_workers_variable_sets_the_default_and_a_bad_value_says_what_was_expected(
+        monkeypatch):
+    monkeypatch.delenv(parallel.WORKERS_ENV, raising=False)
+    assert parallel.default_workers() == len(os.sched_getaffinity(0))
+    monkeypatch.setenv(parallel.WORKERS_ENV, ' 3 ')
+    assert parallel.default_workers() == 3
+    monkeypatch.setenv(parallel.WORKERS_ENV, '1')
+    assert parallel.default_workers() == 1
+    for bad in ('0', '-2', 'two', '1.5'):
+        monkeypatch.setenv(parallel.WORKERS_ENV, bad)
+        expected = rf"TISSUE_SIM_WORKERS='{bad}'.*integer >= 1"
+        with pytest.raises(ConfigurationError, match=expected):
+            parallel.default_workers()

@@ -29,6 +29,7 @@ from tissue_sim_ros.core.identification.effect_api import (
     WrapContext,
     Wrapper,
 )
+from tissue_sim_ros.core.identification.force_memo import FORCE_MEMO
 from tissue_sim_ros.core.io.experiment import Experiment
 from tissue_sim_ros.core.mechanics import kernels
 from tissue_sim_ros.core.mechanics.elements import (
@@ -519,11 +520,8 @@ class BuiltModel:
             for w, form in hooks:
                 if w.depth:
                     depth = w.depth(depth, ctxs[form])
-            f = np.empty(ex.time_s.size)
-            surface = np.empty(ex.time_s.size)
-            contact = np.empty(ex.time_s.size)
-            family.simulate_history(p, ex.time_s, np.ascontiguousarray(depth, dtype=float),
-                                    max_step_s, f, surface, contact)
+            f = FORCE_MEMO.force(family, p, np.ascontiguousarray(ex.time_s, dtype=float),
+                                 np.ascontiguousarray(depth, dtype=float), max_step_s)
             for w, form in forces:  # lowest order first: the tissue's force, then the sensor's
                 f = w.force(f, ctxs[form])
             out.append(f)

@@ -19,8 +19,10 @@ from typing import Callable, Iterable, Sequence, TypeVar
 
 from threadpoolctl import threadpool_limits
 
+from tissue_sim_ros.errors import ConfigurationError
 
-__all__ = ['parallel_map', 'default_workers', 'pool_available']
+
+__all__ = ['parallel_map', 'default_workers', 'pool_available', 'WORKERS_ENV']
 
 T = TypeVar('T')
 R = TypeVar('R')
@@ -34,8 +36,33 @@ def _start_worker() -> None:
     threadpool_limits(limits=1)
 
 
+#: environment variable: the worker processes of a fit or diagnosis that names none (an
+#: integer >= 1). The test suite sets 1: its pytest-xdist workers already fill the cores.
+WORKERS_ENV = 'TISSUE_SIM_WORKERS'
+
+
 def default_workers() -> int:
-    """Return the cores this process may use (its CPU affinity), at least 1."""
+    """Return the worker processes of a fit or diagnosis that names none.
+
+    ``TISSUE_SIM_WORKERS`` where it is set, otherwise the cores this process may use (its
+    CPU affinity), at least 1.
+
+    Raises
+    ------
+    ConfigurationError
+        ``TISSUE_SIM_WORKERS`` is set to anything but an integer >= 1.
+    """
+    text = os.environ.get(WORKERS_ENV, '').strip()
+    if text:
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ConfigurationError(
+                f'{WORKERS_ENV}={os.environ[WORKERS_ENV]!r}: expected an integer >= 1 (the'
+                ' worker processes of a fit or diagnosis), or leave it unset for every core')
+        return n
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux

@@ -1,0 +1,137 @@
+"""The tissue force of recent kernel runs, kept so an identical run is not repeated.
+
+A fit asks the kernel for the same force history again and again: every Jacobian column
+that moves only a wrapper parameter (a sensor's time constant, a bias, a lateral
+tension) leaves the kernel's inputs unchanged, and a fit's statistics, its held-out
+folds and the next stage's first evaluation repeat points already run, often on an
+equal copy of the data (a fold, a stage's own experiments). Measured on two diagnoses
+(workers=1, counting kernel runs with equal inputs): 28 % of the samples the kernel
+integrated on a 1 kHz lateral-tension cell and 7 % on a 1 kHz sensor-lag cell were
+repeats.
+
+A kernel run is a pure function of its inputs (parameter vector, kernel family, time and
+depth arrays, largest step), so a repeat returns exactly the force the kernel would give:
+fits are bit for bit what they were without the memo. Arrays are told apart by a digest
+of their bytes, computed once per array object (an entry of the digest table holds its
+array, so its ``id`` cannot be reused while the entry lives); the arrays must not change
+in place once passed (experiments are immutable records; a wrapper's shifted depth is a
+new array).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+import hashlib
+import threading
+
+import numpy as np
+
+
+__all__ = ['ForceMemo', 'FORCE_MEMO', 'MEMO_BYTES']
+
+# What one process keeps (bytes of force history): about 40 runs of a 100 000-sample data
+# set of four experiments, more than a Jacobian of 20 parameters needs, so the run at a
+# fit's current point is still there when its wrapper columns come; the few processes of
+# a 2-core machine (xdist workers, their forked pools) hold well under a GB.
+MEMO_BYTES = 32 * 2**20
+# Array objects whose digest is remembered (time and depth arrays of the data in use).
+DIGESTS_KEPT = 512
+
+
+class ForceMemo:
+    """A least-recently-used store of kernel force histories, bounded in bytes.
+
+    Parameters
+    ----------
+    max_bytes : int
+        The most bytes of force arrays kept; 0 keeps none (every run is integrated).
+    """
+
+    def __init__(self, max_bytes: int = MEMO_BYTES) -> None:
+        self.max_bytes = int(max_bytes)
+        self._entries: OrderedDict = OrderedDict()
+        self._digests: OrderedDict = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+        #: runs answered from the memo and runs integrated, since creation or clear()
+        self.hits = self.misses = 0
+
+    def clear(self) -> None:
+        """Forget every run (and the counts)."""
+        with self._lock:
+            self._entries.clear()
+            self._digests.clear()
+            self._bytes = 0
+            self.hits = self.misses = 0
+
+    def _digest(self, a: np.ndarray) -> bytes:
+        """Return a digest of an array's bytes, computed once per array object (locked)."""
+        kept = self._digests.get(id(a))
+        if kept is not None:
+            self._digests.move_to_end(id(a))
+            return kept[1]
+        d = hashlib.blake2b(a.tobytes(), digest_size=16,
+                            person=str(a.dtype).encode()[:16]).digest()
+        # the entry holds the array: no other array can take its id while the entry lives
+        self._digests[id(a)] = (a, d)
+        if len(self._digests) > DIGESTS_KEPT:
+            self._digests.popitem(last=False)
+        return d
+
+    def force(self, family, p: np.ndarray, time_s: np.ndarray, depth_m: np.ndarray,
+              max_step_s: float) -> np.ndarray:
+        """Return the tissue's force history in N, as the family's kernel gives it here.
+
+        Parameters
+        ----------
+        family : kernel family
+            The compiled kernels (kernels.py, or element_laws.py's family for user laws).
+        p : ndarray
+            The compiled parameter vector.
+        time_s, depth_m : ndarray
+            Sample times (s) and tool depth (m) there, C-contiguous float; neither may
+            change in place afterwards.
+        max_step_s : float
+            The kernel's largest step (s).
+
+        Returns
+        -------
+        ndarray
+            A new array the caller may change: the memo keeps its own copy.
+        """
+        if self.max_bytes <= 0:
+            return self._run(family, p, time_s, depth_m, max_step_s)
+        with self._lock:
+            key = (id(family), float(max_step_s), p.tobytes(), self._digest(time_s),
+                   self._digest(depth_m))
+            entry = self._entries.get(key)
+            if entry is not None and entry[0] is family:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return entry[1].copy()
+        f = self._run(family, p, time_s, depth_m, max_step_s)
+        with self._lock:
+            self.misses += 1
+            if f.nbytes <= self.max_bytes:
+                old = self._entries.pop(key, None)
+                if old is not None:
+                    self._bytes -= old[1].nbytes
+                # the entry holds the family, so its id is not reused while the entry lives
+                self._entries[key] = (family, f.copy())
+                self._bytes += f.nbytes
+                while self._bytes > self.max_bytes:
+                    _, gone = self._entries.popitem(last=False)
+                    self._bytes -= gone[1].nbytes
+        return f
+
+    @staticmethod
+    def _run(family, p, time_s, depth_m, max_step_s) -> np.ndarray:
+        f = np.empty(time_s.size)
+        surface = np.empty(time_s.size)
+        contact = np.empty(time_s.size)
+        family.simulate_history(p, time_s, depth_m, max_step_s, f, surface, contact)
+        return f
+
+
+#: the process's memo, used by every BuiltModel.simulate (effects.py)
+FORCE_MEMO = ForceMemo()
