@@ -1044,6 +1044,14 @@ M = [
          '_and_a_bad_value_says_what_was_expected'],
     ),
     (
+        'force memo: a fork does not wait for a thread inside the memo',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        "        if hasattr(os, 'register_at_fork'):",
+        '        if False:',
+        ['test/core/test_force_memo.py::test_a_fork_while_another_thread_is_inside_the_memo'
+         '_waits_for_it'],
+    ),
+    (
         'force memo: a run on a shifted depth taken for the unshifted one',
         'tissue_sim_ros/core/identification/force_memo.py',
         '                   self._digest(depth_m))',

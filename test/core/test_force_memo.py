@@ -1,5 +1,9 @@
 """The kernel-run memo (force_memo.py): a repeat gives the kernel's own force, nothing else."""
 
+import os
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -122,3 +126,34 @@ def test_a_fit_with_a_wrapper_effect_is_bit_for_bit_the_fit_without_the_memo():
         FORCE_MEMO.clear()
     assert memo.nfev == plain.nfev and memo.rss == plain.rss
     assert [q.value for q in memo.params] == [q.value for q in plain.params]
+
+
+@pytest.mark.skipif(not hasattr(os, 'fork'), reason='no fork here')
+def test_a_fork_while_another_thread_is_inside_the_memo_waits_for_it():
+    family, p, t, depth = _inputs()
+    memo = ForceMemo()
+    memo.force(family, p, t, depth, MAX_STEP_S)
+    inside, leave = threading.Event(), threading.Event()
+
+    def hold():
+        with memo._lock:  # a thread in the middle of an update
+            inside.set()
+            leave.wait(5.0)
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    inside.wait(5.0)
+    threading.Timer(0.3, leave.set).start()
+    started = time.monotonic()
+    pid = os.fork()
+    if pid == 0:  # the child: its lock must be free, its memo whole
+        ok = memo._lock.acquire(timeout=2.0)
+        if ok:
+            memo._lock.release()
+        os._exit(0 if ok and memo.force(family, p, t, depth, MAX_STEP_S) is not None
+                 and memo.hits == 1 else 1)
+    waited = time.monotonic() - started
+    _, status = os.waitpid(pid, 0)
+    holder.join()
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert waited >= 0.25  # the fork waited for the holder to leave

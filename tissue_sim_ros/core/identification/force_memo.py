@@ -22,7 +22,9 @@ from __future__ import annotations
 
 from collections import OrderedDict
 import hashlib
+import os
 import threading
+import weakref
 
 import numpy as np
 
@@ -55,6 +57,13 @@ class ForceMemo:
         self._lock = threading.Lock()
         #: runs answered from the memo and runs integrated, since creation or clear()
         self.hits = self.misses = 0
+        if hasattr(os, 'register_at_fork'):
+            # a fork (a worker pool) waits until no thread is inside the memo, so the child
+            # gets a consistent memo and a free lock (as the logging module does)
+            ref = weakref.ref(self)
+            os.register_at_fork(before=lambda: _call(ref, 'acquire'),
+                                after_in_parent=lambda: _call(ref, 'release'),
+                                after_in_child=lambda: _call(ref, 'release'))
 
     def clear(self) -> None:
         """Forget every run (and the counts)."""
@@ -131,6 +140,12 @@ class ForceMemo:
         contact = np.empty(time_s.size)
         family.simulate_history(p, time_s, depth_m, max_step_s, f, surface, contact)
         return f
+
+
+def _call(ref, what: str) -> None:
+    memo = ref()
+    if memo is not None:
+        getattr(memo._lock, what)()
 
 
 #: the process's memo, used by every BuiltModel.simulate (effects.py)
