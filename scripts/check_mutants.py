@@ -1052,17 +1052,26 @@ M = [
          '_waits_for_it'],
     ),
     (
-        'force memo: a run on a shifted depth taken for the unshifted one',
+        'force memo: a run on other sample times trusted on its key',
         'tissue_sim_ros/core/identification/force_memo.py',
-        '                   self._digest(depth_m))',
-        '                   b"")',
+        '                if (fam is family and (t_kept is time_s or np.array_equal(t_kept,'
+        ' time_s))',
+        '                if (fam is family and True',
+        ['test/core/test_force_memo.py'],
+    ),
+    (
+        'force memo: a run trusted on its key alone',
+        'tissue_sim_ros/core/identification/force_memo.py',
+        '                        and (depth_kept is depth_m or np.array_equal(depth_kept,'
+        ' depth_m))):',
+        '                        and True):',
         ['test/core/test_force_memo.py'],
     ),
     (
         'force memo: the kept force handed out, not a copy',
         'tissue_sim_ros/core/identification/force_memo.py',
-        '                return entry[1].copy()',
-        '                return entry[1]',
+        '                    return f_kept.copy()',
+        '                    return f_kept',
         ['test/core/test_force_memo.py'],
     ),
     (
@@ -1070,13 +1079,6 @@ M = [
         'tissue_sim_ros/core/identification/force_memo.py',
         '                    _, gone = self._entries.popitem(last=False)',
         '                    _, gone = self._entries.popitem()',
-        ['test/core/test_force_memo.py'],
-    ),
-    (
-        'force memo: a digest kept without its array (its id reused)',
-        'tissue_sim_ros/core/identification/force_memo.py',
-        '        self._digests[id(a)] = (a, d)',
-        '        self._digests[id(a)] = (None, d)',
         ['test/core/test_force_memo.py'],
     ),
 ]

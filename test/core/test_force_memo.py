@@ -49,7 +49,7 @@ def test_a_repeat_on_equal_copies_of_the_data_is_answered_with_the_kernels_own_f
 
 
 @pytest.mark.parametrize('change', ['parameter', 'depth', 'one depth sample', 'time',
-                                    'max step'])
+                                    'one sample time', 'max step'])
 def test_any_change_of_the_inputs_is_a_new_run(change):
     family, p, t, depth = _inputs()
     memo = ForceMemo()
@@ -63,6 +63,8 @@ def test_any_change_of_the_inputs_is_a_new_run(change):
         d2[201] += 1e-9  # off the key's sparse sample: the full comparison must see it
     elif change == 'time':
         t2 = t2 * 1.5
+    elif change == 'one sample time':
+        t2[201] += 2e-4  # off the key's sparse sample, still increasing
     else:
         h2 = 2.5e-4
     got = memo.force(family, p2, t2, d2, h2)
@@ -70,20 +72,9 @@ def test_any_change_of_the_inputs_is_a_new_run(change):
     assert np.array_equal(got, _direct(family, p2, t2, d2, h2))
 
 
-def test_an_array_that_takes_the_place_of_a_freed_one_gets_its_own_digest():
-    memo, reference = ForceMemo(), ForceMemo()
-    gone = np.zeros(400)
-    memo._digest(gone)
-    del gone  # CPython gives the next array of its size its place (and id) if it is free
-    for k in range(1, 50):
-        new = np.full(400, float(k))
-        assert memo._digest(new) == reference._digest(new), k
-        del new
-
-
 def test_the_memo_keeps_to_its_byte_bound_and_forgets_the_least_recent_first():
     family, p, t, depth = _inputs()
-    one = t.size * 8
+    one = 3 * t.size * 8  # a run's force, time and depth
     memo = ForceMemo(max_bytes=3 * one)
     runs = [p * s for s in (1.0, 1.1, 1.2)]
     for q in runs:

@@ -520,8 +520,8 @@ class BuiltModel:
             for w, form in hooks:
                 if w.depth:
                     depth = w.depth(depth, ctxs[form])
-            f = FORCE_MEMO.force(family, p, np.ascontiguousarray(ex.time_s, dtype=float),
-                                 np.ascontiguousarray(depth, dtype=float), max_step_s)
+            f = FORCE_MEMO.force(family, p, ex.time_s, np.ascontiguousarray(depth, dtype=float),
+                                 max_step_s)
             for w, form in forces:  # lowest order first: the tissue's force, then the sensor's
                 f = w.force(f, ctxs[form])
             out.append(f)

@@ -11,17 +11,18 @@ repeats.
 
 A kernel run is a pure function of its inputs (parameter vector, kernel family, time and
 depth arrays, largest step), so a repeat returns exactly the force the kernel would give:
-fits are bit for bit what they were without the memo. Arrays are told apart by a digest
-of their bytes, computed once per array object (an entry of the digest table holds its
-array, so its ``id`` cannot be reused while the entry lives); the arrays must not change
-in place once passed (experiments are immutable records; a wrapper's shifted depth is a
-new array).
+fits are bit for bit what they were without the memo. A run is found by its parameter
+vector and a sparse sample of its arrays, and trusted only when its time and depth arrays
+equal the kept ones in full (hashing every array instead cost 8 s of a 36 s diagnosis with
+2 workers: most depth arrays are a new contiguous copy each run). An entry holds the
+family and the arrays it was run on, so their ids are not reused while it lives; the
+arrays must not change in place once passed (experiments are immutable records; a
+wrapper's shifted depth is a new array).
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
-import hashlib
 import os
 import threading
 import weakref
@@ -31,13 +32,14 @@ import numpy as np
 
 __all__ = ['ForceMemo', 'FORCE_MEMO', 'MEMO_BYTES']
 
-# What one process keeps (bytes of force history): about 40 runs of a 100 000-sample data
-# set of four experiments, more than a Jacobian of 20 parameters needs, so the run at a
-# fit's current point is still there when its wrapper columns come; the few processes of
-# a 2-core machine (xdist workers, their forked pools) hold well under a GB.
-MEMO_BYTES = 32 * 2**20
-# Array objects whose digest is remembered (time and depth arrays of the data in use).
-DIGESTS_KEPT = 512
+# What one process keeps (bytes of force, time and depth arrays): about 28 points of a
+# 100 000-sample data set of four experiments, more than the Jacobian of a 20-parameter
+# fit needs, so the run at a fit's current point is still there when its wrapper columns
+# come; the few processes of a 2-core machine (xdist workers, their forked pools) hold
+# well under a GB.
+MEMO_BYTES = 64 * 2**20
+# Samples of each array in a run's key (the full comparison decides).
+KEY_SAMPLES = 64
 
 
 class ForceMemo:
@@ -52,7 +54,6 @@ class ForceMemo:
     def __init__(self, max_bytes: int = MEMO_BYTES) -> None:
         self.max_bytes = int(max_bytes)
         self._entries: OrderedDict = OrderedDict()
-        self._digests: OrderedDict = OrderedDict()
         self._bytes = 0
         self._lock = threading.Lock()
         #: runs answered from the memo and runs integrated, since creation or clear()
@@ -69,23 +70,8 @@ class ForceMemo:
         """Forget every run (and the counts)."""
         with self._lock:
             self._entries.clear()
-            self._digests.clear()
             self._bytes = 0
             self.hits = self.misses = 0
-
-    def _digest(self, a: np.ndarray) -> bytes:
-        """Return a digest of an array's bytes, computed once per array object (locked)."""
-        kept = self._digests.get(id(a))
-        if kept is not None:
-            self._digests.move_to_end(id(a))
-            return kept[1]
-        d = hashlib.blake2b(a.tobytes(), digest_size=16,
-                            person=str(a.dtype).encode()[:16]).digest()
-        # the entry holds the array: no other array can take its id while the entry lives
-        self._digests[id(a)] = (a, d)
-        if len(self._digests) > DIGESTS_KEPT:
-            self._digests.popitem(last=False)
-        return d
 
     def force(self, family, p: np.ndarray, time_s: np.ndarray, depth_m: np.ndarray,
               max_step_s: float) -> np.ndarray:
@@ -98,8 +84,8 @@ class ForceMemo:
         p : ndarray
             The compiled parameter vector.
         time_s, depth_m : ndarray
-            Sample times (s) and tool depth (m) there, C-contiguous float; neither may
-            change in place afterwards.
+            Sample times (s) and tool depth (m) there (depth C-contiguous float); neither
+            may change in place afterwards.
         max_step_s : float
             The kernel's largest step (s).
 
@@ -110,27 +96,30 @@ class ForceMemo:
         """
         if self.max_bytes <= 0:
             return self._run(family, p, time_s, depth_m, max_step_s)
+        key = (id(family), float(max_step_s), p.tobytes(), _sample(time_s), _sample(depth_m))
         with self._lock:
-            key = (id(family), float(max_step_s), p.tobytes(), self._digest(time_s),
-                   self._digest(depth_m))
             entry = self._entries.get(key)
-            if entry is not None and entry[0] is family:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return entry[1].copy()
+            if entry is not None:
+                fam, t_kept, depth_kept, f_kept = entry
+                if (fam is family and (t_kept is time_s or np.array_equal(t_kept, time_s))
+                        and (depth_kept is depth_m or np.array_equal(depth_kept, depth_m))):
+                    self._entries.move_to_end(key)
+                    self.hits += 1
+                    return f_kept.copy()
         f = self._run(family, p, time_s, depth_m, max_step_s)
+        # counted in full even where an array is shared with the data or another entry
+        size = f.nbytes + time_s.nbytes + depth_m.nbytes
         with self._lock:
             self.misses += 1
-            if f.nbytes <= self.max_bytes:
+            if size <= self.max_bytes:
                 old = self._entries.pop(key, None)
                 if old is not None:
-                    self._bytes -= old[1].nbytes
-                # the entry holds the family, so its id is not reused while the entry lives
-                self._entries[key] = (family, f.copy())
-                self._bytes += f.nbytes
+                    self._bytes -= _size_of(old)
+                self._entries[key] = (family, time_s, depth_m, f.copy())
+                self._bytes += size
                 while self._bytes > self.max_bytes:
                     _, gone = self._entries.popitem(last=False)
-                    self._bytes -= gone[1].nbytes
+                    self._bytes -= _size_of(gone)
         return f
 
     @staticmethod
@@ -140,6 +129,16 @@ class ForceMemo:
         contact = np.empty(time_s.size)
         family.simulate_history(p, time_s, depth_m, max_step_s, f, surface, contact)
         return f
+
+
+def _sample(a: np.ndarray) -> bytes:
+    """Return the bytes of KEY_SAMPLES evenly spaced samples of ``a`` and its last one."""
+    stride = max(1, a.size // KEY_SAMPLES)
+    return a[::stride].tobytes() + a[-1:].tobytes()
+
+
+def _size_of(entry) -> int:
+    return entry[1].nbytes + entry[2].nbytes + entry[3].nbytes
 
 
 def _call(ref, what: str) -> None:
