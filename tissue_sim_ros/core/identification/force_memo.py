@@ -4,10 +4,11 @@ A fit asks the kernel for the same force history again and again: every Jacobian
 that moves only a wrapper parameter (a sensor's time constant, a bias, a lateral
 tension) leaves the kernel's inputs unchanged, and a fit's statistics, its held-out
 folds and the next stage's first evaluation repeat points already run, often on an
-equal copy of the data (a fold, a stage's own experiments). Measured on two diagnoses
-(workers=1, counting kernel runs with equal inputs): 28 % of the samples the kernel
-integrated on a 1 kHz lateral-tension cell and 7 % on a 1 kHz sensor-lag cell were
-repeats.
+equal copy of the data (a fold, a stage's own experiments). Measured on two serial
+(workers=1) 1 kHz diagnoses: a third of the kernel runs were repeats (2 537 of 7 500 on a
+lateral-tension cell, 5 772 of 17 468 on a sensor-lag cell). With worker processes each
+has a memo of its own, and few repeats cross between them (0.7 % of the samples of a
+2-worker diagnosis had been run in another process).
 
 A kernel run is a pure function of its inputs (parameter vector, kernel family, time and
 depth arrays, largest step), so a repeat returns exactly the force the kernel would give:
@@ -48,7 +49,8 @@ class ForceMemo:
     Parameters
     ----------
     max_bytes : int
-        The most bytes of force arrays kept; 0 keeps none (every run is integrated).
+        The most bytes kept, counting each run's force, time and depth arrays; 0 keeps
+        none (every run is integrated).
     """
 
     def __init__(self, max_bytes: int = MEMO_BYTES) -> None:
