@@ -1051,7 +1051,7 @@ def _bootstrap(
     """
     rng = np.random.default_rng(seed + 1)
     # every resampled data set drawn first, in order, so the result does not depend on how
-    # the refits are scheduled; the refits run on 2 threads (the kernels release the GIL)
+    # the refits are scheduled (they run on the worker processes: parallel_map)
     fakes = [
         [e.with_force(pred + rng.choice(res, res.size, replace=True))
          for e, pred, res in zip(experiments, result.predictions, result.residuals)]
