@@ -34,12 +34,15 @@ import numpy as np
 __all__ = ['ForceMemo', 'FORCE_MEMO', 'MEMO_BYTES']
 
 # What one process keeps (bytes of force, time and depth arrays): about 28 points of a
-# 100 000-sample data set of four experiments, more than the Jacobian of a 20-parameter
-# fit needs, so the run at a fit's current point is still there when its wrapper columns
-# come; the few processes of a 2-core machine (xdist workers, their forked pools) hold
-# well under a GB.
+# 100 000-sample data set of four experiments. Measured on serial diagnoses (2026-12-25),
+# the share of kernel runs answered at 4 / 16 / 64 / 256 MB: 0.301 / 0.316 / 0.326 / 0.334
+# on a 64 644-sample cell, 0.029 / 0.030 / 0.047 on a 98 574-sample one, so 64 MB is
+# where the larger data stop losing hits; the few processes of a 2-core machine (xdist
+# workers, their forked pools) hold well under a GB.
 MEMO_BYTES = 64 * 2**20
-# Samples of each array in a run's key (the full comparison decides).
+# Samples of each array in a run's key; only a full comparison trusts a hit. Measured on
+# three serial diagnoses: of 5 750, 10 105 and 9 128 full comparisons, 66, 0 and 66 found
+# arrays the key had not told apart (each costs one run the memo could not answer).
 KEY_SAMPLES = 64
 
 
