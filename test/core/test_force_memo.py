@@ -95,6 +95,42 @@ def test_the_memo_keeps_to_its_byte_bound_and_forgets_the_least_recent_first():
     assert (off.hits, off._bytes) == (0, 0)
 
 
+def test_a_run_that_moves_one_branch_or_the_equilibrium_follows_the_recorded_run():
+    family, p, t, depth = _inputs()
+    depth = np.ascontiguousarray(np.where(t > 0.3, 4e-3 - 0.06 * (t - 0.3), depth))
+    assert depth.min() < 0.0  # the tool leaves: free steps in every run
+    memo = ForceMemo()
+    memo.force(family, p, t, depth, MAX_STEP_S)
+    branch = P_HEAD + 3 * int(p[0])
+    for n, slot in enumerate([branch, branch + 3, P_HEAD, 2], start=1):  # k1, kappa2, k_e, c
+        q = p.copy()
+        q[slot] = q[slot] * 1.3 if q[slot] else 0.05
+        got = memo.force(family, q, t, depth.copy(), MAX_STEP_S)
+        assert memo.replays == n
+        assert np.array_equal(got, _direct(family, q, t, depth))
+    # not followed: every branch moved, another layout, other depths: each recorded
+    both = p.copy()
+    both[[branch, branch + 1]] *= 1.1
+    bonded = p.copy()
+    bonded[3] = 1.0
+    for q, d in [(both, depth), (bonded, depth), (p * 1.0, depth + 1e-5)]:
+        got = memo.force(family, q, t, d, MAX_STEP_S)
+        assert memo.replays == 4 and np.array_equal(got, _direct(family, q, t, d))
+    # the byte bound of the recorded runs and their count per data set
+    steps = t.size - 1
+    small = ForceMemo(base_bytes=2 * 5 * steps * 8)  # two runs of two branches' d, e, contact
+    for s in (1.0, 1.1, 1.2):
+        small.force(family, p * s, t, depth, MAX_STEP_S)
+    assert small._base_bytes_used == 2 * 5 * steps * 8
+    assert len(small._bases) == 1 and len(next(iter(small._bases.values()))) == 2
+    off = ForceMemo(base_bytes=0)
+    off.force(family, p, t, depth, MAX_STEP_S)
+    q = p.copy()
+    q[branch] *= 1.3
+    off.force(family, q, t, depth, MAX_STEP_S)
+    assert off.replays == 0 and not off._bases
+
+
 def test_a_fit_with_a_wrapper_effect_is_bit_for_bit_the_fit_without_the_memo():
     spec = ModelSpec('wiechert-nonlinear', ('sensor_lag',))
     truth = dict(synth.true_parameters(spec).values())
@@ -110,8 +146,10 @@ def test_a_fit_with_a_wrapper_effect_is_bit_for_bit_the_fit_without_the_memo():
         plain = fit(spec, exps, starts=1, bootstrap=0, workers=1)
         FORCE_MEMO.max_bytes = kept
         memo = fit(spec, exps, starts=1, bootstrap=0, workers=1)
-        # the lag's Jacobian column leaves the kernel's inputs as they were
+        # the lag's Jacobian column leaves the kernel's inputs as they were; a branch's
+        # column follows the run it is taken at
         assert FORCE_MEMO.hits >= memo.nfev // 10 > 0
+        assert FORCE_MEMO.replays >= memo.nfev // 4 > 0
     finally:
         FORCE_MEMO.max_bytes = kept
         FORCE_MEMO.clear()

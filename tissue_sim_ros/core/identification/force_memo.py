@@ -30,8 +30,10 @@ import weakref
 
 import numpy as np
 
+from tissue_sim_ros.core.mechanics import kernels
 
-__all__ = ['ForceMemo', 'FORCE_MEMO', 'MEMO_BYTES']
+
+__all__ = ['ForceMemo', 'FORCE_MEMO', 'MEMO_BYTES', 'BASE_BYTES', 'changed_branches']
 
 # What one process keeps (bytes of force, time and depth arrays): about 28 points of a
 # 100 000-sample data set of four experiments. Measured on serial diagnoses (2026-12-25),
@@ -44,6 +46,13 @@ MEMO_BYTES = 64 * 2**20
 # three serial diagnoses: of 5 750, 10 105 and 9 128 full comparisons, 66, 0 and 66 found
 # arrays the key had not told apart (each costs one run the memo could not answer).
 KEY_SAMPLES = 64
+# What one process keeps of recorded runs' branch states (bytes), for replays: a
+# 100 000-step run of two branches records 3.2 MB, so this holds the last few, and a
+# Jacobian's columns follow the point they are taken at (scipy evaluates it first).
+BASE_BYTES = 32 * 2**20
+# Recorded runs kept per data set (arrays and step): a Jacobian's columns follow the point
+# they are taken at, the run before them, so a few cover a solve's and its neighbours'.
+BASES_PER_DATA = 4
 
 
 class ForceMemo:
@@ -56,13 +65,17 @@ class ForceMemo:
         none (every run is integrated).
     """
 
-    def __init__(self, max_bytes: int = MEMO_BYTES) -> None:
+    def __init__(self, max_bytes: int = MEMO_BYTES, base_bytes: int = BASE_BYTES) -> None:
         self.max_bytes = int(max_bytes)
+        self.base_bytes = int(base_bytes)
         self._entries: OrderedDict = OrderedDict()
         self._bytes = 0
+        self._bases: OrderedDict = OrderedDict()
+        self._base_bytes_used = 0
         self._lock = threading.Lock()
-        #: runs answered from the memo and runs integrated, since creation or clear()
-        self.hits = self.misses = 0
+        #: runs answered from the memo and runs integrated, since creation or clear();
+        #: ``replays``: the integrated runs that followed a recorded one (replay_history)
+        self.hits = self.misses = self.replays = 0
         if hasattr(os, 'register_at_fork'):
             # a fork (a worker pool) waits until no thread is inside the memo, so the child
             # gets a consistent memo and a free lock (as the logging module does)
@@ -76,7 +89,9 @@ class ForceMemo:
         with self._lock:
             self._entries.clear()
             self._bytes = 0
-            self.hits = self.misses = 0
+            self._bases.clear()
+            self._base_bytes_used = 0
+            self.hits = self.misses = self.replays = 0
 
     def force(self, family, p: np.ndarray, time_s: np.ndarray, depth_m: np.ndarray,
               max_step_s: float) -> np.ndarray:
@@ -111,7 +126,7 @@ class ForceMemo:
                     self._entries.move_to_end(key)
                     self.hits += 1
                     return f_kept.copy()
-        f = self._run(family, p, time_s, depth_m, max_step_s)
+        f = self._integrate(family, p, time_s, depth_m, max_step_s, key)
         # counted in full even where an array is shared with the data or another entry
         size = f.nbytes + time_s.nbytes + depth_m.nbytes
         with self._lock:
@@ -127,6 +142,59 @@ class ForceMemo:
                     self._bytes -= _size_of(gone)
         return f
 
+    def _integrate(self, family, p, time_s, depth_m, max_step_s, key) -> np.ndarray:
+        """Integrate a run: replayed from a recorded one where one fits, else recorded.
+
+        A recorded run on the same arrays whose parameters differ only where
+        replay_history allows (``changed_branches``) gives this run's force with only the
+        changed branches integrated, bit for bit; a run that follows none is recorded,
+        so the Jacobian columns taken at it (each moves one parameter) can follow it.
+        """
+        if self.base_bytes <= 0:
+            return self._run(family, p, time_s, depth_m, max_step_s)
+        data_key = key[:2] + key[3:]
+        found = None
+        with self._lock:
+            for base in reversed(self._bases.get(data_key, ())):
+                changed = changed_branches(base[1], p)
+                if (changed is None or base[0] is not family or not _same(base[2], time_s)
+                        or not _same(base[3], depth_m)):
+                    continue
+                if found is None or changed.sum() < found[1].sum():
+                    found = (base, changed)
+                    if not changed.any():
+                        break
+            if found is not None:
+                self._bases.move_to_end(data_key)
+                self.replays += 1
+        f = np.empty(time_s.size)
+        if found is not None:
+            (_, _, _, _, d_steps, e_steps, contact_steps), changed = found
+            family.replay_history(p, time_s, depth_m, max_step_s, changed, d_steps, e_steps,
+                                  contact_steps, f)
+            return f
+        steps = int(family.history_steps(time_s, max_step_s))
+        nb = int(p[1])
+        d_steps, e_steps = np.empty((steps, nb)), np.empty((steps, nb))
+        contact_steps = np.empty(steps)
+        family.simulate_history_recorded(p, time_s, depth_m, max_step_s, f, d_steps, e_steps,
+                                         contact_steps)
+        base = (family, p.copy(), time_s, depth_m, d_steps, e_steps, contact_steps)
+        if _base_size(base) <= self.base_bytes:
+            with self._lock:
+                kept = self._bases.setdefault(data_key, [])
+                self._bases.move_to_end(data_key)
+                kept.append(base)
+                self._base_bytes_used += _base_size(base)
+                if len(kept) > BASES_PER_DATA:
+                    self._base_bytes_used -= _base_size(kept.pop(0))
+                while self._base_bytes_used > self.base_bytes:
+                    oldest = next(iter(self._bases))
+                    self._base_bytes_used -= _base_size(self._bases[oldest].pop(0))
+                    if not self._bases[oldest]:
+                        del self._bases[oldest]
+        return f
+
     @staticmethod
     def _run(family, p, time_s, depth_m, max_step_s) -> np.ndarray:
         f = np.empty(time_s.size)
@@ -140,6 +208,40 @@ def _sample(a: np.ndarray) -> bytes:
     """Return the bytes of KEY_SAMPLES evenly spaced samples of ``a`` and its last one."""
     stride = max(1, a.size // KEY_SAMPLES)
     return a[::stride].tobytes() + a[-1:].tobytes()
+
+
+def changed_branches(p_recorded: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+    """Return the branches a run of ``p`` must integrate to follow a recorded run, or None.
+
+    Parameters
+    ----------
+    p_recorded, p : ndarray
+        Compiled parameter vectors (kernels.py's layout) of the recorded run and this one.
+
+    Returns
+    -------
+    ndarray of bool or None
+        One flag per Maxwell branch: True where any of its parameters (k, kappa, b, n)
+        differ. None where replay_history cannot follow the recorded run (another layout:
+        element counts or bonding differ) or gains nothing (every branch changed).
+    """
+    if p.size != p_recorded.size or p.size < kernels.P_HEAD:
+        return None
+    if p[0] != p_recorded[0] or p[1] != p_recorded[1] or p[3] != p_recorded[3]:
+        return None
+    ne, nb = int(p[0]), int(p[1])
+    start = kernels.P_HEAD + 3 * ne
+    differs = p[start:start + 4 * nb] != p_recorded[start:start + 4 * nb]
+    changed = differs.reshape(4, nb).any(axis=0)
+    return None if nb == 0 or changed.all() else changed
+
+
+def _same(kept: np.ndarray, given: np.ndarray) -> bool:
+    return kept is given or np.array_equal(kept, given)
+
+
+def _base_size(base) -> int:
+    return base[4].nbytes + base[5].nbytes + base[6].nbytes
 
 
 def _size_of(entry) -> int:

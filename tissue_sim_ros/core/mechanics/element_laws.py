@@ -52,8 +52,9 @@ __all__ = [
 
 # The kernels compiled again per family: the functions that (transitively) call user_total.
 FAMILY_FUNCTIONS = (
-    '_trial_force', 'step', 'step_through', 'step_through_forces', 'rest', 'simulate_history',
-    'distributed_step', 'rest_cells', 'distributed_history',
+    '_unbranched_force', '_trial_force', 'step', 'step_through', 'step_through_forces', 'rest',
+    'simulate_history', 'simulate_history_recorded', 'replay_history', 'distributed_step',
+    'rest_cells', 'distributed_history',
 )
 # Checks on registration. CHECK_POINTS over the depth range (0.5 mm apart on the default
 # 20 mm: a law that falls over a narrower span is not caught). STIFFNESS_RTOL: a declared

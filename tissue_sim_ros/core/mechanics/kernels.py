@@ -292,6 +292,22 @@ def branch_advance(d, e, v, h, k, kappa, b, n=1.0):
     return d, e
 
 
+@njit(cache=True, inline='always', error_model='numpy')
+def _unbranched_force(p, x, v):
+    """Force (N) of the damper, equilibrium and finite-strain elements and user laws.
+
+    At surface position x (m) and rate v (m/s); a trial adds the branches' forces to it in
+    their order (replay_history sums in the same order, so its forces are bit for bit).
+    """
+    ne = int(p[0])
+    f = p[2] * v
+    for e in range(ne):
+        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x)
+    f += hyper_total(p, x)
+    f += user_total(p, x, v)
+    return f
+
+
 @njit(cache=True, error_model='numpy')
 def _trial_force(p, s, x_end, h):
     """Return the force (N) if the surface moves linearly to x_end over h.
@@ -301,13 +317,8 @@ def _trial_force(p, s, x_end, h):
     """
     ne = int(p[0])
     nb = int(p[1])
-    c = p[2]
     v = (x_end - s[STATE_X0]) / h
-    f = c * v
-    for e in range(ne):
-        f += eq_force(p[P_HEAD + e], p[P_HEAD + ne + e], p[P_HEAD + 2 * ne + e], x_end)
-    f += hyper_total(p, x_end)
-    f += user_total(p, x_end, v)
+    f = _unbranched_force(p, x_end, v)
     base = P_HEAD + 3 * ne
     for i in range(nb):
         k = p[base + i]
@@ -468,6 +479,100 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
         force[j] = f
         surface[j] = s[STATE_X0]
         contact[j] = s[STATE_CONTACT]
+
+
+@njit(cache=True, error_model='numpy', nogil=True)
+def history_steps(t, max_step_s):
+    """Return the number of kernel steps simulate_history takes over the sample times t (s)."""
+    n = 0
+    for j in range(1, t.size):
+        m, _ = _substeps(t[j] - t[j - 1], max_step_s)
+        n += m
+    return n
+
+
+@njit(cache=True, error_model='numpy', nogil=True)
+def simulate_history_recorded(p, t, depth, max_step_s, force, d_steps, e_steps, contact_steps):
+    """simulate_history's force (N), with each step's branch state kept for replay_history.
+
+    Step k (of history_steps(t, max_step_s)) leaves the branch deformations in
+    ``d_steps[k]`` (m), their exp(kappa |d|) in ``e_steps[k]`` and 1 in
+    ``contact_steps[k]`` where the surface ended the step at the tool, 0 where it was free.
+    """
+    nb = int(p[1])
+    s = np.zeros(STATE_SIZE_BASE + 4 * nb)
+    force[0] = rest(p, s, depth[0])
+    k = 0
+    for j in range(1, t.size):
+        m, h = _substeps(t[j] - t[j - 1], max_step_s)
+        u0, du = depth[j - 1], depth[j] - depth[j - 1]
+        f = 0.0
+        for i in range(1, m + 1):
+            # the last sub-step ends exactly at the sample, as in simulate_history
+            f = step(p, s, depth[j] if i == m else u0 + du * (i / m), h)
+            for b in range(nb):
+                d_steps[k, b] = s[STATE_D + b]
+                e_steps[k, b] = s[STATE_D + 2 * nb + b]
+            contact_steps[k] = s[STATE_CONTACT]
+            k += 1
+        force[j] = f
+
+
+@njit(cache=True, error_model='numpy', nogil=True)
+def replay_history(p, t, depth, max_step_s, changed, d_steps, e_steps, contact_steps, force):
+    """simulate_history's force (N) for p, integrating only the branches that changed.
+
+    ``d_steps``, ``e_steps``, ``contact_steps``: a run of simulate_history_recorded on the
+    same t, depth and max_step_s with a parameter vector that differs from p only in the
+    damper, the equilibrium and finite-strain elements, user laws and the branches flagged
+    in ``changed`` (one flag per branch). While both runs keep the surface at the tool, an
+    unchanged branch goes through the same states from the same surface path, so its
+    recorded state is its state here; a changed branch is integrated. From a step where
+    either run's surface is free, every branch is stepped (``step``) to the end. The
+    force is bit for bit simulate_history's: the same operations in the same order.
+    """
+    ne = int(p[0])
+    nb = int(p[1])
+    bonded = p[3] != 0.0
+    base = P_HEAD + 3 * ne
+    s = np.zeros(STATE_SIZE_BASE + 4 * nb)
+    force[0] = rest(p, s, depth[0])
+    synced = True
+    k = 0
+    for j in range(1, t.size):
+        m, h = _substeps(t[j] - t[j - 1], max_step_s)
+        u0, du = depth[j - 1], depth[j] - depth[j - 1]
+        f = 0.0
+        for i in range(1, m + 1):
+            x = depth[j] if i == m else u0 + du * (i / m)
+            x_prev = s[STATE_X0]
+            if synced and contact_steps[k] != 0.0 and (bonded or x >= x_prev - FREE_PROBE_M):
+                # step's first trial (at the tool), the unchanged branches read, not stepped
+                v = (x - x_prev) / h
+                f = _unbranched_force(p, x, v)
+                for b in range(nb):
+                    kb = p[base + b]
+                    kappa = p[base + nb + b]
+                    if changed[b]:
+                        di, ei = branch_advance(s[STATE_D + b], s[STATE_D + 2 * nb + b], v, h,
+                                                kb, kappa, p[base + 2 * nb + b],
+                                                p[base + 3 * nb + b])
+                    else:
+                        di, ei = d_steps[k, b], e_steps[k, b]
+                    s[STATE_D + nb + b] = di
+                    s[STATE_D + 3 * nb + b] = ei
+                    f += _force_e(kb, kappa, di, ei)
+                if f >= 0.0 or bonded:
+                    _commit(s, nb, x, 1.0)
+                else:  # this run's surface comes free here: step finds where (trial again)
+                    f = step(p, s, x, h)
+                    synced = False
+            else:
+                f = step(p, s, x, h)
+                # both surfaces at the tool again only if they never parted: the same states
+                synced = synced and contact_steps[k] != 0.0 and s[STATE_CONTACT] != 0.0
+            k += 1
+        force[j] = f
 
 
 @njit(cache=True, error_model='numpy')
