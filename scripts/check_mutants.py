@@ -1082,6 +1082,13 @@ M = [
         ['test/core/test_force_memo.py'],
     ),
     (
+        "diagnosis: a candidate fit's starts on a pool whatever the diagnosis' workers",
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '               stage=stage, workers=workers)',
+        '               stage=stage)',
+        ['test/core/test_parallel.py::test_a_diagnosis_with_one_worker_stays_in_this_process'],
+    ),
+    (
         'replay: a changed branch read from the recorded run',
         'tissue_sim_ros/core/mechanics/kernels.py',
         '                    if changed[b]:',

@@ -148,7 +148,7 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
     assert F.coarse_every(data) > 1
     base = F.fit(spec, data, starts=3, uncertainty=False)
     assert base.refine_nfev < base.refine_cap
-    cand = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all'))
+    cand = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all', 1))
     assert 0 < cand.refine_nfev < cand.refine_cap, (cand.refine_nfev, cand.refine_cap)
     problem = F._Problem(cand.spec, data, cand.params.values(), None, F.FIT_MAX_STEP_S)
     theta = problem.transform.to_theta(problem.guess)
@@ -158,7 +158,7 @@ def test_the_full_resolution_refinement_stops_on_its_tolerance_where_a_parameter
                           diff_step=F.DIFF_STEP)
     assert float(np.sum(again.fun ** 2)) >= start * (1 - 1e-5)
     monkeypatch.setattr(F, 'REFINE_TR_SOLVER', 'exact')
-    exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all'))
+    exact = _fit_candidate((spec, 'contact_offset', data, 2, base.params.values(), 'all', 1))
     print(f'refinement: {cand.refine_nfev} evaluations, RMSE {cand.rmse_N:.8g} N; the exact'
           f" solver's {exact.refine_nfev}, RMSE {exact.rmse_N:.8g} N")
     assert cand.refine_nfev < exact.refine_nfev

@@ -150,3 +150,26 @@ def test_the_workers_variable_sets_the_default_and_a_bad_value_says_what_was_exp
         expected = rf"TISSUE_SIM_WORKERS='{bad}'.*integer >= 1"
         with pytest.raises(ConfigurationError, match=expected):
             parallel.default_workers()
+
+
+def test_a_diagnosis_with_one_worker_stays_in_this_process(monkeypatch):
+    # its candidates' fits ran their starts on a pool of the default size (the cores), so
+    # a "serial" diagnosis forked; with the default at 2 any pool would show here
+    from tissue_sim_ros.core.identification.diagnosis import diagnose
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.synth import synthesize
+
+    monkeypatch.setenv(parallel.WORKERS_ENV, '2')
+    pools = []
+
+    class NoPool:
+        def __init__(self, *args, **kwargs):
+            pools.append(kwargs)
+            raise AssertionError('a worker pool in a diagnosis with workers=1')
+
+    data, _ = synthesize(ModelSpec('sls', ('extra_relaxation',)), noise_N=0.002, seed=4)
+    monkeypatch.setattr(parallel, 'ProcessPoolExecutor', NoPool)
+    d = diagnose(ModelSpec('sls'), data, starts=3, workers=1, effects=['extra_relaxation',
+                                                                       'force_bias'])
+    assert pools == [] and d.recommended == 'extra_relaxation'
+    assert parallel.pool_available(2)  # a pool would have been taken where one was asked

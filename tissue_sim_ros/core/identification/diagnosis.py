@@ -362,16 +362,18 @@ def _fit_candidate(job) -> FitResult:
     """Fit ``spec`` + one effect, warm-started from the baseline (a parallel_map job).
 
     ``stage``: as :func:`~tissue_sim_ros.core.identification.fitting.fit`'s ("refine":
-    ``init`` is the candidate's own coarse-stage optimum).
+    ``init`` is the candidate's own coarse-stage optimum); ``workers``: the diagnosis', for
+    the fit's starts where the candidate runs in the calling process (a worker of a pool
+    solves its starts itself), so a diagnosis with ``workers=1`` stays in one process.
     """
-    spec, eid, experiments, starts, init, stage = job
+    spec, eid, experiments, starts, init, stage, workers = job
     cspec = spec.plus(eid)
     names = cspec.build().parameter_names
     added = [n for n in names if n not in init]
     # compared by BIC, not reported: every solve may stop on a stall (fitting.STALL_BIC_UNITS)
     return fit(cspec, experiments, starts=starts, init=init, uncertainty=False,
                perturb=added, max_nfev=CANDIDATE_NFEV * (len(names) + 1), stall_stop='all',
-               stage=stage)
+               stage=stage, workers=workers)
 
 
 def refined_candidates(coarse: dict, bic_scale: float) -> list[str]:
@@ -642,7 +644,7 @@ def diagnose(
     # refinement only where it could matter (refined_candidates)
     staged = coarse_every(experiments) > 1 and bool(candidates_ids)
     jobs = [(spec, eid, experiments, max(1, starts - 1), base.params.values(),
-             'coarse' if staged else 'all') for eid in candidates_ids]
+             'coarse' if staged else 'all', workers) for eid in candidates_ids]
     # in the candidates' order, whatever order they finished in
     fits = dict(zip(candidates_ids, parallel_map(_fit_candidate, jobs, workers,
                                                  None if staged else report, costs=costs)))
@@ -656,7 +658,7 @@ def diagnose(
             f.starts = fits[job[1]].starts  # the starts ran in the coarse stage
             report(job, f)
 
-        jobs = [(spec, eid, experiments, 1, fits[eid].params.values(), 'refine')
+        jobs = [(spec, eid, experiments, 1, fits[eid].params.values(), 'refine', workers)
                 for eid in keep]
         refined = parallel_map(_fit_candidate, jobs, workers, report_refined,
                                costs=[costs[candidates_ids.index(e)] for e in keep]

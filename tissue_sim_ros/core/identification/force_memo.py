@@ -19,6 +19,17 @@ equal the kept ones in full (hashing every array instead cost 8 s of a 36 s diag
 family and the arrays it was run on, so their ids are not reused while it lives; the
 arrays must not change in place once passed (experiments are immutable records; a
 wrapper's shifted depth is a new array).
+
+A run that is not a repeat may still follow one: a Jacobian column moves one parameter
+from the point the optimiser evaluated just before. Where that moves only the damper, the
+equilibrium part or one branch of the two, the memo replays the recorded run
+(kernels.replay_history): while the surface stays at the tool, the branches the change
+does not touch go through the recorded states, so only the others are integrated, and
+the force is still bit for bit the kernel's. Measured on the kernels alone (1 kHz ramps,
+two exponential branches): a column on the equilibrium part costs 36 % of a run, on one
+branch 55-64 %; recording a run costs 5 % more (20 % on a coarse stage's data). Of the
+kernel runs of a serial 1 kHz sensor-lag diagnosis, 16 740 of 26 263 moved one branch and
+5 980 the equilibrium part only.
 """
 
 from __future__ import annotations
