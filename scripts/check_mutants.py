@@ -1089,6 +1089,22 @@ M = [
         ['test/core/test_parallel.py::test_a_diagnosis_with_one_worker_stays_in_this_process'],
     ),
     (
+        'column threads: never a pool',
+        'tissue_sim_ros/core/identification/parallel.py',
+        '    if threads <= 1:',
+        '    if True:',
+        ['test/core/test_parallel.py::test_a_fits_jacobian_columns_run_on_threads_and_give'
+         '_the_same_fit'],
+    ),
+    (
+        'column threads: a fit that names workers solves its columns serially',
+        'tissue_sim_ros/core/identification/fitting.py',
+        "               'workers': column_map(threads)}",
+        "               'workers': None}",
+        ['test/core/test_parallel.py::test_a_fits_jacobian_columns_run_on_threads_and_give'
+         '_the_same_fit'],
+    ),
+    (
         'replay: a changed branch read from the recorded run',
         'tissue_sim_ros/core/mechanics/kernels.py',
         '                    if changed[b]:',

@@ -173,3 +173,33 @@ def test_a_diagnosis_with_one_worker_stays_in_this_process(monkeypatch):
                                                                        'force_bias'])
     assert pools == [] and d.recommended == 'extra_relaxation'
     assert parallel.pool_available(2)  # a pool would have been taken where one was asked
+
+
+def test_a_fits_jacobian_columns_run_on_threads_and_give_the_same_fit(monkeypatch):
+    import threading
+
+    from tissue_sim_ros.core.identification import force_memo
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.fitting import fit
+    from tissue_sim_ros.core.identification.synth import synthesize
+
+    assert parallel.column_map(1) is None and parallel.column_map(0) is None
+    # one pool per process and size
+    assert parallel.column_map(2).__self__ is parallel.column_map(2).__self__
+    spec = ModelSpec('wiechert-nonlinear', ('sensor_lag',))
+    data, _ = synthesize(spec, noise_N=0.004, seed=3)
+    names = []
+    run = force_memo.FORCE_MEMO.force
+
+    def noting(*args, **kwargs):
+        names.append(threading.current_thread().name)
+        return run(*args, **kwargs)
+
+    monkeypatch.setattr(force_memo.FORCE_MEMO, 'force', noting)
+    one = fit(spec, data, starts=1, bootstrap=0, workers=1)
+    assert names and all(n == 'MainThread' for n in names)
+    names.clear()
+    two = fit(spec, data, starts=1, bootstrap=0, workers=2)
+    assert sum(n.startswith('jacobian') for n in names) > len(names) // 2
+    assert two.nfev == one.nfev and two.rss == one.rss
+    assert [q.value for q in two.params] == [q.value for q in one.params]

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 import logging
 import math
+import threading
 import time
 from typing import Callable
 
@@ -24,8 +25,8 @@ from scipy.optimize import least_squares, minimize
 from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
 from tissue_sim_ros.core.identification.effects import BuiltModel, ModelSpec, parameters_for
 from tissue_sim_ros.core.identification.noise import NOISE_CONSISTENT, noise_sd
-from tissue_sim_ros.core.identification.parallel import (default_workers, parallel_map,
-                                                         pool_available)
+from tissue_sim_ros.core.identification.parallel import (column_map, default_workers,
+                                                         parallel_map, pool_available)
 from tissue_sim_ros.core.identification.starts import (
     AUTO_MIN_STARTS,
     auto_start_count,
@@ -352,6 +353,10 @@ class _Problem:
             self.weights = _mask_weights(sample_mask)
         self.measured = [e.force_N for e in experiments]
         self.nfev = 0
+        self._nfev_lock = threading.Lock()
+        #: threads for a Jacobian's columns (least_squares' ``workers``: column_map); the
+        #: fit's ``workers``
+        self.threads = 1
         #: the samples a fit's BIC counts, for the stall stop (STALL_BIC_UNITS; a coarse
         #: stage's: the whole data's); 0: its solves never stop on a stall (fit() sets it)
         self.bic_samples = 0
@@ -360,7 +365,8 @@ class _Problem:
         return self.template.with_values(dict(self.guess, **self.transform.to_values(theta)))
 
     def predictions(self, theta: np.ndarray) -> list[np.ndarray]:
-        self.nfev += 1
+        with self._nfev_lock:  # a Jacobian's columns may run on threads
+            self.nfev += 1
         return self.built.simulate(self.params(theta), self.experiments, self.max_step_s)
 
     def weighted_residuals(self, theta: np.ndarray) -> np.ndarray:
@@ -481,8 +487,8 @@ def _solve(
             lag_next()
         lag_tried = True  # lag_start gives None where tau_sensor is not free
         outcomes = parallel_map(
-            _start_job, [(problem.args, problem.bic_samples, th, options) for _, th in queue],
-            workers)
+            _start_job, [(problem.args, problem.bic_samples, problem.threads, th, options)
+                         for _, th in queue], workers)
         total = log_.run + len(queue)
         for (label, _), (outcome, nfev) in zip(queue, outcomes):
             problem.nfev += nfev
@@ -499,7 +505,7 @@ def _solve(
     if finish_stalled and best_stalled:
         # the stall stop spared the starts that lose their walk; the best walks on
         r = _least_squares(problem.weighted_residuals, best[1], tr, nfev_cap, tr_solver,
-                           crawl_switch)
+                           crawl_switch, threads=problem.threads)
         value = float(np.sum(r.fun**2))
         if value <= best[0]:
             best = (value, r.x, r.jac)
@@ -513,7 +519,7 @@ def _run_start(problem: _Problem, theta0: np.ndarray, cost: str, max_nfev: int,
     tr = problem.transform
     if cost == 'lsq':
         r = _least_squares(problem.weighted_residuals, theta0, tr, max_nfev, tr_solver,
-                           crawl_switch, problem.bic_samples)
+                           crawl_switch, problem.bic_samples, problem.threads)
         return float(np.sum(r.fun**2)), r.x, r.jac, bool(r.stalled)
     r = minimize(problem.rmse_sum, theta0, method='L-BFGS-B', bounds=list(zip(tr.lo, tr.hi)),
                  options={'maxfun': max_nfev})
@@ -526,9 +532,9 @@ def _start_job(job) -> tuple[tuple, int]:
     The problem is built again from its arguments there (``_Problem.args``), so the start
     sees exactly what it would have seen in the calling process.
     """
-    args, bic_samples, theta0, options = job
+    args, bic_samples, threads, theta0, options = job
     problem = _Problem(*args)
-    problem.bic_samples = bic_samples
+    problem.bic_samples, problem.threads = bic_samples, threads
     return _run_start(problem, theta0, *options), problem.nfev
 
 
@@ -560,16 +566,17 @@ class _Crawl:
 
 
 def _least_squares(fun, theta0: np.ndarray, tr: _Transform, max_nfev: int, tr_solver: str,
-                   crawl_switch: bool = True, n_samples: int = 0):
+                   crawl_switch: bool = True, n_samples: int = 0, threads: int = 1):
     """Solve with least_squares' trf; an exact-solver solve that crawls goes on with LSMR.
 
     Returns least_squares' result, ``nfev`` counting both parts, ``crawled`` set when the
     switch happened (see CRAWL_GAIN; ``crawl_switch`` False: the exact solver throughout)
     and ``stalled`` when a part stopped on STALL_BIC_UNITS (``n_samples``: the whole data's
-    samples; 0: no such stop).
+    samples; 0: no such stop). ``threads``: for the Jacobian's columns (column_map).
     """
     options = {'bounds': (tr.lo, tr.hi), 'method': 'trf', 'x_scale': 'jac',
-               'diff_step': DIFF_STEP, 'ftol': 1e-7, 'xtol': 1e-7}
+               'diff_step': DIFF_STEP, 'ftol': 1e-7, 'xtol': 1e-7,
+               'workers': column_map(threads)}
     # LSMR's 2-d subspace needs two unknowns: with one, scipy 1.17 fails where the step
     # meets the trust region's edge (IndexError in solve_trust_region_2d), so one free
     # parameter takes the exact solver, and never switches
@@ -756,6 +763,7 @@ def fit(
             coarse = _Problem(spec, [_subsample(e, every) for e in experiments], init, fixed,
                               max_step_s)
             coarse.bic_samples = 0 if stall_stop == 'none' else n_samples
+            coarse.threads = workers
             # no crawl switch in the coarse stage: there the exact solver's crawl walks the
             # valley at 1/m of the cost, and LSMR, stopping sooner, left that walk to the
             # full-resolution refinement (CRAWL_GAIN)
@@ -769,6 +777,7 @@ def fit(
         problem = _Problem(spec, experiments, found, fixed, max_step_s)
         problem.bic_samples = n_samples if stall_stop == 'all' else 0
         problem.nfev = coarse_nfev  # counted as evaluations, though each costs 1/m
+        problem.threads = workers
         cap = REFINE_NFEV * (len(problem.free) + 1)
         if stage == 'coarse':
             theta, jac = problem.transform.to_theta(problem.guess), None
@@ -778,6 +787,7 @@ def fit(
         refined = (problem.nfev - coarse_nfev, cap * (len(problem.free) + 1))
     else:
         problem = _Problem(spec, experiments, init, fixed, max_step_s, sample_mask)
+        problem.threads = workers
         # one start (a bootstrap or held-out refit from an optimum) has nothing to rank
         ranked = stall_stop == 'starts' and (bool(also_from) or starts != 1)
         problem.bic_samples = n_samples if stall_stop == 'all' or ranked else 0

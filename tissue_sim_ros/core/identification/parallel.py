@@ -8,11 +8,19 @@ and the data copy-on-write, so starting them costs milliseconds, not an import.
 
 BLAS is held to one thread while the pool runs: OpenBLAS threads in two processes on two
 cores made the same four fits 1.6x *slower* than serial (measured); one each, 1.6x faster.
+
+Within one fit, threads do help a Jacobian's columns (:func:`column_map`): each column is
+one kernel run, which releases the GIL, and a long run leaves Python's share small. They
+fill the core a pool leaves idle when one fit is left (a refinement or a held-out refit
+that outlasts the others): the diagnosis of a 1 kHz lag cell (2 workers, alternating)
+took 29.9 and 30.0 s without and 27.3 and 26.9 s with 2 threads per process, its JSON the
+same; two small-data cells were not slower (5.8, 6.1 -> 5.5, 5.3 s; 9.5, 10.0 -> 9.0,
+9.9 s).
 """
 
 from __future__ import annotations
 
-from concurrent.futures import as_completed, ProcessPoolExecutor
+from concurrent.futures import as_completed, ProcessPoolExecutor, ThreadPoolExecutor
 import multiprocessing
 import os
 from typing import Callable, Iterable, Sequence, TypeVar
@@ -22,7 +30,7 @@ from threadpoolctl import threadpool_limits
 from tissue_sim_ros.errors import ConfigurationError
 
 
-__all__ = ['parallel_map', 'default_workers', 'pool_available', 'WORKERS_ENV']
+__all__ = ['parallel_map', 'default_workers', 'pool_available', 'column_map', 'WORKERS_ENV']
 
 T = TypeVar('T')
 R = TypeVar('R')
@@ -67,6 +75,28 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         return max(1, os.cpu_count() or 1)
+
+
+_COLUMN_POOLS: dict = {}  # (pid, threads) -> this process's ThreadPoolExecutor
+
+
+def column_map(threads: int):
+    """Return a map over ``threads`` threads for a Jacobian's columns, or None for one.
+
+    least_squares' ``workers``: the columns of a finite-difference Jacobian are evaluated
+    as ``map(fun, points)``, and are the same whichever thread runs them (the kernel-run
+    memo is thread-safe). One pool per process and size, made again in a forked child
+    (threads do not survive a fork).
+    """
+    threads = int(threads)
+    if threads <= 1:
+        return None
+    key = (os.getpid(), threads)
+    pool = _COLUMN_POOLS.get(key)
+    if pool is None:
+        pool = _COLUMN_POOLS[key] = ThreadPoolExecutor(max_workers=threads,
+                                                       thread_name_prefix='jacobian')
+    return pool.map
 
 
 def pool_available(workers: int) -> bool:
