@@ -1135,8 +1135,8 @@ M = [
     (
         'force memo: a run that moves every branch replayed, not recorded',
         'tissue_sim_ros/core/identification/force_memo.py',
-        '    return None if nb == 0 or changed.all() else changed',
-        '    return None if nb == 0 else changed',
+        '    if nb == 0 or all(changed):',
+        '    if nb == 0:',
         ['test/core/test_replay.py::test_changed_branches_names_the_branches_a_replay'
          '_integrates', 'test/core/test_force_memo.py'],
     ),

@@ -166,15 +166,13 @@ class ForceMemo:
         data_key = key[:2] + key[3:]
         found = None
         with self._lock:
+            # the most recent first: a column follows the point evaluated just before it
             for base in reversed(self._bases.get(data_key, ())):
                 changed = changed_branches(base[1], p)
-                if (changed is None or base[0] is not family or not _same(base[2], time_s)
-                        or not _same(base[3], depth_m)):
-                    continue
-                if found is None or changed.sum() < found[1].sum():
+                if (changed is not None and base[0] is family and _same(base[2], time_s)
+                        and _same(base[3], depth_m)):
                     found = (base, changed)
-                    if not changed.any():
-                        break
+                    break
             if found is not None:
                 self._bases.move_to_end(data_key)
                 self.replays += 1
@@ -238,13 +236,20 @@ def changed_branches(p_recorded: np.ndarray, p: np.ndarray) -> np.ndarray | None
     """
     if p.size != p_recorded.size or p.size < kernels.P_HEAD:
         return None
-    if p[0] != p_recorded[0] or p[1] != p_recorded[1] or p[3] != p_recorded[3]:
+    # as Python floats: a dozen numpy operations on a 16-entry vector cost more than the
+    # comparison (5 s of a 59 s serial diagnosis, called once per base tried)
+    a, b = p.tolist(), p_recorded.tolist()
+    if a[0] != b[0] or a[1] != b[1] or a[3] != b[3]:
         return None
-    ne, nb = int(p[0]), int(p[1])
+    ne, nb = int(a[0]), int(a[1])
     start = kernels.P_HEAD + 3 * ne
-    differs = p[start:start + 4 * nb] != p_recorded[start:start + 4 * nb]
-    changed = differs.reshape(4, nb).any(axis=0)
-    return None if nb == 0 or changed.all() else changed
+    changed = [False] * nb
+    for i in range(4 * nb):
+        if a[start + i] != b[start + i]:
+            changed[i % nb] = True
+    if nb == 0 or all(changed):
+        return None
+    return np.array(changed, dtype=np.bool_)
 
 
 def _same(kept: np.ndarray, given: np.ndarray) -> bool:
