@@ -1143,15 +1143,15 @@ M = [
     (
         'force memo: a recorded run on other depths followed',
         'tissue_sim_ros/core/identification/force_memo.py',
-        '                        or not _same(base[3], depth_m)):',
-        '                        or False):',
+        '                        and _same(base[3], depth_m)):',
+        '                        and True):',
         ['test/core/test_force_memo.py'],
     ),
     (
         'force memo: a bonded run follows a unilateral record',
         'tissue_sim_ros/core/identification/force_memo.py',
-        '    if p[0] != p_recorded[0] or p[1] != p_recorded[1] or p[3] != p_recorded[3]:',
-        '    if p[0] != p_recorded[0] or p[1] != p_recorded[1]:',
+        '    if a[0] != b[0] or a[1] != b[1] or a[3] != b[3]:',
+        '    if a[0] != b[0] or a[1] != b[1]:',
         ['test/core/test_force_memo.py'],
     ),
 ]
