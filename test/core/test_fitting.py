@@ -306,9 +306,9 @@ def test_a_fit_stops_on_a_stall_where_it_is_asked_to_on_the_whole_datas_samples(
     n = sum(e.time_s.size for e in data)
     seen, solve = [], F._least_squares
 
-    def spy(fun, theta0, tr, max_nfev, tr_solver, crawl_switch=True, n_samples=0):
+    def spy(fun, theta0, tr, max_nfev, tr_solver, crawl_switch=True, n_samples=0, threads=1):
         seen.append(n_samples)
-        return solve(fun, theta0, tr, max_nfev, tr_solver, crawl_switch, n_samples)
+        return solve(fun, theta0, tr, max_nfev, tr_solver, crawl_switch, n_samples, threads)
 
     monkeypatch.setattr(F, '_least_squares', spy)
 
