@@ -481,6 +481,18 @@ def simulate_history(p, t, depth, max_step_s, force, surface, contact):
         contact[j] = s[STATE_CONTACT]
 
 
+@njit(cache=True, inline='always', error_model='numpy')
+def _substep_depth(depth, j, i, m):
+    """Tool depth (m) at the end of sub-step i of m in sample interval j (linear within it).
+
+    The last sub-step ends exactly at the sample, not at u0 + du rounded, as in
+    simulate_history; the recorded run and its replay must step through the same depths.
+    """
+    if i == m:
+        return depth[j]
+    return depth[j - 1] + (depth[j] - depth[j - 1]) * (i / m)
+
+
 @njit(cache=True, error_model='numpy', nogil=True)
 def history_steps(t, max_step_s):
     """Return the number of kernel steps simulate_history takes over the sample times t (s)."""
@@ -505,11 +517,9 @@ def simulate_history_recorded(p, t, depth, max_step_s, force, d_steps, e_steps, 
     k = 0
     for j in range(1, t.size):
         m, h = _substeps(t[j] - t[j - 1], max_step_s)
-        u0, du = depth[j - 1], depth[j] - depth[j - 1]
         f = 0.0
         for i in range(1, m + 1):
-            # the last sub-step ends exactly at the sample, as in simulate_history
-            f = step(p, s, depth[j] if i == m else u0 + du * (i / m), h)
+            f = step(p, s, _substep_depth(depth, j, i, m), h)
             for b in range(nb):
                 d_steps[k, b] = s[STATE_D + b]
                 e_steps[k, b] = s[STATE_D + 2 * nb + b]
@@ -541,10 +551,9 @@ def replay_history(p, t, depth, max_step_s, changed, d_steps, e_steps, contact_s
     k = 0
     for j in range(1, t.size):
         m, h = _substeps(t[j] - t[j - 1], max_step_s)
-        u0, du = depth[j - 1], depth[j] - depth[j - 1]
         f = 0.0
         for i in range(1, m + 1):
-            x = depth[j] if i == m else u0 + du * (i / m)
+            x = _substep_depth(depth, j, i, m)
             x_prev = s[STATE_X0]
             if synced and contact_steps[k] != 0.0 and (bonded or x >= x_prev - FREE_PROBE_M):
                 # step's first trial (at the tool), the unchanged branches read, not stepped
