@@ -96,12 +96,10 @@ def test_the_readme_is_short_and_current():
 
 @pytest.fixture
 def cli(tmp_path):
-    import subprocess
-    import sys
+    from cli_run import run_cli
 
-    def run(args, cwd=tmp_path, timeout=600):
-        return subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=cwd,
-                              capture_output=True, text=True, timeout=timeout)
+    def run(args, cwd=tmp_path, timeout=600):  # timeout: as subprocess.run took it
+        return run_cli(args, cwd)
     return run
 
 

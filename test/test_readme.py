@@ -4,6 +4,7 @@ import contextlib
 import io
 import re
 
+from cli_run import run_cli
 from guides import block, commands, text
 
 
@@ -32,27 +33,13 @@ def test_readme_names_the_two_commands_once_in_quick_start():
 def test_readme_diagnosis_commands_run_as_written(tmp_path):
     """The diagnosis block of the README, command by command, in a scratch directory."""
     import shlex
-    import subprocess
-    import sys
 
     guide = block('docs/diagnosis.md', '# Diagnosis: what is the model missing?')
     cmds = [c for c in commands(guide) if c.startswith('tissue-sim ')]
     assert [c.split()[1] for c in cmds] == ['synth', 'diagnose', 'fit']
     for cmd in cmds:
         args = shlex.split(cmd)[1:]
-        r = subprocess.run(
-            [
-                sys.executable,
-                '-m',
-                'tissue_sim_ros.cli',
-                *args,
-                *(['--starts', '2'] if args[0] == 'diagnose' else []),
-            ],
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=900,
-        )
+        r = run_cli([*args, *(['--starts', '2'] if args[0] == 'diagnose' else [])], tmp_path)
         assert r.returncode == 0, f'{cmd}\n{r.stdout}\n{r.stderr}'
     import json
 
@@ -67,8 +54,6 @@ def test_readme_diagnosis_commands_run_as_written(tmp_path):
 
 def test_readme_simulate_command_runs_as_written(tmp_path):
     import shlex
-    import subprocess
-    import sys
 
     import numpy as np
 
@@ -83,13 +68,7 @@ def test_readme_simulate_command_runs_as_written(tmp_path):
     )
     args = shlex.split(cmd)
     assert args[0] == 'tissue-sim'
-    r = subprocess.run(
-        [sys.executable, '-m', 'tissue_sim_ros.cli', *args[1:]],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = run_cli(args[1:], tmp_path)
     assert r.returncode == 0, r.stderr
     out = np.genfromtxt(tmp_path / 'OUT.csv', delimiter=',', names=True)
     assert out.dtype.names == ('time_s', 'depth_m', 'force_N') and out['force_N'][-1] > 0.1
@@ -98,18 +77,10 @@ def test_readme_simulate_command_runs_as_written(tmp_path):
 def test_readme_teleop_bench_command_runs_as_written_and_matches_its_table(tmp_path):
     import json
     import shlex
-    import subprocess
-    import sys
 
     (cmd,) = commands(block('docs/teleop.md', '# Model-mediated teleoperation'))
     args = shlex.split(cmd)
-    r = subprocess.run(
-        [sys.executable, '-m', 'tissue_sim_ros.cli', *args[1:], '--quiet'],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    r = run_cli([*args[1:], '--quiet'], tmp_path)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / 'tb200.json').read_text())
     assert (tmp_path / 'teleop' / 'index.html').is_file()
@@ -129,13 +100,10 @@ def test_readme_teleop_bench_command_runs_as_written_and_matches_its_table(tmp_p
 def test_teleop_guide_prior_command_runs_as_written_with_its_figures(tmp_path):
     import json
     import shlex
-    import subprocess
-    import sys
 
     (cmd,) = commands(block('docs/teleop.md', '## A prior for the first touch, on the bench'))
     args = shlex.split(cmd)
-    r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args[1:]], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=600)
+    r = run_cli(args[1:], tmp_path)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / 'prior.json').read_text())
     fc = {k: doc['schemes'][k]['first_contact_rms_N'] * 1e3

@@ -7,9 +7,9 @@ phantom data shows the convex failure of the linear model.
 
 import json
 from pathlib import Path
-import subprocess
 import sys
 
+import cli_run
 import numpy as np
 import pytest
 
@@ -167,7 +167,7 @@ def test_phantom_linear_model_fails_with_convex_residual_and_the_fix_cuts_the_er
 def test_cli_contract(tmp_path):
     csv = tmp_path / 'd.csv'
     cli = [sys.executable, '-m', 'tissue_sim_ros.cli']
-    r = subprocess.run(
+    r = cli_run.run(
         cli
         + [
             'synth',
@@ -187,7 +187,7 @@ def test_cli_contract(tmp_path):
     assert r.returncode == 0, r.stderr
     assert csv.read_text().splitlines()[0] == 'specimen,experiment,time_s,depth_m,force_N'
     out = tmp_path / 'fit.json'
-    r = subprocess.run(
+    r = cli_run.run(
         cli
         + [
             'fit',
@@ -215,11 +215,11 @@ def test_cli_contract(tmp_path):
     check = doc['optimum_check']
     assert check['is_optimum'] and check['starts']['run'] >= 4 and check['ratio'] <= 1.01
     assert 'optimum check: the reported optimum is the best found' in r.stdout
-    bad = subprocess.run(cli + ['fit', str(csv), '--starts', '0'], capture_output=True,
-                         text=True, timeout=60)
+    bad = cli_run.run(cli + ['fit', str(csv), '--starts', '0'], capture_output=True,
+                      text=True, timeout=60)
     assert bad.returncode == 2 and "starts '0': expected an integer >= 1 or 'auto'" in bad.stderr
     out = tmp_path / 'diag.json'
-    r = subprocess.run(
+    r = cli_run.run(
         cli
         + [
             'diagnose',

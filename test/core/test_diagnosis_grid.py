@@ -7,6 +7,7 @@ form of an effect. The large grid is ``bench/bench_diagnosis.py --grid large``.
 
 import math
 
+import cli_run
 import numpy as np
 import pytest
 
@@ -209,22 +210,21 @@ def test_an_inconsistent_held_out_gain_is_not_enough():
 
 
 def test_synth_cli_draws_regime_protocol_and_coloured_noise(tmp_path):
-    import subprocess
     import sys
 
     from tissue_sim_ros.core.io.data import read_measurements_csv
 
     out = tmp_path / 'd.csv'
     cli = [sys.executable, '-m', 'tissue_sim_ros.cli', 'synth']
-    r = subprocess.run(cli + ['--regime', 'table10.1-nonlinear', '--protocol', 'depth-sequence',
-                              '--hidden-effect', 'sensor_lag:second', '--noise', '0.003',
-                              '--noise-rho', '0.7', '--rate-hz', '100', '--out', str(out)],
-                       capture_output=True, text=True, timeout=300)
+    r = cli_run.run(cli + ['--regime', 'table10.1-nonlinear', '--protocol', 'depth-sequence',
+                           '--hidden-effect', 'sensor_lag:second', '--noise', '0.003',
+                           '--noise-rho', '0.7', '--rate-hz', '100', '--out', str(out)],
+                    capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert 'depth-sequence' in r.stdout and 'lag-1 correlation 0.7' in r.stdout
     data = read_measurements_csv(out)
     assert [round(float(e.depth_m.max()) * 1e3, 3) for e in data] == [2.0, 3.0, 4.0, 5.0]
     assert np.median(np.diff(data[0].time_s)) == pytest.approx(0.01)
-    r = subprocess.run(cli + ['--regime', 'table10.1-nonlinear', '--model', 'wiechert-linear',
-                              '--out', str(out)], capture_output=True, text=True, timeout=300)
+    r = cli_run.run(cli + ['--regime', 'table10.1-nonlinear', '--model', 'wiechert-linear',
+                           '--out', str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and 'contradicts' in r.stderr

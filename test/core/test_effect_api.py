@@ -9,6 +9,7 @@ from pathlib import Path
 import re
 import textwrap
 
+import cli_run
 import numpy as np
 import pytest
 
@@ -267,12 +268,11 @@ def test_a_node_configuration_with_a_user_effect_round_trips_and_builds_its_loop
 def test_simulate_synth_and_fit_commands_take_a_user_effect(tmp_path):
     """The command line: --effects FILE before --add / --hidden-effect, --set values."""
     import json
-    import subprocess
     import sys
 
     def run(*args):
-        r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
-                           capture_output=True, text=True, timeout=300)
+        r = cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
+                        capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stdout + r.stderr
         return r.stdout
 
@@ -297,9 +297,9 @@ def test_simulate_synth_and_fit_commands_take_a_user_effect(tmp_path):
 
     fitted = json.loads((tmp_path / 'fit.json').read_text())['params']['friction_N']
     assert fitted['value'] == pytest.approx(0.02, rel=0.15) and fitted['unit'] == 'N'
-    bad = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'simulate', '--input',
-                          'traj.csv', '--out', 'c.csv', '--effects', 'missing.py'],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    bad = cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'simulate', '--input',
+                       'traj.csv', '--out', 'c.csv', '--effects', 'missing.py'],
+                      cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and 'missing.py: effect file not found' in bad.stderr
     assert 'Traceback' not in bad.stderr
 
@@ -317,12 +317,11 @@ def test_the_sensor_bias_is_added_after_the_specimen_factor():
 
 
 def test_the_effects_command_lists_and_checks_a_file(tmp_path):
-    import subprocess
     import sys
 
     def run(*args):
-        return subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'effects', *args],
-                              cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        return cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'effects', *args],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=120)
 
     r = run()
     assert r.returncode == 0 and r.stdout.count('(structural, catalog)') == 6

@@ -6,10 +6,10 @@ model's force at every sample, the rate being that of the last integration step.
 """
 
 from pathlib import Path
-import subprocess
 import sys
 import textwrap
 
+import cli_run
 import numpy as np
 import pytest
 
@@ -207,8 +207,8 @@ def test_a_hidden_element_law_is_fitted_and_named_first_by_the_diagnosis(user_ef
 ], ids=['element_law', 'structural'])
 def test_the_simulate_command_adds_a_user_effect(tmp_path, path, effect, sets, added_N):
     def run(*args):
-        r = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
-                           capture_output=True, text=True, timeout=300)
+        r = cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', *args], cwd=tmp_path,
+                        capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stdout + r.stderr
         return r.stdout
 

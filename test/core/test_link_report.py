@@ -1,9 +1,9 @@
 """The link report: delay_node's events in a bag against the configured link."""
 
 import json
-import subprocess
 import sys
 
+import cli_run
 import numpy as np
 import pytest
 
@@ -54,8 +54,8 @@ def test_stats_of_hand_made_events_are_the_counted_ones():
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'link-report', *args],
-                          capture_output=True, text=True, cwd=cwd, timeout=300)
+    return cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'link-report', *args],
+                       capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
 def test_link_report_of_a_preset_shows_delivered_beside_configured(tmp_path):

@@ -8,9 +8,9 @@ database's published S of all 11 laws on one whole phantom and fits at least as 
 
 import json
 from pathlib import Path
-import subprocess
 import sys
 
+import cli_run
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -139,10 +139,10 @@ def test_fits_recover_known_parameters_of_synthetic_curves(phantom):
 
 def test_materials_command_writes_the_contract(tmp_path):
     out = tmp_path / 'm.json'
-    run = subprocess.run(
-        [sys.executable, '-m', 'tissue_sim_ros.cli', 'materials', str(PHANTOM), '--json',
-         str(out), '--report', str(tmp_path / 'rep')],
-        capture_output=True, text=True, timeout=300)
+    run = cli_run.run(
+     [sys.executable, '-m', 'tissue_sim_ros.cli', 'materials', str(PHANTOM), '--json',
+      str(out), '--report', str(tmp_path / 'rep')],
+     capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'reproduced' in run.stdout
     doc = json.loads(out.read_text())
@@ -153,7 +153,7 @@ def test_materials_command_writes_the_contract(tmp_path):
                 'AIC_published'} <= set(entry)
     assert list(ph['laws']['ogden-2']['parameters']) == ['mu1', 'mu2', 'alpha1', 'alpha2']
     assert (tmp_path / 'rep' / 'EF30_0T.png').stat().st_size > 20_000
-    bad = subprocess.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'materials',
-                          str(tmp_path / 'none'), '--json', str(out)],
-                         capture_output=True, text=True, timeout=300)
+    bad = cli_run.run([sys.executable, '-m', 'tissue_sim_ros.cli', 'materials',
+                       str(tmp_path / 'none'), '--json', str(out)],
+                      capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and 'not a folder' in bad.stderr

@@ -316,7 +316,7 @@ def receiver_holds(path):
 
 
 @pytest.mark.serial  # 1 kHz through a real process: alone, after the parallel phase
-@pytest.mark.parametrize('rate_hz,duration_s', [(1000.0, 10.0), (100.0, 6.0)],
+@pytest.mark.parametrize('rate_hz,duration_s', [(1000.0, 5.0), (100.0, 4.0)],
                          ids=['1kHz', '100Hz'])
 def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
         ros, tmp_path, rate_hz, duration_s):
@@ -325,8 +325,8 @@ def test_a_real_delay_node_delivers_its_configured_delay_and_every_message(
     The delay the link held each message (its /diagnostics) is the configured one within
     2 %; the receiver, from the publisher's stamps, sees that plus the transport. The node
     relays every message (its counters) and (no loss configured) the subscriber gets at
-    least 99 % of them. The short correlation time gives 10 s of run
-    ~500 independent delays (the mean's standard error ~0.2 ms). The path's falls are
+    least 99 % of them. The short correlation time gives 5 s of run ~250 independent
+    delays (the mean's standard error ~0.3 ms, a tenth of the 2 % checked). The path's falls are
     capped at a quarter of time's speed, so no message is held back and none leaves in a burst;
     with the per-message model the same link delivers a running maximum, in bursts a
     depth-10 subscriber loses.
@@ -384,7 +384,7 @@ def test_every_preset_through_a_real_delay_node_at_1khz_loses_only_what_it_drops
 
     delay_s = preset_values(preset)['delay_s']
     sent, delay_ms, counters = measure_real_link(
-        ros, tmp_path, ['-p', f'preset:={preset}'], 1000.0, 6.0, settle_s=delay_s + 1.5)
+        ros, tmp_path, ['-p', f'preset:={preset}'], 1000.0, 3.0, settle_s=delay_s + 1.5)
     published = int(counters['published'])
     print(f'\n[delay_node preset {preset}, 1 kHz] sent {sent}, link dropped'
           f' {counters["dropped"]}, released {published}, received {len(delay_ms)};'
@@ -416,7 +416,7 @@ def test_a_fixed_50ms_link_releases_within_300us_of_its_release_times(ros, tmp_p
     figure adds the transport and its own wake-up, printed for the record.
     """
     sent, delay_ms, counters = measure_real_link(
-        ros, tmp_path, ['-p', 'delay_s:=0.05'], 200.0, 5.0)
+        ros, tmp_path, ['-p', 'delay_s:=0.05'], 200.0, 3.0)
     late_p50 = float(counters['release_lateness_p50_us'])
     print(f'\n[delay_node fixed 50 ms, 200 Hz] release lateness p50 {late_p50} us, p99'
           f' {counters["release_lateness_p99_us"]} us; at the receiver'

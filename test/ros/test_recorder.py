@@ -22,11 +22,6 @@ from tissue_sim_ros.core.io.replay import replay_bag
 from tissue_sim_ros.core.runtime.engines import point_engine
 from tissue_sim_ros.core.runtime.step_record import STEP_FIELDS, STEP_RECORD_VERSION
 
-# a live wall-clock recording whose pose-only replay is compared with the node's: alone,
-# after the parallel phase (next to the CPU-heavy tests the pose-only replay once diverged
-# by up to 80 mN, RMS 21.7 mN: 10x the 1 % this checks, in one of four full runs)
-pytestmark = pytest.mark.serial
-
 
 def _exe(name, module):
     p = shutil.which(name)
@@ -85,6 +80,11 @@ def _wait_line(proc, needle, timeout_s=60):
     pytest.fail('recorder did not start: ' + ''.join(lines))
 
 
+# a live wall-clock recording whose pose-only replay is compared with the node's: alone,
+# after the parallel phase (next to the CPU-heavy tests the pose-only replay once diverged
+# by up to 80 mN, RMS 21.7 mN: 10x the 1 % this checks, in one of four full runs). The
+# other tests here replay from the node's step record, exact under any load: in phase 1
+@pytest.mark.serial
 def test_sigint_gives_complete_bag_that_replays_exactly(ros, force_node, tmp_path):
     rec = _start_recorder(tmp_path / 'live', topics=())  # the default topics
     _wait_line(rec, 'recording')
