@@ -1154,6 +1154,21 @@ M = [
         '    if a[0] != b[0] or a[1] != b[1]:',
         ['test/core/test_force_memo.py'],
     ),
+    (
+        "diagnosis: a held-out refit's Jacobian on the cores' threads whatever the workers",
+        'tissue_sim_ros/core/identification/diagnosis.py',
+        '            uncertainty=False, sample_mask=[~m for m in held_out], workers=workers)',
+        '            uncertainty=False, sample_mask=[~m for m in held_out])',
+        ['test/core/test_parallel.py::test_a_diagnosis_with_one_worker_stays_in_this_process'],
+    ),
+    (
+        "identifiability: a full refit's Jacobian on the cores' threads whatever the workers",
+        'tissue_sim_ros/core/identification/identifiability.py',
+        '            max_step_s=base.max_step_s, workers=workers)',
+        '            max_step_s=base.max_step_s)',
+        ['test/core/test_parallel.py::test_an_identifiability_refit_takes_the_diagnosis_workers'
+         '_for_its_columns'],
+    ),
 ]
 
 

@@ -107,7 +107,7 @@ def test_a_held_out_refit_whose_linearised_start_was_refused_is_handed_out_first
     assert len(costs) == len(seen['jobs']) == 2 * k
     assert int(np.argmax(costs)) == k + 2
     # the refused fold is expected to run to its cap, the others one iteration
-    cap = seen['jobs'][k + 2][-1]
+    cap = seen['jobs'][k + 2][5]  # (spec, experiments, start, fixed, mask, cap, workers)
     assert costs[k + 2] / costs[k + 3] == pytest.approx(cap)
     # one model's folds cost alike where every step was taken
     assert len(set(costs[:k])) == 1
@@ -169,9 +169,16 @@ def test_a_diagnosis_with_one_worker_stays_in_this_process(monkeypatch):
 
     data, _ = synthesize(ModelSpec('sls', ('extra_relaxation',)), noise_N=0.002, seed=4)
     monkeypatch.setattr(parallel, 'ProcessPoolExecutor', NoPool)
+    # nor any Jacobian column threads: the held-out refits and the identifiability refits
+    # took the default worker count (the cores) for theirs
+    from tissue_sim_ros.core.identification import fitting
+
+    threads = []
+    monkeypatch.setattr(fitting, 'column_map', lambda n: threads.append(n) or None)
     d = diagnose(ModelSpec('sls'), data, starts=3, workers=1, effects=['extra_relaxation',
                                                                        'force_bias'])
     assert pools == [] and d.recommended == 'extra_relaxation'
+    assert threads and set(threads) == {1}, sorted(set(threads))
     assert parallel.pool_available(2)  # a pool would have been taken where one was asked
 
 
@@ -203,3 +210,24 @@ def test_a_fits_jacobian_columns_run_on_threads_and_give_the_same_fit(monkeypatc
     assert sum(n.startswith('jacobian') for n in names) > len(names) // 2
     assert two.nfev == one.nfev and two.rss == one.rss
     assert [q.value for q in two.params] == [q.value for q in one.params]
+
+
+def test_an_identifiability_refit_takes_the_diagnosis_workers_for_its_columns(monkeypatch):
+    # the full refit at an effect's plausible size took the default (the cores) for its
+    # Jacobian's columns, so a diagnosis with workers=1 ran them on threads
+    from tissue_sim_ros.core.identification import fitting, identifiability
+    from tissue_sim_ros.core.identification.effects import ModelSpec
+    from tissue_sim_ros.core.identification.fitting import FIT_MAX_STEP_S
+    from tissue_sim_ros.core.identification.synth import synthesize, true_parameters
+
+    monkeypatch.setenv(parallel.WORKERS_ENV, '2')
+    spec = ModelSpec('sls')
+    data, _ = synthesize(spec, noise_N=0.002, seed=4)
+    base = identifiability._Base(spec, true_parameters(spec).values(), data, FIT_MAX_STEP_S)
+    threads = []
+    monkeypatch.setattr(fitting, 'column_map', lambda n: threads.append(n) or None)
+    for workers in (1, 3):
+        left = identifiability._refit_left(spec, base, base.pred * 1.01, workers)
+        assert left.shape == base.pred.shape and np.all(np.isfinite(left))
+        assert threads and set(threads) == {workers}, (workers, sorted(set(threads)))
+        threads.clear()

@@ -223,7 +223,7 @@ def protocol_limits(spec: ModelSpec, experiments: list[Experiment]) -> dict:
 
 
 def identifiability_limits(spec: ModelSpec, base: FitResult, experiments: list[Experiment],
-                           noise_N: float, noise_rho: float = 0.0
+                           noise_N: float, noise_rho: float = 0.0, workers: int | None = None
                            ) -> tuple[dict, dict[str, Detectability]]:
     """Return ``({effect or "viscous_part": why not identifiable}, {effect: Detectability})``.
 
@@ -232,7 +232,8 @@ def identifiability_limits(spec: ModelSpec, base: FitResult, experiments: list[E
     gives the figure and the experiment that would.
     """
     scores = detectability(spec, base.params.values(), experiments, noise_N, noise_rho,
-                           residual_N=math.sqrt(base.rss / max(base.n_samples, 1)))
+                           residual_N=math.sqrt(base.rss / max(base.n_samples, 1)),
+                           workers=workers)
     limits = protocol_limits(spec, experiments)
     limits.update({k: _limit_text(d) for k, d in scores.items() if not d.identifiable})
     return limits, scores
@@ -278,16 +279,17 @@ def finite_strain_forms(experiments: list[Experiment], n: int = FORMS_TRIED,
     ranked = sorted(scored)
     if spec is not None and len(ranked) > n:
         laws = [law_id for _, law_id in ranked]
-        rss = parallel_map(_short_fit_rss, [(spec.plus(f'finite_strain:{law_id}'), experiments)
-                                            for law_id in laws], workers)
+        rss = parallel_map(_short_fit_rss, [(spec.plus(f'finite_strain:{law_id}'), experiments,
+                                             workers) for law_id in laws], workers)
         ranked = sorted(zip(rss, laws))
     return [f'finite_strain:{law_id}' for _, law_id in ranked[:n]]
 
 
 def _short_fit_rss(job) -> float:
     """Residual sum of squares of a short fit of (spec, experiments) (a parallel_map job)."""
-    spec, experiments = job
-    return fit(spec, experiments, starts=1, max_nfev=SHORT_FIT_NFEV, uncertainty=False).rss
+    spec, experiments, workers = job
+    return fit(spec, experiments, starts=1, max_nfev=SHORT_FIT_NFEV, uncertainty=False,
+               workers=workers).rss
 
 
 def applicable_effects(spec: ModelSpec, experiments: list[Experiment],
@@ -464,9 +466,9 @@ def _held_out_job(job) -> tuple[np.ndarray, np.ndarray]:
     A parallel_map job: (mean squared error of each held-out block, N^2; the held-out
     residuals, N), both in experiment order, then time order.
     """
-    spec, experiments, start, fixed, held_out, max_nfev = job
+    spec, experiments, start, fixed, held_out, max_nfev, workers = job
     f = fit(spec, experiments, starts=1, init=start, fixed=fixed, max_nfev=max_nfev,
-            uncertainty=False, sample_mask=[~m for m in held_out])
+            uncertainty=False, sample_mask=[~m for m in held_out], workers=workers)
     out = []
     for r, m in zip(f.residuals, held_out):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], m.astype(np.int8), [0]])))
@@ -555,7 +557,8 @@ def held_out_errors(models: list[tuple[ModelSpec, dict]], experiments: list[Expe
         starts = subset_refit_starts(s_, experiments, v_, [[~m for m in mask] for mask in folds],
                                      fixed)
         cap = 10 * (len(v_) + 1)
-        jobs += [(s_, experiments, start, fixed, mask, cap) for start, mask in zip(starts, folds)]
+        jobs += [(s_, experiments, start, fixed, mask, cap, workers)
+                 for start, mask in zip(starts, folds)]
         if workers > 1:
             costs += _held_out_costs(s_, experiments, v_, starts, cap)
     blocks = parallel_map(_held_out_job, jobs, workers, costs=costs or None)
@@ -620,7 +623,7 @@ def diagnose(
     runs = {e.label: runs_test_z(r) for e, r in zip(experiments, base.residuals)}
     phases = phase_table(experiments, base.residuals)
     base_sys = systematic_rms(experiments, base.residuals)
-    limits, scores = identifiability_limits(spec, base, experiments, noise, rho)
+    limits, scores = identifiability_limits(spec, base, experiments, noise, rho, workers)
     for d in scores.values():
         say('  ' + d.describe())
     candidates_ids = [

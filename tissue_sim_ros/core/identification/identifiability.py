@@ -249,22 +249,26 @@ class _Base:
         return delta - self.jac @ coef
 
 
-def _refit_left(spec: ModelSpec, base: _Base, target: np.ndarray) -> np.ndarray:
-    """Return what a full (nonlinear) refit of the base leaves of ``target`` (N, per sample)."""
+def _refit_left(spec: ModelSpec, base: _Base, target: np.ndarray,
+                workers: int | None = None) -> np.ndarray:
+    """Return what a full (nonlinear) refit of the base leaves of ``target`` (N, per sample).
+
+    ``workers``: the refit's (its Jacobian's columns on as many threads).
+    """
     from tissue_sim_ros.core.identification.fitting import fit
 
     sizes = np.cumsum([0] + [e.time_s.size for e in base.experiments])
     fake = [e.with_force(target[a:b])
             for e, a, b in zip(base.experiments, sizes[:-1], sizes[1:])]
     f = fit(spec, fake, starts=1, init=base.values, uncertainty=False,
-            max_step_s=base.max_step_s)
+            max_step_s=base.max_step_s, workers=workers)
     return np.concatenate(f.residuals)
 
 
 def detectability(spec: ModelSpec, base_values: dict, experiments: list[Experiment],
                   noise_N: float, noise_rho: float = 0.0, effects: list[str] | None = None,
-                  max_step_s: float = FIT_MAX_STEP_S, residual_N: float = 0.0
-                  ) -> dict[str, Detectability]:
+                  max_step_s: float = FIT_MAX_STEP_S, residual_N: float = 0.0,
+                  workers: int | None = None) -> dict[str, Detectability]:
     """Return, per effect of :data:`PROBES` that can extend ``spec``, whether it shows.
 
     The size is scanned up from SMALLEST_SHARE of the plausible one; the first that reaches
@@ -296,6 +300,8 @@ def detectability(spec: ModelSpec, base_values: dict, experiments: list[Experime
         and the noise: the diagnosis' BIC compares a candidate with the base's residual, so
         where the base misfits by 40 x the noise, a signature of 0.1 x the noise cannot
         show, however clean the sensor.
+    workers : int or None
+        For the full refits (the fit's own meaning; None: every core this process may use).
     """
     kinds = [k for k in (effects or PROBES) if k in PROBES and k not in spec.kinds
              and EFFECTS[k].applicable(spec)]
@@ -357,7 +363,8 @@ def detectability(spec: ModelSpec, base_values: dict, experiments: list[Experime
         # (of the probe the linear reading finds most visible: a refit each costs a fit)
         probe = min(probes, key=lambda p: linear(p, 1.0)[0][0])
         delta, vals = change(probe, 1.0)
-        (dbic, rms, absorbed) = figures(delta, _refit_left(spec, base, base.pred + delta))
+        left = _refit_left(spec, base, base.pred + delta, workers)
+        (dbic, rms, absorbed) = figures(delta, left)
         size = probe.size(1.0, vals)
         shows = dbic < BIC_SIGNIFICANT
         out[kind] = Detectability(kind, shows, dbic, rms, absorbed, size,
