@@ -25,6 +25,7 @@ def run_cli(args, cwd=None) -> subprocess.CompletedProcess:
     """
     from tissue_sim_ros import cli
     from tissue_sim_ros.core.identification import effect_api
+    from tissue_sim_ros.core.identification import effects  # noqa: F401 - the catalog's first
 
     args = [str(a) for a in args]
     before = set(effect_api.EFFECTS)
@@ -43,7 +44,8 @@ def run_cli(args, cwd=None) -> subprocess.CompletedProcess:
     finally:
         os.chdir(here)
         for effect_id in set(effect_api.EFFECTS) - before:  # a subprocess forgets them
-            effect_api.unregister_effect(effect_id)
+            if effect_api.EFFECTS[effect_id].source != 'catalog':
+                effect_api.unregister_effect(effect_id)
     return subprocess.CompletedProcess(['tissue-sim', *args], int(code or 0),
                                        out.getvalue(), err.getvalue())
 

@@ -23,3 +23,23 @@ def test_this_process_runs_on_its_workers_domain():
     if not worker:
         pytest.skip('not under pytest-xdist')
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id(os.getpid(), os.getppid(), worker))
+
+
+def test_a_command_run_in_this_process_reports_as_a_subprocess_and_forgets_its_effects(
+        tmp_path):
+    """test/cli_run.py: the exit codes and output a subprocess gives, user effects dropped."""
+    from cli_run import run_cli
+    from guides import ROOT
+
+    from tissue_sim_ros.core.identification.effect_api import EFFECTS
+
+    here = os.getcwd()
+    r = run_cli(['effects', '--effects', ROOT / 'test' / 'data' / 'effects' / 'dashpot.py'],
+                tmp_path)
+    assert r.returncode == 0 and 'node_dashpot' in r.stdout, r.stderr
+    assert 'node_dashpot' not in EFFECTS and os.getcwd() == here
+    bad = run_cli(['simulate', '--no-such-option'], tmp_path)
+    assert bad.returncode == 2 and 'the following arguments are required' in bad.stderr
+    missing = run_cli(['simulate', '--input', 'none.csv', '--out', 'o.csv'], tmp_path)
+    assert missing.returncode == 2 and 'none.csv' in missing.stderr, missing.stderr
+    assert not (tmp_path / 'o.csv').exists()

@@ -646,3 +646,29 @@ def test_the_time_models_delay_is_the_same_at_any_sampling(dist):
             common[i] = d
     for i, d in common.items():
         assert slow.on_message(i * 1e-3).delay_s == d, i
+
+
+@pytest.mark.parametrize('dist', ['normal', 'uniform', 'pareto', 'table', 'paretonormal'])
+def test_the_marginal_at_once_is_the_per_message_draws(dist):
+    """marginal_delays_s: the draws one message at a time, at once (the link's reference).
+
+    The same seed gives the same delays in order; paretonormal draws its two parts as
+    arrays, so there the distribution is the same (a two-sample KS test), not the order.
+    A jitter larger than the delay checks the floor at 0.
+    """
+    from scipy.stats import ks_2samp
+
+    table = tuple(np.linspace(-1.5, 1.5, 9) ** 3) if dist == 'table' else ()
+    cfg = LatencyConfig(delay_s=0.01, jitter_s=0.02, jitter_distribution=dist,
+                        jitter_table=table, jitter_model='per_message', preserve_order=False,
+                        seed=7)
+    one = LatencyProcess(cfg)
+    each = np.array([one.on_message(0.0).delay_s for _ in range(20_000)])
+    at_once = LatencyProcess(cfg).marginal_delays_s(20_000)
+    assert at_once.shape == each.shape and at_once.min() >= 0.0
+    assert np.mean(each == 0.0) > 0.05  # the floor is reached, in both
+    if dist == 'paretonormal':
+        assert not np.array_equal(at_once, each)
+        assert ks_2samp(at_once, each).pvalue > 1e-3
+    else:
+        assert np.array_equal(at_once, each)

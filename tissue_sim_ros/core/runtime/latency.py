@@ -681,6 +681,38 @@ class LatencyProcess:
         mix = 0.25 * rng.standard_normal() + 0.75 * pareto  # paretonormal
         return mix / math.sqrt(0.25**2 + 0.75**2)
 
+    def marginal_delays_s(self, n: int) -> np.ndarray:
+        """Return ``n`` independent draws of this link's delay (s): its marginal, at once.
+
+        What :meth:`on_message` delivers one message at a time on a link configured as
+        ``jitter_model='per_message'`` without correlation, loss, order, rate, slots or a
+        trace: ``max(0, delay_s + jitter_s * e)``, ``e`` the configured distribution's
+        standardised draw. With every distribution but ``paretonormal`` the draws are the
+        per-message ones of the same seed, in order; ``paretonormal`` draws its Pareto and
+        normal parts as two arrays (the same distribution, another sequence). The link's
+        reference (link_stats.configured_reference) takes its 200 000 draws here: 0.1 s
+        instead of 4 s one message at a time.
+        """
+        c = self.config
+        if c.trace_times_s:
+            raise LatencyError('marginal_delays_s: a delay trace makes the delay depend on time')
+        n = int(n)
+        dist, rng = c.jitter_distribution, self._rng
+        if c.jitter_s == 0.0:
+            e = np.zeros(n)
+        elif dist == 'table':
+            t = self._table
+            e = np.interp(rng.random(n) * (t.size - 1), np.arange(t.size), t)
+        elif dist == 'uniform':
+            e = rng.uniform(-1.0, 1.0, n)
+        elif dist == 'normal':
+            e = rng.standard_normal(n)
+        else:
+            e = ((rng.pareto(_PARETO_SHAPE, n) + 1.0) - _PARETO_MEAN) / _PARETO_SD
+            if dist != 'pareto':  # paretonormal
+                e = (0.25 * rng.standard_normal(n) + 0.75 * e) / math.sqrt(0.25**2 + 0.75**2)
+        return np.maximum(0.0, c.delay_s + c.jitter_s * e)
+
     def _table_quantile(self, u: float) -> float:
         """Return the table's quantile at probability ``u`` (linear between its points)."""
         t = self._table

@@ -289,8 +289,7 @@ def configured_reference(config: LatencyConfig, spacing_s: float, duration_s: fl
         config, jitter_model='per_message', jitter_correlation=0.0, preserve_order=False,
         loss_probability=0.0, ge_p=0.0, loss_state_p13=0.0, loss_state_p14=0.0,
         duplicate_probability=0.0, reorder_probability=0.0, seed=config.seed + 2)
-    draws = LatencyProcess(marginal)
-    d_ms = np.array([draws.on_message(0.0).delay_s for _ in range(200_000)]) * 1e3
+    d_ms = LatencyProcess(marginal).marginal_delays_s(200_000) * 1e3
     return replace(run, mean_ms=float(np.mean(d_ms)), sd_ms=float(np.std(d_ms)),
                    p50_ms=float(np.percentile(d_ms, 50)),
                    p99_ms=float(np.percentile(d_ms, 99)), delays_ms=d_ms)
