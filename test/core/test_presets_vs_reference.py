@@ -127,7 +127,8 @@ def test_onset_spring_and_power_law_dashpots_match_reference(n_rate):
         t, depth = proto.sample(1000.0)
         res = simulate(compiled, None, t, depth)
         sel = slice(1, None, 20)
-        ref = reference_parallel(compiled, proto, t[sel], rtol=1e-7)
+        # LSODA: Radau took 31 s on the palpation at n = 1.6 (reference.reference_parallel)
+        ref = reference_parallel(compiled, proto, t[sel], rtol=1e-7, method='LSODA')
         err = np.max(np.abs(res.force_N[sel] - ref)) / ref.max()
         assert err < 1e-3, f'{proto.name}, n = {n_rate}: {err:.2e}'
     # the onset element adds nothing below its onset

@@ -38,13 +38,14 @@ def _segments(protocol: Protocol, t_eval: np.ndarray):
 
 
 def _solve_segment(
-    rhs, a: float, b: float, y0: np.ndarray, t_eval: np.ndarray, mask: np.ndarray, rtol: float
+    rhs, a: float, b: float, y0: np.ndarray, t_eval: np.ndarray, mask: np.ndarray, rtol: float,
+    method: str = 'Radau'
 ):
-    """States at t_eval[mask] (rows) and at the segment end."""
+    """States at t_eval[mask] (rows) and at the segment end (``method``: solve_ivp's)."""
     te = t_eval[mask]
     if te.size == 0 or te[-1] != b:
         te = np.append(te, b)
-    sol = solve_ivp(rhs, (a, b), y0, method='Radau', rtol=rtol, atol=1e-16, t_eval=te)
+    sol = solve_ivp(rhs, (a, b), y0, method=method, rtol=rtol, atol=1e-16, t_eval=te)
     if not sol.success:
         raise RuntimeError(f'reference integration failed on [{a}, {b}] s: {sol.message}')
     return sol.y[:, : int(mask.sum())].T, sol.y[:, -1]
@@ -72,12 +73,16 @@ def _finite_strain_forces(compiled: CompiledModel) -> list:
 
 
 def reference_parallel(
-    compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray, rtol: float = RTOL
+    compiled: CompiledModel, protocol: Protocol, t_eval: np.ndarray, rtol: float = RTOL,
+    method: str = 'Radau'
 ) -> np.ndarray:
     """Force (N) at t_eval for a parallel-form model with unilateral (or bonded) contact.
 
     ``b_i dx_i/dt = g_i(x0 - x_i)`` with ``x0 = max(u, x_free)``, x_free the root of the
     force balance. An equilibrium damper is supported only while the tool stays in contact.
+    ``method``: solve_ivp's. Radau by default; on a power-law dashpot with n > 1 (its rate
+    ``|g|^(1/n)`` has an unbounded derivative at zero force) Radau's Newton iterations took
+    31 s on a palpation where LSODA took 0.06 s, the forces the same within 1e-8 of the peak.
     """
     eq = compiled.equilibrium_springs()
     onsets = compiled.equilibrium_onsets()
@@ -122,7 +127,7 @@ def reference_parallel(
         mask = (t_eval >= a) & (t_eval <= b) & ~done
         done |= mask
         if len(br):
-            ys, y = _solve_segment(rhs, a, b, y, t_eval, mask, rtol)
+            ys, y = _solve_segment(rhs, a, b, y, t_eval, mask, rtol, method)
         else:
             ys = np.zeros((int(mask.sum()), 0))
         for j, (tj, xs) in zip(np.flatnonzero(mask), zip(t_eval[mask], ys)):
