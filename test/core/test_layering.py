@@ -150,3 +150,23 @@ def test_core_runs_with_rclpy_blocked():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith('ok')
+
+
+def test_a_process_that_needs_no_mechanics_does_not_load_numba_or_scipy():
+    """The package front imports on first use: a bag writer or a link does not pay for numba.
+
+    delay_node's import went from 0.97 to 0.55 s this way (python -X importtime), and the
+    bag writers the tests kill start as fast; the names still import as before.
+    """
+    import subprocess
+    import sys
+
+    code = ('import sys, tissue_sim_ros.core.io.bag_write, tissue_sim_ros.core.runtime.latency,'
+            ' tissue_sim_ros.core.io.config_files;'
+            ' print(sorted(m for m in ("numba", "scipy") if m in sys.modules));'
+            ' from tissue_sim_ros.core import Stepper, preset, __all__ as front;'
+            ' import tissue_sim_ros.core as c;'
+            ' print(Stepper.__module__, all(getattr(c, n) is not None for n in front))')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split('\n')[:2] == ['[]', 'tissue_sim_ros.core.mechanics.simulate True']
