@@ -98,7 +98,7 @@ def test_the_readme_is_short_and_current():
 def cli(tmp_path):
     from cli_run import run_cli
 
-    def run(args, cwd=tmp_path, timeout=600):  # timeout: as subprocess.run took it
+    def run(args, cwd=tmp_path, timeout=600):  # timeout: the subprocess one; none applies here
         return run_cli(args, cwd)
     return run
 
