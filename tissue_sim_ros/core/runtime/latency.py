@@ -552,6 +552,16 @@ def _standard_normal_from_log_odds(log_odds: float) -> float:
     return -z if log_odds > 0.0 else z
 
 
+def _standard_pareto(lomax):
+    """Return numpy's Pareto II draw(s) ``lomax`` (shape 3) as Pareto x_m 1: mean 0, sd 1."""
+    return ((lomax + 1.0) - _PARETO_MEAN) / _PARETO_SD
+
+
+def _paretonormal(normal, pareto):
+    """Return the paretonormal mixture of standard draw(s): a quarter normal, unit sd."""
+    return (0.25 * normal + 0.75 * pareto) / math.sqrt(0.25**2 + 0.75**2)
+
+
 def _standard_pareto_from_log_odds(log_odds: float) -> float:
     """Return the Pareto (shape 3, x_m 1) quantile at u = expit(log_odds), mean 0, sd 1."""
     q = max(_expit(-log_odds), 1e-300)  # 1 - u, kept exact in the upper tail
@@ -675,11 +685,10 @@ class LatencyProcess:
             return rng.uniform(-1.0, 1.0)
         if dist == 'normal':
             return rng.standard_normal()
-        pareto = ((rng.pareto(_PARETO_SHAPE) + 1.0) - _PARETO_MEAN) / _PARETO_SD
+        pareto = _standard_pareto(rng.pareto(_PARETO_SHAPE))
         if dist == 'pareto':
             return pareto
-        mix = 0.25 * rng.standard_normal() + 0.75 * pareto  # paretonormal
-        return mix / math.sqrt(0.25**2 + 0.75**2)
+        return _paretonormal(rng.standard_normal(), pareto)
 
     def marginal_delays_s(self, n: int) -> np.ndarray:
         """Return ``n`` independent draws of this link's delay (s): its marginal, at once.
@@ -708,9 +717,9 @@ class LatencyProcess:
         elif dist == 'normal':
             e = rng.standard_normal(n)
         else:
-            e = ((rng.pareto(_PARETO_SHAPE, n) + 1.0) - _PARETO_MEAN) / _PARETO_SD
-            if dist != 'pareto':  # paretonormal
-                e = (0.25 * rng.standard_normal(n) + 0.75 * e) / math.sqrt(0.25**2 + 0.75**2)
+            e = _standard_pareto(rng.pareto(_PARETO_SHAPE, n))
+            if dist != 'pareto':
+                e = _paretonormal(rng.standard_normal(n), e)
         return np.maximum(0.0, c.delay_s + c.jitter_s * e)
 
     def _table_quantile(self, u: float) -> float:
@@ -733,9 +742,8 @@ class LatencyProcess:
         pareto = _standard_pareto_from_log_odds(log_odds)
         if dist == 'pareto':
             return pareto
-        normal = _standard_normal_from_log_odds(self._paths[1].log_odds(arrival_s))
-        mix = 0.25 * normal + 0.75 * pareto  # paretonormal
-        return mix / math.sqrt(0.25**2 + 0.75**2)
+        return _paretonormal(_standard_normal_from_log_odds(self._paths[1].log_odds(arrival_s)),
+                             pareto)
 
     def _jitter(self, arrival_s: float) -> float:
         c = self.config
