@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 
+from cli_run import run_cli
 from geometry_msgs.msg import PoseStamped
 from guides import block, commands
 import numpy as np
@@ -91,17 +92,40 @@ def test_readme_bag_commands_run_as_written(ros, tmp_path):
             rec.kill()
         node.send_signal(signal.SIGINT)
         node.wait(timeout=10)
-    r = _cli(shlex.split(cmds[1])[1:], tmp_path)
+    # replay and golden --from in this process (test/cli_run.py); the sim-time graph of
+    # golden --out as the console script: its EventsExecutor enables faulthandler on the
+    # real stderr, which a captured one is not
+    r = run_cli(shlex.split(cmds[1])[1:], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'record mode' in r.stdout and 'exact' in r.stdout, r.stdout
     assert (tmp_path / 'r.png').is_file()
     assert json.loads((tmp_path / 'r.json').read_text())['mode'] == 'record'
-    r = _cli(shlex.split(cmds[2])[1:], tmp_path)  # the live bag as a regression case
+    r = run_cli(shlex.split(cmds[2])[1:], tmp_path)  # the live bag as a regression case
     assert r.returncode == 0, r.stdout + r.stderr
     r = _cli(shlex.split(cmds[3])[1:], tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     golden = tmp_path / 'test' / 'data' / 'golden'
     assert len(list(golden.glob('*/metadata.yaml'))) == 6 and (golden / 'my_rig').is_dir()
+    # regenerated in sim time, each bag holds the checked-in one's messages: the same
+    # bytes at the same log times on every topic (the graph's executor and its chunking
+    # may differ; what the suite replays may not)
+    from tissue_sim_ros.demo.golden import scenarios
+
+    for name in scenarios():
+        assert _messages(golden / name) == _messages(ROOT / 'test/data/golden' / name), name
+
+
+def _messages(bag_dir):
+    """Return {topic: [(log time ns, CDR bytes), ...]} of the MCAP file in ``bag_dir``."""
+    from mcap.reader import make_reader
+
+    (path,) = Path(bag_dir).glob('*.mcap')
+    out = {}
+    with open(path, 'rb') as fh:
+        for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    assert out and all(out.values()), f'{path}: no messages'
+    return out
 
 
 def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_install, tmp_path):

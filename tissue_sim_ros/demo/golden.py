@@ -75,17 +75,21 @@ class _Graph:
     def __init__(self, ctx, out_dir: Path, name: str, link: dict | None) -> None:
         from geometry_msgs.msg import PoseStamped
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
         from rclpy.qos import qos_profile_sensor_data, QoSProfile
         from rosgraph_msgs.msg import Clock
 
+        from tissue_sim_ros.nodes.common.realtime import make_executor
         from tissue_sim_ros.nodes.delay_node import DelayNode
         from tissue_sim_ros.nodes.recorder import Recorder
         from tissue_sim_ros.nodes.tissue_force_node import TissueForceNode
 
         self.name, self.link = name, link
-        self.executor = SingleThreadedExecutor(context=ctx)
+        # the EventsExecutor where rclpy has it: each step waits on the graph three times,
+        # and a SingleThreadedExecutor rebuilds its wait set of every entity of the four
+        # nodes on each spin (the five bags: 20.6 s instead of 6.3 s, 2026-12-25, Stepper.step
+        # 0.88 us; the same messages at the same log times)
+        self.executor = make_executor('auto', context=ctx)
         sim = [Parameter('use_sim_time', value=True)]
         self.nodes = []
         # defaults, except a 20 ms fade-in so the start-up fade is over before the tool touches
