@@ -29,6 +29,7 @@ def tests_and_fits():
     return tests, curve, {lid: fit_law(law_, curve) for lid, law_ in LAWS.items()}
 
 
+@pytest.mark.xdist_group('law_fits')  # one worker: the module fixture runs once
 def test_a_planted_cancelling_fit_is_refused_though_its_aic_is_lowest(tests_and_fits):
     tests, curve, fits = tests_and_fits
     # Ogden-3 with moduli of +-1e7 kPa whose terms cancel to the data's few kPa (the kind
@@ -48,6 +49,7 @@ def test_a_planted_cancelling_fit_is_refused_though_its_aic_is_lowest(tests_and_
     assert sel.laws[sel.best].admissible and sel.laws[sel.best].cancellation <= 100
 
 
+@pytest.mark.xdist_group('law_fits')  # one worker: the module fixture runs once
 def test_stability_is_the_sign_of_the_tangent_of_the_law(tests_and_fits):
     # Mooney-Rivlin-2 with a large negative C01: stable near the reference, unstable in
     # deeper compression; the reported tangent is a finite difference of the stress
@@ -70,6 +72,7 @@ def test_stability_is_the_sign_of_the_tangent_of_the_law(tests_and_fits):
     assert not S.stability('mooney-rivlin-2', [10.0, -3.0], -0.5)['stable']
 
 
+@pytest.mark.xdist_group('law_fits')  # one worker: the module fixture runs once
 def test_the_held_out_error_is_of_a_fit_that_never_saw_the_test(tests_and_fits):
     tests, _, fits = tests_and_fits
     errs, refits = S.held_out('yeoh-2', tests, full=fits['yeoh-2'])
@@ -85,6 +88,7 @@ def test_the_held_out_error_is_of_a_fit_that_never_saw_the_test(tests_and_fits):
         list(fresh.parameters.values()), rel=1e-6)
 
 
+@pytest.mark.xdist_group('law_fits')  # one worker: the module fixture runs once
 def test_the_simpler_law_is_kept_only_within_the_paired_error(tests_and_fits):
     tests, _, fits = tests_and_fits
     sel = S.select_law({k: fits[k] for k in ('neo-hookean', 'yeoh-2', 'yeoh-3')}, tests)
@@ -112,6 +116,7 @@ def test_characterise_reports_the_choice_the_aic_and_the_database_side_by_side()
         assert lo < value < hi and not lo <= 0 <= hi
 
 
+@pytest.mark.xdist_group('law_fits')  # one worker: the module fixture runs once
 def test_the_preset_of_the_phantom_is_the_law_the_selection_chooses(tests_and_fits):
     # the presets are fitted to the bundled mean curves (no per-test data to hold out);
     # on the whole phantom the held-out selection picks the same law

@@ -15,6 +15,7 @@ def at_200ms():
     return teleop_bench(TeleopConfig(delay_s=0.2, duration_s=12.0))
 
 
+@pytest.mark.xdist_group('teleop_200ms')  # one worker: the module fixture runs once
 def test_schemes_side_by_side_give_the_figures_of_schemes_one_after_the_other(at_200ms):
     # the module's run used every core: one after the other must give the same figures,
     # series and ratio to the bit (simulated time; only the run's wall clock differs)
@@ -50,6 +51,7 @@ def test_a_report_keeps_the_schemes_order_whatever_order_they_finish_in(monkeypa
                for s in SCHEMES)
 
 
+@pytest.mark.xdist_group('teleop_200ms')  # one worker: the module fixture runs once
 def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
     s = at_200ms['schemes']
     # a short run: the first contact, felt through direct feedback until data arrive, weighs
@@ -62,6 +64,7 @@ def test_predictor_beats_delayed_direct_feedback_at_200ms(at_200ms):
     assert s['predictor']['fallbacks'] == 0
 
 
+@pytest.mark.xdist_group('teleop_200ms')  # one worker: the module fixture runs once
 def test_passivity_layer_keeps_energy_nonnegative_and_direct_goes_active(at_200ms):
     s = at_200ms['schemes']
     assert s['direct']['observed_energy_min_J'] < -1e-3  # delayed feedback hands energy back

@@ -16,12 +16,17 @@ from rclpy.context import Context  # noqa: E402
 def ros(request):
     """Return a fresh rclpy Context with an executor; nodes added with ``ros.add(node)``.
 
-    The executor is a SingleThreadedExecutor, or the kind an indirect parameter names
-    (``single``, ``events``): node tests run on both.
+    The executor is the nodes' default (``auto``: the EventsExecutor where rclpy has it),
+    the kind an indirect parameter names (``single``, ``events``: node tests run on both)
+    or the kind of a ``ros_executor(kind)`` mark (Jazzy's EventsExecutor fails on a
+    callback that takes the message info). A SingleThreadedExecutor rebuilds its wait set
+    on every spin: idling in ``spin_for`` beside two nodes it took 39 % of a core, the
+    EventsExecutor 5 %.
     """
     from tissue_sim_ros.nodes.common.realtime import events_executor_class, make_executor
 
-    kind = getattr(request, 'param', 'single')
+    marker = request.node.get_closest_marker('ros_executor')
+    kind = getattr(request, 'param', marker.args[0] if marker else 'auto')
     if kind == 'events' and events_executor_class() is None:
         pytest.skip('this rclpy has no EventsExecutor')
 

@@ -69,6 +69,7 @@ def test_clock_jump_splits_find_where_the_system_clock_stepped():
 
 
 @pytest.mark.serial  # times the node at 1 kHz: alone, after the parallel phase
+@pytest.mark.ros_executor('single')  # the probe takes the middleware's reception time
 @pytest.mark.parametrize('executor', ['auto', 'single'])
 def test_force_node_1khz_for_5s_cross_process(ros, capsys, executor):
     proc = start(exe('tissue_force_node', 'tissue_sim_ros.nodes.tissue_force_node')
@@ -189,6 +190,7 @@ def test_bad_parameter_exits_with_clear_error():
     assert r.returncode == 2 and "unknown model preset 'wiechert'" in r.stderr
 
 
+@pytest.mark.xdist_group('colcon')  # one worker: one colcon build per run
 def test_colcon_build_installs_executables_and_ament_index(colcon_install, tmp_path):
     prefix = colcon_install
     for name in ('tissue_force_node', 'delay_node', 'predictor_node'):

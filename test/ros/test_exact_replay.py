@@ -25,6 +25,9 @@ from tissue_sim_ros.core.runtime import step_record as sr
 
 
 K1_FACTOR = 1.2  # the live change of tissue.k1 mid-run
+# one worker for the module: the live run (two CPU hogs, ~15 s) is recorded once, not once
+# per worker that gets one of its tests
+pytestmark = pytest.mark.xdist_group('exact_replay')
 
 
 def _exe(name, module):

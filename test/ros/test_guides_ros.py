@@ -16,6 +16,7 @@ import sys
 import time
 
 from guides import block, commands
+import pytest
 
 
 BLOCKS = [
@@ -35,6 +36,7 @@ def _lines():
     return out
 
 
+@pytest.mark.xdist_group('colcon')  # one worker: one colcon build per run
 def test_tissue_force_node_lines_start_the_node_as_written(colcon_install, tmp_path):
     lines = _lines()
     assert len(lines) == 4

@@ -21,6 +21,7 @@ from cli_run import run_cli
 from geometry_msgs.msg import PoseStamped
 from guides import block, commands
 import numpy as np
+import pytest
 from rclpy.qos import qos_profile_sensor_data
 
 
@@ -128,6 +129,7 @@ def _messages(bag_dir):
     return out
 
 
+@pytest.mark.xdist_group('colcon')  # one worker: one colcon build per run
 def test_readme_workspace_ros2_run_lines_start_the_installed_executables(colcon_install, tmp_path):
     runs = [c for c in commands(block('docs/nodes.md', '## In a ROS 2 workspace'))
             if c.startswith('ros2 run ')]

@@ -72,9 +72,9 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     from geometry_msgs.msg import PoseStamped
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
 
+    from tissue_sim_ros.nodes.common.realtime import make_executor
     from tissue_sim_ros.nodes.recorder import fetch_node_config, Recorder
 
     procs = [
@@ -90,7 +90,10 @@ def run_live(bag_dir: Path, say, preset: str = 'intercontinental') -> dict:
     ]
     ctx = Context()
     rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    # the EventsExecutor where rclpy has it, as tissue-sim record: the recorder takes ~3 kHz
+    # beside the three 1 kHz node processes, and a SingleThreadedExecutor rebuilds its wait
+    # set on every spin of the driver's loop
+    ex = make_executor('auto', context=ctx)
     writer = BagWriter(bag_dir)
     rec = driver = None
     try:
