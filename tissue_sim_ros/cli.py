@@ -10,8 +10,6 @@ import math
 from pathlib import Path
 import sys
 
-from tissue_sim_ros.core.io.data import read_trajectory_csv, write_csv
-from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S
 from tissue_sim_ros.errors import ConfigurationError, OutputError, TissueSimError
 
 
@@ -43,6 +41,7 @@ def _is_bag(path: str) -> bool:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from tissue_sim_ros.core import default_parameters, preset, simulate
+    from tissue_sim_ros.core.io.data import read_trajectory_csv, write_csv
     from tissue_sim_ros.core.io.paramfile import load_parameters
 
     model = preset(args.model)
@@ -87,6 +86,7 @@ def _simulate_with_effects(args: argparse.Namespace, params, t, depth, columns: 
     """
     from tissue_sim_ros.core.identification.effect_api import DataScale, declared_parameter
     from tissue_sim_ros.core.identification.effects import ModelSpec, parameters_for
+    from tissue_sim_ros.core.io.data import write_csv
     from tissue_sim_ros.core.io.experiment import Experiment
     import numpy as np
 
@@ -647,9 +647,22 @@ def _starts_argument(text: str) -> int | str:
             f"starts {text!r}: expected an integer >= 1 or 'auto'") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from tissue_sim_ros.core.identification.fitting import CHECK_STARTS
-    from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
+#: the commands that never read the effect registry (and the bare ``tissue-sim --help``):
+#: no effect file or installed package's effects is loaded for them
+NO_EFFECTS = ('', 'record', 'golden', 'link-report')
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Return the command line's parser; with ``only``, that command's options alone.
+
+    Every subcommand is there with its help line; ``only`` (a command's name, or ``""``
+    for none) leaves the others' options out, and with them the imports their choices and
+    defaults need (numba, scipy): ``tissue-sim --help`` or ``record`` starts in a fraction
+    of the time. None (the default) builds every option.
+    """
+
+    def want(command: str) -> bool:
+        return only is None or only == command
 
     p = argparse.ArgumentParser(
         prog='tissue-sim', description='Soft-tissue force models: simulate, demo.'
@@ -658,42 +671,47 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         'simulate', help='force for a depth history (CSV time_s,depth_m -> + force_N)'
     )
-    s.add_argument(
-        '--model', default='wiechert-nonlinear', help=f'preset: {", ".join(PRESET_NAMES)}'
-    )
-    s.add_argument(
-        '--params', help=f'parameter set ({", ".join(PARAMETER_SET_NAMES)}) or YAML file'
-    )
-    s.add_argument(
-        '--input',
-        required=True,
-        help=(
-            'CSV with columns time_s,depth_m (or time_ms, depth_mm), or a measurement bag '
-            '(/tool/pose + /tissue/wrench)'
-        ),
-    )
-    s.add_argument('--out', required=True, help='output CSV: time_s,depth_m,force_N')
-    s.add_argument('--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
-                   help='effect to add to the preset (repeatable; its parameters at their'
-                        ' starts unless --set)')
-    s.add_argument('--set', action='append', metavar='NAME=VALUE',
-                   help="a parameter's value (SI units; repeatable)")
-    _add_effects_option(s)
-    s.add_argument(
-        '--max-step-s', type=float, default=DEFAULT_STEP_S, help='largest model step (s)'
-    )
-    s.add_argument('--quiet', action='store_true')
+    if want('simulate'):
+        from tissue_sim_ros.core.mechanics.presets import PARAMETER_SET_NAMES, PRESET_NAMES
+        from tissue_sim_ros.core.mechanics.simulate import DEFAULT_STEP_S
+
+        s.add_argument(
+            '--model', default='wiechert-nonlinear', help=f'preset: {", ".join(PRESET_NAMES)}'
+        )
+        s.add_argument(
+            '--params', help=f'parameter set ({", ".join(PARAMETER_SET_NAMES)}) or YAML file'
+        )
+        s.add_argument(
+            '--input',
+            required=True,
+            help=(
+                'CSV with columns time_s,depth_m (or time_ms, depth_mm), or a measurement bag '
+                '(/tool/pose + /tissue/wrench)'
+            ),
+        )
+        s.add_argument('--out', required=True, help='output CSV: time_s,depth_m,force_N')
+        s.add_argument('--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
+                       help='effect to add to the preset (repeatable; its parameters at their'
+                            ' starts unless --set)')
+        s.add_argument('--set', action='append', metavar='NAME=VALUE',
+                       help="a parameter's value (SI units; repeatable)")
+        _add_effects_option(s)
+        s.add_argument(
+            '--max-step-s', type=float, default=DEFAULT_STEP_S, help='largest model step (s)'
+        )
+        s.add_argument('--quiet', action='store_true')
     s.set_defaults(func=_cmd_simulate)
     mt = sub.add_parser('materials', help='fit the 11 finite-strain laws to phantom data, '
                         'the database way; reproduce and compare with its published table')
-    mt.add_argument('dirs', nargs='+', metavar='DIR',
-                    help='phantom folder(s) of the database layout, or the database root')
-    mt.add_argument('--published', metavar='JSON', help="the database's "
-                    'hyperelastic_parameters.json (default: found beside the folders)')
-    mt.add_argument('--stress', choices=('engineering', 'true', 'both'), default='engineering')
-    mt.add_argument('--json', required=True, metavar='OUT', help='write the results here')
-    mt.add_argument('--report', metavar='DIR', help='write a figure per phantom here')
-    mt.add_argument('--quiet', action='store_true')
+    if want('materials'):
+        mt.add_argument('dirs', nargs='+', metavar='DIR',
+                        help='phantom folder(s) of the database layout, or the database root')
+        mt.add_argument('--published', metavar='JSON', help="the database's "
+                        'hyperelastic_parameters.json (default: found beside the folders)')
+        mt.add_argument('--stress', choices=('engineering', 'true', 'both'), default='engineering')
+        mt.add_argument('--json', required=True, metavar='OUT', help='write the results here')
+        mt.add_argument('--report', metavar='DIR', help='write a figure per phantom here')
+        mt.add_argument('--quiet', action='store_true')
     mt.set_defaults(func=_cmd_materials)
     bt = sub.add_parser(
         'batch', help='one command over many inputs on a dask cluster (the batch extra)',
@@ -702,224 +720,246 @@ def build_parser() -> argparse.ArgumentParser:
         'a running scheduler. Options after -- go to every single command, e.g. '
         '`tissue-sim batch diagnose data/*.csv --out runs -- --model wiechert-nonlinear '
         '--iterate`. Exit status 1 when an input failed or a replayed bag diverged.')
-    bt.add_argument('batch_command', metavar='COMMAND',
-                    choices=('diagnose', 'fit', 'materials', 'replay'),
-                    help='diagnose, fit, materials or replay')
-    bt.add_argument('inputs', nargs='+', metavar='INPUT',
-                    help='files, folders (their inputs one level down) or globs')
-    bt.add_argument('--out', required=True, metavar='DIR',
-                    help='results/, logs/, tasks/, summary.csv/.parquet and index.html here')
-    bt.add_argument('--scheduler', metavar='tcp://HOST:PORT',
-                    help='a running dask scheduler (default: an embedded LocalCluster)')
-    bt.add_argument('--workers', type=_positive_int, metavar='N',
-                    help='LocalCluster worker processes (default: one per core)')
-    bt.add_argument('--quiet', action='store_true')
+    if want('batch'):
+        bt.add_argument('batch_command', metavar='COMMAND',
+                        choices=('diagnose', 'fit', 'materials', 'replay'),
+                        help='diagnose, fit, materials or replay')
+        bt.add_argument('inputs', nargs='+', metavar='INPUT',
+                        help='files, folders (their inputs one level down) or globs')
+        bt.add_argument('--out', required=True, metavar='DIR',
+                        help='results/, logs/, tasks/, summary.csv/.parquet and index.html here')
+        bt.add_argument('--scheduler', metavar='tcp://HOST:PORT',
+                        help='a running dask scheduler (default: an embedded LocalCluster)')
+        bt.add_argument('--workers', type=_positive_int, metavar='N',
+                        help='LocalCluster worker processes (default: one per core)')
+        bt.add_argument('--quiet', action='store_true')
     bt.set_defaults(func=_cmd_batch)
     r = sub.add_parser('replay', help='replay a bag against the core; exit 1 beyond tolerance')
-    r.add_argument(
-        'bag', help='bag directory or .mcap file recorded by tissue-sim record / golden'
-    )
-    r.add_argument(
-        '--tolerance-n', type=float, default=1e-6, help='largest |replayed - recorded| force (N)'
-    )
-    r.add_argument('--plot', help='write a PNG of recorded vs replayed force')
-    r.add_argument('--json', help='write the comparison as JSON (mode, max/RMS, first divergence)')
-    r.add_argument('--mode', choices=('auto', 'record', 'approximate'), default='auto',
-                   help='record: from the per-step record (exact; fail without one); '
-                        'approximate: from the recorded poses; auto (default): record where '
-                        'the bag has one')
-    _add_effects_option(r)
+    if want('replay'):
+        r.add_argument(
+            'bag', help='bag directory or .mcap file recorded by tissue-sim record / golden'
+        )
+        r.add_argument(
+            '--tolerance-n', type=float, default=1e-6,
+            help='largest |replayed - recorded| force (N)'
+        )
+        r.add_argument('--plot', help='write a PNG of recorded vs replayed force')
+        r.add_argument('--json',
+                       help='write the comparison as JSON (mode, max/RMS, first divergence)')
+        r.add_argument('--mode', choices=('auto', 'record', 'approximate'), default='auto',
+                       help='record: from the per-step record (exact; fail without one); '
+                            'approximate: from the recorded poses; auto (default): record where '
+                            'the bag has one')
+        _add_effects_option(r)
     r.set_defaults(func=_cmd_replay)
     lr = sub.add_parser('link-report', help='what a delay_node delivered (its ~/events in a '
                         'bag) against what it was configured to')
-    lr.add_argument('bag', help='bag directory or .mcap file holding a delay_node ~/events topic')
-    lr.add_argument('--topic', help='the events topic (default: the one named .../events)')
-    link = lr.add_mutually_exclusive_group()
-    link.add_argument('--preset', help='the configured link: a preset (lan, intercontinental, '
-                      'space)')
-    link.add_argument('--params', help='the configured link: a ROS 2 parameter file')
-    lr.add_argument('--out', default='link_report', help='output directory (PNG and JSON)')
+    if want('link-report'):
+        lr.add_argument('bag',
+                        help='bag directory or .mcap file holding a delay_node ~/events topic')
+        lr.add_argument('--topic', help='the events topic (default: the one named .../events)')
+        link = lr.add_mutually_exclusive_group()
+        link.add_argument('--preset', help='the configured link: a preset (lan, intercontinental, '
+                          'space)')
+        link.add_argument('--params', help='the configured link: a ROS 2 parameter file')
+        lr.add_argument('--out', default='link_report', help='output directory (PNG and JSON)')
     lr.set_defaults(func=_cmd_link_report)
     rc = sub.add_parser(
         'record', help='record the live tool/wrench/link topics into a rosbag2 MCAP bag'
     )
-    rc.add_argument('--out', required=True, help='bag directory to create')
-    rc.add_argument(
-        '--topic',
-        action='append',
-        help='topic to record (repeatable); default: tool, wrench, links',
-    )
-    rc.add_argument(
-        '--duration-s', type=float, default=0.0, help='stop after this long (0: until Ctrl-C)'
-    )
-    rc.add_argument(
-        '--node', default='/tissue_force_node', help='node whose configuration goes into the bag'
-    )
-    rc.add_argument('--wait-node-s', type=float, default=10.0,
-                    help='how long to wait for the node (its configuration goes into the bag; s)')
-    rc.add_argument('--flush-period-s', type=float, default=0.25, help='chunk flush period (s)')
-    rc.add_argument('--quiet', action='store_true')
+    if want('record'):
+        rc.add_argument('--out', required=True, help='bag directory to create')
+        rc.add_argument(
+            '--topic',
+            action='append',
+            help='topic to record (repeatable); default: tool, wrench, links',
+        )
+        rc.add_argument(
+            '--duration-s', type=float, default=0.0, help='stop after this long (0: until Ctrl-C)'
+        )
+        rc.add_argument(
+            '--node', default='/tissue_force_node',
+            help='node whose configuration goes into the bag'
+        )
+        rc.add_argument('--wait-node-s', type=float, default=10.0,
+                        help='how long to wait for the node (its configuration goes into the'
+                             ' bag; s)')
+        rc.add_argument('--flush-period-s', type=float, default=0.25,
+                        help='chunk flush period (s)')
+        rc.add_argument('--quiet', action='store_true')
     rc.set_defaults(func=_cmd_record)
     g = sub.add_parser('golden', help='(re)generate the golden regression bags from the real node')
-    g.add_argument('--out', default='test/data/golden')
-    g.add_argument('--only', action='append', help='scenario name (repeatable)')
-    g.add_argument('--from', dest='from_bag', metavar='BAG',
-                   help='make a regression case from this live bag (tissue-sim record) instead')
-    g.add_argument('--name', help='name of the case --from writes')
-    g.add_argument('--span-s', type=float,
-                   help='keep this much model time of the --from bag (s; default all)')
-    g.add_argument('--start-s', type=float, default=0.0,
-                   help='start the --from case at the first state snapshot after this much '
-                        'model time (s)')
-    g.add_argument('--overwrite', action='store_true', help='replace a case of that name')
-    g.add_argument('--quiet', action='store_true')
+    if want('golden'):
+        g.add_argument('--out', default='test/data/golden')
+        g.add_argument('--only', action='append', help='scenario name (repeatable)')
+        g.add_argument('--from', dest='from_bag', metavar='BAG',
+                       help='make a regression case from this live bag (tissue-sim record)'
+                            ' instead')
+        g.add_argument('--name', help='name of the case --from writes')
+        g.add_argument('--span-s', type=float,
+                       help='keep this much model time of the --from bag (s; default all)')
+        g.add_argument('--start-s', type=float, default=0.0,
+                       help='start the --from case at the first state snapshot after this much '
+                            'model time (s)')
+        g.add_argument('--overwrite', action='store_true', help='replace a case of that name')
+        g.add_argument('--quiet', action='store_true')
     g.set_defaults(func=_cmd_golden)
-    from tissue_sim_ros.core.identification.effects import EFFECT_IDS
-    from tissue_sim_ros.core.identification.grid import PROTOCOLS as GRID_PROTOCOLS
-    from tissue_sim_ros.core.identification.grid import REGIMES as GRID_REGIMES
 
     for name, func, helptext in (
         ('fit', _cmd_fit, 'fit a model (+ effects) to measurements'),
         ('diagnose', _cmd_diagnose, 'find what physics the model lacks'),
     ):
         q = sub.add_parser(name, help=helptext)
-        q.add_argument(
-            'data',
-            help=(
-                'measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement '
-                'bag, a phantom folder, or a folder of uniaxial stretch tests (Time,L,F: s,'
-                ' L/L0, kPa; read per unit: strain as depth, stress in Pa as force)'
-            ),
-        )
-        q.add_argument('--model', default='wiechert-linear', help='base preset')
-        q.add_argument(
-            '--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
-            help='effect to add (repeatable): ' + ', '.join(EFFECT_IDS)
-        )
-        q.add_argument(
-            '--spec',
-            help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)",
-        )
-        q.add_argument(
-            '--starts', type=_starts_argument, default='auto' if name == 'fit' else 3,
-            help=('optimiser starts: a count, or auto (more with more free parameters, '
-                  'stopping once two reach the best within 1 %%)' if name == 'fit' else
-                  'optimiser starts of the baseline fit (candidates: one fewer, plus the '
-                  'starts chosen from the data)'))
-        _add_effects_option(q)
-        q.add_argument('--json', help='write the result as JSON')
-        q.add_argument('--report', help='directory for PNG figures and index.html')
-        q.add_argument('--quiet', action='store_true')
-        if name == 'fit':
+        if want(name):
+            from tissue_sim_ros.core.identification.effects import EFFECT_IDS
+            from tissue_sim_ros.core.identification.fitting import CHECK_STARTS
+
             q.add_argument(
-                '--cost',
-                choices=('lsq', 'rmse_sum'),
-                default='lsq',
-                help="normalised least squares, or the seed's sum of per-experiment RMSE",
+                'data',
+                help=(
+                    'measurement CSV (specimen,experiment,time_s,depth_m,force_N), a measurement '
+                    'bag, a phantom folder, or a folder of uniaxial stretch tests (Time,L,F: s,'
+                    ' L/L0, kPa; read per unit: strain as depth, stress in Pa as force)'
+                ),
+            )
+            q.add_argument('--model', default='wiechert-linear', help='base preset')
+            q.add_argument(
+                '--add', action='append', type=_effect_argument, metavar='ID[:FORM]',
+                help='effect to add (repeatable): ' + ', '.join(EFFECT_IDS)
             )
             q.add_argument(
-                '--check-optimum', nargs='?', type=_positive_int, const=CHECK_STARTS,
-                metavar='STARTS',
-                help=f'refit from STARTS starts (default {CHECK_STARTS}) and say whether the '
-                'reported optimum is the best found',
+                '--spec',
+                help="YAML with 'model: PRESET' and 'effects: [ID, ...]' (instead of --model)",
             )
-        else:
             q.add_argument(
-                '--iterate', action='store_true', help='add the recommended effect and repeat'
-            )
-            q.add_argument('--only-effects', action='append', metavar='ID[,ID...]',
-                           help='try only these effects (catalog or your own; repeatable)')
-            q.add_argument('--skip-effects', action='append', metavar='ID[,ID...]',
-                           help='do not try these effects (repeatable)')
+                '--starts', type=_starts_argument, default='auto' if name == 'fit' else 3,
+                help=('optimiser starts: a count, or auto (more with more free parameters, '
+                      'stopping once two reach the best within 1 %%)' if name == 'fit' else
+                      'optimiser starts of the baseline fit (candidates: one fewer, plus the '
+                      'starts chosen from the data)'))
+            _add_effects_option(q)
+            q.add_argument('--json', help='write the result as JSON')
+            q.add_argument('--report', help='directory for PNG figures and index.html')
+            q.add_argument('--quiet', action='store_true')
+            if name == 'fit':
+                q.add_argument(
+                    '--cost',
+                    choices=('lsq', 'rmse_sum'),
+                    default='lsq',
+                    help="normalised least squares, or the seed's sum of per-experiment RMSE",
+                )
+                q.add_argument(
+                    '--check-optimum', nargs='?', type=_positive_int, const=CHECK_STARTS,
+                    metavar='STARTS',
+                    help=f'refit from STARTS starts (default {CHECK_STARTS}) and say whether the '
+                    'reported optimum is the best found',
+                )
+            else:
+                q.add_argument(
+                    '--iterate', action='store_true', help='add the recommended effect and repeat'
+                )
+                q.add_argument('--only-effects', action='append', metavar='ID[,ID...]',
+                               help='try only these effects (catalog or your own; repeatable)')
+                q.add_argument('--skip-effects', action='append', metavar='ID[,ID...]',
+                               help='do not try these effects (repeatable)')
         q.set_defaults(func=func)
     y = sub.add_parser('synth', help='measurement-like data with hidden effects')
-    y.add_argument('--model', default=None, help='base model (default wiechert-linear, or '
-                   "the regime's)")
-    y.add_argument('--regime', choices=sorted(GRID_REGIMES),
-                   help='base values: '
-                   + '; '.join(f'{k}: {v[2]}' for k, v in GRID_REGIMES.items()))
-    y.add_argument('--protocol', default='seed', choices=sorted(GRID_PROTOCOLS),
-                   help='four experiments of one specimen (default: the seed protocols)')
-    y.add_argument('--hidden-effect', action='append', type=_effect_argument,
-                   metavar='ID[:FORM]', help='effect hidden in the data (repeatable)')
-    y.add_argument('--set', action='append', metavar='NAME=VALUE',
-                   help="a true parameter's value (SI units; repeatable), e.g. a hidden"
-                        " effect's")
-    _add_effects_option(y)
-    y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
-    y.add_argument('--noise-rho', type=float, default=0.0,
-                   help='lag-1 correlation of the noise between samples (0: white; AR(1))')
-    y.add_argument('--rate-hz', type=float, default=62.5, help='sampling rate (Hz)')
-    y.add_argument('--seed', type=int, default=0)
-    y.add_argument('--out', required=True)
-    y.add_argument('--quiet', action='store_true')
+    if want('synth'):
+        from tissue_sim_ros.core.identification.grid import PROTOCOLS as GRID_PROTOCOLS
+        from tissue_sim_ros.core.identification.grid import REGIMES as GRID_REGIMES
+
+        y.add_argument('--model', default=None, help='base model (default wiechert-linear, or '
+                       "the regime's)")
+        y.add_argument('--regime', choices=sorted(GRID_REGIMES),
+                       help='base values: '
+                       + '; '.join(f'{k}: {v[2]}' for k, v in GRID_REGIMES.items()))
+        y.add_argument('--protocol', default='seed', choices=sorted(GRID_PROTOCOLS),
+                       help='four experiments of one specimen (default: the seed protocols)')
+        y.add_argument('--hidden-effect', action='append', type=_effect_argument,
+                       metavar='ID[:FORM]', help='effect hidden in the data (repeatable)')
+        y.add_argument('--set', action='append', metavar='NAME=VALUE',
+                       help="a true parameter's value (SI units; repeatable), e.g. a hidden"
+                            " effect's")
+        _add_effects_option(y)
+        y.add_argument('--noise', type=float, default=0.005, help='noise standard deviation (N)')
+        y.add_argument('--noise-rho', type=float, default=0.0,
+                       help='lag-1 correlation of the noise between samples (0: white; AR(1))')
+        y.add_argument('--rate-hz', type=float, default=62.5, help='sampling rate (Hz)')
+        y.add_argument('--seed', type=int, default=0)
+        y.add_argument('--out', required=True)
+        y.add_argument('--quiet', action='store_true')
     y.set_defaults(func=_cmd_synth)
     tb = sub.add_parser(
         'teleop-bench', help='closed-loop teleoperation benchmark (headless, simulated time)'
     )
-    tb.add_argument(
-        '--delay-ms', type=float, required=True, help='one-way delay of both links (ms)'
-    )
-    tb.add_argument(
-        '--duration-s', type=float, default=60.0, help='length of the run (s of palpation cycles)'
-    )
-    tb.add_argument(
-        '--jitter-ms', type=float, help='jitter sd (ms); default min(10 %% of delay, 20 ms)'
-    )
-    tb.add_argument(
-        '--loss', type=float, default=0.01, help='loss probability of each link (correlated 0.5)'
-    )
-    tb.add_argument(
-        '--max-damping',
-        type=float,
-        default=200.0,
-        help='passivity controller damping bound (N*s/m)',
-    )
-    tb.add_argument(
-        '--scheme',
-        action='append',
-        choices=(
-            'direct',
-            'direct_passive',
-            'direct_two_port',
-            'predictor',
-            'predictor_passive',
-            'predictor_two_port',
-            'predictor_recursive',
-            'predictor_prior',
-        ),
-        help=(
-            'scheme to run (repeatable); default the five of the JSON (direct, direct_passive,'
-            ' predictor, predictor_passive, predictor_two_port); predictor_recursive: the RLS'
-            ' polynomial baseline, direct_two_port: delayed direct feedback through the'
-            ' two-port layer, for comparison; predictor_prior: the predictor shown a prior'
-            ' from the first step (--prior-set, else the nominal tissue)'
-        ),
-    )
-    tb.add_argument('--tissue-stiffness', type=float, default=1.0,
-                    help="the real tissue's springs as a multiple of the nominal ones (what a"
-                         ' prior gets wrong)')
-    tb.add_argument('--prior-set', default='',
-                    help="predictor_prior's named parameter set (e.g. takacs-nonlinear);"
-                         " default: the nominal tissue's own springs")
-    tb.add_argument('--prior-scale-range', type=float, nargs=2, default=(0.5, 1.5),
-                    metavar=('LOW', 'HIGH'),
-                    help='how much softer / stiffer than the prior the tissue may be (its'
-                         " force as a multiple of the prior's; default 0.5 1.5)")
-    tb.add_argument('--seed', type=int, default=1, help='link seed (same seed, same network)')
-    tb.add_argument('--json', help='write the figures as JSON')
-    tb.add_argument('--report', help='directory for PNG figures and index.html')
-    tb.add_argument('--quiet', action='store_true')
+    if want('teleop-bench'):
+        tb.add_argument(
+            '--delay-ms', type=float, required=True, help='one-way delay of both links (ms)'
+        )
+        tb.add_argument(
+            '--duration-s', type=float, default=60.0,
+            help='length of the run (s of palpation cycles)'
+        )
+        tb.add_argument(
+            '--jitter-ms', type=float, help='jitter sd (ms); default min(10 %% of delay, 20 ms)'
+        )
+        tb.add_argument(
+            '--loss', type=float, default=0.01,
+            help='loss probability of each link (correlated 0.5)'
+        )
+        tb.add_argument(
+            '--max-damping',
+            type=float,
+            default=200.0,
+            help='passivity controller damping bound (N*s/m)',
+        )
+        tb.add_argument(
+            '--scheme',
+            action='append',
+            choices=(
+                'direct',
+                'direct_passive',
+                'direct_two_port',
+                'predictor',
+                'predictor_passive',
+                'predictor_two_port',
+                'predictor_recursive',
+                'predictor_prior',
+            ),
+            help=(
+                'scheme to run (repeatable); default the five of the JSON (direct, direct_passive,'
+                ' predictor, predictor_passive, predictor_two_port); predictor_recursive: the RLS'
+                ' polynomial baseline, direct_two_port: delayed direct feedback through the'
+                ' two-port layer, for comparison; predictor_prior: the predictor shown a prior'
+                ' from the first step (--prior-set, else the nominal tissue)'
+            ),
+        )
+        tb.add_argument('--tissue-stiffness', type=float, default=1.0,
+                        help="the real tissue's springs as a multiple of the nominal ones (what a"
+                             ' prior gets wrong)')
+        tb.add_argument('--prior-set', default='',
+                        help="predictor_prior's named parameter set (e.g. takacs-nonlinear);"
+                             " default: the nominal tissue's own springs")
+        tb.add_argument('--prior-scale-range', type=float, nargs=2, default=(0.5, 1.5),
+                        metavar=('LOW', 'HIGH'),
+                        help='how much softer / stiffer than the prior the tissue may be (its'
+                             " force as a multiple of the prior's; default 0.5 1.5)")
+        tb.add_argument('--seed', type=int, default=1, help='link seed (same seed, same network)')
+        tb.add_argument('--json', help='write the figures as JSON')
+        tb.add_argument('--report', help='directory for PNG figures and index.html')
+        tb.add_argument('--quiet', action='store_true')
     tb.set_defaults(func=_cmd_teleop_bench)
     ef = sub.add_parser('effects', help='list the registered effects; with --effects FILE.py,'
                                         ' check your file (it is loaded and tried)')
-    _add_effects_option(ef)
-    ef.add_argument('--user', action='store_true',
-                    help="only the users' effects, with their whole text")
+    if want('effects'):
+        _add_effects_option(ef)
+        ef.add_argument('--user', action='store_true',
+                        help="only the users' effects, with their whole text")
     ef.set_defaults(func=_cmd_effects)
     d = sub.add_parser('demo', help='the main job on an embedded default (no arguments needed)')
-    d.add_argument('--out-dir', default='tissue-sim-demo', help='where plots go')
-    d.add_argument('--quiet', action='store_true')
+    if want('demo'):
+        d.add_argument('--out-dir', default='tissue-sim-demo', help='where plots go')
+        d.add_argument('--quiet', action='store_true')
     d.set_defaults(func=_cmd_demo)
     return p
 
@@ -930,12 +970,16 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ['batch'] and '--' in argv:  # the single command's own options
         cut = argv.index('--')
         argv, extra = argv[:cut], argv[cut + 1:]
-    try:
-        _load_effect_files(argv)
-    except TissueSimError as exc:  # a user's effect file: one clear line, no traceback
-        print(f'tissue-sim: error: {exc}', file=sys.stderr)
-        return 2
-    args = build_parser().parse_args(argv)
+    # the command named first (argparse's own options come only before it): its options
+    # alone are built, so a command that needs no mechanics never imports it
+    command = next((a for a in argv if not a.startswith('-')), '')
+    if command not in NO_EFFECTS:
+        try:
+            _load_effect_files(argv)
+        except TissueSimError as exc:  # a user's effect file: one clear line, no traceback
+            print(f'tissue-sim: error: {exc}', file=sys.stderr)
+            return 2
+    args = build_parser(command).parse_args(argv)
     args.extra = extra
     try:
         return args.func(args)

@@ -190,3 +190,46 @@ def test_simulate_accepts_a_measurement_bag(tmp_path):
     tab = read_csv_columns(out, ('time', 'depth', 'force'))
     assert tab.columns['depth'].max() > 4e-3 and tab.columns['force'].max() > 1.0
     assert 'measured_force_N' in out.read_text().splitlines()[0]
+
+
+def _options(parser):
+    """Return {command: sorted (option strings, default, choices, help)} of a parser's tree."""
+    import argparse
+
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return {name: sorted((tuple(a.option_strings) or (a.dest,), repr(a.default),
+                          repr(a.choices), a.help or '') for a in p._actions)
+            for name, p in sub.choices.items()}
+
+
+def test_each_command_alone_has_the_options_of_the_whole_parser():
+    """build_parser(only=C) gives C exactly the full parser's options, the others their names.
+
+    main() builds only the command it runs, so that `--help` and `record` skip numba and
+    scipy: the options of a command built alone may not drift from the full parser's.
+    """
+    from tissue_sim_ros import cli
+
+    full = _options(cli.build_parser())
+    assert len(full) == 13 and all(len(opts) > 1 for opts in full.values())
+    for command in full:
+        alone = _options(cli.build_parser(only=command))
+        assert alone.keys() == full.keys()
+        assert alone[command] == full[command], command
+        # the others are there (listed, with their help line) and bare: -h only
+        assert all(len(alone[c]) == 1 for c in full if c != command), command
+    bare = cli.build_parser(only='')
+    assert bare.format_help() == cli.build_parser().format_help()
+
+
+def test_help_and_record_start_without_the_mechanics():
+    """`tissue-sim --help` (0.08 s, 1.3 s before) and `record --help` import no numba or scipy."""
+    code = ('import sys\nfrom tissue_sim_ros import cli\n'
+            'for argv in (["--help"], ["record", "--help"], ["link-report", "--help"]):\n'
+            '    try:\n        cli.main(argv)\n    except SystemExit as e:\n'
+            '        assert e.code == 0, e.code\n'
+            'print("LOADED", sorted(m for m in ("numba", "scipy") if m in sys.modules))\n')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert 'usage: tissue-sim record' in r.stdout and 'positional arguments' in r.stdout
+    assert r.stdout.strip().splitlines()[-1] == 'LOADED []'
