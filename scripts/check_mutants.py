@@ -1169,6 +1169,30 @@ M = [
         ['test/core/test_parallel.py::test_an_identifiability_refit_takes_the_diagnosis_workers'
          '_for_its_columns'],
     ),
+    (
+        'cli: every command built in full whatever command runs',
+        'tissue_sim_ros/cli.py',
+        '        return only is None or only == command',
+        '        return True',
+        ['test/core/test_cli.py::test_each_command_alone_has_the_options_of_the_whole_parser',
+         'test/core/test_cli.py::test_help_and_record_start_without_the_mechanics'],
+    ),
+    (
+        'cli: the effect registry loaded for the bare help and record too',
+        'tissue_sim_ros/cli.py',
+        '    if command not in NO_EFFECTS:',
+        '    if True:',
+        ['test/core/test_cli.py::test_help_and_record_start_without_the_mechanics'],
+    ),
+    (
+        "golden: a scenario's depth off by 0.1 mm (the regenerated bag no longer the checked-in)",
+        'tissue_sim_ros/demo/golden.py',
+        "            P.Protocol('ramp', 0.8, np.array([0.0, 0.05, 0.8]), np.array([-2e-4, -2e-4,"
+        " 4.5e-3])),",
+        "            P.Protocol('ramp', 0.8, np.array([0.0, 0.05, 0.8]), np.array([-2e-4, -2e-4,"
+        " 4.6e-3])),",
+        ['test/ros/test_readme_ros.py::test_readme_bag_commands_run_as_written'],
+    ),
 ]
 
 
