@@ -1188,9 +1188,9 @@ M = [
         "golden: a scenario's depth off by 0.1 mm (the regenerated bag no longer the checked-in)",
         'tissue_sim_ros/demo/golden.py',
         "            P.Protocol('ramp', 0.8, np.array([0.0, 0.05, 0.8]), np.array([-2e-4, -2e-4,"
-        " 4.5e-3])),",
+        ' 4.5e-3])),',
         "            P.Protocol('ramp', 0.8, np.array([0.0, 0.05, 0.8]), np.array([-2e-4, -2e-4,"
-        " 4.6e-3])),",
+        ' 4.6e-3])),',
         ['test/ros/test_readme_ros.py::test_readme_bag_commands_run_as_written'],
     ),
 ]
