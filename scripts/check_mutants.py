@@ -1175,14 +1175,14 @@ M = [
         '        return only is None or only == command',
         '        return True',
         ['test/core/test_cli.py::test_each_command_alone_has_the_options_of_the_whole_parser',
-         'test/core/test_cli.py::test_help_and_record_start_without_the_mechanics'],
+         'test/core/test_layering.py::test_the_help_and_record_help_load_no_mechanics'],
     ),
     (
         'cli: the effect registry loaded for the bare help and record too',
         'tissue_sim_ros/cli.py',
         '    if command not in NO_EFFECTS:',
         '    if True:',
-        ['test/core/test_cli.py::test_help_and_record_start_without_the_mechanics'],
+        ['test/core/test_layering.py::test_the_help_and_record_help_load_no_mechanics'],
     ),
     (
         "golden: a scenario's depth off by 0.1 mm (the regenerated bag no longer the checked-in)",

@@ -220,16 +220,3 @@ def test_each_command_alone_has_the_options_of_the_whole_parser():
         assert all(len(alone[c]) == 1 for c in full if c != command), command
     bare = cli.build_parser(only='')
     assert bare.format_help() == cli.build_parser().format_help()
-
-
-def test_help_and_record_start_without_the_mechanics():
-    """`tissue-sim --help` (0.08 s, 1.3 s before) and `record --help` import no numba or scipy."""
-    code = ('import sys\nfrom tissue_sim_ros import cli\n'
-            'for argv in (["--help"], ["record", "--help"], ["link-report", "--help"]):\n'
-            '    try:\n        cli.main(argv)\n    except SystemExit as e:\n'
-            '        assert e.code == 0, e.code\n'
-            'print("LOADED", sorted(m for m in ("numba", "scipy") if m in sys.modules))\n')
-    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert 'usage: tissue-sim record' in r.stdout and 'positional arguments' in r.stdout
-    assert r.stdout.strip().splitlines()[-1] == 'LOADED []'

@@ -152,21 +152,45 @@ def test_core_runs_with_rclpy_blocked():
     assert out.stdout.strip().endswith('ok')
 
 
+#: a line of code for _in_a_fresh_interpreter: prints which of numba and scipy are loaded
+PRINT_LOADED = 'print(sorted(m for m in ("numba", "scipy") if m in sys.modules))'
+
+
+def _in_a_fresh_interpreter(code: str) -> list[str]:
+    """Run ``code`` (``sys`` imported) in a new interpreter; its output lines."""
+    r = subprocess.run([sys.executable, '-c', 'import sys\n' + code], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip().splitlines()
+
+
 def test_a_process_that_needs_no_mechanics_does_not_load_numba_or_scipy():
     """The package front imports on first use: a bag writer or a link does not pay for numba.
 
     delay_node's import went from 0.97 to 0.55 s this way (python -X importtime), and the
     bag writers the tests kill start as fast; the names still import as before.
     """
-    import subprocess
-    import sys
+    lines = _in_a_fresh_interpreter(
+        'import tissue_sim_ros.core.io.bag_write, tissue_sim_ros.core.runtime.latency,'
+        ' tissue_sim_ros.core.io.config_files\n'
+        f'{PRINT_LOADED}\n'
+        'from tissue_sim_ros.core import Stepper, preset, __all__ as front\n'
+        'import tissue_sim_ros.core as c\n'
+        'print(Stepper.__module__, all(getattr(c, n) is not None for n in front))')
+    assert lines == ['[]', 'tissue_sim_ros.core.mechanics.simulate True']
 
-    code = ('import sys, tissue_sim_ros.core.io.bag_write, tissue_sim_ros.core.runtime.latency,'
-            ' tissue_sim_ros.core.io.config_files;'
-            ' print(sorted(m for m in ("numba", "scipy") if m in sys.modules));'
-            ' from tissue_sim_ros.core import Stepper, preset, __all__ as front;'
-            ' import tissue_sim_ros.core as c;'
-            ' print(Stepper.__module__, all(getattr(c, n) is not None for n in front))')
-    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.split('\n')[:2] == ['[]', 'tissue_sim_ros.core.mechanics.simulate True']
+
+def test_the_help_and_record_help_load_no_mechanics():
+    """`tissue-sim --help` (0.08 s, 1.3 s before) and `record --help` import no numba or scipy.
+
+    main() builds only the command it runs (cli.build_parser(only=...)).
+    """
+    lines = _in_a_fresh_interpreter(
+        'from tissue_sim_ros import cli\n'
+        'for argv in (["--help"], ["record", "--help"], ["link-report", "--help"]):\n'
+        '    try:\n        cli.main(argv)\n    except SystemExit as e:\n'
+        '        assert e.code == 0, e.code\n'
+        + PRINT_LOADED)
+    text = '\n'.join(lines)
+    assert 'usage: tissue-sim record' in text and 'positional arguments' in text
+    assert lines[-1] == '[]'
